@@ -2,6 +2,7 @@
 
 #include <cctype>
 #include <chrono>
+#include <filesystem>
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
@@ -47,7 +48,9 @@ VideoReader::VideoReader(const std::string& source, int width, int height, doubl
     } else if (kind_ == "gstreamer") {
         ok = cap_->open(source, cv::CAP_GSTREAMER);
     } else {
-        ok = cap_->open(source, cv::CAP_ANY);
+        if (!std::filesystem::exists(source))
+            throw std::invalid_argument("VideoReader: no such video file '" + source + "'");
+        ok = cap_->open(source, cv::CAP_FFMPEG) || cap_->open(source, cv::CAP_ANY);
     }
     if (!ok || !cap_->isOpened())
         throw std::invalid_argument("VideoReader: cannot open " + kind_ + " source '" + source + "'");
