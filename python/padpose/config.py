@@ -1,0 +1,227 @@
+"""The flight loop's configuration: a YAML file whose every key is documented here and validated.
+
+``SCHEMA`` lists each key (dotted for sections), its default, its kind and one line of help; the
+example file ``tools/padpose.example.yaml`` is :func:`example_yaml` written out. Command-line flags of
+``padpose run`` override the file. A bad file raises :class:`ConfigError` with the key and the reason.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration file or value that cannot be used; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Key:
+    default: Any
+    kind: str            # "str", "str?", "bool", "int", "float", "choice", "latlon?", "vec3", "mat3", "list[str]"
+    help: str
+    choices: tuple = ()
+    min: float | None = None
+    max: float | None = None
+
+
+_IDENTITY_MOUNT = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+
+SCHEMA: dict[str, Key] = {
+    "source": Key("picam", "str", "frames: picam, /dev/videoN or N (V4L2), a GStreamer pipeline ending in appsink, a video file or an image folder"),
+    "fast": Key(False, "bool", "a file or folder source plays as fast as it can instead of at its own frame rate"),
+    "fps": Key(0.0, "float", "camera frame rate to ask for, or the rate of an image folder without times in its names (0: the source's own)", min=0, max=240),
+    "width": Key(0, "int", "capture width to ask a camera for, px (0: its default)", min=0, max=8192),
+    "height": Key(0, "int", "capture height to ask a camera for, px (0: its default)", min=0, max=8192),
+    "camera": Key("rpi_v2_640x480", "str", "camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name"),
+    "pad": Key("paper", "str", "landing pad: a pad YAML file or a preset name"),
+    "mount": Key(_IDENTITY_MOUNT, "mat3", "R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)"),
+    "camera_offset_m": Key([0.0, 0.0, 0.0], "vec3", "camera centre relative to the vehicle's reference point in body FRD, m"),
+    "mavlink.url": Key("udpout:127.0.0.1:14550", "str", "pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600"),
+    "mavlink.autopilot": Key("ardupilot", "choice", "LANDING_TARGET convention: ardupilot (MAV_FRAME_BODY_FRD) or px4 (MAV_FRAME_LOCAL_NED, absolute)", choices=("ardupilot", "px4")),
+    "mavlink.source_system": Key(1, "int", "our MAVLink system id (usually the vehicle's)", min=1, max=255),
+    "mavlink.source_component": Key(191, "int", "our MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)", min=1, max=255),
+    "mavlink.target_system": Key(1, "int", "the autopilot's system id (messages from others are ignored)", min=1, max=255),
+    "mavlink.signing_key": Key(None, "str?", "file with a MAVLink 2 signing key (64 hex characters or 32 bytes); null: unsigned"),
+    "mavlink.link_timeout_s": Key(3.0, "float", "nothing from the autopilot for this long: the link is lost and reopened, s", min=0.2, max=60),
+    "activation.mode": Key("always", "choice", "when to look for the pad: always, gps (within activation.within_m of activation.land_at), or autopilot_mode (in one of activation.modes)", choices=("always", "gps", "autopilot_mode", "gps_or_mode")),
+    "activation.land_at": Key(None, "latlon?", "landing point [lat, lon] in degrees for activation.mode gps"),
+    "activation.within_m": Key(20.0, "float", "horizontal distance to land_at that starts detection, m", min=0.1, max=100000),
+    "activation.modes": Key(["LAND", "RTL"], "list[str]", "autopilot flight modes that start detection (pymavlink mode names)"),
+    "detector.model": Key(None, "str?", "ONNX detector model (null: the bundled one); truth:FILE takes boxes from a simulator truth file (tests)"),
+    "detector.max_tracked": Key(0, "int", "run the detector at least every N frames while the pad is held (0: only when lost)", min=0, max=10000),
+    "attitude.use_for_pose": Key(True, "bool", "constrain the pose with the autopilot's roll and pitch at capture time"),
+    "attitude.require": Key(True, "bool", "send nothing for a frame without a trusted attitude at its capture time"),
+    "attitude.wait_s": Key(0.03, "float", "wait this long for an attitude sample newer than the capture time, s", min=0, max=1),
+    "attitude.max_hold_s": Key(0.1, "float", "an attitude sample older than this before the capture time is stale, s", min=0.001, max=5),
+    "gates.max_reprojection_px": Key(2.0, "float", "RMS reprojection error above this: frame not believed, px", min=0.01),
+    "gates.min_distance_m": Key(0.2, "float", "pad nearer than this along the optical axis, or behind the camera: not believed, m", min=0),
+    "gates.max_distance_m": Key(100.0, "float", "pad farther than this: not believed, m", min=0.1),
+    "gates.min_pad_px": Key(16.0, "float", "shortest pad side in the image below this: too small to trust, px", min=0),
+    "gates.max_tilt_deg": Key(45.0, "float", "autopilot roll or pitch beyond this: attitude not believed, deg", min=1, max=90),
+    "gates.max_gravity_error_deg": Key(10.0, "float", "vision and autopilot disagree on down by more than this: not believed, deg", min=0.1, max=180),
+    "filter.accel_sigma": Key(2.0, "float", "Kalman filter white acceleration 1-sigma, m/s^2", min=1e-3),
+    "filter.meas_sigma_floor": Key(0.02, "float", "lower bound on a measurement's 1-sigma per axis, m", min=0),
+    "filter.gate_chi2": Key(16.266, "float", "innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)", min=0.1),
+    "filter.max_gap_s": Key(1.0, "float", "no accepted measurement for this long drops the track, s", min=0.01),
+    "filter.reset_after": Key(5, "int", "this many rejected measurements in a row drop the track", min=1),
+    "filter.confirm": Key(2, "int", "measurements a new track needs before anything is sent", min=1, max=100),
+    "log.dir": Key(None, "str?", "folder for flight logs (one sub-folder per run); null: no log"),
+    "log.save_frames": Key("none", "choice", "also keep the frames: none, jpg (one file each, replayable) or video (MJPG .avi)", choices=("none", "jpg", "video")),
+    "log.flush_s": Key(1.0, "float", "the log is flushed to disk at least this often, s (a power cut loses at most this much)", min=0.05, max=10),
+    "print_every": Key(1, "int", "print one table row every N frames (0: none)", min=0),
+}
+
+
+def _check(name: str, k: Key, v):
+    def bad(what):
+        raise ConfigError(f"config key '{name}': {what}, got {v!r} ({k.help})")
+
+    if k.kind == "str?" and v is None:
+        return None
+    if k.kind == "latlon?" and v is None:
+        return None
+    if k.kind in ("str", "str?"):
+        if not isinstance(v, (str, int)) or isinstance(v, bool):
+            bad("expected text")
+        return str(v)
+    if k.kind == "bool":
+        if not isinstance(v, bool):
+            bad("expected true or false")
+        return v
+    if k.kind in ("int", "float"):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            bad("expected a number")
+        if k.kind == "int" and (not float(v).is_integer()):
+            bad("expected a whole number")
+        v = int(v) if k.kind == "int" else float(v)
+        if not math.isfinite(v):
+            bad("expected a finite number")
+        if k.min is not None and v < k.min:
+            bad(f"must be >= {k.min:g}")
+        if k.max is not None and v > k.max:
+            bad(f"must be <= {k.max:g}")
+        return v
+    if k.kind == "choice":
+        if v not in k.choices:
+            bad("must be one of " + ", ".join(k.choices))
+        return v
+    if k.kind == "latlon?":
+        if isinstance(v, str):
+            try:
+                v = [float(p) for p in v.split(",")]
+            except ValueError:
+                bad("expected LAT,LON")
+        if not isinstance(v, (list, tuple)) or len(v) != 2 or not all(isinstance(x, (int, float)) for x in v):
+            bad("expected [lat, lon] in degrees")
+        lat, lon = float(v[0]), float(v[1])
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            bad("latitude must be within +-90 and longitude within +-180 degrees")
+        return [lat, lon]
+    if k.kind == "vec3":
+        if not isinstance(v, (list, tuple)) or len(v) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            bad("expected a list of 3 numbers")
+        return [float(x) for x in v]
+    if k.kind == "mat3":
+        import numpy as np
+
+        try:
+            m = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            bad("expected a 3x3 list of numbers")
+        if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+            bad("expected a 3x3 list of numbers")
+        if np.abs(m @ m.T - np.eye(3)).max() > 1e-6 or abs(np.linalg.det(m) - 1) > 1e-6:
+            bad("must be a rotation matrix (orthonormal, determinant +1)")
+        return m.tolist()
+    if k.kind == "list[str]":
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+            bad("expected a list of names")
+        return [x.upper() for x in v]
+    raise AssertionError(k.kind)  # pragma: no cover
+
+
+def defaults() -> dict:
+    return {name: k.default for name, k in SCHEMA.items()}
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, val in d.items():
+        name = f"{prefix}{key}"
+        if isinstance(val, dict) and any(s.startswith(name + ".") for s in SCHEMA):
+            out.update(_flatten(val, name + "."))
+        else:
+            out[name] = val
+    return out
+
+
+def validate(values: dict) -> dict:
+    """Flat {dotted key: value} checked against SCHEMA, with defaults filled in."""
+    cfg = defaults()
+    for name, v in values.items():
+        if name not in SCHEMA:
+            close = [s for s in SCHEMA if s.split(".")[-1] == name.split(".")[-1]]
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"config key '{name}': unknown{hint}; known keys: see `padpose run --help-config`")
+        cfg[name] = _check(name, SCHEMA[name], v)
+    if cfg["activation.mode"] in ("gps", "gps_or_mode") and cfg["activation.land_at"] is None:
+        raise ConfigError("config key 'activation.land_at': needed when activation.mode is gps "
+                          "(give [lat, lon] or --land-at LAT,LON)")
+    return cfg
+
+
+def load(path: str | os.PathLike | None, overrides: dict | None = None) -> dict:
+    """Reads and validates a YAML config (None: defaults); overrides (flat dotted keys) win."""
+    values: dict = {}
+    if path is not None:
+        import yaml
+
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = yaml.safe_load(f)
+        except FileNotFoundError as exc:
+            raise ConfigError(f"config file {path}: not found") from exc
+        except yaml.YAMLError as exc:
+            first = str(exc).strip().splitlines()
+            raise ConfigError(f"config file {path}: not valid YAML ({' '.join(first[:3])})") from exc
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"config file {path}: the top level must be a mapping of keys, got {type(data).__name__}")
+        values = _flatten(data)
+    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    return validate(values)
+
+
+def example_yaml() -> str:
+    """The documented example configuration (every key, its default and its help)."""
+    import json
+
+    lines = ["# padpose run --config FILE: every key with its default. Flags of `padpose run` override these.", ""]
+    section = None
+    for name, k in SCHEMA.items():
+        parts = name.split(".")
+        if len(parts) == 2 and parts[0] != section:
+            section = parts[0]
+            lines += ["", f"{section}:"]
+        elif len(parts) == 1 and section is not None:
+            section = None
+            lines.append("")
+        indent = "  " if len(parts) == 2 else ""
+        val = json.dumps(k.default) if k.default is not None else "null"
+        lines.append(f"{indent}# {k.help}")
+        lines.append(f"{indent}{parts[-1]}: {val}")
+    return "\n".join(lines) + "\n"
+
+
+def help_text() -> str:
+    rows = []
+    for name, k in SCHEMA.items():
+        rows.append(f"  {name:30s} {str(k.default):>24s}  {k.help}")
+    return "Configuration keys (YAML; sections by the part before the dot):\n" + "\n".join(rows)
+
+

@@ -1,0 +1,433 @@
+"""The MAVLink side of the flight loop (pymavlink, MAVLink 2).
+
+:class:`MavLink` owns one connection to the autopilot (serial ``/dev/serial0,921600``, ``udpout:``,
+``udpin:``, ``tcp:``, ``tcpin:``). A background thread receives, keeps short histories of
+ATTITUDE / ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and DISTANCE_SENSOR,
+answers and sends TIMESYNC, sends a HEARTBEAT as an onboard computer once a second, and reopens the
+connection when the link goes quiet (``link_timeout_s``) or fails.
+
+Clocks: the loop's clock is the Unix wall clock of this computer (frames are stamped on it).
+Autopilot messages carry ``time_boot_ms``; with a TIMESYNC estimate ``offset`` (autopilot boot
+time minus local Unix time, seconds) they are placed on the local clock exactly; before the first
+estimate the receive time stands in. Attitude and position at a frame's capture time are
+interpolated between the two samples around it (yaw unwrapped), never just "the latest".
+
+LANDING_TARGET (:func:`landing_target_fields`):
+* ``ardupilot``: MAV_FRAME_BODY_FRD, ``position_valid = 1``, x/y/z = the pad centre relative to the
+  camera in body FRD, rotated by the mount only (ArduPilot removes the attitude itself); also
+  angle_x/angle_y (rad) and distance (m); ``time_usec`` = capture time on the autopilot's clock.
+* ``px4``: MAV_FRAME_LOCAL_NED, x/y/z = the absolute target position (vehicle local position +
+  attitude-rotated offset); ``time_usec`` = capture time on this computer's clock (PX4 maps it with
+  its own TIMESYNC estimate, which our replies to its requests feed).
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere: MAVLink 2 (signing, extensions)
+
+
+def _mavutil():
+    try:
+        from pymavlink import mavutil  # noqa: PLC0415 - heavy optional dependency
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError(f"padpose MAVLink needs pymavlink: pip install pymavlink ({exc})") from exc
+    return mavutil
+
+
+@dataclass
+class AttitudeSample:
+    roll: float
+    pitch: float
+    yaw: float
+
+
+def quat_to_euler(q0: float, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) radians, ZYX, of a unit quaternion w, x, y, z (MAVLink order)."""
+    roll = math.atan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
+    s = max(-1.0, min(1.0, 2 * (q0 * q2 - q3 * q1)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+    return roll, pitch, yaw
+
+
+def rotation_zyx(yaw: float, pitch: float, roll: float) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) Rx(roll): body FRD vectors to local NED."""
+    cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+class History:
+    """Time-ordered samples (t, vector) with linear interpolation; angles columns unwrapped."""
+
+    def __init__(self, maxlen: int = 1000, angle_cols: tuple[int, ...] = ()):
+        self.t: deque[float] = deque(maxlen=maxlen)
+        self.v: deque[np.ndarray] = deque(maxlen=maxlen)
+        self.angle_cols = angle_cols
+        self.lock = threading.Lock()
+
+    def clear(self) -> None:
+        with self.lock:
+            self.t.clear()
+            self.v.clear()
+
+    def add(self, t: float, v) -> None:
+        v = np.asarray(v, dtype=float)
+        with self.lock:
+            if self.t and t <= self.t[-1]:
+                if t == self.t[-1]:
+                    self.v[-1] = v
+                    return
+                # out of order: insert in place (rare; small deque)
+                i = bisect.bisect(list(self.t), t)
+                self.t.insert(i, t)
+                self.v.insert(i, v)
+                return
+            self.t.append(t)
+            self.v.append(v)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def latest(self):
+        with self.lock:
+            return (self.t[-1], self.v[-1].copy()) if self.t else (None, None)
+
+    def at(self, t: float, max_hold_s: float = 0.1, max_gap_s: float = 0.5):
+        """Value at t: interpolated between the samples around t; the last sample when t is at most
+        ``max_hold_s`` after it; None when t is outside the history or the bracketing gap is too long."""
+        with self.lock:
+            if not self.t:
+                return None
+            ts = list(self.t)
+            i = bisect.bisect_right(ts, t)
+            if i == 0:
+                return None
+            if i == len(ts):
+                return self.v[-1].copy() if t - ts[-1] <= max_hold_s else None
+            t0, t1 = ts[i - 1], ts[i]
+            if t1 - t0 > max_gap_s:
+                return None
+            a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+            v0, v1 = self.v[i - 1], self.v[i].copy()
+            for c in self.angle_cols:
+                d = v1[c] - v0[c]
+                v1[c] = v0[c] + (d + math.pi) % (2 * math.pi) - math.pi
+            out = (1 - a) * v0 + a * v1
+            for c in self.angle_cols:
+                out[c] = (out[c] + math.pi) % (2 * math.pi) - math.pi
+            return out
+
+
+def load_signing_key(path: str) -> bytes:
+    """A 32-byte MAVLink 2 signing key from a file: 64 hex characters, or 32 raw bytes."""
+    with open(path, "rb") as f:
+        data = f.read()
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            pass
+    if len(data) == 32:
+        return data
+    raise ValueError(f"signing key file {path}: need 64 hex characters or 32 raw bytes, got {len(data)} bytes")
+
+
+class MavLink:
+    """One autopilot link with its receive thread. Thread-safe sends."""
+
+    def __init__(self, url: str, autopilot: str = "ardupilot", source_system: int = 1,
+                 source_component: int = 191, target_system: int = 1, baud: int = 921600,
+                 signing_key: bytes | None = None, link_timeout_s: float = 3.0,
+                 history_s: float = 3.0, on_event=None):
+        if autopilot not in ("ardupilot", "px4"):
+            raise ValueError(f"autopilot must be ardupilot or px4, not {autopilot!r}")
+        self.mavutil = _mavutil()
+        self.mav = self.mavutil.mavlink
+        self.url = url
+        self.autopilot = autopilot
+        self.source_system = source_system
+        self.source_component = source_component
+        self.target_system = target_system
+        self.baud = baud
+        self.signing_key = signing_key
+        self.link_timeout_s = link_timeout_s
+        self.on_event = on_event
+        n = int(max(100, history_s * 200))
+        self.attitude = History(n, angle_cols=(0, 1, 2))
+        self.local_pos = History(n)      # x y z vx vy vz (NED, m, m/s)
+        self.global_pos = History(n)     # lat lon (deg) alt relative_alt (m)
+        self.distance = History(n)       # metres
+        self.offset_s: float | None = None  # autopilot boot clock - local Unix clock
+        self.rtt_s: float | None = None
+        self.mode = ""
+        self.armed = False
+        self.connected = False
+        self.counts = {"received": 0, "bad_attitude": 0, "reconnects": 0, "sent_targets": 0, "timesync": 0}
+        self._last_boot_ms = -1
+        self._last_rx = 0.0
+        self._conn = None
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._new_attitude = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name="padpose-mavlink", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ connection
+    def _event(self, what: str, **kw) -> None:
+        if self.on_event is not None:
+            try:
+                self.on_event(what, **kw)
+            except Exception:  # noqa: BLE001 - a logging callback must not kill the link
+                pass
+
+    def _open(self) -> None:
+        url = self.url
+        kwargs = dict(source_system=self.source_system, source_component=self.source_component,
+                      autoreconnect=False, input=True)
+        if "," in url and not url.startswith(("udp", "tcp")):
+            dev, baud = url.split(",", 1)
+            url, kwargs["baud"] = dev, int(baud)
+        elif url.startswith("/dev/"):
+            kwargs["baud"] = self.baud
+        conn = self.mavutil.mavlink_connection(url, **kwargs)
+        if self.signing_key is not None:
+            conn.setup_signing(self.signing_key, sign_outgoing=True)
+        self._conn = conn
+        self._last_rx = time.monotonic()
+
+    def _close(self) -> None:
+        c, self._conn = self._conn, None
+        if c is not None:
+            try:
+                c.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def _mark_lost(self, why: str) -> None:
+        if self.connected:
+            self.connected = False
+            self._event("link lost", reason=why)
+        self._close()
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        next_ts = 0.0
+        backoff = 0.2
+        while not self._stop.is_set():
+            if self._conn is None:
+                try:
+                    self._open()
+                    backoff = 0.2
+                except Exception as exc:  # noqa: BLE001 - serial/socket errors of every kind
+                    self._event("connect failed", reason=str(exc))
+                    self._stop.wait(backoff)
+                    backoff = min(2.0, backoff * 2)
+                    continue
+            now = time.monotonic()
+            try:
+                if now >= next_hb:
+                    self._send_heartbeat()
+                    next_hb = now + 1.0
+                if now >= next_ts:
+                    self._send_timesync_request()
+                    next_ts = now + (0.2 if self.offset_s is None else 1.0)
+                msg = self._conn.recv_match(blocking=True, timeout=0.05)
+            except Exception as exc:  # noqa: BLE001
+                self._mark_lost(f"{type(exc).__name__}: {exc}")
+                self._stop.wait(backoff)
+                continue
+            if msg is None:
+                if time.monotonic() - self._last_rx > self.link_timeout_s:
+                    was = self.connected
+                    self._mark_lost(f"nothing received for {self.link_timeout_s:g} s")
+                    if not was:
+                        self._stop.wait(backoff)
+                        backoff = min(2.0, backoff * 2)
+                continue
+            self._handle(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._close()
+
+    # ------------------------------------------------------------------ receive
+    def _handle(self, msg) -> None:
+        t_rx = time.time()
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return
+        if msg.get_srcSystem() != self.target_system:
+            return
+        self._last_rx = time.monotonic()
+        self.counts["received"] += 1
+        if not self.connected:
+            self.connected = True
+            if self.counts["received"] > 1:
+                self.counts["reconnects"] += 1
+            self._event("link up", reconnects=self.counts["reconnects"])
+        if mtype == "HEARTBEAT":
+            if msg.type in (self.mav.MAV_TYPE_GCS, self.mav.MAV_TYPE_ONBOARD_CONTROLLER):
+                return
+            try:
+                self.mode = self.mavutil.mode_string_v10(msg)
+            except Exception:  # noqa: BLE001
+                self.mode = str(msg.custom_mode)
+            self.armed = bool(msg.base_mode & self.mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif mtype == "TIMESYNC":
+            self._handle_timesync(msg, t_rx)
+        elif mtype == "ATTITUDE":
+            self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw))
+        elif mtype == "ATTITUDE_QUATERNION":
+            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(msg.q1, msg.q2, msg.q3, msg.q4))
+        elif mtype == "LOCAL_POSITION_NED":
+            t = self._local_time(msg.time_boot_ms, t_rx)
+            v = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            if all(math.isfinite(x) for x in v):
+                self.local_pos.add(t, v)
+        elif mtype == "GLOBAL_POSITION_INT":
+            t = self._local_time(msg.time_boot_ms, t_rx)
+            self.global_pos.add(t, (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3))
+        elif mtype == "DISTANCE_SENSOR":
+            if msg.min_distance <= msg.current_distance <= msg.max_distance:
+                self.distance.add(self._local_time(msg.time_boot_ms, t_rx), (msg.current_distance * 0.01,))
+
+    def _check_reboot(self, boot_ms: int) -> None:
+        if self._last_boot_ms >= 0 and boot_ms + 1000 < self._last_boot_ms:
+            # The autopilot restarted: its clock began again, the histories and the offset are void.
+            for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
+                h.clear()
+            self.offset_s = None
+            self._event("autopilot clock restarted")
+        self._last_boot_ms = boot_ms
+
+    def _local_time(self, boot_ms: int, t_rx: float) -> float:
+        if self.offset_s is None:
+            return t_rx
+        return boot_ms * 1e-3 - self.offset_s
+
+    def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
+        self._check_reboot(boot_ms)
+        if not all(math.isfinite(x) for x in rpy):
+            self.counts["bad_attitude"] += 1
+            return
+        self.attitude.add(self._local_time(boot_ms, t_rx), rpy)
+        with self._new_attitude:
+            self._new_attitude.notify_all()
+
+    def _handle_timesync(self, msg, t_rx: float) -> None:
+        now_ns = int(t_rx * 1e9)
+        if msg.tc1 == 0:
+            # A request from the autopilot: answer with our clock.
+            with self._send_lock:
+                if self._conn is not None:
+                    self._conn.mav.timesync_send(now_ns, msg.ts1)
+            return
+        # A reply to our request: ts1 is our send time, tc1 the autopilot's time (ns).
+        rtt = (now_ns - msg.ts1) * 1e-9
+        if not (0 <= rtt < 1.0):
+            return
+        offset = msg.tc1 * 1e-9 - 0.5 * (msg.ts1 + now_ns) * 1e-9
+        self.counts["timesync"] += 1
+        if self.offset_s is None or abs(offset - self.offset_s) > 0.5:
+            if self.offset_s is not None:
+                self._event("timesync offset jumped", offset_s=offset)
+            # Samples stamped on the receive clock before now would sit on a different clock: drop them.
+            for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
+                h.clear()
+            self.offset_s = offset
+        else:
+            a = 0.2  # smooth the jitter of single round trips
+            self.offset_s = (1 - a) * self.offset_s + a * offset
+        self.rtt_s = rtt
+
+    # ------------------------------------------------------------------ send
+    def _send_heartbeat(self) -> None:
+        with self._send_lock:
+            self._conn.mav.heartbeat_send(self.mav.MAV_TYPE_ONBOARD_CONTROLLER, self.mav.MAV_AUTOPILOT_INVALID,
+                                          0, 0, self.mav.MAV_STATE_ACTIVE)
+
+    def _send_timesync_request(self) -> None:
+        with self._send_lock:
+            self._conn.mav.timesync_send(0, int(time.time() * 1e9))
+
+    def send_landing_target(self, fields: dict) -> bool:
+        """Sends one LANDING_TARGET (fields from :func:`landing_target_fields`); False with no link."""
+        with self._send_lock:
+            if self._conn is None or not self.connected:
+                return False
+            try:
+                self._conn.mav.landing_target_send(**fields)
+            except Exception as exc:  # noqa: BLE001
+                self._event("send failed", reason=str(exc))
+                return False
+        self.counts["sent_targets"] += 1
+        return True
+
+    # ------------------------------------------------------------------ queries
+    def to_autopilot_us(self, t_local: float) -> int | None:
+        """A local Unix time as the autopilot's boot time in microseconds (None before TIMESYNC)."""
+        if self.offset_s is None:
+            return None
+        return max(0, int(round((t_local + self.offset_s) * 1e6)))
+
+    def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None:
+        """Attitude interpolated at local time t; waits up to wait_s for a sample after t."""
+        if wait_s > 0:
+            deadline = time.monotonic() + wait_s
+            with self._new_attitude:
+                while True:
+                    last_t, _ = self.attitude.latest()
+                    if last_t is not None and last_t >= t:
+                        break
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._new_attitude.wait(left)
+        v = self.attitude.at(t, max_hold_s=max_hold_s)
+        return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
+
+    def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None:
+        v = self.local_pos.at(t, max_hold_s=max_hold_s)
+        return None if v is None else v[0:3]
+
+    def global_position_at(self, t: float, max_hold_s: float = 1.0):
+        return self.global_pos.at(t, max_hold_s=max_hold_s)
+
+
+def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_capture_local: float,
+                          time_usec_ap: int | None, pad_size_m: float,
+                          target_local_ned: np.ndarray | None = None) -> dict:
+    """LANDING_TARGET keyword arguments for pymavlink's ``landing_target_send``.
+
+    t_body: pad centre relative to the camera in body FRD (mount-rotated, not attitude-rotated), m.
+    target_local_ned: absolute target position in local NED (PX4), m.
+    """
+    t_body = np.asarray(t_body, dtype=float).reshape(3)
+    dist = float(np.linalg.norm(t_body))
+    angle_x = math.atan2(t_body[1], t_body[2])       # image-right / body-right offset
+    angle_y = math.atan2(-t_body[0], t_body[2])      # image-down / body-back offset (ArduPilot's convention)
+    size = 2 * math.atan2(0.5 * pad_size_m, dist) if dist > 0 else 0.0
+    common = dict(target_num=0, angle_x=angle_x, angle_y=angle_y, distance=dist, size_x=size, size_y=size,
+                  q=(1.0, 0.0, 0.0, 0.0), type=mav.LANDING_TARGET_TYPE_VISION_FIDUCIAL, position_valid=1)
+    if autopilot == "ardupilot":
+        tu = time_usec_ap if time_usec_ap is not None else int(t_capture_local * 1e6)
+        return dict(time_usec=int(tu), frame=mav.MAV_FRAME_BODY_FRD, x=float(t_body[0]), y=float(t_body[1]),
+                    z=float(t_body[2]), **common)
+    if target_local_ned is None:
+        raise ValueError("px4 LANDING_TARGET needs the vehicle's local position")
+    p = np.asarray(target_local_ned, dtype=float).reshape(3)
+    return dict(time_usec=int(t_capture_local * 1e6), frame=mav.MAV_FRAME_LOCAL_NED, x=float(p[0]), y=float(p[1]),
+                z=float(p[2]), **common)

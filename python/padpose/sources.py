@@ -1,0 +1,255 @@
+"""Frame sources behind one interface: iterate a source, get :class:`Frame` objects stamped at capture.
+
+* ``picam``: the Raspberry Pi camera through picamera2 (imported only when used); the capture time
+  is the sensor timestamp of the request (``SensorTimestamp``, CLOCK_BOOTTIME ns) moved to Unix time.
+* a V4L2 device (``/dev/video0`` or ``0``) or a GStreamer pipeline ending in ``appsink``: the core's
+  ``VideoReader`` (cv::VideoCapture); capture time = Unix wall clock when the grab returned.
+* a video file: ``VideoReader`` too; capture time = ``start_time`` + the frame's presentation time.
+  It plays at its own frame rate (as a camera would) unless ``fast=True``.
+* an image folder: files sorted by name; a number of at least 9 digits with a fraction in the name
+  (``image0001_1594965131.785864.jpg``) is the Unix capture time, otherwise frames are spaced by
+  ``1/fps`` from ``start_time``. Paced like a file unless ``fast=True``.
+A frame that cannot be read or decoded is counted (``stats.corrupt``), skipped, and reported to the
+``on_bad_frame`` callback; a source never raises on one bad frame.
+"""
+from __future__ import annotations
+
+import os
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+_TIME_IN_NAME = re.compile(r"(\d{9,11}\.\d+)")
+
+
+@dataclass
+class Frame:
+    image: np.ndarray        #: HxWx3 BGR uint8 (or HxW grey)
+    t_capture: float         #: capture time, seconds (Unix time for live sources and stamped folders)
+    index: int               #: 0-based position in the source (counts bad frames too)
+    name: str = ""           #: file name, or "" for live sources
+
+
+@dataclass
+class SourceStats:
+    frames: int = 0          #: frames delivered
+    corrupt: int = 0         #: frames that could not be decoded (skipped)
+    missing: int = 0         #: gaps: frames the source should have had (skipped indices / dropped)
+    bad: list = field(default_factory=list)  #: (index, name, reason) of the first 100 bad frames
+
+    def note_bad(self, index: int, name: str, reason: str) -> None:
+        self.corrupt += 1
+        if len(self.bad) < 100:
+            self.bad.append((index, name, reason))
+
+
+class FrameSource:
+    """Base: subclasses implement ``_frames()``; iterate the source to get frames."""
+
+    kind = "base"
+
+    def __init__(self, on_bad_frame: Callable[[int, str, str], None] | None = None):
+        self.stats = SourceStats()
+        self.on_bad_frame = on_bad_frame
+        self.fps = 0.0
+
+    def _bad(self, index: int, name: str, reason: str) -> None:
+        self.stats.note_bad(index, name, reason)
+        if self.on_bad_frame is not None:
+            self.on_bad_frame(index, name, reason)
+
+    def _frames(self) -> Iterator[Frame]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __iter__(self) -> Iterator[Frame]:
+        for f in self._frames():
+            self.stats.frames += 1
+            yield f
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class _Pacer:
+    """Sleeps so that frame times t (seconds of media time) are delivered at wall time start + t."""
+
+    def __init__(self, fast: bool):
+        self.fast = fast
+        self.wall0: float | None = None
+        self.media0 = 0.0
+
+    def wait(self, media_t: float) -> None:
+        if self.fast:
+            return
+        now = time.monotonic()
+        if self.wall0 is None:
+            self.wall0, self.media0 = now, media_t
+            return
+        delay = (media_t - self.media0) - (now - self.wall0)
+        if delay > 0:
+            time.sleep(delay)
+
+
+def capture_time_from_name(name: str) -> float | None:
+    """The Unix capture time carried by a file name, or None."""
+    m = _TIME_IN_NAME.findall(Path(name).stem)
+    return float(m[-1]) if m else None
+
+
+class FolderSource(FrameSource):
+    kind = "folder"
+
+    def __init__(self, folder: str | os.PathLike, fps: float = 10.0, fast: bool = False,
+                 start_time: float | None = None, on_bad_frame=None, loop_forever: bool = False):
+        super().__init__(on_bad_frame)
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise ValueError(f"image folder {self.folder} does not exist")
+        self.files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_EXTS)
+        if not self.files:
+            raise ValueError(f"image folder {self.folder} holds no images ({', '.join(IMAGE_EXTS)})")
+        if not fps > 0:
+            raise ValueError("fps must be > 0")
+        self.fps = float(fps)
+        self.fast = fast
+        self.start_time = time.time() if start_time is None else float(start_time)
+        self.times = [capture_time_from_name(p.name) for p in self.files]
+        self.stamped = all(t is not None for t in self.times)
+        if not self.stamped:
+            self.times = [self.start_time + i / self.fps for i in range(len(self.files))]
+        else:
+            span = self.times[-1] - self.times[0]
+            if span > 0 and len(self.files) > 1:
+                self.fps = (len(self.files) - 1) / span
+
+    def _frames(self) -> Iterator[Frame]:
+        import padpose
+
+        pacer = _Pacer(self.fast)
+        for i, (path, t) in enumerate(zip(self.files, self.times)):
+            pacer.wait(t)
+            try:
+                img = padpose.imread(str(path))
+            except (ValueError, RuntimeError, OSError) as exc:
+                self._bad(i, path.name, f"unreadable image: {exc}")
+                continue
+            yield Frame(img, float(t), i, path.name)
+
+
+class VideoSource(FrameSource):
+    """Device, GStreamer pipeline or video file through the core's VideoReader."""
+
+    def __init__(self, source: str, fast: bool = False, start_time: float | None = None,
+                 width: int = 0, height: int = 0, fps: float = 0.0, on_bad_frame=None,
+                 max_bad_in_row: int = 50):
+        super().__init__(on_bad_frame)
+        from padpose import _core
+
+        self.source = str(source)
+        self.reader = _core.VideoReader(self.source, int(width), int(height), float(fps))
+        self.kind = self.reader.kind
+        self.fast = fast
+        self.fps = self.reader.fps() if self.reader.fps() > 0 else float(fps)
+        self.start_time = time.time() if start_time is None else float(start_time)
+        self.max_bad_in_row = max_bad_in_row
+
+    def _frames(self) -> Iterator[Frame]:
+        pacer = _Pacer(self.fast or self.kind != "file")
+        bad_in_row = 0
+        while True:
+            r = self.reader.read()
+            if r is None:
+                return
+            img, t, index = r
+            if img is None or img.size == 0:
+                self._bad(index, "", "frame grabbed but not decoded")
+                bad_in_row += 1
+                if bad_in_row >= self.max_bad_in_row:
+                    return
+                continue
+            bad_in_row = 0
+            if self.kind == "file":
+                pacer.wait(t)
+                t = self.start_time + t
+            yield Frame(img, float(t), int(index), "")
+
+    def close(self) -> None:
+        self.reader.release()
+
+
+class PicamSource(FrameSource):
+    """Raspberry Pi camera through picamera2 (libcamera), BGR frames with sensor timestamps."""
+
+    kind = "picam"
+
+    def __init__(self, width: int = 640, height: int = 480, fps: float = 30.0, on_bad_frame=None):
+        super().__init__(on_bad_frame)
+        try:
+            from picamera2 import Picamera2  # noqa: PLC0415 - optional, Raspberry Pi only
+        except ImportError as exc:
+            raise ValueError(
+                "the picam source needs picamera2 (Raspberry Pi OS: `sudo apt install python3-picamera2`; "
+                f"the venv must see system packages): {exc}") from exc
+        self.fps = float(fps)
+        self.cam = Picamera2()
+        # "RGB888" in libcamera's naming is B, G, R byte order in memory: what OpenCV calls BGR.
+        cfg = self.cam.create_video_configuration(
+            main={"size": (int(width), int(height)), "format": "RGB888"},
+            controls={"FrameDurationLimits": (int(1e6 / fps), int(1e6 / fps))})
+        self.cam.configure(cfg)
+        self.cam.start()
+
+    def _frames(self) -> Iterator[Frame]:
+        index = 0
+        while True:
+            try:
+                req = self.cam.capture_request()
+            except Exception as exc:  # noqa: BLE001 - the camera stack raises many kinds
+                self._bad(index, "", f"capture failed: {exc}")
+                index += 1
+                time.sleep(0.05)
+                continue
+            try:
+                img = np.ascontiguousarray(req.make_array("main"))
+                meta = req.get_metadata()
+            finally:
+                req.release()
+            ts = meta.get("SensorTimestamp")
+            if ts is not None:
+                # Sensor time is CLOCK_BOOTTIME ns; move it to the Unix clock.
+                t = time.time() - (time.clock_gettime(time.CLOCK_BOOTTIME) - ts * 1e-9)
+            else:
+                t = time.time()
+            yield Frame(img, t, index, "")
+            index += 1
+
+    def close(self) -> None:
+        self.cam.stop()
+        self.cam.close()
+
+
+def open_source(spec: str, fast: bool = False, start_time: float | None = None, fps: float = 0.0,
+                width: int = 0, height: int = 0, on_bad_frame=None) -> FrameSource:
+    """A frame source from a string: ``picam``, ``/dev/video0`` or ``0``, a GStreamer pipeline
+    (contains ``!``), a video file, or an image folder. Raises ValueError with a clear reason."""
+    spec = str(spec)
+    if spec == "picam":
+        return PicamSource(width or 640, height or 480, fps or 30.0, on_bad_frame=on_bad_frame)
+    if os.path.isdir(spec):
+        return FolderSource(spec, fps=fps or 10.0, fast=fast, start_time=start_time, on_bad_frame=on_bad_frame)
+    is_live = spec.isdigit() or spec.startswith("/dev/video") or "!" in spec
+    if not is_live and not os.path.exists(spec):
+        raise ValueError(f"source {spec!r}: no such file or folder (and not picam, a device or a pipeline)")
+    return VideoSource(spec, fast=fast, start_time=start_time, width=width, height=height, fps=fps,
+                       on_bad_frame=on_bad_frame)

@@ -1,0 +1,101 @@
+# padpose run --config FILE: every key with its default. Flags of `padpose run` override these.
+
+# frames: picam, /dev/videoN or N (V4L2), a GStreamer pipeline ending in appsink, a video file or an image folder
+source: "picam"
+# a file or folder source plays as fast as it can instead of at its own frame rate
+fast: false
+# camera frame rate to ask for, or the rate of an image folder without times in its names (0: the source's own)
+fps: 0.0
+# capture width to ask a camera for, px (0: its default)
+width: 0
+# capture height to ask a camera for, px (0: its default)
+height: 0
+# camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name
+camera: "rpi_v2_640x480"
+# landing pad: a pad YAML file or a preset name
+pad: "paper"
+# R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)
+mount: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+# camera centre relative to the vehicle's reference point in body FRD, m
+camera_offset_m: [0.0, 0.0, 0.0]
+
+mavlink:
+  # pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600
+  url: "udpout:127.0.0.1:14550"
+  # LANDING_TARGET convention: ardupilot (MAV_FRAME_BODY_FRD) or px4 (MAV_FRAME_LOCAL_NED, absolute)
+  autopilot: "ardupilot"
+  # our MAVLink system id (usually the vehicle's)
+  source_system: 1
+  # our MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)
+  source_component: 191
+  # the autopilot's system id (messages from others are ignored)
+  target_system: 1
+  # file with a MAVLink 2 signing key (64 hex characters or 32 bytes); null: unsigned
+  signing_key: null
+  # nothing from the autopilot for this long: the link is lost and reopened, s
+  link_timeout_s: 3.0
+
+activation:
+  # when to look for the pad: always, gps (within activation.within_m of activation.land_at), or autopilot_mode (in one of activation.modes)
+  mode: "always"
+  # landing point [lat, lon] in degrees for activation.mode gps
+  land_at: null
+  # horizontal distance to land_at that starts detection, m
+  within_m: 20.0
+  # autopilot flight modes that start detection (pymavlink mode names)
+  modes: ["LAND", "RTL"]
+
+detector:
+  # ONNX detector model (null: the bundled one); truth:FILE takes boxes from a simulator truth file (tests)
+  model: null
+  # run the detector at least every N frames while the pad is held (0: only when lost)
+  max_tracked: 0
+
+attitude:
+  # constrain the pose with the autopilot's roll and pitch at capture time
+  use_for_pose: true
+  # send nothing for a frame without a trusted attitude at its capture time
+  require: true
+  # wait this long for an attitude sample newer than the capture time, s
+  wait_s: 0.03
+  # an attitude sample older than this before the capture time is stale, s
+  max_hold_s: 0.1
+
+gates:
+  # RMS reprojection error above this: frame not believed, px
+  max_reprojection_px: 2.0
+  # pad nearer than this along the optical axis, or behind the camera: not believed, m
+  min_distance_m: 0.2
+  # pad farther than this: not believed, m
+  max_distance_m: 100.0
+  # shortest pad side in the image below this: too small to trust, px
+  min_pad_px: 16.0
+  # autopilot roll or pitch beyond this: attitude not believed, deg
+  max_tilt_deg: 45.0
+  # vision and autopilot disagree on down by more than this: not believed, deg
+  max_gravity_error_deg: 10.0
+
+filter:
+  # Kalman filter white acceleration 1-sigma, m/s^2
+  accel_sigma: 2.0
+  # lower bound on a measurement's 1-sigma per axis, m
+  meas_sigma_floor: 0.02
+  # innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)
+  gate_chi2: 16.266
+  # no accepted measurement for this long drops the track, s
+  max_gap_s: 1.0
+  # this many rejected measurements in a row drop the track
+  reset_after: 5
+  # measurements a new track needs before anything is sent
+  confirm: 2
+
+log:
+  # folder for flight logs (one sub-folder per run); null: no log
+  dir: null
+  # also keep the frames: none, jpg (one file each, replayable) or video (MJPG .avi)
+  save_frames: "none"
+  # the log is flushed to disk at least this often, s (a power cut loses at most this much)
+  flush_s: 1.0
+
+# print one table row every N frames (0: none)
+print_every: 1
