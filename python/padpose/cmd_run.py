@@ -1,0 +1,161 @@
+"""``padpose run``: the flight loop (see :mod:`padpose.loop`)."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "run", help="fly: camera -> pad pose -> LANDING_TARGET to the autopilot, with a flight log",
+        description="Runs the frame loop: frames stamped at capture, the pad's box, corners and pose with the "
+                    "autopilot's attitude at capture time, gates and a Kalman filter, LANDING_TARGET in the "
+                    "autopilot's convention, and a JSON-lines flight log. Flags override --config.",
+        epilog="Example: padpose run --source picam --camera camera.yaml --pad paper "
+               "--mavlink /dev/serial0,921600 --autopilot ardupilot --log /var/log/padpose --land-at 47.397,8.545 --within 15")
+    p.add_argument("--config", help="YAML config (every key: `padpose run --help-config`, tools/padpose.example.yaml)")
+    p.add_argument("--help-config", action="store_true", help="list every config key with its default and exit")
+    p.add_argument("--source", help="picam, /dev/video0 or 0, a GStreamer pipeline, a video file or an image folder")
+    p.add_argument("--fast", action="store_true", default=None, help="a file source plays as fast as it can")
+    p.add_argument("--fps", type=float, help="camera rate to ask for, or an unstamped image folder's rate")
+    p.add_argument("--start-time", type=float, help="Unix time of a file source's first frame (default: now)")
+    p.add_argument("--camera", help="OpenCV calibration YAML or a camera preset")
+    p.add_argument("--pad", help="pad YAML or a pad preset")
+    p.add_argument("--mavlink", help="pymavlink URL (udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, "
+                                     "/dev/serial0,921600) or 'none' for no link")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"))
+    p.add_argument("--signing-key", help="MAVLink 2 signing key file (64 hex characters or 32 bytes)")
+    p.add_argument("--model", help="ONNX detector model, or truth:FILE for simulator truth boxes")
+    p.add_argument("--land-at", help="LAT,LON of the landing point: detection starts within --within metres of it")
+    p.add_argument("--within", type=float, help="activation distance to --land-at, m")
+    p.add_argument("--activate", choices=("always", "gps", "autopilot_mode", "gps_or_mode"),
+                   help="when to look for the pad (default: gps with --land-at, else the config's)")
+    p.add_argument("--no-attitude", action="store_true", help="do not require the autopilot's attitude (bench tests)")
+    p.add_argument("--log", help="flight log folder (a sub-folder per run)")
+    p.add_argument("--save-frames", choices=("none", "jpg", "video"), help="keep the frames in the log")
+    p.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.add_argument("--quiet", action="store_true", help="no per-frame table")
+    p.add_argument("--json", action="store_true", help="print the run's summary as JSON")
+    p.set_defaults(func=run)
+
+
+def overrides_from_args(args) -> dict:
+    o = {"source": args.source, "fast": args.fast, "fps": args.fps, "camera": args.camera, "pad": args.pad,
+         "mavlink.url": args.mavlink, "mavlink.autopilot": args.autopilot, "mavlink.signing_key": args.signing_key,
+         "detector.model": args.model, "activation.land_at": args.land_at, "activation.within_m": args.within,
+         "activation.mode": args.activate, "log.dir": args.log, "log.save_frames": args.save_frames}
+    if args.land_at and not args.activate:
+        o["activation.mode"] = "gps"
+    if args.no_attitude:
+        o["attitude.require"] = False
+    if args.quiet:
+        o["print_every"] = 0
+    return o
+
+
+def load_camera_pad(cfg):
+    import padpose
+    from padpose.cli import UsageError
+
+    try:
+        cam = padpose.load_camera(cfg["camera"]) if os.path.exists(cfg["camera"]) else padpose.camera_preset(cfg["camera"])
+    except ValueError as exc:
+        raise UsageError(f"camera {cfg['camera']!r}: {exc}") from exc
+    try:
+        pad = padpose.load_pad(cfg["pad"]) if os.path.exists(cfg["pad"]) else padpose.pad_preset(cfg["pad"])
+    except ValueError as exc:
+        raise UsageError(f"pad {cfg['pad']!r}: {exc}") from exc
+    return cam, pad
+
+
+def open_link(cfg, log=None):
+    from padpose.cli import UsageError
+    from padpose.mavlink import MavLink, load_signing_key
+
+    url = cfg["mavlink.url"]
+    if url.lower() == "none":
+        return None
+    key = None
+    if cfg["mavlink.signing_key"]:
+        try:
+            key = load_signing_key(cfg["mavlink.signing_key"])
+        except (OSError, ValueError) as exc:
+            raise UsageError(str(exc)) from exc
+
+    def on_event(what, **kw):
+        print(f"padpose run: MAVLink {what} {kw if kw else ''}".rstrip(), file=sys.stderr)
+        if log is not None:
+            log.event("mavlink " + what, **kw)
+
+    return MavLink(url, cfg["mavlink.autopilot"], source_system=cfg["mavlink.source_system"],
+                   source_component=cfg["mavlink.source_component"], target_system=cfg["mavlink.target_system"],
+                   signing_key=key, link_timeout_s=cfg["mavlink.link_timeout_s"], on_event=on_event)
+
+
+def run(args) -> int:
+    from padpose import config as config_mod
+    from padpose.cli import UsageError
+
+    if args.help_config:
+        print(config_mod.help_text())
+        return 0
+    try:
+        cfg = config_mod.load(args.config, overrides_from_args(args))
+    except config_mod.ConfigError as exc:
+        raise UsageError(str(exc)) from exc
+    return run_config(cfg, start_time=args.start_time, max_frames=args.max_frames, as_json=args.json)
+
+
+def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=None, box_source=None) -> int:
+    """Runs the loop for a validated config; returns the exit code. Used by the CLI and the tests."""
+    from padpose import flightlog
+    from padpose.cli import UsageError
+    from padpose.loop import FlightLoop
+    from padpose.sources import open_source
+
+    cam, pad = load_camera_pad(cfg)
+    log = None
+    if cfg["log.dir"]:
+        folder = flightlog.new_run_folder(cfg["log.dir"])
+        log = flightlog.FlightLog(folder, meta={"config": cfg, "camera": {
+            "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "dist": list(cam.dist), "width": cam.width,
+            "height": cam.height}, "pad": {"width_m": pad.width_m, "height_m": pad.height_m}},
+            save_frames=cfg["log.save_frames"], flush_interval_s=cfg["log.flush_s"])
+        print(f"padpose run: flight log {folder}", file=sys.stderr)
+    loop = None
+    link = None
+    try:
+        link = open_link(cfg, log)
+        holder = {}
+
+        def on_bad(index, name, reason):
+            print(f"padpose run: frame {index} {name}: {reason} (skipped)", file=sys.stderr)
+            if "loop" in holder:
+                holder["loop"].bad_frame(index, name, reason)
+
+        try:
+            source = open_source(cfg["source"], fast=cfg["fast"], start_time=start_time, fps=cfg["fps"],
+                                 width=cfg["width"], height=cfg["height"], on_bad_frame=on_bad)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from exc
+        loop = FlightLoop(cfg, source, cam, pad, link=link, log=log, box_source=box_source, out=out)
+        holder["loop"] = loop
+        stats = loop.run(max_frames=max_frames)
+        source.close()
+    finally:
+        if link is not None:
+            link.close()
+        if log is not None:
+            log.close()
+    summary = {"frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
+               "bad_frames": stats.bad_frames, "reasons": stats.reasons,
+               "log": str(log.folder) if log is not None else None,
+               "link": dict(link.counts) if link is not None else None}
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print(f"padpose run: {stats.frames} frames, {stats.sent} targets sent, {stats.gated} gated, "
+              f"{stats.inactive} inactive, {stats.bad_frames} bad frames", file=sys.stderr)
+    run_config.last_summary = summary
+    return 0

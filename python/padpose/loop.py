@@ -1,0 +1,393 @@
+"""The frame loop that flies: source -> box -> corners and pose -> gates and filter -> MAVLink -> log.
+
+One frame at a time (paper, Fig. 1, with the attitude prior of the core issue):
+
+1. the frame arrives stamped at capture (:mod:`padpose.sources`);
+2. activation: always, near the GPS landing point, or while the autopilot is in LAND/RTL;
+3. a box for the pad: the ONNX detector through the tracker (``padpose.detect``/``padpose.tracker``,
+   imported only here), or any object with ``detect(image)``; ``TruthBoxes`` takes the simulator's
+   truth boxes instead (tests and simulated flights: the detector is then *not* exercised);
+4. roll and pitch from the autopilot, interpolated at the capture time (:mod:`padpose.mavlink`);
+5. ``padpose.pipeline.estimate_frame``: corners and pose;
+6. gates (:mod:`padpose.gates`) and the constant-velocity Kalman filter (:mod:`padpose.filter`),
+   whose innovation gate rejects jumps; a new track sends nothing until it is confirmed;
+7. LANDING_TARGET predicted to the send time, in the autopilot's convention;
+8. one JSON record per frame in the flight log (:mod:`padpose.flightlog`).
+
+Every failure of one frame (unreadable, no box, no attitude, gated) is recorded with its reason and
+the loop goes on; only the source's end (or Ctrl-C) stops it.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from .filter import ConstantVelocityKF, FilterOptions
+from .gates import GateOptions, attitude_gates, pose_gates
+
+
+# ----------------------------------------------------------------------------- box providers
+class _Box(SimpleNamespace):
+    pass
+
+
+class TruthBoxes:
+    """Boxes from a simulator truth file (JSON lines ``{"index": i, "name": "...", "bbox": [x, y, w, h]}``
+    or one JSON list of such records). Matched to frames by file name, else by index. This is a stand-in
+    for the detector in tests and simulated flights; it does not test detection."""
+
+    def __init__(self, path: str | Path):
+        text = Path(path).read_text(encoding="utf-8").strip()
+        recs = json.loads(text) if text.startswith("[") else [json.loads(x) for x in text.splitlines() if x.strip()]
+        self.by_name = {r["name"]: r for r in recs if r.get("name")}
+        self.by_index = {int(r["index"]): r for r in recs if "index" in r}
+        self._frame = None
+
+    def set_frame(self, frame) -> None:
+        self._frame = frame
+
+    def detect(self, image):
+        import padpose
+
+        f = self._frame
+        r = None
+        if f is not None:
+            r = self.by_name.get(f.name) if f.name else None
+            if r is None:
+                r = self.by_index.get(int(f.index))
+        if r is None or not r.get("bbox"):
+            return []
+        x, y, w, h = (float(v) for v in r["bbox"])
+        return [_Box(box=padpose.Box(x, y, w, h), score=1.0, x=x, y=y, w=w, h=h)]
+
+
+class NoDetector:
+    """Stands in when no detector can be loaded: every frame is "no detector" (nothing is sent)."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+
+    def detect(self, image):
+        return []
+
+
+def make_box_source(model: str | None):
+    """(box provider, description). ``truth:FILE`` -> TruthBoxes; otherwise the ONNX detector, or
+    NoDetector with the reason when it cannot be loaded (the loop then reports "no detector")."""
+    if model and model.startswith("truth:"):
+        return TruthBoxes(model[len("truth:"):]), "truth boxes " + model[len("truth:"):]
+    try:
+        from padpose import detect  # noqa: PLC0415 - optional: needs onnxruntime and a model
+    except ImportError as exc:
+        return NoDetector(f"no detector: padpose.detect cannot be imported ({exc})"), "none"
+    try:
+        det = detect.Detector(model) if model else detect.Detector()
+    except (ValueError, ImportError, OSError) as exc:
+        return NoDetector(f"no detector: {exc}"), "none"
+    return det, f"ONNX {getattr(det, 'path', model)}"
+
+
+# ----------------------------------------------------------------------------- estimate
+def _estimate(img, box, camera, pad, attitude, pose_options):
+    try:
+        from padpose.pipeline import estimate_frame  # noqa: PLC0415 - the lead's composition
+    except ImportError:
+        estimate_frame = None
+    if estimate_frame is not None:
+        return estimate_frame(img, box, camera, pad, attitude=attitude, pose_options=pose_options)
+    # Fallback while padpose.pipeline is not there: the same two core calls.
+    import padpose
+
+    obs = padpose.detect_corners(img, box, camera, pad)
+    if not obs.found:
+        return SimpleNamespace(found=False, reason=obs.reason, bbox=box, observation=obs, pose=None)
+    model = np.asarray(pad.points())[list(obs.point_ids)] if len(obs.point_ids) else np.asarray(pad.points())
+    pose = padpose.estimate_pose(obs.points, model, camera, attitude, pose_options)
+    return SimpleNamespace(found=bool(pose.ok), reason=pose.reason, bbox=box, observation=obs, pose=pose)
+
+
+# ----------------------------------------------------------------------------- activation
+def haversine_m(lat1, lon1, lat2, lon2) -> float:
+    r = 6371008.8
+    p1, p2 = math.radians(lat1), math.radians(lat2)
+    dp, dl = p2 - p1, math.radians(lon2 - lon1)
+    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    return 2 * r * math.asin(math.sqrt(min(1.0, a)))
+
+
+class Activation:
+    def __init__(self, cfg: dict):
+        self.mode = cfg["activation.mode"]
+        self.land_at = cfg["activation.land_at"]
+        self.within_m = cfg["activation.within_m"]
+        self.modes = set(cfg["activation.modes"])
+        self.gps_latched = False
+        self.reason = ""
+
+    def active(self, link, t: float) -> bool:
+        if self.mode == "always":
+            self.reason = "always"
+            return True
+        ok = False
+        if self.mode in ("gps", "gps_or_mode") and link is not None:
+            if not self.gps_latched:
+                g = link.global_position_at(t)
+                if g is None:
+                    g = link.global_pos.latest()[1]
+                if g is not None:
+                    d = haversine_m(g[0], g[1], self.land_at[0], self.land_at[1])
+                    self.reason = f"{d:.0f} m from the landing point"
+                    if d <= self.within_m:
+                        self.gps_latched = True
+                else:
+                    self.reason = "no GPS position"
+            ok = self.gps_latched
+        if not ok and self.mode in ("autopilot_mode", "gps_or_mode") and link is not None:
+            ok = link.mode.upper() in self.modes
+            self.reason = f"mode {link.mode or '?'}"
+        if link is None:
+            self.reason = "no MAVLink link to activate from"
+        return ok
+
+
+# ----------------------------------------------------------------------------- the loop
+@dataclass
+class LoopStats:
+    frames: int = 0
+    inactive: int = 0
+    sent: int = 0
+    gated: int = 0
+    bad_frames: int = 0
+    reasons: dict = field(default_factory=dict)
+
+    def count(self, reasons):
+        for r in reasons:
+            key = r.split(" (")[0].split(":")[0]
+            self.reasons[key] = self.reasons.get(key, 0) + 1
+
+
+def _vec(a):
+    return None if a is None else [round(float(x), 5) for x in np.asarray(a).reshape(-1)]
+
+
+class FlightLoop:
+    """Composes the stages; ``run()`` until the source ends. ``link`` and ``log`` may be None."""
+
+    def __init__(self, cfg: dict, source, camera, pad, link=None, log=None, box_source=None, out=None):
+        import padpose
+
+        self.cfg = cfg
+        self.source = source
+        self.camera = camera
+        self.pad = pad
+        self.link = link
+        self.log = log
+        self.out = out if out is not None else sys.stdout
+        self.mount = np.asarray(cfg["mount"], float)
+        self.cam_offset = np.asarray(cfg["camera_offset_m"], float)
+        self.pose_options = padpose.PoseOptions()
+        self.pose_options.R_body_cam = self.mount
+        self.gates = GateOptions(**{k.split(".", 1)[1]: cfg[k] for k in cfg if k.startswith("gates.")})
+        self.kf = ConstantVelocityKF(FilterOptions(**{k.split(".", 1)[1]: cfg[k] for k in cfg if k.startswith("filter.")}))
+        self.activation = Activation(cfg)
+        if box_source is None:
+            box_source, desc = make_box_source(cfg["detector.model"])
+        else:
+            desc = type(box_source).__name__
+        self.box_desc = desc
+        self.detector = box_source
+        self.tracker = None
+        if not isinstance(box_source, (TruthBoxes, NoDetector)):
+            try:
+                from padpose.tracker import Tracker  # noqa: PLC0415
+
+                self.tracker = Tracker(box_source, max_reprojection_px=self.gates.max_reprojection_px,
+                                       max_tracked=cfg["detector.max_tracked"])
+            except ImportError:
+                self.tracker = None
+        self.stats = LoopStats()
+        self.autopilot = cfg["mavlink.autopilot"]
+        self._header_done = False
+
+    # -------------------------------------------------------------- helpers
+    def _box(self, frame):
+        if isinstance(self.detector, NoDetector):
+            return None, {"source": "none", "reason": self.detector.reason}
+        if isinstance(self.detector, TruthBoxes):
+            self.detector.set_frame(frame)
+        if self.tracker is not None:
+            step = self.tracker.box_for(frame.image)
+            info = step.to_json() if hasattr(step, "to_json") else {"source": step.source}
+            return step.box, info
+        dets = self.detector.detect(frame.image)
+        if not dets:
+            return None, {"source": "none"}
+        b = dets[0].box
+        return b, {"source": "detector", "score": getattr(dets[0], "score", None),
+                   "box": [round(b.x, 2), round(b.y, 2), round(b.w, 2), round(b.h, 2)]}
+
+    def _print(self, rec):
+        every = self.cfg["print_every"]
+        if not every or rec["index"] % every:
+            return
+        if not self._header_done:
+            print(f"{'frame':>6} {'t_capture':>17} {'x_m':>7} {'y_m':>7} {'z_m':>7} {'rms_px':>6}  result", file=self.out)
+            self._header_done = True
+        p = rec.get("pose") or {}
+        pos = p.get("position_m") or [float("nan")] * 3
+        rms = p.get("reprojection_rms_px")
+        what = "sent" if rec.get("sent") else ("; ".join(rec.get("gates") or []) or "-")
+        print(f"{rec['index']:6d} {rec['t_capture']:17.6f} {pos[0]:7.3f} {pos[1]:7.3f} {pos[2]:7.3f} "
+              f"{(rms if rms is not None else float('nan')):6.2f}  {what}", file=self.out)
+        self.out.flush()
+
+    def bad_frame(self, index, name, reason):
+        """Called by the source for a frame it could not read: recorded, nothing sent."""
+        self.stats.bad_frames += 1
+        self.stats.frames += 1
+        rec = {"index": int(index), "name": name, "t_capture": time.time(), "active": None,
+               "gates": [f"bad frame: {reason}"], "sent": None}
+        self.stats.count(rec["gates"])
+        if self.log is not None:
+            self.log.record(rec)
+        self._print(rec)
+
+    # -------------------------------------------------------------- one frame
+    def process(self, frame) -> dict:
+        import padpose
+
+        cfg = self.cfg
+        link = self.link
+        tc = float(frame.t_capture)
+        rec = {"index": int(frame.index), "name": frame.name, "t_capture": tc, "t_start": time.time(), "gates": [],
+               "sent": None}
+        self.stats.frames += 1
+        active = self.activation.active(link, tc)
+        rec["active"] = active
+        if not active:
+            rec["gates"] = [f"inactive ({self.activation.reason})"]
+            self.stats.inactive += 1
+            return rec
+        if link is not None:
+            rec["link"] = {"connected": link.connected, "mode": link.mode, "offset_s": link.offset_s}
+        # Step 1: a box.
+        box, info = self._box(frame)
+        rec["box"] = info
+        if box is None:
+            rec["gates"] = [info.get("reason", "no box: the detector found nothing")]
+            return rec
+        # Step 2: attitude at capture time.
+        att = None
+        if link is not None:
+            att = link.attitude_at(tc, wait_s=cfg["attitude.wait_s"], max_hold_s=cfg["attitude.max_hold_s"])
+        att_reasons = attitude_gates(att, self.gates)
+        rec["attitude"] = None if att is None else {"roll": att.roll, "pitch": att.pitch, "yaw": att.yaw}
+        if att_reasons and cfg["attitude.require"]:
+            rec["gates"] = att_reasons
+            return rec
+        att_ok = att is not None and not att_reasons
+        prior = padpose.Attitude(att.roll, att.pitch, att.yaw) if att_ok and cfg["attitude.use_for_pose"] else None
+        # Step 3: corners and pose.
+        t0 = time.perf_counter()
+        try:
+            fr = _estimate(frame.image, box, self.camera, self.pad, prior, self.pose_options)
+        except ValueError as exc:
+            rec["gates"] = [f"estimate failed: {exc}"]
+            return rec
+        rec["ms_estimate"] = round(1e3 * (time.perf_counter() - t0), 2)
+        if self.tracker is not None:
+            self.tracker.update(fr)
+        obs = getattr(fr, "observation", None)
+        if obs is not None and getattr(obs, "found", False):
+            rec["corners"] = np.asarray(obs.corners).round(3).tolist()
+        pose = getattr(fr, "pose", None)
+        if pose is not None and pose.ok:
+            rec["pose"] = {"position_m": _vec(pose.position_m), "t_cam_pad": _vec(pose.t_cam_pad),
+                           "rpy_deg": _vec(pose.rpy_deg), "reprojection_rms_px": float(pose.reprojection_rms_px),
+                           "attitude_used": bool(pose.attitude_used),
+                           "gravity_error_deg": float(getattr(pose, "gravity_error_deg", 0.0))}
+        reasons = pose_gates(fr, self.gates)
+        if reasons:
+            rec["gates"] = reasons
+            return rec
+        # Step 4: into the filter's frame (level, NED axes).
+        t_cam = np.asarray(pose.t_cam_pad, float).reshape(3)
+        t_body = self.mount @ t_cam
+        M = self.mount.copy()
+        R_nb = None
+        if att_ok:
+            from .mavlink import rotation_zyx
+
+            R_nb = rotation_zyx(att.yaw, att.pitch, att.roll)
+            M = R_nb @ self.mount
+        cov = M @ np.asarray(pose.t_cov, float).reshape(3, 3) @ M.T
+        if self.autopilot == "px4":
+            pv = link.local_position_at(tc) if link is not None else None
+            if pv is None or R_nb is None:
+                rec["gates"] = ["no vehicle local position or attitude at capture time (px4 needs both)"]
+                return rec
+            z = pv + R_nb @ (t_body + self.cam_offset)
+            rec["vehicle_ned"] = _vec(pv)
+        else:
+            z = R_nb @ t_body if R_nb is not None else t_body
+        rec["meas"] = _vec(z)
+        accepted = self.kf.update(tc, z, cov)
+        rec["nis"] = round(self.kf.last_nis, 3)
+        if not accepted:
+            rec["gates"] = [f"jump (innovation {self.kf.last_nis:.1f} > {self.kf.opt.gate_chi2:g})"]
+            return rec
+        if not self.kf.confirmed:
+            rec["gates"] = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
+            return rec
+        # Step 5: predict to the send time and send.
+        t_send = time.time()
+        p_pred, _ = self.kf.predicted(t_send)
+        if self.autopilot == "px4":
+            body_out = R_nb.T @ (p_pred - z) + t_body  # the offset seen now, for angles and distance
+            target_ned = p_pred
+        else:
+            body_out = R_nb.T @ p_pred if R_nb is not None else p_pred
+            target_ned = None
+        if link is None:
+            rec["gates"] = ["no MAVLink link (nothing to send to)"]
+            return rec
+        from .mavlink import landing_target_fields
+
+        fields = landing_target_fields(link.mav, self.autopilot, body_out, tc, link.to_autopilot_us(tc),
+                                       max(self.pad.width_m, self.pad.height_m), target_ned)
+        if link.send_landing_target(fields):
+            rec["sent"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}
+            rec["t_send"] = t_send
+            self.stats.sent += 1
+        else:
+            rec["gates"] = ["link down: LANDING_TARGET not sent"]
+        return rec
+
+    def run(self, max_frames: int | None = None) -> LoopStats:
+        if isinstance(self.detector, NoDetector):
+            print(f"padpose run: {self.detector.reason}; frames are logged, nothing is sent", file=sys.stderr)
+        try:
+            for frame in self.source:
+                try:
+                    rec = self.process(frame)
+                except Exception as exc:  # noqa: BLE001 - one frame must never stop the loop
+                    rec = {"index": int(frame.index), "name": frame.name, "t_capture": float(frame.t_capture),
+                           "gates": [f"internal error: {type(exc).__name__}: {exc}"], "sent": None}
+                if rec["gates"] and rec.get("active", True) is not False:
+                    self.stats.gated += 1
+                self.stats.count(rec["gates"])
+                if self.log is not None:
+                    self.log.record(rec, frame.image)
+                self._print(rec)
+                if max_frames is not None and self.stats.frames >= max_frames:
+                    break
+        except KeyboardInterrupt:
+            pass
+        return self.stats
