@@ -1,0 +1,208 @@
+"""The training loop: letterboxed items in memory, augmented batches, AdamW + cosine, ONNX out."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .augment import AugmentOptions, augment_batch
+from .dataset import Sample
+from .model import PadNet, count_parameters, detection_loss, export_onnx, to_tensor_batch
+
+
+@dataclass
+class Item:
+    """One training image at the network size: uint8 H x W x 3 BGR canvas, boxes xyxy (input pixel
+    edges), corners K x 4 x 2 (input pixel edges) or None."""
+
+    image: np.ndarray
+    boxes: np.ndarray
+    corners: np.ndarray | None = None
+    name: str = ""
+
+
+@dataclass
+class TrainConfig:
+    input_size: tuple[int, int] = (320, 256)  # network input (width, height), multiples of 32
+    epochs: int = 30
+    batch: int = 32
+    lr: float = 4e-3                 # AdamW peak learning rate
+    weight_decay: float = 5e-4
+    warmup_steps: int = 50
+    min_steps_per_epoch: int = 10    # small data sets still get this many steps per epoch
+    crop: tuple[int, int] | None = (192, 160)  # train on crops this size (w, h; multiples of 32), None: whole canvas
+    threads: int = 1                 # torch CPU threads (1 is fastest on a shared 2-core machine)
+    seed: int = 0
+    widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64)
+    augment: AugmentOptions = field(default_factory=AugmentOptions)
+
+
+def parse_imgsz(text: str | int) -> tuple[int, int]:
+    """``"320x256"`` or ``320`` (width; height = 3/4 of it) -> (w, h) rounded up to multiples of 32."""
+    s = str(text).lower()
+    if "x" in s:
+        w, h = (int(v) for v in s.split("x", 1))
+    else:
+        w = int(s)
+        h = int(round(w * 0.75))
+    r = lambda v: max(32, int(math.ceil(v / 32.0)) * 32)  # noqa: E731
+    return r(w), r(h)
+
+
+def item_from_image(img: np.ndarray, boxes_xywh: np.ndarray, size: tuple[int, int],
+                    corners: np.ndarray | None = None, name: str = "") -> Item:
+    """Letterboxes an image (core) and maps its pixel boxes (project convention) into the canvas."""
+    import padpose
+
+    canvas, scale, px, py = padpose.letterbox(np.ascontiguousarray(img), size[0], size[1])
+    b = np.asarray(boxes_xywh, dtype=np.float64).reshape(-1, 4)
+    xyxy = np.stack([b[:, 0] + 0.5, b[:, 1] + 0.5, b[:, 0] + 0.5 + b[:, 2], b[:, 1] + 0.5 + b[:, 3]], axis=1)
+    xyxy = xyxy * scale + [px, py, px, py]
+    c = None
+    if corners is not None and len(corners) == len(b):
+        c = (np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2) + 0.5) * scale + [px, py]
+    return Item(np.asarray(canvas), xyxy.astype(np.float32), None if c is None else c.astype(np.float32), name)
+
+
+def items_from_samples(samples: list[Sample], size: tuple[int, int]) -> list[Item]:
+    import padpose
+
+    out = []
+    for s in samples:
+        img = padpose.imread(str(s.image_path))
+        corners = s.corners if s.corners is not None and len(s.corners) == len(s.boxes) else None
+        out.append(item_from_image(img, s.boxes, size, corners, s.image_path.name))
+    return out
+
+
+class Progress:
+    """A one-line progress bar on stderr (no dependency)."""
+
+    def __init__(self, total: int, label: str = "", stream=None, width: int = 28):
+        self.total, self.label, self.width = max(1, total), label, width
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = time.monotonic()
+        self.n = 0
+        self._last = 0.0
+
+    def update(self, n: int = 1, info: str = "") -> None:
+        self.n += n
+        now = time.monotonic()
+        if now - self._last < 0.2 and self.n < self.total:
+            return
+        self._last = now
+        frac = min(1.0, self.n / self.total)
+        el = now - self.t0
+        eta = el / frac - el if frac > 0 else 0
+        bar = "#" * int(frac * self.width) + "." * (self.width - int(frac * self.width))
+        self.stream.write(f"\r{self.label} [{bar}] {100 * frac:3.0f}% {info} eta {int(eta) // 60}:{int(eta) % 60:02d} ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def _batch_tensors(items: list[Item]):
+    imgs = to_tensor_batch([it.image for it in items])
+    boxes = [torch.from_numpy(it.boxes.reshape(-1, 4).astype(np.float32)) for it in items]
+    corners = [None if it.corners is None else torch.from_numpy(it.corners.astype(np.float32)) for it in items]
+    return imgs, boxes, corners
+
+
+def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64) -> float:
+    if not items:
+        return float("nan")
+    net.eval()
+    tot, n = 0.0, 0
+    with torch.no_grad():
+        for i in range(0, len(items), batch):
+            chunk = items[i:i + batch]
+            imgs, boxes, _ = _batch_tensors(chunk)
+            loss, _ = detection_loss(net(imgs), boxes)
+            tot += float(loss) * len(chunk)
+            n += len(chunk)
+    return tot / n
+
+
+def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, progress: bool = True,
+          log=None) -> tuple[PadNet, dict]:
+    """Trains a PadNet; returns it and the history (per-epoch train and val loss, timings)."""
+    if not train_items:
+        raise ValueError("train: no training images")
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(max(1, cfg.threads))
+    g = torch.Generator().manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    net = PadNet(cfg.widths).to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = max(cfg.min_steps_per_epoch, int(math.ceil(len(train_items) / cfg.batch)))
+    total = steps_per_epoch * cfg.epochs
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)) * 0.5 * (1 + math.cos(math.pi * min(s, total) / total)))
+    hist: dict = {"epoch": [], "train_loss": [], "val_loss": [], "step_loss": [], "config": _config_dict(cfg),
+                  "parameters": count_parameters(net), "train_images": len(train_items), "val_images": len(val_items)}
+    t0 = time.monotonic()
+    bar = Progress(total, "train") if progress else None
+    order = rng.permutation(len(train_items))
+    pos = 0
+    for ep in range(cfg.epochs):
+        net.train()
+        ep_loss = 0.0
+        for _ in range(steps_per_epoch):
+            if pos + cfg.batch > len(order):
+                order = rng.permutation(len(train_items))
+                pos = 0
+            idx = order[pos:pos + cfg.batch] if len(order) >= cfg.batch else rng.integers(0, len(order), cfg.batch)
+            pos += cfg.batch
+            imgs, boxes, corners = _batch_tensors([train_items[i] for i in idx])
+            imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop)
+            loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+            opt.step()
+            sched.step()
+            ep_loss += float(loss.detach())
+            hist["step_loss"].append(float(loss.detach()))
+            if bar:
+                bar.update(1, f"ep {ep + 1}/{cfg.epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
+        val = evaluate_loss(net, val_items)
+        hist["epoch"].append(ep + 1)
+        hist["train_loss"].append(ep_loss / steps_per_epoch)
+        hist["val_loss"].append(val)
+        if log:
+            log(f"epoch {ep + 1}: train loss {ep_loss / steps_per_epoch:.4f}, val loss {val:.4f}")
+    if bar:
+        bar.close()
+    hist["train_seconds"] = round(time.monotonic() - t0, 1)
+    net.eval()
+    return net, hist
+
+
+def _config_dict(cfg: TrainConfig) -> dict:
+    d = asdict(cfg)
+    d["input_size"] = list(cfg.input_size)
+    d["crop"] = list(cfg.crop) if cfg.crop else None
+    return d
+
+
+def save_outputs(net: PadNet, hist: dict, out: str | Path, cfg: TrainConfig, metadata: dict | None = None) -> dict:
+    """Writes MODEL.onnx, MODEL.history.json and the loss curve MODEL.loss.png beside it."""
+    from .plot import loss_curve_png
+
+    out = Path(out)
+    meta = {"train_seconds": hist.get("train_seconds", ""), "epochs": cfg.epochs}
+    meta.update(metadata or {})
+    export_onnx(net, out, cfg.input_size, meta)
+    hist_path = out.with_suffix(".history.json")
+    hist_path.write_text(json.dumps({k: v for k, v in hist.items() if k != "step_loss"}, indent=1) + "\n")
+    png = out.with_suffix(".loss.png")
+    loss_curve_png(png, hist["step_loss"], hist["epoch"], hist["train_loss"], hist["val_loss"])
+    return {"model": str(out), "history": str(hist_path), "loss_png": str(png)}
