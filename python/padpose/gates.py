@@ -24,7 +24,11 @@ class GateOptions:
 
 def _pts(seq) -> np.ndarray:
     out = []
-    for p in seq or []:
+    if seq is None:
+        return np.zeros((0, 2))
+    if isinstance(seq, np.ndarray):
+        return seq.astype(float).reshape(-1, 2)
+    for p in seq:
         if hasattr(p, "x") and hasattr(p, "y"):
             out.append((float(p.x), float(p.y)))
         else:

@@ -346,21 +346,31 @@ class FlightLoop:
         if not self.kf.confirmed:
             rec["gates"] = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
             return rec
-        # Step 5: predict to the send time and send.
-        t_send = time.time()
-        p_pred, _ = self.kf.predicted(t_send)
-        if self.autopilot == "px4":
-            body_out = R_nb.T @ (p_pred - z) + t_body  # the offset seen now, for angles and distance
-            target_ned = p_pred
-        else:
-            body_out = R_nb.T @ p_pred if R_nb is not None else p_pred
-            target_ned = None
+        # Step 5: predict to the send time; the message describes the target at that time.
         if link is None:
             rec["gates"] = ["no MAVLink link (nothing to send to)"]
             return rec
-        from .mavlink import landing_target_fields
+        from .mavlink import landing_target_fields, rotation_zyx as _rot
 
-        fields = landing_target_fields(link.mav, self.autopilot, body_out, tc, link.to_autopilot_us(tc),
+        t_send = time.time()
+        p_pred, _ = self.kf.predicted(t_send)
+        att_s = link.attitude_at(t_send, wait_s=0.0, max_hold_s=cfg["attitude.max_hold_s"])
+        R_s = R_nb
+        if att_s is not None and not attitude_gates(att_s, self.gates):
+            R_s = _rot(att_s.yaw, att_s.pitch, att_s.roll)
+        elif R_nb is not None:
+            rec["gates"] = ["no trusted attitude at send time"]
+            return rec
+        if self.autopilot == "px4":
+            pv_s = link.local_position_at(t_send)
+            if pv_s is None:
+                pv_s = pv + (t_send - tc) * 0.0
+            body_out = R_s.T @ (p_pred - pv_s) - self.cam_offset
+            target_ned = p_pred
+        else:
+            body_out = R_s.T @ p_pred if R_s is not None else p_pred
+            target_ned = None
+        fields = landing_target_fields(link.mav, self.autopilot, body_out, t_send, link.to_autopilot_us(t_send),
                                        max(self.pad.width_m, self.pad.height_m), target_ned)
         if link.send_landing_target(fields):
             rec["sent"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}

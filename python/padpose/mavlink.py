@@ -15,9 +15,10 @@ interpolated between the two samples around it (yaw unwrapped), never just "the 
 LANDING_TARGET (:func:`landing_target_fields`):
 * ``ardupilot``: MAV_FRAME_BODY_FRD, ``position_valid = 1``, x/y/z = the pad centre relative to the
   camera in body FRD, rotated by the mount only (ArduPilot removes the attitude itself); also
-  angle_x/angle_y (rad) and distance (m); ``time_usec`` = capture time on the autopilot's clock.
+  angle_x/angle_y (rad) and distance (m); ``time_usec`` = the time the values describe (the send time:
+  the filter predicts to it) on the autopilot's clock.
 * ``px4``: MAV_FRAME_LOCAL_NED, x/y/z = the absolute target position (vehicle local position +
-  attitude-rotated offset); ``time_usec`` = capture time on this computer's clock (PX4 maps it with
+  attitude-rotated offset); ``time_usec`` = the send time on this computer's clock (PX4 maps it with
   its own TIMESYNC estimate, which our replies to its requests feed).
 """
 from __future__ import annotations
@@ -407,12 +408,13 @@ class MavLink:
         return self.global_pos.at(t, max_hold_s=max_hold_s)
 
 
-def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_capture_local: float,
+def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_local: float,
                           time_usec_ap: int | None, pad_size_m: float,
                           target_local_ned: np.ndarray | None = None) -> dict:
     """LANDING_TARGET keyword arguments for pymavlink's ``landing_target_send``.
 
     t_body: pad centre relative to the camera in body FRD (mount-rotated, not attitude-rotated), m.
+    t_local: the local Unix time the values describe; time_usec_ap: the same on the autopilot's clock.
     target_local_ned: absolute target position in local NED (PX4), m.
     """
     t_body = np.asarray(t_body, dtype=float).reshape(3)
@@ -423,11 +425,11 @@ def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_capture_loc
     common = dict(target_num=0, angle_x=angle_x, angle_y=angle_y, distance=dist, size_x=size, size_y=size,
                   q=(1.0, 0.0, 0.0, 0.0), type=mav.LANDING_TARGET_TYPE_VISION_FIDUCIAL, position_valid=1)
     if autopilot == "ardupilot":
-        tu = time_usec_ap if time_usec_ap is not None else int(t_capture_local * 1e6)
+        tu = time_usec_ap if time_usec_ap is not None else int(t_local * 1e6)
         return dict(time_usec=int(tu), frame=mav.MAV_FRAME_BODY_FRD, x=float(t_body[0]), y=float(t_body[1]),
                     z=float(t_body[2]), **common)
     if target_local_ned is None:
         raise ValueError("px4 LANDING_TARGET needs the vehicle's local position")
     p = np.asarray(target_local_ned, dtype=float).reshape(3)
-    return dict(time_usec=int(t_capture_local * 1e6), frame=mav.MAV_FRAME_LOCAL_NED, x=float(p[0]), y=float(p[1]),
+    return dict(time_usec=int(t_local * 1e6), frame=mav.MAV_FRAME_LOCAL_NED, x=float(p[0]), y=float(p[1]),
                 z=float(p[2]), **common)

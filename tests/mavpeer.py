@@ -1,0 +1,132 @@
+"""A pymavlink peer that plays the autopilot for the flight-loop tests (run as its own process).
+
+It streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT (50 Hz) of the
+simulated descent :func:`truth_state`, answers TIMESYNC on its own boot clock, and writes every
+LANDING_TARGET it receives (with its fields and receive time) as a JSON line to --out.
+
+    python tests/mavpeer.py --url udpin:127.0.0.1:PORT --t0 UNIX --out received.jsonl
+        [--duration S] [--bad-attitude A,B] [--mode LAND] [--signing-key FILE]
+
+--t0: the Unix time of trajectory time 0 (frame 0's capture time).
+--bad-attitude A,B: between trajectory times A and B the ATTITUDE stream carries NaN.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+os.environ["MAVLINK20"] = "1"
+
+# The descent, in the pad NED frame (= local NED here: the pad's +y points north).
+FPS = 10.0
+PAD_NED = np.array([3.0, -2.0, 0.0])          # pad centre in local NED, m
+R_NED_PAD = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+HOME = (47.3977, 8.5456)                       # lat, lon of local NED origin
+MOUNT = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def truth_state(t: float):
+    """Vehicle state at trajectory time t (s): roll, pitch, yaw (rad), camera position in the pad frame (m),
+    velocity in the pad frame (m/s)."""
+    h = 9.0 - 1.2 * t
+    x = 0.6 - 0.15 * t
+    y = -0.4 + 0.1 * t
+    roll = math.radians(4.0) * math.sin(2 * math.pi * 0.4 * t)
+    pitch = math.radians(3.0) * math.cos(2 * math.pi * 0.3 * t)
+    yaw = 0.35 + 0.05 * t
+    return roll, pitch, yaw, np.array([x, y, h]), np.array([-0.15, 0.1, -1.2])
+
+
+def rot_zyx(yaw, pitch, roll):
+    cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def truth_frame(t: float):
+    """Per-frame truth: R_pad_cam, position_m (camera in the pad frame), the vehicle NED position, the
+    pad centre in the camera frame and in body FRD."""
+    roll, pitch, yaw, pos_pad, _ = truth_state(t)
+    R_ned_body = rot_zyx(yaw, pitch, roll)
+    R_pad_cam = R_NED_PAD.T @ R_ned_body @ MOUNT
+    t_cam_pad = -R_pad_cam.T @ pos_pad
+    vehicle_ned = PAD_NED + R_NED_PAD @ pos_pad
+    return {"R_pad_cam": R_pad_cam, "position_m": pos_pad, "vehicle_ned": vehicle_ned,
+            "t_cam_pad": t_cam_pad, "t_body": MOUNT @ t_cam_pad, "rpy": (roll, pitch, yaw)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--url", required=True)
+    ap.add_argument("--t0", type=float, required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--bad-attitude", default="")
+    ap.add_argument("--mode", default="LAND")
+    ap.add_argument("--signing-key", default="")
+    a = ap.parse_args(argv)
+    from pymavlink import mavutil
+
+    mav = mavutil.mavlink
+    boot0 = time.time()
+    conn = mavutil.mavlink_connection(a.url, source_system=1, source_component=1, input=True)
+    if a.signing_key:
+        with open(a.signing_key) as f:
+            key = bytes.fromhex(f.read().strip())
+        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
+    bad = [float(x) for x in a.bad_attitude.split(",")] if a.bad_attitude else None
+    modes = {"LAND": 9, "RTL": 6, "LOITER": 5, "GUIDED": 4}
+    out = open(a.out, "a", encoding="utf-8")
+    out.write(json.dumps({"peer_boot0": boot0, "pid": os.getpid()}) + "\n")
+    out.flush()
+    next_att = next_hb = 0.0
+    end = time.time() + a.duration
+    while time.time() < end:
+        now = time.time()
+        boot_ms = int((now - boot0) * 1000)
+        if now >= next_hb:
+            conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED,
+                                    modes.get(a.mode, 9), mav.MAV_STATE_ACTIVE)
+            next_hb = now + 1.0
+        if now >= next_att:
+            tt = now - a.t0
+            roll, pitch, yaw, pos, vel = truth_state(tt)
+            if bad and bad[0] <= tt <= bad[1]:
+                roll = pitch = float("nan")
+            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+            fr = truth_frame(tt)
+            v_ned = R_NED_PAD @ vel
+            n, e, d = fr["vehicle_ned"]
+            conn.mav.local_position_ned_send(boot_ms, n, e, d, v_ned[0], v_ned[1], v_ned[2])
+            lat = HOME[0] + n / 111320.0
+            lon = HOME[1] + e / (111320.0 * math.cos(math.radians(HOME[0])))
+            conn.mav.global_position_int_send(boot_ms, int(lat * 1e7), int(lon * 1e7), int(-d * 1000),
+                                              int(-d * 1000), 0, 0, 0, 0)
+            next_att = now + 0.02
+        msg = conn.recv_match(blocking=True, timeout=0.005)
+        while msg is not None:
+            t = msg.get_type()
+            if t == "TIMESYNC" and msg.tc1 == 0:
+                conn.mav.timesync_send(int((time.time() - boot0) * 1e9), msg.ts1)
+            elif t == "LANDING_TARGET":
+                d = msg.to_dict()
+                d["q"] = list(d["q"])
+                d["t_rx"] = time.time()
+                d["signed"] = bool(getattr(msg, "_signed", False))
+                out.write(json.dumps(d) + "\n")
+                out.flush()
+            msg = conn.recv_match(blocking=False)
+    out.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

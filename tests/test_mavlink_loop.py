@@ -1,0 +1,170 @@
+"""The flight loop against a real pymavlink peer on loopback playing the autopilot.
+
+Frames are the simulator's renders of the descent in tests/mavpeer.py (truth known exactly); the pad's
+box comes from the simulator's truth (TruthBoxes: these tests exercise everything *but* the detector).
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import padpose
+from padpose import config as config_mod
+from padpose.flightlog import FlightLog, read_records
+from padpose.loop import FlightLoop, TruthBoxes
+from padpose.mavlink import MavLink
+from padpose.sources import FolderSource
+
+HERE = Path(__file__).resolve().parent
+_spec = importlib.util.spec_from_file_location("mavpeer", HERE / "mavpeer.py")
+mavpeer = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(mavpeer)
+
+N_FRAMES = 24
+FPS = mavpeer.FPS
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture(scope="module")
+def descent():
+    """N_FRAMES rendered frames of the descent at FPS (320x240) and their truth."""
+    from padpose.sim import render
+
+    cam = padpose.camera_preset("rpi_v2_640x480").scaled(0.5)
+    pad = padpose.pad_preset("paper")
+    frames = []
+    for i in range(N_FRAMES):
+        tr = mavpeer.truth_frame(i / FPS)
+        img, truth = render.render_frame(cam, pad, tr["R_pad_cam"], tr["position_m"], supersample=1, seed=i,
+                                         blur_sigma=0.5, noise_sigma=1.5)
+        frames.append((img, truth, tr))
+    return cam, pad, frames
+
+
+def write_frames(folder: Path, frames, t0: float, corrupt=()):
+    folder.mkdir(parents=True, exist_ok=True)
+    truth = []
+    for i, (img, tr, _) in enumerate(frames):
+        name = f"frame{i:04d}_{t0 + i / FPS:.6f}.jpg"
+        if i in corrupt:
+            (folder / name).write_bytes(b"\xff\xd8\xff\xe0 this is not a jpeg")
+        else:
+            padpose.imwrite(str(folder / name), img, 95)
+        truth.append({"index": i, "name": name, "bbox": tr["bbox"]})
+    (folder.parent / "truth.jsonl").write_text("\n".join(json.dumps(r) for r in truth) + "\n")
+    return folder.parent / "truth.jsonl"
+
+
+def start_peer(url, t0, out, *extra):
+    return subprocess.Popen([sys.executable, str(HERE / "mavpeer.py"), "--url", url, "--t0", repr(t0), "--out", str(out),
+                             "--duration", "25", *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def read_peer(path):
+    lines = [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]
+    heads = [x for x in lines if "peer_boot0" in x]
+    return heads, [x for x in lines if x.get("mavpackettype") == "LANDING_TARGET"]
+
+
+def wait_link(link, timeout=8.0):
+    end = time.time() + timeout
+    while time.time() < end:
+        if link.connected and link.offset_s is not None and len(link.attitude) > 5:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def make_loop(tmp, cam, pad, link, autopilot, truth_file, t0, log_dir, **cfg_extra):
+    values = {"mavlink.autopilot": autopilot, "print_every": 0}
+    values.update(cfg_extra)
+    cfg = config_mod.validate(values)
+    log = FlightLog(log_dir, meta={"test": True})
+    src_holder = {}
+
+    def on_bad(i, name, reason):
+        src_holder["loop"].bad_frame(i, name, reason)
+
+    source = FolderSource(tmp / "frames", fps=FPS, on_bad_frame=on_bad)
+    loop = FlightLoop(cfg, source, cam, pad, link=link, log=log, box_source=TruthBoxes(truth_file))
+    src_holder["loop"] = loop
+    return loop, log
+
+
+def ref_time(msg, autopilot, boot0):
+    """The local Unix time a LANDING_TARGET describes (its time_usec on the right clock)."""
+    return msg["time_usec"] * 1e-6 + (boot0 if autopilot == "ardupilot" else 0.0)
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_landing_target_matches_truth(tmp_path, descent, autopilot):
+    cam, pad, frames = descent
+    port = free_port()
+    t0 = time.time() + 2.0
+    truth_file = write_frames(tmp_path / "frames", frames, t0)
+    peer_out = tmp_path / "peer.jsonl"
+    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out)
+    link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0)
+    try:
+        assert wait_link(link), "the loop's link never came up against the peer"
+        while time.time() < t0 + 0.15:
+            time.sleep(0.01)
+        loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log")
+        stats = loop.run()
+        log.close()
+        time.sleep(0.3)
+    finally:
+        link.close()
+        peer.kill()
+        peer.wait()
+    heads, got = read_peer(peer_out)
+    boot0 = heads[0]["peer_boot0"]
+    # TIMESYNC: our estimate of the peer's clock offset (its boot clock minus our Unix clock) within 5 ms.
+    assert link.offset_s is not None and abs(link.offset_s - (-boot0)) < 0.005
+    recs = read_records(tmp_path / "log")
+    assert len(recs) == N_FRAMES
+    assert stats.sent == sum(1 for r in recs if r["sent"])
+    # All but the frames a new track needs to confirm are sent (confirm = 2: frame 0 waits).
+    assert stats.sent >= N_FRAMES - 2, (stats.reasons, [r["gates"] for r in recs[:3]])
+    assert len(got) == stats.sent
+    sent_times = sorted(r["t_send"] for r in recs if r["sent"])
+    errs = []
+    for m in got:
+        t_ref = ref_time(m, autopilot, boot0)
+        # time_usec is the send time the loop logged (through TIMESYNC for ardupilot: within 5 ms)
+        assert min(abs(t_ref - t) for t in sent_times) < 0.005
+        tr = mavpeer.truth_frame(t_ref - t0)
+        assert m["position_valid"] == 1
+        assert m["type"] == 2  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
+        dist = float(np.linalg.norm(tr["t_body"]))
+        assert m["distance"] == pytest.approx(dist, rel=0.03)
+        assert m["angle_x"] == pytest.approx(math.atan2(tr["t_body"][1], tr["t_body"][2]), abs=0.01)
+        assert m["angle_y"] == pytest.approx(math.atan2(-tr["t_body"][0], tr["t_body"][2]), abs=0.01)
+        if autopilot == "ardupilot":
+            assert m["frame"] == 12  # MAV_FRAME_BODY_FRD
+            err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - tr["t_body"])
+        else:
+            assert m["frame"] == 1  # MAV_FRAME_LOCAL_NED
+            err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - mavpeer.PAD_NED)
+        errs.append(err / dist)
+    print(f"{autopilot}: {len(got)} targets, error / distance max {max(errs):.4f} median {np.median(errs):.4f}")
+    # Target position within 3 % of the distance on every frame, 1.5 % in the median.
+    assert max(errs) < 0.03, max(errs)
+    assert float(np.median(errs)) < 0.015, float(np.median(errs))
