@@ -168,3 +168,97 @@ def test_landing_target_matches_truth(tmp_path, descent, autopilot):
     # Target position within 3 % of the distance on every frame, 1.5 % in the median.
     assert max(errs) < 0.03, max(errs)
     assert float(np.median(errs)) < 0.015, float(np.median(errs))
+
+
+def test_reconnect_after_peer_restart(tmp_path, descent):
+    """TCP link; the autopilot process is killed at 0.5 s and a new one started 0.1 s later: the loop
+    goes on, reopens the link, sends again, and the log has every frame."""
+    cam, pad, frames = descent
+    port = free_port(socket.SOCK_STREAM)
+    t0 = time.time() + 2.0
+    truth_file = write_frames(tmp_path / "frames", frames, t0)
+    out1, out2 = tmp_path / "peer1.jsonl", tmp_path / "peer2.jsonl"
+    peer = start_peer(f"tcpin:127.0.0.1:{port}", t0, out1)
+    time.sleep(0.5)
+    link = MavLink(f"tcp:127.0.0.1:{port}", "ardupilot", link_timeout_s=0.4)
+    import threading
+
+    def chaos():
+        while time.time() < t0 + 0.5:
+            time.sleep(0.01)
+        peer.kill()
+        peer.wait()
+        time.sleep(0.1)
+        holder["peer2"] = start_peer(f"tcpin:127.0.0.1:{port}", t0, out2)
+
+    holder = {}
+    try:
+        assert wait_link(link)
+        while time.time() < t0 + 0.15:
+            time.sleep(0.01)
+        th = threading.Thread(target=chaos)
+        th.start()
+        loop, log = make_loop(tmp_path, cam, pad, link, "ardupilot", truth_file, t0, tmp_path / "log")
+        stats = loop.run()
+        log.close()
+        th.join()
+        time.sleep(0.2)
+    finally:
+        link.close()
+        for p in (peer, holder.get("peer2")):
+            if p is not None:
+                p.kill()
+                p.wait()
+    recs = read_records(tmp_path / "log")
+    assert [r["index"] for r in recs] == list(range(N_FRAMES))  # every frame logged, in order
+    assert link.counts["reconnects"] >= 1
+    _, got1 = read_peer(out1)
+    heads2, got2 = read_peer(out2)
+    assert len(got1) >= 2 and len(got2) >= 2, (len(got1), len(got2), stats.reasons)
+    # frames captured while no autopilot was there sent nothing
+    dead = [r for r in recs if t0 + 0.55 <= r["t_capture"] <= t0 + 0.7]
+    assert dead and all(not r["sent"] for r in dead)
+    # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
+    boot2 = heads2[0]["peer_boot0"]
+    sent2 = sorted(r["t_send"] for r in recs if r["sent"] and r["t_send"] > t0 + 0.6)
+    for m in got2:
+        assert min(abs(ref_time(m, "ardupilot", boot2) - t) for t in sent2) < 0.005
+
+
+def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
+    """Frames 5 and 6 are corrupt files; between 1.2 s and 1.8 s the autopilot streams NaN attitude.
+    Nothing is sent for those frames, every frame is logged with its reason, the others are sent."""
+    cam, pad, frames = descent
+    port = free_port()
+    t0 = time.time() + 2.0
+    truth_file = write_frames(tmp_path / "frames", frames, t0, corrupt=(5, 6))
+    peer_out = tmp_path / "peer.jsonl"
+    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, "--bad-attitude", "1.2,1.8")
+    link = MavLink(f"udpout:127.0.0.1:{port}", "ardupilot", link_timeout_s=2.0)
+    try:
+        assert wait_link(link)
+        while time.time() < t0 + 0.15:
+            time.sleep(0.01)
+        loop, log = make_loop(tmp_path, cam, pad, link, "ardupilot", truth_file, t0, tmp_path / "log")
+        stats = loop.run()
+        log.close()
+    finally:
+        link.close()
+        peer.kill()
+        peer.wait()
+    recs = {r["index"]: r for r in read_records(tmp_path / "log")}
+    assert sorted(recs) == list(range(N_FRAMES))
+    assert stats.bad_frames == 2 and loop.source.stats.corrupt == 2
+    for i in (5, 6):
+        assert not recs[i]["sent"] and recs[i]["gates"][0].startswith("bad frame")
+    # frames whose capture time is inside the NaN window by more than the hold time (0.1 s)
+    bad_att = [i for i in range(N_FRAMES) if 1.2 + 0.1 < i / FPS <= 1.8]
+    assert bad_att == [14, 15, 16, 17, 18]
+    for i in bad_att:
+        assert not recs[i]["sent"], recs[i]
+        assert "attitude" in recs[i]["gates"][0]
+    assert link.counts["bad_attitude"] > 20  # 50 Hz for 0.6 s, all refused
+    _, got = read_peer(peer_out)
+    assert len(got) == stats.sent
+    ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9)]
+    assert all(recs[i]["sent"] for i in ok_frames), [(i, recs[i]["gates"]) for i in ok_frames if not recs[i]["sent"]]

@@ -178,6 +178,7 @@ class MavLink:
         self.counts = {"received": 0, "bad_attitude": 0, "reconnects": 0, "sent_targets": 0, "timesync": 0}
         self._last_boot_ms = -1
         self._last_rx = 0.0
+        self._timesync_now = True
         self._conn = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -225,23 +226,24 @@ class MavLink:
     def _run(self) -> None:
         next_hb = 0.0
         next_ts = 0.0
-        backoff = 0.2
+        backoff = 0.1
         while not self._stop.is_set():
             if self._conn is None:
                 try:
                     self._open()
-                    backoff = 0.2
+                    backoff = 0.1
                 except Exception as exc:  # noqa: BLE001 - serial/socket errors of every kind
                     self._event("connect failed", reason=str(exc))
                     self._stop.wait(backoff)
-                    backoff = min(2.0, backoff * 2)
+                    backoff = min(0.25, backoff * 2)
                     continue
             now = time.monotonic()
             try:
                 if now >= next_hb:
                     self._send_heartbeat()
                     next_hb = now + 1.0
-                if now >= next_ts:
+                if now >= next_ts or self._timesync_now:
+                    self._timesync_now = False
                     self._send_timesync_request()
                     next_ts = now + (0.2 if self.offset_s is None else 1.0)
                 msg = self._conn.recv_match(blocking=True, timeout=0.05)
@@ -255,7 +257,7 @@ class MavLink:
                     self._mark_lost(f"nothing received for {self.link_timeout_s:g} s")
                     if not was:
                         self._stop.wait(backoff)
-                        backoff = min(2.0, backoff * 2)
+                        backoff = min(0.25, backoff * 2)
                 continue
             self._handle(msg)
 
@@ -278,6 +280,7 @@ class MavLink:
             self.connected = True
             if self.counts["received"] > 1:
                 self.counts["reconnects"] += 1
+            self._timesync_now = True
             self._event("link up", reconnects=self.counts["reconnects"])
         if mtype == "HEARTBEAT":
             if msg.type in (self.mav.MAV_TYPE_GCS, self.mav.MAV_TYPE_ONBOARD_CONTROLLER):
@@ -311,6 +314,7 @@ class MavLink:
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
             self.offset_s = None
+            self._timesync_now = True
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
 
