@@ -52,6 +52,7 @@ IMG = np.zeros((960, 1280, 3), np.uint8)  # letterboxed into 640x640: scale 0.5,
 def test_yolov8_layout_decodes_to_original_pixels_and_suppresses_duplicates(tmp_path):
     # [1, 4+1, N]: cx cy w h score in input pixels
     cols = [[320, 240, 100, 50, 0.9], [322, 241, 100, 50, 0.8], [100, 400, 40, 40, 0.7], [500, 500, 30, 30, 0.1]]
+    cols += [[0, 0, 0, 0, 0]] * 6  # real exports have thousands of candidates; N > 4 + classes
     m = _const_model(tmp_path / "v8.onnx", {"output0": np.array(cols, np.float32).T[None]})
     det = Detector(m, score_threshold=0.3)
     assert det.layout == "yolov8"
@@ -65,6 +66,7 @@ def test_yolov8_layout_decodes_to_original_pixels_and_suppresses_duplicates(tmp_
 
 def test_yolov5_layout_multiplies_objectness_and_class(tmp_path):
     rows = [[320, 240, 100, 50, 0.9, 0.5, 1.0], [100, 100, 20, 20, 0.9, 0.2, 0.1]]  # 2 classes
+    rows += [[0, 0, 0, 0, 0, 0, 0]] * 8
     m = _const_model(tmp_path / "v5.onnx", {"output": np.array(rows, np.float32)[None]})
     det = Detector(m, score_threshold=0.1)
     assert det.layout == "yolov5"
@@ -152,7 +154,7 @@ def test_missing_and_malformed_models_name_the_file(tmp_path):
 
 
 def test_cli_detect_json_lines(tmp_path):
-    cols = [[320, 240, 100, 50, 0.9]]
+    cols = [[320, 240, 100, 50, 0.9]] + [[0, 0, 0, 0, 0]] * 7
     m = _const_model(tmp_path / "v8.onnx", {"output0": np.array(cols, np.float32).T[None]})
     img = tmp_path / "frame.png"
     padpose.imwrite(str(img), IMG)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -78,7 +78,8 @@ class Detection:
 class DetectorOptions:
     threads: int = 1                    # onnxruntime intra-op threads (1: leave cores to the pipeline)
     input_size: tuple[int, int] | None = None  # (width, height) of the network input; None: the model's own
-    score_threshold: float = 0.3        # minimum score kept (0..1)
+    score_threshold: float | None = None  # minimum score kept (0..1); None: the model's own
+    #                                       recommendation (metadata "score_threshold"), else 0.3
     iou_threshold: float = 0.45         # NMS: a box overlapping a better one by more than this is dropped
     max_detections: int = 20            # boxes returned at most, best first
     class_id: int | None = None         # keep only this class (None: all classes)
@@ -167,7 +168,7 @@ class Detector:
 
     def __init__(self, model: str | os.PathLike | None = None, options: DetectorOptions | None = None, *,
                  anchors: Sequence[tuple[list[int], list[tuple[float, float]]]] | None = None, **kwargs):
-        opt = options or DetectorOptions()
+        opt = replace(options) if options is not None else DetectorOptions()
         for k, v in kwargs.items():
             if not hasattr(opt, k):
                 raise TypeError(f"Detector: unknown option {k!r}")
@@ -211,6 +212,11 @@ class Detector:
         self.input_size = (w, h)
         self._anchors = list(anchors) if anchors is not None else None
         self.layout = self._guess_layout()
+        if opt.score_threshold is None:
+            try:
+                opt.score_threshold = float(meta.get("score_threshold", 0.3))
+            except ValueError:
+                raise ModelError(f"{self.path}: bad score_threshold metadata {meta['score_threshold']!r}") from None
         self.last_ms: dict[str, float] = {}
 
     # ------------------------------------------------------------------ layout
@@ -316,6 +322,16 @@ class Detector:
             xyxy, scores, cls = xyxy[top], scores[top], cls[top]
         return xyxy.astype(np.float64), scores.astype(np.float64), cls.astype(np.int64)
 
+    def _pick(self, cls_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per candidate (last axis = classes): the best class and its score, or the chosen class's."""
+        if self.options.class_id is not None:
+            c = int(self.options.class_id)
+            if not 0 <= c < cls_scores.shape[-1]:
+                return np.zeros(cls_scores.shape[:-1]), np.full(cls_scores.shape[:-1], c)
+            return cls_scores[..., c], np.full(cls_scores.shape[:-1], c)
+        cls = np.argmax(cls_scores, axis=-1)
+        return np.take_along_axis(cls_scores, cls[..., None], axis=-1)[..., 0], cls
+
     @staticmethod
     def _cxcywh_to_xyxy(b: np.ndarray) -> np.ndarray:
         half = b[:, 2:4] * 0.5
@@ -345,16 +361,12 @@ class Detector:
 
     def _decode_yolov8(self, outs):
         p = outs[0][0].T  # [N, 4+nc]
-        cls_scores = p[:, 4:]
-        cls = np.argmax(cls_scores, axis=1)
-        scores = cls_scores[np.arange(p.shape[0]), cls]
+        scores, cls = self._pick(p[:, 4:])
         return self._finish(self._cxcywh_to_xyxy(p[:, :4]), scores, cls)
 
     def _decode_yolov5(self, outs):
         p = outs[0][0]  # [N, 5+nc]
-        cls_scores = p[:, 5:] * p[:, 4:5]
-        cls = np.argmax(cls_scores, axis=1)
-        scores = cls_scores[np.arange(p.shape[0]), cls]
+        scores, cls = self._pick(p[:, 5:] * p[:, 4:5])
         return self._finish(self._cxcywh_to_xyxy(p[:, :4]), scores, cls)
 
     def _decode_boxes_confs(self, outs):
@@ -362,8 +374,8 @@ class Detector:
         c = outs[1].reshape(b.shape[0], -1)
         w, h = self.input_size
         xyxy = b * np.array([w, h, w, h], dtype=np.float64)
-        cls = np.argmax(c, axis=1)
-        return self._finish(xyxy, c[np.arange(c.shape[0]), cls], cls)
+        scores, cls = self._pick(c)
+        return self._finish(xyxy, scores, cls)
 
     def _decode_darknet(self, outs):
         w, h = self.input_size
@@ -391,9 +403,7 @@ class Detector:
             cy = (gy + _sigmoid(o[..., 1])) / gh * h
             bw = np.exp(np.clip(o[..., 2], -8, 8)) * aw
             bh = np.exp(np.clip(o[..., 3], -8, 8)) * ah
-            cls_scores = _sigmoid(o[..., 5:]) * _sigmoid(o[..., 4:5])
-            cls = np.argmax(cls_scores, axis=-1)
-            sc = np.take_along_axis(cls_scores, cls[..., None], axis=-1)[..., 0]
+            sc, cls = self._pick(_sigmoid(o[..., 5:]) * _sigmoid(o[..., 4:5]))
             xyxy = np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], axis=-1)
             all_xyxy.append(xyxy.reshape(-1, 4))
             all_s.append(sc.reshape(-1))

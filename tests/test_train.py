@@ -1,0 +1,161 @@
+"""The learning phase: YOLO txt I/O, data files, Table 2, augmentation geometry, the loss curve,
+and a few real training steps on labelled photos (loss falls, the export loads in onnxruntime)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+padpose = pytest.importorskip("padpose")
+
+from padpose.train.dataset import (  # noqa: E402
+    box_to_yolo, label_path_for, list_images, load_data_yaml, load_samples, read_corner_labels, read_yolo_labels,
+    write_corner_labels, write_yolo_labels, yolo_to_box)
+from padpose.train.evaluate import by_size, match_image, table2  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+FRAMES = DATA / "helipad-frames" / "images"
+
+
+def test_yolo_labels_round_trip_and_pixel_convention(tmp_path):
+    rows = np.array([[0, 0.5, 0.25, 0.1, 0.2], [3, 0.123456, 0.654321, 0.05, 0.5]])
+    p = tmp_path / "labels" / "a.txt"
+    write_yolo_labels(p, rows)
+    assert np.allclose(read_yolo_labels(p), rows, atol=1e-6)
+    assert read_yolo_labels(tmp_path / "missing.txt").shape == (0, 5)
+    # a box whose left edge is the left edge of pixel 0 starts at x = -0.5 (pixel centres are integers)
+    assert yolo_to_box(0.05, 0.5, 0.1, 0.2, 640, 480) == pytest.approx((-0.5, 191.5, 64.0, 96.0))
+    assert box_to_yolo(-0.5, 191.5, 64.0, 96.0, 640, 480) == pytest.approx((0.05, 0.5, 0.1, 0.2))
+    assert label_path_for("/d/train/images/x/img.jpg") == Path("/d/train/labels/x/img.txt")
+    assert label_path_for("/d/img.png") == Path("/d/img.txt")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 0.5 0.5\n")
+    with pytest.raises(ValueError, match="bad.txt:1"):
+        read_yolo_labels(bad)
+
+
+def test_corner_labels_round_trip(tmp_path):
+    quad = np.array([[[10.0, 20.0], [110.0, 22.0], [108.0, 90.0], [12.0, 88.0]]])
+    p = tmp_path / "corners" / "a.txt"
+    write_corner_labels(p, quad, 640, 480)
+    assert np.allclose(read_corner_labels(p, 640, 480), quad, atol=1e-3)
+
+
+def test_data_yaml_folders_and_lists(tmp_path):
+    for split in ("train", "val"):
+        (tmp_path / split / "images").mkdir(parents=True)
+        img = np.full((40, 60, 3), 128, np.uint8)
+        padpose.imwrite(str(tmp_path / split / "images" / "f.png"), img)
+        write_yolo_labels(tmp_path / split / "labels" / "f.txt", [[0, 0.5, 0.5, 0.5, 0.25]])
+    (tmp_path / "list.txt").write_text("train/images/f.png\n")
+    (tmp_path / "d.yaml").write_text("path: .\ntrain: [train, list.txt]\nval: val\nnames: [pad]\n")
+    d = load_data_yaml(tmp_path / "d.yaml")
+    assert len(d["train"]) == 2 and d["names"] == ["pad"]
+    assert len(list_images(d["train"][0])) == 1 and len(list_images(d["train"][1])) == 1
+    s = load_samples(d["val"][0])
+    assert len(s) == 1 and s[0].boxes[0] == pytest.approx([14.5, 14.5, 30.0, 10.0])
+    with pytest.raises(FileNotFoundError, match="nope.yaml"):
+        load_data_yaml(tmp_path / "nope.yaml")
+
+
+def test_table2_counts_and_f1():
+    truth = [np.array([[0, 0, 100, 100]]), np.array([[0, 0, 50, 50]]), np.zeros((0, 4))]
+    pred = [np.array([[0, 0, 100, 90], [200, 200, 10, 10]]),   # IoU 0.9 + one FP
+            np.array([[10, 0, 50, 50]]),                       # IoU 40*50/(60*50) = 0.667
+            np.array([[5, 5, 5, 5]])]                          # FP on a pad-free frame
+    rows = {r.threshold: r for r in table2(pred, truth)}
+    r = rows[0.5]
+    assert (r.tp, r.fp, r.fn) == (2, 2, 0)
+    assert r.average_iou == pytest.approx((0.9 + 2 / 3) / 2)
+    assert r.f1 == pytest.approx(4 / 6)
+    r = rows[0.75]
+    assert (r.tp, r.fp, r.fn) == (1, 3, 1) and r.f1 == pytest.approx(2 / 6)
+    assert rows[0.95].tp == 0 and rows[0.95].fn == 2
+    ious, fp, fn, used = match_image(pred[0], truth[0], 0.5)
+    assert ious == [pytest.approx(0.9)] and fp == 1 and fn == 0 and used.tolist() == [True]
+    m = by_size(pred, truth, ranges=((60, 1e9), (0, 60)))
+    assert m[">=60px"]["tp"] == 1 and m[">=60px"]["fp"] == 1
+    assert m["0-60px"]["tp"] == 1 and m["pad_free"]["fp_per_1000"] == 1000.0
+
+
+torch = pytest.importorskip("torch", reason="PyTorch is not installed (pip install 'padpose[train]')")
+pytest.importorskip("onnx", reason="onnx is not installed (pip install onnx)")
+
+
+def test_augment_warp_moves_pixels_and_boxes_together():
+    from padpose.train.augment import _affine_matrices, warp, warp_boxes, AugmentOptions
+
+    img = torch.zeros(1, 3, 64, 96)
+    img[0, :, 20:24, 30:34] = 1.0  # a bright square, pixel edges x 30..34, y 20..24
+    g = torch.Generator().manual_seed(3)
+    m = _affine_matrices(1, 96, 64, AugmentOptions(rotate_deg=40, scale=(0.8, 1.2), shift=0.1, hflip=0.5), g)
+    out = warp(img, m)[0, 0]
+    ys, xs = torch.nonzero(out > 0.9, as_tuple=True)
+    centre = torch.tensor([float(xs.float().mean()) + 0.5, float(ys.float().mean()) + 0.5])
+    box = warp_boxes(torch.tensor([[30.0, 20.0, 34.0, 24.0]]), m[0],
+                     torch.tensor([[[30.0, 20.0], [34.0, 20.0], [34.0, 24.0], [30.0, 24.0]]]))[0]
+    assert torch.allclose(centre, (box[:2] + box[2:]) / 2, atol=0.6)
+    # rotating a box by 90 degrees swaps its sides exactly (ellipse rule, no corners)
+    r90 = torch.tensor([[0.0, -1.0, 50.0], [1.0, 0.0, 0.0], [0, 0, 1]])
+    b = warp_boxes(torch.tensor([[10.0, 20.0, 30.0, 60.0]]), r90)[0]
+    assert (b[2] - b[0]).item() == pytest.approx(40.0) and (b[3] - b[1]).item() == pytest.approx(20.0)
+    r45 = torch.tensor([[math.cos(0.785398), -math.sin(0.785398), 0.0], [math.sin(0.785398), math.cos(0.785398), 0.0], [0, 0, 1]])
+    b = warp_boxes(torch.tensor([[0.0, 0.0, 20.0, 20.0]]), r45)[0]
+    assert (b[2] - b[0]).item() == pytest.approx(20.0, abs=1e-3)  # a circle stays 20 across
+
+
+def test_loss_curve_png(tmp_path):
+    from padpose.train.plot import loss_curve_png
+
+    p = loss_curve_png(tmp_path / "loss.png", [3, 2.5, 2, 1.5, 1.2, 1.0], [1, 2], [2.5, 1.2], [2.6, 1.4])
+    img = padpose.imread(str(p))
+    assert img.shape == (405, 720, 3)
+    assert int((img[:, :, 2] > 200).sum() - (img[:, :, 0] > 200).sum()) > 50  # the red val curve is drawn
+
+
+def test_model_export_runs_in_onnxruntime_at_two_sizes(tmp_path):
+    from padpose.detect import Detector
+    from padpose.train.model import PadNet, export_onnx
+
+    torch.manual_seed(0)
+    net = PadNet()
+    p = export_onnx(net, tmp_path / "m.onnx", (320, 256), {"score_threshold": 0.5})
+    assert p.stat().st_size < 2_000_000
+    x = torch.randint(0, 255, (1, 256, 320, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        ref = net.eval()(x.permute(0, 3, 1, 2).float() / 255)
+    det = Detector(p)
+    assert det.layout == "padpose-grid" and det.input_size == (320, 256)
+    got = det.session.run(None, {"images": x.numpy()})[0]
+    assert got.shape == (1, 5, 32, 40)
+    assert np.abs(got - ref.numpy()).max() < 1e-3
+    det2 = Detector(p, input_size=(256, 192))
+    assert det2.session.run(None, {"images": np.zeros((1, 192, 256, 3), np.uint8)})[0].shape == (1, 5, 24, 32)
+
+
+@pytest.mark.skipif(not FRAMES.is_dir(), reason=f"real labelled frames not found at {FRAMES}")
+def test_few_training_steps_on_real_frames_lower_the_loss(tmp_path):
+    from padpose.detect import Detector
+    from padpose.train.augment import AugmentOptions
+    from padpose.train.loop import TrainConfig, items_from_samples, save_outputs, train
+
+    images = sorted(FRAMES.glob("20190926_125848_*.jpg"))[::10][:8]
+    samples = load_samples(None, images)
+    assert sum(len(s.boxes) for s in samples) == 8
+    size = (192, 128)
+    items = items_from_samples(samples, size)
+    aug = AugmentOptions(rotate_deg=10, scale=(0.9, 1.1), shift=0.05, blur_p=0, motion_p=0, noise=0)
+    cfg = TrainConfig(input_size=size, epochs=4, batch=8, lr=4e-3, warmup_steps=5, min_steps_per_epoch=8,
+                      crop=None, seed=1, augment=aug)
+    net, hist = train(items, items[:2], cfg, progress=False)
+    steps = hist["step_loss"]
+    assert len(steps) == 32
+    first, last = np.mean(steps[:4]), np.mean(steps[-4:])
+    assert last < 0.7 * first, (first, last)
+    files = save_outputs(net, hist, tmp_path / "m.onnx", cfg)
+    assert Path(files["loss_png"]).is_file()
+    det = Detector(files["model"], score_threshold=0.01)
+    boxes = det.detect(padpose.imread(str(images[0])))
+    assert det.layout == "padpose-grid" and len(boxes) >= 1
