@@ -86,7 +86,7 @@ def read_peer(path):
 def wait_link(link, timeout=8.0):
     end = time.time() + timeout
     while time.time() < end:
-        if link.connected and link.offset_s is not None and len(link.attitude) > 5:
+        if link.connected and link.counts["timesync"] >= 5 and len(link.attitude) > 5:
             return True
         time.sleep(0.05)
     return False
@@ -111,6 +111,34 @@ def make_loop(tmp, cam, pad, link, autopilot, truth_file, t0, log_dir, **cfg_ext
 def ref_time(msg, autopilot, boot0):
     """The local Unix time a LANDING_TARGET describes (its time_usec on the right clock)."""
     return msg["time_usec"] * 1e-6 + (boot0 if autopilot == "ardupilot" else 0.0)
+
+
+def check_targets(got, recs, autopilot, boot0, t0):
+    """Every LANDING_TARGET field against the simulator's truth at the time the message describes."""
+    sent_times = sorted(r["t_ref"] for r in recs if r["sent"])
+    errs = []
+    for m in got:
+        t_ref = ref_time(m, autopilot, boot0)
+        # time_usec is the instant the loop logged for it (through TIMESYNC for ardupilot: within 5 ms)
+        assert min(abs(t_ref - t) for t in sent_times) < 0.005
+        tr = mavpeer.truth_frame(t_ref - t0)
+        assert m["position_valid"] == 1
+        assert m["type"] == 2  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
+        dist = float(np.linalg.norm(tr["t_body"]))
+        assert m["distance"] == pytest.approx(dist, rel=0.03)
+        assert m["angle_x"] == pytest.approx(math.atan2(tr["t_body"][1], tr["t_body"][2]), abs=0.01)
+        assert m["angle_y"] == pytest.approx(math.atan2(-tr["t_body"][0], tr["t_body"][2]), abs=0.01)
+        if autopilot == "ardupilot":
+            assert m["frame"] == 12  # MAV_FRAME_BODY_FRD
+            err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - tr["t_body"])
+        else:
+            assert m["frame"] == 1  # MAV_FRAME_LOCAL_NED
+            err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - mavpeer.PAD_NED)
+        errs.append(err / dist)
+    print(f"{autopilot}: {len(got)} targets, error / distance max {max(errs):.4f} median {np.median(errs):.4f}")
+    # Target position within 3 % of the distance on every frame, 1.5 % in the median.
+    assert max(errs) < 0.03, max(errs)
+    assert float(np.median(errs)) < 0.015, float(np.median(errs))
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
@@ -144,30 +172,7 @@ def test_landing_target_matches_truth(tmp_path, descent, autopilot):
     # All but the frames a new track needs to confirm are sent (confirm = 2: frame 0 waits).
     assert stats.sent >= N_FRAMES - 2, (stats.reasons, [r["gates"] for r in recs[:3]])
     assert len(got) == stats.sent
-    sent_times = sorted(r["t_send"] for r in recs if r["sent"])
-    errs = []
-    for m in got:
-        t_ref = ref_time(m, autopilot, boot0)
-        # time_usec is the send time the loop logged (through TIMESYNC for ardupilot: within 5 ms)
-        assert min(abs(t_ref - t) for t in sent_times) < 0.005
-        tr = mavpeer.truth_frame(t_ref - t0)
-        assert m["position_valid"] == 1
-        assert m["type"] == 2  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
-        dist = float(np.linalg.norm(tr["t_body"]))
-        assert m["distance"] == pytest.approx(dist, rel=0.03)
-        assert m["angle_x"] == pytest.approx(math.atan2(tr["t_body"][1], tr["t_body"][2]), abs=0.01)
-        assert m["angle_y"] == pytest.approx(math.atan2(-tr["t_body"][0], tr["t_body"][2]), abs=0.01)
-        if autopilot == "ardupilot":
-            assert m["frame"] == 12  # MAV_FRAME_BODY_FRD
-            err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - tr["t_body"])
-        else:
-            assert m["frame"] == 1  # MAV_FRAME_LOCAL_NED
-            err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - mavpeer.PAD_NED)
-        errs.append(err / dist)
-    print(f"{autopilot}: {len(got)} targets, error / distance max {max(errs):.4f} median {np.median(errs):.4f}")
-    # Target position within 3 % of the distance on every frame, 1.5 % in the median.
-    assert max(errs) < 0.03, max(errs)
-    assert float(np.median(errs)) < 0.015, float(np.median(errs))
+    check_targets(got, recs, autopilot, boot0, t0)
 
 
 def test_reconnect_after_peer_restart(tmp_path, descent):
@@ -220,7 +225,7 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     assert dead and all(not r["sent"] for r in dead)
     # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
     boot2 = heads2[0]["peer_boot0"]
-    sent2 = sorted(r["t_send"] for r in recs if r["sent"] and r["t_send"] > t0 + 0.6)
+    sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + 0.6)
     for m in got2:
         assert min(abs(ref_time(m, "ardupilot", boot2) - t) for t in sent2) < 0.005
 
@@ -262,3 +267,40 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     assert len(got) == stats.sent
     ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9)]
     assert all(recs[i]["sent"] for i in ok_frames), [(i, recs[i]["gates"]) for i in ok_frames if not recs[i]["sent"]]
+
+
+def test_through_mavproxy(tmp_path, descent):
+    """The same descent with MAVProxy (PyPI) routing between the autopilot and the loop, headless."""
+    import shutil
+
+    exe = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
+    if not Path(exe).exists():
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy)")
+    cam, pad, frames = descent
+    p_master, p_out = free_port(), free_port()
+    proxy = subprocess.Popen([sys.executable, exe, f"--master=udpin:127.0.0.1:{p_master}",
+                              f"--out=udpout:127.0.0.1:{p_out}", "--daemon", "--non-interactive"],
+                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time() + 4.0
+    truth_file = write_frames(tmp_path / "frames", frames, t0)
+    peer_out = tmp_path / "peer.jsonl"
+    peer = start_peer(f"udpout:127.0.0.1:{p_master}", t0, peer_out)
+    link = MavLink(f"udpin:127.0.0.1:{p_out}", "ardupilot", link_timeout_s=2.0)
+    try:
+        assert wait_link(link, timeout=12.0), "no autopilot traffic through MAVProxy"
+        while time.time() < t0 + 0.15:
+            time.sleep(0.01)
+        loop, log = make_loop(tmp_path, cam, pad, link, "ardupilot", truth_file, t0, tmp_path / "log")
+        stats = loop.run()
+        log.close()
+        time.sleep(0.3)
+    finally:
+        link.close()
+        for p in (peer, proxy):
+            p.kill()
+            p.wait()
+    heads, got = read_peer(peer_out)
+    recs = read_records(tmp_path / "log")
+    assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 2, stats.reasons
+    assert len(got) == stats.sent  # every target reached the autopilot through the router
+    check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)

@@ -352,9 +352,13 @@ class FlightLoop:
             return rec
         from .mavlink import landing_target_fields, rotation_zyx as _rot
 
+        # The instant the message describes: now, or the newest attitude sample if that is older, so that the
+        # predicted target, the attitude and the vehicle position all belong to one time.
         t_send = time.time()
-        p_pred, _ = self.kf.predicted(t_send)
-        att_s = link.attitude_at(t_send, wait_s=0.0, max_hold_s=cfg["attitude.max_hold_s"])
+        t_att, _ = link.attitude.latest()
+        t_ref = max(tc, min(t_send, t_att)) if t_att is not None else tc
+        p_pred, _ = self.kf.predicted(t_ref)
+        att_s = link.attitude_at(t_ref, wait_s=0.0, max_hold_s=cfg["attitude.max_hold_s"])
         R_s = R_nb
         if att_s is not None and not attitude_gates(att_s, self.gates):
             R_s = _rot(att_s.yaw, att_s.pitch, att_s.roll)
@@ -362,19 +366,20 @@ class FlightLoop:
             rec["gates"] = ["no trusted attitude at send time"]
             return rec
         if self.autopilot == "px4":
-            pv_s = link.local_position_at(t_send)
+            pv_s = link.local_position_at(t_ref)
             if pv_s is None:
-                pv_s = pv + (t_send - tc) * 0.0
+                pv_s = pv
             body_out = R_s.T @ (p_pred - pv_s) - self.cam_offset
             target_ned = p_pred
         else:
             body_out = R_s.T @ p_pred if R_s is not None else p_pred
             target_ned = None
-        fields = landing_target_fields(link.mav, self.autopilot, body_out, t_send, link.to_autopilot_us(t_send),
+        fields = landing_target_fields(link.mav, self.autopilot, body_out, t_ref, link.to_autopilot_us(t_ref),
                                        max(self.pad.width_m, self.pad.height_m), target_ned)
         if link.send_landing_target(fields):
             rec["sent"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}
             rec["t_send"] = t_send
+            rec["t_ref"] = t_ref
             self.stats.sent += 1
         else:
             rec["gates"] = ["link down: LANDING_TARGET not sent"]

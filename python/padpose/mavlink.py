@@ -15,10 +15,11 @@ interpolated between the two samples around it (yaw unwrapped), never just "the 
 LANDING_TARGET (:func:`landing_target_fields`):
 * ``ardupilot``: MAV_FRAME_BODY_FRD, ``position_valid = 1``, x/y/z = the pad centre relative to the
   camera in body FRD, rotated by the mount only (ArduPilot removes the attitude itself); also
-  angle_x/angle_y (rad) and distance (m); ``time_usec`` = the time the values describe (the send time:
-  the filter predicts to it) on the autopilot's clock.
+  angle_x/angle_y (rad) and distance (m); ``time_usec`` = the instant the values describe (the send
+  time, or the newest attitude sample when that is older; the filter predicts to it) on the autopilot's
+  clock.
 * ``px4``: MAV_FRAME_LOCAL_NED, x/y/z = the absolute target position (vehicle local position +
-  attitude-rotated offset); ``time_usec`` = the send time on this computer's clock (PX4 maps it with
+  attitude-rotated offset); ``time_usec`` = that instant on this computer's clock (PX4 maps it with
   its own TIMESYNC estimate, which our replies to its requests feed).
 """
 from __future__ import annotations
@@ -179,6 +180,7 @@ class MavLink:
         self._last_boot_ms = -1
         self._last_rx = 0.0
         self._timesync_now = True
+        self._ts_samples: deque = deque(maxlen=16)
         self._conn = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -245,7 +247,7 @@ class MavLink:
                 if now >= next_ts or self._timesync_now:
                     self._timesync_now = False
                     self._send_timesync_request()
-                    next_ts = now + (0.2 if self.offset_s is None else 1.0)
+                    next_ts = now + (0.1 if len(self._ts_samples) < 8 else 1.0)
                 msg = self._conn.recv_match(blocking=True, timeout=0.05)
             except Exception as exc:  # noqa: BLE001
                 self._mark_lost(f"{type(exc).__name__}: {exc}")
@@ -314,6 +316,7 @@ class MavLink:
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
             self.offset_s = None
+            self._ts_samples.clear()
             self._timesync_now = True
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
@@ -346,16 +349,17 @@ class MavLink:
             return
         offset = msg.tc1 * 1e-9 - 0.5 * (msg.ts1 + now_ns) * 1e-9
         self.counts["timesync"] += 1
-        if self.offset_s is None or abs(offset - self.offset_s) > 0.5:
-            if self.offset_s is not None:
-                self._event("timesync offset jumped", offset_s=offset)
+        if self.offset_s is not None and abs(offset - self.offset_s) > 0.5:
+            self._event("timesync offset jumped", offset_s=offset)
+            self._ts_samples.clear()
+            self.offset_s = None
+        if self.offset_s is None:
             # Samples stamped on the receive clock before now would sit on a different clock: drop them.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
-            self.offset_s = offset
-        else:
-            a = 0.2  # smooth the jitter of single round trips
-            self.offset_s = (1 - a) * self.offset_s + a * offset
+        # NTP's rule: of the recent round trips, the shortest has the least asymmetric delay; use its offset.
+        self._ts_samples.append((rtt, offset))
+        self.offset_s = min(self._ts_samples)[1]
         self.rtt_s = rtt
 
     # ------------------------------------------------------------------ send
