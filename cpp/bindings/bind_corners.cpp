@@ -1,0 +1,53 @@
+#include <pybind11/stl.h>
+
+#include "numpy_cv.hpp"
+#include "padpose/corners.hpp"
+
+namespace py = pybind11;
+using namespace padpose;
+using padpose::py_detail::mat_view;
+using padpose::py_detail::to_array;
+
+void bind_corners(py::module_& m) {
+    py::enum_<CornerMethod>(m, "CornerMethod")
+        .value("lines", CornerMethod::Lines)
+        .value("paper", CornerMethod::Paper);
+
+    py::class_<CornerOptions>(m, "CornerOptions")
+        .def(py::init<>())
+        .def_readwrite("method", &CornerOptions::method)
+        .def_readwrite("roi_scale", &CornerOptions::roi_scale)
+        .def_readwrite("hough_keep", &CornerOptions::hough_keep)
+        .def_readwrite("subpixel", &CornerOptions::subpixel)
+        .def_readwrite("label", &CornerOptions::label)
+        .def_readwrite("inner_points", &CornerOptions::inner_points)
+        .def_readwrite("init_max_px", &CornerOptions::init_max_px)
+        .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
+        .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
+
+    py::class_<PadObservation>(m, "PadObservation")
+        .def(py::init<>())
+        .def_readonly("found", &PadObservation::found)
+        .def_readonly("reason", &PadObservation::reason)
+        .def_readonly("bbox", &PadObservation::bbox)
+        .def_readonly("roi", &PadObservation::roi)
+        .def_property_readonly("corners", [](const PadObservation& o) { return to_array(o.corners); }, "4 x 2 pixels, TL TR BR BL")
+        .def_property_readonly("points", [](const PadObservation& o) { return to_array(o.points); }, "N x 2 pixels")
+        .def_readonly("point_ids", &PadObservation::point_ids)
+        .def_readonly("labelled", &PadObservation::labelled)
+        .def_readonly("label_margin", &PadObservation::label_margin)
+        .def_readonly("edge_rms_px", &PadObservation::edge_rms_px)
+        .def_readonly("edge_points", &PadObservation::edge_points)
+        .def("__bool__", [](const PadObservation& o) { return o.found; });
+
+    m.def("detect_corners", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
+                               const CornerOptions& opt) {
+        const cv::Mat mm = mat_view(img);
+        py::gil_scoped_release nogil;
+        return detect_corners(mm, box, cam, pad, opt);
+    }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = CornerOptions{},
+       "Pad corners inside the box scaled by options.roi_scale. Bad input raises ValueError; no pad is found=False.");
+    m.def("order_clockwise", [](const py::handle& pts) {
+        return to_array(order_clockwise(padpose::py_detail::points2_in(pts, "points")));
+    }, py::arg("points"));
+}

@@ -1,0 +1,19 @@
+// The Python module padpose._core: only the list of binding functions.
+#include <pybind11/pybind11.h>
+
+namespace py = pybind11;
+
+void bind_core(py::module_& m);
+void bind_corners(py::module_& m);
+void bind_pose(py::module_& m);
+void bind_calibrate(py::module_& m);
+void bind_video(py::module_& m);
+
+PYBIND11_MODULE(_core, m) {
+    m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
+    bind_core(m);
+    bind_corners(m);
+    bind_pose(m);
+    bind_calibrate(m);
+    bind_video(m);
+}

@@ -1,0 +1,47 @@
+#pragma once
+// Pinhole camera with OpenCV's 5-coefficient distortion (k1 k2 p1 p2 k3).
+// Pixels (u, v): origin at the centre of the top-left pixel, u right, v down.
+// Camera frame: OpenCV's, x right, y down, z forward (along the optical axis).
+#include <array>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace padpose {
+
+struct Camera {
+    double fx = 0.0;                        ///< focal length along u, pixels
+    double fy = 0.0;                        ///< focal length along v, pixels
+    double cx = 0.0;                        ///< principal point u, pixels
+    double cy = 0.0;                        ///< principal point v, pixels
+    std::array<double, 5> dist{};           ///< k1 k2 p1 p2 k3 (OpenCV order)
+    int width = 0;                          ///< image width the calibration belongs to, pixels
+    int height = 0;                         ///< image height, pixels
+    std::string name;                       ///< preset name or file it came from (informational)
+
+    /// Throws std::invalid_argument unless fx, fy > 0, all finite, and width, height > 0.
+    void validate() const;
+    /// Camera-frame point (metres) to distorted pixel. Throws if z <= 0.
+    cv::Point2d project(const cv::Vec3d& p_cam) const;
+    /// Normalised undistorted image coordinates (x/z, y/z) to distorted pixel.
+    cv::Point2d distort(const cv::Point2d& xn) const;
+    /// Distorted pixel to normalised undistorted coordinates (iterative inverse of distort()).
+    cv::Point2d undistort(const cv::Point2d& px) const;
+    /// The same camera for an image scaled by s (e.g. 0.5 for half resolution).
+    Camera scaled(double s) const;
+    /// 3x3 camera matrix K.
+    cv::Matx33d K() const;
+};
+
+/// Reads an OpenCV FileStorage YAML/XML as written by OpenCV's calibration (camera_matrix,
+/// distortion_coefficients, image_width, image_height). Throws std::invalid_argument with the
+/// path and the missing or bad field.
+Camera load_camera(const std::string& path);
+/// Writes the same format load_camera() reads.
+void save_camera(const Camera& cam, const std::string& path);
+/// Named presets: "rpi_v2_640x480" (the paper's calibrated Raspberry Pi camera v2.1, section 5.5).
+Camera camera_preset(const std::string& name);
+std::vector<std::string> camera_preset_names();
+
+}  // namespace padpose

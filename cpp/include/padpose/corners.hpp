@@ -1,0 +1,56 @@
+#pragma once
+// Pad corners in the image (paper 2.4 / 5.4 and beyond).
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "padpose/camera.hpp"
+#include "padpose/pad.hpp"
+#include "padpose/roi.hpp"
+
+namespace padpose {
+
+enum class CornerMethod {
+    Lines,  ///< default: quad from Hough lines, edges refined to sub-pixel and fitted as straight
+            ///< lines in undistorted coordinates, corners labelled by quadrant colour, 9 points
+    Paper,  ///< the paper's baseline: Canny, Hough, 14 longest lines drawn back, Harris, four extremes
+};
+
+struct CornerOptions {
+    CornerMethod method = CornerMethod::Lines;
+    double roi_scale = 1.5;        ///< ROI side / detector box side (paper 2.4)
+    int hough_keep = 14;           ///< longest Hough lines drawn back onto the edges (paper 2.4)
+    bool subpixel = true;          ///< refine the sides to sub-pixel (Lines method)
+    bool label = true;             ///< order corners by the quadrant colours when the pad has them
+    bool inner_points = true;      ///< also measure the centre and the four edge midpoints
+    double init_max_px = 160.0;    ///< the initial quad is searched on the ROI scaled so the box is at most this, px
+    int refine_iterations = 3;     ///< edge search / line fit rounds
+    double min_label_margin = 0.15;///< labelling is trusted when the best colour match beats the next by this (0-1)
+};
+
+/// What the corner stage saw. Points are distorted pixels in the full image.
+struct PadObservation {
+    bool found = false;
+    std::string reason;                    ///< why not found (empty when found)
+    Box bbox;                              ///< the box it started from
+    Box roi;                               ///< the searched region
+    std::vector<cv::Point2d> corners;      ///< 4 corners: TL TR BR BL (pad order when labelled, else image order)
+    std::vector<cv::Point2d> points;       ///< every measured point (corners first)
+    std::vector<int> point_ids;            ///< PadPoint index of each entry of points
+    bool labelled = false;                 ///< order follows the pad's colours, not the image
+    double label_margin = 0.0;             ///< colour-match margin of the chosen labelling (0-1)
+    double edge_rms_px = 0.0;              ///< RMS distance of edge points to the fitted sides, px
+    int edge_points = 0;                   ///< edge points used in the fit
+};
+
+/// Finds the pad's corners inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey.
+/// Throws std::invalid_argument for bad input (empty or wrong-typed image, box outside the image,
+/// invalid camera or pad); "no pad here" is found == false with a reason.
+PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                              const CornerOptions& opt = {});
+
+/// Orders four points clockwise in the image (v down) starting from the one nearest the image's top-left.
+std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts);
+
+}  // namespace padpose

@@ -1,0 +1,36 @@
+#pragma once
+// Image I/O and the few pixel operations the Python side needs, so it never needs opencv-python.
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace padpose {
+
+/// Reads an image file as 8-bit BGR. Throws std::invalid_argument naming the path on failure.
+cv::Mat imread(const std::string& path);
+/// Decodes an encoded image (JPEG, PNG, ...) to 8-bit BGR. Throws on corrupt data.
+cv::Mat imdecode(const std::vector<unsigned char>& bytes);
+/// Encodes to ".jpg" (quality 0-100) or ".png". Throws on an unknown extension or empty image.
+std::vector<unsigned char> imencode(const cv::Mat& img, const std::string& ext, int quality = 95);
+void imwrite(const std::string& path, const cv::Mat& img, int quality = 95);
+
+/// Throws std::invalid_argument unless img is non-empty 8-bit with 1 or 3 channels.
+void check_image(const cv::Mat& img, const char* what = "image");
+
+struct Letterbox {
+    cv::Mat image;      ///< size x size, 8-bit, 3 channels, grey (114) padding
+    double scale = 1;   ///< output pixels per input pixel
+    double pad_x = 0;   ///< left padding, output pixels
+    double pad_y = 0;   ///< top padding, output pixels
+};
+/// Resizes keeping the aspect ratio and pads to a width x height canvas (YOLO letterbox).
+Letterbox letterbox(const cv::Mat& img, int width, int height);
+cv::Mat resize(const cv::Mat& img, int width, int height);
+/// Gaussian blur with standard deviation sigma_px (no-op for sigma <= 0).
+cv::Mat gaussian_blur(const cv::Mat& img, double sigma_px);
+/// Linear motion blur along angle_deg over length_px.
+cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg);
+cv::Mat to_gray(const cv::Mat& img);
+
+}  // namespace padpose

@@ -1,0 +1,90 @@
+#pragma once
+// Camera pose from labelled pad points.
+//
+// Conventions (fixed; see the README):
+//  * Pad frame: origin at the pad centre on its surface, +x toward the right edge, +y toward the top
+//    edge, +z up. Camera frame: OpenCV's (x right, y down, z forward). Pixels: origin at the centre
+//    of the top-left pixel.
+//  * R_cam_pad, t_cam_pad map pad points into the camera: X_cam = R_cam_pad * X_pad + t_cam_pad,
+//    so t_cam_pad is the pad centre in the camera frame (what ArduPilot's LANDING_TARGET wants).
+//  * R_pad_cam = R_cam_pad^T takes camera-frame vectors to pad-frame vectors; position_m =
+//    -R_pad_cam * t_cam_pad is the camera's optical centre in the pad frame.
+//    Straight above the pad centre at h metres, image top toward the pad's top edge:
+//    position_m = (0, 0, h), R_pad_cam = [[1,0,0],[0,-1,0],[0,0,-1]].
+//  * Vehicle body FRD; R_body_cam is the mount (default: straight down, image top toward the nose,
+//    [[0,-1,0],[1,0,0],[0,0,1]]). Attitude is ZYX Euler (yaw, pitch, roll) of the body against local
+//    NED. The "pad NED" frame is N = pad +y, E = pad +x, D = pad -z; rpy of the body in it is reported.
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "padpose/camera.hpp"
+
+namespace padpose {
+
+/// Vehicle attitude (radians), ZYX Euler of body FRD against local NED. Only roll and pitch
+/// constrain the pose (the pad is level); yaw against the pad is what vision measures.
+struct Attitude {
+    double roll = 0.0;
+    double pitch = 0.0;
+    double yaw = 0.0;
+};
+
+enum class PoseMethod {
+    Ippe,        ///< default: OpenCV IPPE (both solutions) and the homography, each refined by LM
+    Homography,  ///< the paper's: homography decomposition, refined by LM
+    Linear,      ///< the slides' linear SVD method alone (no refinement)
+};
+
+struct PoseOptions {
+    PoseMethod method = PoseMethod::Ippe;
+    bool refine = true;                      ///< Levenberg-Marquardt on reprojection error (slides' nonlinear step)
+    double attitude_sigma_deg = 1.0;         ///< 1-sigma of the autopilot's roll/pitch, degrees
+    double pixel_sigma_floor = 0.15;         ///< lower bound on the corner noise used for the covariance, px
+    int max_iterations = 30;                 ///< LM iterations
+    cv::Matx33d R_body_cam{0, -1, 0, 1, 0, 0, 0, 0, 1};  ///< mount: camera-frame vectors to body FRD
+};
+
+struct PoseEstimate {
+    bool ok = false;
+    std::string reason;                      ///< why not ok
+    cv::Matx33d R_cam_pad = cv::Matx33d::eye();
+    cv::Vec3d t_cam_pad;                     ///< pad centre in the camera frame, metres
+    cv::Matx33d R_pad_cam = cv::Matx33d::eye();
+    cv::Vec3d position_m;                    ///< camera centre in the pad frame, metres
+    cv::Vec3d rpy_deg;                       ///< body roll, pitch, yaw in the pad NED frame, degrees
+    double reprojection_rms_px = 0.0;        ///< RMS reprojection error over the points, px
+    double pixel_sigma_px = 0.0;             ///< noise level used for the covariance, px
+    cv::Matx33d position_cov = cv::Matx33d::zeros();  ///< covariance of position_m, m^2
+    cv::Matx33d t_cov = cv::Matx33d::zeros();         ///< covariance of t_cam_pad, m^2
+    bool attitude_used = false;
+    double gravity_error_deg = 0.0;          ///< angle between the solved and the given gravity, degrees
+    int n_points = 0;
+    int solutions_tried = 0;
+};
+
+/// Full pose: image points (distorted pixels) of model points (pad frame, z = 0).
+/// Needs at least 4 points. Throws std::invalid_argument on bad input.
+PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::vector<cv::Point3d>& model,
+                           const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,
+                           const PoseOptions& opt = {});
+
+/// Linear pose (Sharp, Shakernia & Sastry): stack the projection constraints of all points on the
+/// plane z = 0, take the SVD null vector, restore the scale (unit rotation columns) and the sign (pad
+/// in front of the camera), then the nearest rotation. Points in normalised undistorted coordinates.
+/// Returns R_cam_pad, t_cam_pad. Throws with fewer than 4 points or degenerate geometry.
+PoseEstimate solve_pose_linear(const std::vector<cv::Point2d>& normalised, const std::vector<cv::Point3d>& model);
+
+/// Rotation from ZYX Euler angles (radians): Rz(yaw) * Ry(pitch) * Rx(roll).
+cv::Matx33d rotation_zyx(double yaw, double pitch, double roll);
+/// ZYX Euler angles (roll, pitch, yaw) in radians of a rotation matrix.
+cv::Vec3d euler_zyx(const cv::Matx33d& R);
+/// Angle of R_a^T R_b in degrees.
+double rotation_angle_deg(const cv::Matx33d& Ra, const cv::Matx33d& Rb);
+/// The camera's pose in the pad frame implied by a vehicle attitude (roll, pitch), a heading psi
+/// (radians, in the pad NED frame) and a mount: R_pad_cam.
+cv::Matx33d pad_cam_from_attitude(const Attitude& att, double psi, const cv::Matx33d& R_body_cam);
+
+}  // namespace padpose

@@ -1,0 +1,679 @@
+#include "padpose/corners.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+#include <opencv2/imgproc.hpp>
+
+#include "padpose/image.hpp"
+
+namespace padpose {
+
+namespace detail {
+
+using Vec3 = Eigen::Vector3d;
+
+/// A line a x + b y + c = 0 with (a, b) of unit length, in normalised undistorted coordinates.
+struct Line {
+    Vec3 l{0, 0, 0};
+    bool ok = false;
+};
+
+cv::Point2d intersect(const Line& a, const Line& b) {
+    const Vec3 p = a.l.cross(b.l);
+    if (std::abs(p.z()) < 1e-15) return {NAN, NAN};
+    return {p.x() / p.z(), p.y() / p.z()};
+}
+
+/// Weighted total-least-squares line with Huber re-weighting (3 rounds).
+Line fit_line(const std::vector<cv::Point2d>& pts, double* rms = nullptr) {
+    Line L;
+    const size_t n = pts.size();
+    if (n < 3) return L;
+    std::vector<double> w(n, 1.0);
+    for (int round = 0; round < 4; ++round) {
+        double sw = 0, mx = 0, my = 0;
+        for (size_t i = 0; i < n; ++i) {
+            sw += w[i];
+            mx += w[i] * pts[i].x;
+            my += w[i] * pts[i].y;
+        }
+        mx /= sw;
+        my /= sw;
+        double sxx = 0, sxy = 0, syy = 0;
+        for (size_t i = 0; i < n; ++i) {
+            const double dx = pts[i].x - mx, dy = pts[i].y - my;
+            sxx += w[i] * dx * dx;
+            sxy += w[i] * dx * dy;
+            syy += w[i] * dy * dy;
+        }
+        // Normal = eigenvector of the smaller eigenvalue of the scatter matrix.
+        const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);  // direction of the line
+        const double a = -std::sin(th), b = std::cos(th);
+        L.l = Vec3(a, b, -(a * mx + b * my));
+        L.ok = true;
+        std::vector<double> r(n);
+        for (size_t i = 0; i < n; ++i) r[i] = std::abs(a * pts[i].x + b * pts[i].y + L.l.z());
+        std::vector<double> rs = r;
+        std::nth_element(rs.begin(), rs.begin() + static_cast<long>(n / 2), rs.end());
+        const double mad = std::max(rs[n / 2] * 1.4826, 1e-12);
+        const double k = 1.5 * mad;
+        double ss = 0;
+        for (size_t i = 0; i < n; ++i) {
+            w[i] = r[i] <= k ? 1.0 : k / r[i];
+            ss += r[i] * r[i];
+        }
+        if (rms) *rms = std::sqrt(ss / static_cast<double>(n));
+    }
+    return L;
+}
+
+/// Per-pixel colour gradient: for each pixel the Sobel response of the channel with the largest magnitude.
+void colour_gradient(const cv::Mat& img, cv::Mat& dx, cv::Mat& dy) {
+    std::vector<cv::Mat> ch;
+    cv::split(img, ch);
+    dx = cv::Mat::zeros(img.size(), CV_16S);
+    dy = cv::Mat::zeros(img.size(), CV_16S);
+    cv::Mat best = cv::Mat::zeros(img.size(), CV_32S);
+    for (const auto& c : ch) {
+        cv::Mat gx, gy;
+        cv::Sobel(c, gx, CV_16S, 1, 0, 3);
+        cv::Sobel(c, gy, CV_16S, 0, 1, 3);
+        for (int y = 0; y < img.rows; ++y) {
+            const short* px = gx.ptr<short>(y);
+            const short* py = gy.ptr<short>(y);
+            int* pb = best.ptr<int>(y);
+            short* ox = dx.ptr<short>(y);
+            short* oy = dy.ptr<short>(y);
+            for (int x = 0; x < img.cols; ++x) {
+                const int m = px[x] * px[x] + py[x] * py[x];
+                if (m > pb[x]) {
+                    pb[x] = m;
+                    ox[x] = px[x];
+                    oy[x] = py[x];
+                }
+            }
+        }
+    }
+}
+
+/// Canny on the colour gradient with thresholds from the gradient distribution of the region.
+cv::Mat auto_canny(const cv::Mat& img) {
+    cv::Mat dx, dy;
+    colour_gradient(img, dx, dy);
+    std::vector<float> mags;
+    mags.reserve(static_cast<size_t>(img.total()));
+    for (int y = 0; y < img.rows; ++y) {
+        const short* px = dx.ptr<short>(y);
+        const short* py = dy.ptr<short>(y);
+        for (int x = 0; x < img.cols; ++x) mags.push_back(std::hypot(static_cast<float>(px[x]), static_cast<float>(py[x])));
+    }
+    const size_t k = static_cast<size_t>(0.98 * static_cast<double>(mags.size()));
+    std::nth_element(mags.begin(), mags.begin() + static_cast<long>(k), mags.end());
+    const double hi = std::max(40.0, 0.35 * mags[k]);
+    cv::Mat edges;
+    cv::Canny(dx, dy, edges, 0.4 * hi, hi, true);
+    return edges;
+}
+
+struct Family {
+    double theta = 0;                 // segment direction, radians in [0, pi)
+    struct Grouped {
+        double offset;
+        double support;
+        Line line;                    // in the pixel coordinates of the search image
+    };
+    std::vector<Grouped> lines;
+};
+
+double angle_diff(double a, double b) {
+    double d = std::fmod(std::abs(a - b), M_PI);
+    return std::min(d, M_PI - d);
+}
+
+/// Groups Hough segments of one orientation family into lines by their offset along the family normal.
+Family make_family(const std::vector<cv::Vec4i>& segs, double theta, double tol_px, int keep) {
+    Family f;
+    f.theta = theta;
+    const double nx = -std::sin(theta), ny = std::cos(theta);
+    struct S {
+        double off, len;
+        cv::Vec4i s;
+    };
+    std::vector<S> ss;
+    for (const auto& s : segs) {
+        const double th = std::atan2(s[3] - s[1], s[2] - s[0]);
+        const double t = th < 0 ? th + M_PI : (th >= M_PI ? th - M_PI : th);
+        if (angle_diff(t, theta) > 12.0 * M_PI / 180.0) continue;
+        const double mx = 0.5 * (s[0] + s[2]), my = 0.5 * (s[1] + s[3]);
+        ss.push_back({nx * mx + ny * my, std::hypot(s[2] - s[0], s[3] - s[1]), s});
+    }
+    std::sort(ss.begin(), ss.end(), [](const S& a, const S& b) { return a.off < b.off; });
+    for (size_t i = 0; i < ss.size();) {
+        size_t j = i;
+        std::vector<cv::Point2d> pts;
+        double sup = 0, woff = 0;
+        while (j < ss.size() && ss[j].off - ss[i].off <= tol_px) {
+            const auto& s = ss[j].s;
+            const int steps = std::max(2, static_cast<int>(ss[j].len / 2));
+            for (int k = 0; k <= steps; ++k) {
+                const double a = static_cast<double>(k) / steps;
+                pts.emplace_back(s[0] + a * (s[2] - s[0]), s[1] + a * (s[3] - s[1]));
+            }
+            sup += ss[j].len;
+            woff += ss[j].len * ss[j].off;
+            ++j;
+        }
+        Line L = fit_line(pts);
+        if (L.ok) f.lines.push_back({woff / sup, sup, L});
+        i = j;
+    }
+    std::sort(f.lines.begin(), f.lines.end(), [](const auto& a, const auto& b) { return a.support > b.support; });
+    if (static_cast<int>(f.lines.size()) > keep) f.lines.resize(static_cast<size_t>(keep));
+    return f;
+}
+
+double polygon_area(const std::vector<cv::Point2d>& q) {
+    double a = 0;
+    for (size_t i = 0; i < q.size(); ++i) {
+        const auto& p = q[i];
+        const auto& r = q[(i + 1) % q.size()];
+        a += p.x * r.y - r.x * p.y;
+    }
+    return 0.5 * a;
+}
+
+bool is_convex(const std::vector<cv::Point2d>& q) {
+    int sign = 0;
+    for (size_t i = 0; i < 4; ++i) {
+        const auto& a = q[i];
+        const auto& b = q[(i + 1) % 4];
+        const auto& c = q[(i + 2) % 4];
+        const double cr = (b.x - a.x) * (c.y - b.y) - (b.y - a.y) * (c.x - b.x);
+        const int s = cr > 0 ? 1 : (cr < 0 ? -1 : 0);
+        if (s == 0) return false;
+        if (sign == 0) sign = s;
+        if (s != sign) return false;
+    }
+    return true;
+}
+
+/// Fraction of points along a - b that lie within 1.5 px of an edge pixel (dist: distance transform).
+double side_support(const cv::Mat& dist, const cv::Point2d& a, const cv::Point2d& b) {
+    const double len = std::hypot(b.x - a.x, b.y - a.y);
+    const int n = std::max(6, static_cast<int>(len / 2));
+    int hit = 0, tot = 0;
+    for (int k = 1; k < n; ++k) {
+        const double t = static_cast<double>(k) / n;
+        const int x = static_cast<int>(std::lround(a.x + t * (b.x - a.x)));
+        const int y = static_cast<int>(std::lround(a.y + t * (b.y - a.y)));
+        ++tot;
+        if (x >= 0 && y >= 0 && x < dist.cols && y < dist.rows && dist.at<float>(y, x) <= 1.5f) ++hit;
+    }
+    return tot ? static_cast<double>(hit) / tot : 0.0;
+}
+
+/// Initial quad (pixels of the search image) from Hough-line families scored against edges and the box.
+bool initial_quad(const cv::Mat& search, const Box& box_s, double aspect, std::vector<cv::Point2d>& quad) {
+    const cv::Mat edges = auto_canny(search);
+    const double side = std::min(box_s.w, box_s.h);
+    std::vector<cv::Vec4i> segs;
+    const double min_len = std::max(4.0, 0.15 * side);
+    cv::HoughLinesP(edges, segs, 1, CV_PI / 180, std::max(6, static_cast<int>(min_len * 0.6)), min_len, 2);
+    if (segs.size() < 2) return false;
+    // Step 1: the dominant orientation and the strongest one at least 30 degrees from it.
+    std::array<double, 180> hist{};
+    for (const auto& s : segs) {
+        double th = std::atan2(s[3] - s[1], s[2] - s[0]);
+        if (th < 0) th += M_PI;
+        const double len = std::hypot(s[2] - s[0], s[3] - s[1]);
+        const int b = static_cast<int>(th * 180 / M_PI) % 180;
+        for (int d = -4; d <= 4; ++d) hist[static_cast<size_t>((b + d + 180) % 180)] += len * (5 - std::abs(d));
+    }
+    const int a = static_cast<int>(std::max_element(hist.begin(), hist.end()) - hist.begin());
+    int bbin = -1;
+    for (int i = 0; i < 180; ++i) {
+        const int d = std::min(std::abs(i - a), 180 - std::abs(i - a));
+        if (d >= 30 && (bbin < 0 || hist[static_cast<size_t>(i)] > hist[static_cast<size_t>(bbin)])) bbin = i;
+    }
+    if (bbin < 0 || hist[static_cast<size_t>(bbin)] <= 0) return false;
+    const double tol = std::max(2.0, 0.05 * side);
+    const Family fa = make_family(segs, a * M_PI / 180, tol, 6);
+    const Family fb = make_family(segs, bbin * M_PI / 180, tol, 6);
+    if (fa.lines.size() < 2 || fb.lines.size() < 2) return false;
+    cv::Mat inv, dist;
+    cv::bitwise_not(edges, inv);
+    cv::distanceTransform(inv, dist, cv::DIST_L2, 3);
+    // Step 2: every pair of lines from each family makes a quad; score edge support, box fit, aspect.
+    double best = -1e9;
+    for (size_t i = 0; i < fa.lines.size(); ++i)
+        for (size_t j = i + 1; j < fa.lines.size(); ++j) {
+            if (std::abs(fa.lines[i].offset - fa.lines[j].offset) < 0.25 * side) continue;
+            for (size_t k = 0; k < fb.lines.size(); ++k)
+                for (size_t l = k + 1; l < fb.lines.size(); ++l) {
+                    if (std::abs(fb.lines[k].offset - fb.lines[l].offset) < 0.25 * side) continue;
+                    std::vector<cv::Point2d> q{intersect(fa.lines[i].line, fb.lines[k].line),
+                                               intersect(fb.lines[k].line, fa.lines[j].line),
+                                               intersect(fa.lines[j].line, fb.lines[l].line),
+                                               intersect(fb.lines[l].line, fa.lines[i].line)};
+                    bool finite = true;
+                    for (const auto& p : q) finite = finite && std::isfinite(p.x) && std::isfinite(p.y);
+                    if (!finite || !is_convex(q)) continue;
+                    double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
+                    for (const auto& p : q) {
+                        x0 = std::min(x0, p.x); y0 = std::min(y0, p.y);
+                        x1 = std::max(x1, p.x); y1 = std::max(y1, p.y);
+                    }
+                    const double ov = iou(box_s, {x0, y0, x1 - x0, y1 - y0});
+                    double sup = 0, minsup = 1;
+                    for (int s = 0; s < 4; ++s) {
+                        const double v = side_support(dist, q[static_cast<size_t>(s)], q[static_cast<size_t>((s + 1) % 4)]);
+                        sup += 0.25 * v;
+                        minsup = std::min(minsup, v);
+                    }
+                    const double s02 = std::hypot(q[1].x - q[0].x, q[1].y - q[0].y) + std::hypot(q[3].x - q[2].x, q[3].y - q[2].y);
+                    const double s13 = std::hypot(q[2].x - q[1].x, q[2].y - q[1].y) + std::hypot(q[0].x - q[3].x, q[0].y - q[3].y);
+                    const double ar = s02 / std::max(s13, 1e-9);
+                    const double ea = std::min(std::abs(std::log(ar / aspect)), std::abs(std::log(ar * aspect)));
+                    const double score = sup + 0.5 * minsup + 1.5 * ov - 1.0 * ea;
+                    if (score > best) {
+                        best = score;
+                        quad = q;
+                    }
+                }
+        }
+    return best > -1e8;
+}
+
+/// Bilinear sample of a CV_32FC3 / CV_32FC1 image; returns false outside.
+bool sample(const cv::Mat& f, double x, double y, float* out) {
+    if (x < 0 || y < 0 || x > f.cols - 1.001 || y > f.rows - 1.001) return false;
+    const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+    const float ax = static_cast<float>(x - x0), ay = static_cast<float>(y - y0);
+    const int c = f.channels();
+    const float* r0 = f.ptr<float>(y0) + x0 * c;
+    const float* r1 = f.ptr<float>(y0 + 1) + x0 * c;
+    for (int k = 0; k < c; ++k)
+        out[k] = (1 - ay) * ((1 - ax) * r0[k] + ax * r0[k + c]) + ay * ((1 - ax) * r1[k] + ax * r1[k + c]);
+    return true;
+}
+
+/// Edge points along the straight segment a-b (normalised coords) found by searching +-radius px
+/// along the image normal for the colour-gradient maximum, then locating the 50 % crossing between
+/// the colours on either side (unbiased for any symmetric blur). f: float image whose origin is `org`
+/// in the full image.
+std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
+                                     const cv::Point2d& b, double t0, double t1, double radius, int nsamples) {
+    std::vector<cv::Point2d> out;
+    const int c = f.channels();
+    const double step = 0.5;
+    const int m = static_cast<int>(std::ceil(radius / step));  // search half-width, samples
+    const int guard = 5;                                        // 2.5 px beyond the search for the plateaus
+    const int total = 2 * (m + guard) + 1;
+    std::vector<float> prof(static_cast<size_t>(total * c));
+    std::vector<double> mag(static_cast<size_t>(total));
+    std::vector<double> strengths;
+    std::vector<cv::Point2d> cand;
+    auto P = [&](int i, int ch) { return static_cast<double>(prof[static_cast<size_t>(i * c + ch)]); };
+    for (int k = 0; k < nsamples; ++k) {
+        const double t = t0 + (t1 - t0) * (k + 0.5) / nsamples;
+        const cv::Point2d xn = a + t * (b - a);
+        const cv::Point2d p = cam.distort(xn);
+        const cv::Point2d p2 = cam.distort(xn + 1e-4 * (b - a));
+        cv::Point2d tan = p2 - p;
+        const double tl = std::hypot(tan.x, tan.y);
+        if (tl < 1e-12) continue;
+        tan *= 1.0 / tl;
+        const cv::Point2d nrm(-tan.y, tan.x);
+        bool inside = true;
+        for (int i = 0; i < total && inside; ++i) {
+            const double o = (i - m - guard) * step;
+            inside = sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, &prof[static_cast<size_t>(i * c)]);
+        }
+        if (!inside) continue;
+        int best = -1;
+        for (int i = guard; i < total - guard; ++i) {
+            double s = 0;
+            for (int ch = 0; ch < c; ++ch) {
+                const double d = P(i + 1, ch) - P(i - 1, ch);
+                s += d * d;
+            }
+            mag[static_cast<size_t>(i)] = s;
+            if (best < 0 || s > mag[static_cast<size_t>(best)]) best = i;
+        }
+        if (best <= guard || best >= total - guard - 1) continue;
+        // Plateaus 2-2.5 px either side of the peak; the edge position is where a step with the same
+        // area under the normalised profile would be (exact for area-sampled edges, robust to blur).
+        double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+        for (int i = 4; i <= 5; ++i)
+            for (int ch = 0; ch < c; ++ch) {
+                lo[ch] += P(best - i, ch) / 2;
+                hi[ch] += P(best + i, ch) / 2;
+            }
+        double dd = 0;
+        for (int ch = 0; ch < c; ++ch) dd += (hi[ch] - lo[ch]) * (hi[ch] - lo[ch]);
+        if (dd < 1e-6) continue;
+        auto level = [&](int i) {
+            double s = 0;
+            for (int ch = 0; ch < c; ++ch) s += (P(i, ch) - lo[ch]) * (hi[ch] - lo[ch]);
+            return s / dd;
+        };
+        double area = 0;
+        for (int i = best - 5; i <= best + 5; ++i) area += (i == best - 5 || i == best + 5 ? 0.5 : 1.0) * level(i) * step;
+        const double o = (best + 5 - m - guard) * step - area;
+        if (std::abs(o - (best - m - guard) * step) > 1.0) continue;
+        cand.push_back(cam.undistort(p + o * nrm));
+        strengths.push_back(dd);
+    }
+    if (cand.empty()) return out;
+    std::vector<double> s = strengths;
+    std::nth_element(s.begin(), s.begin() + static_cast<long>(s.size() / 2), s.end());
+    const double thr = 0.15 * s[s.size() / 2];
+    for (size_t i = 0; i < cand.size(); ++i)
+        if (strengths[i] >= thr && strengths[i] > 36.0) out.push_back(cand[i]);
+    return out;
+}
+
+/// Paper 2.4 / 5.4: Canny, Hough, the 14 longest lines drawn back, Harris, the four extreme corners.
+PadObservation paper_corners(const cv::Mat& roi_img, const cv::Point2d& org, const CornerOptions& opt, PadObservation obs) {
+    const cv::Mat gray = to_gray(roi_img);
+    cv::Mat edges;
+    cv::Canny(gray, edges, 50, 150);
+    std::vector<cv::Vec4i> segs;
+    const double side = std::min(obs.bbox.w, obs.bbox.h);
+    cv::HoughLinesP(edges, segs, 1, CV_PI / 180, 10, std::max(3.0, 0.1 * side), 3);
+    std::sort(segs.begin(), segs.end(), [](const cv::Vec4i& a, const cv::Vec4i& b) {
+        return std::hypot(a[2] - a[0], a[3] - a[1]) > std::hypot(b[2] - b[0], b[3] - b[1]);
+    });
+    if (static_cast<int>(segs.size()) > opt.hough_keep) segs.resize(static_cast<size_t>(opt.hough_keep));
+    for (const auto& s : segs) cv::line(edges, {s[0], s[1]}, {s[2], s[3]}, 255, 1);
+    cv::Mat h;
+    cv::cornerHarris(edges, h, 3, 3, 0.04);
+    double mx = 0;
+    cv::minMaxLoc(h, nullptr, &mx);
+    if (!(mx > 0)) {
+        obs.reason = "no corners (Harris response is flat)";
+        return obs;
+    }
+    cv::Mat mask = h > 0.01 * mx, labels, stats, cents;
+    const int n = cv::connectedComponentsWithStats(mask, labels, stats, cents);
+    if (n < 5) {
+        obs.reason = "fewer than four Harris corners";
+        return obs;
+    }
+    std::array<cv::Point2d, 4> ext;
+    std::array<double, 4> val{-1e18, -1e18, -1e18, -1e18};
+    for (int i = 1; i < n; ++i) {
+        const cv::Point2d p(cents.at<double>(i, 0), cents.at<double>(i, 1));
+        const std::array<double, 4> s{-(p.x + p.y), p.x - p.y, p.x + p.y, p.y - p.x};
+        for (size_t k = 0; k < 4; ++k)
+            if (s[k] > val[k]) {
+                val[k] = s[k];
+                ext[k] = p;
+            }
+    }
+    obs.corners.clear();
+    for (const auto& p : ext) obs.corners.push_back(p + org);
+    obs.points = obs.corners;
+    obs.point_ids = {kTL, kTR, kBR, kBL};
+    obs.found = true;
+    return obs;
+}
+
+}  // namespace detail
+
+std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts) {
+    if (pts.size() != 4) throw std::invalid_argument("order_clockwise: need four points");
+    cv::Point2d c(0, 0);
+    for (const auto& p : pts) c += 0.25 * p;
+    std::vector<cv::Point2d> q = pts;
+    std::sort(q.begin(), q.end(), [&](const cv::Point2d& a, const cv::Point2d& b) {
+        return std::atan2(a.y - c.y, a.x - c.x) < std::atan2(b.y - c.y, b.x - c.x);
+    });
+    size_t first = 0;
+    for (size_t i = 1; i < 4; ++i)
+        if (q[i].x + q[i].y < q[first].x + q[first].y) first = i;
+    std::rotate(q.begin(), q.begin() + static_cast<long>(first), q.end());
+    return q;
+}
+
+PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                              const CornerOptions& opt) {
+    using namespace detail;
+    check_image(img);
+    cam.validate();
+    pad.validate();
+    if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("corners: roi_scale must be >= 1");
+    PadObservation obs;
+    obs.bbox = box;
+    obs.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
+    const cv::Rect rect = to_rect(obs.roi, img.cols, img.rows);
+    if (rect.width < 6 || rect.height < 6) {
+        obs.reason = "pad too small (region under 6 px)";
+        return obs;
+    }
+    const cv::Mat roi_img = img(rect);
+    const cv::Point2d org(rect.x, rect.y);
+    if (opt.method == CornerMethod::Paper) return paper_corners(roi_img, org, opt, obs);
+
+    // Step 1: the initial quad on the ROI resampled so the box is about init_max_px (up for tiny pads).
+    const double maxside = std::max(box.w, box.h);
+    double s = std::min(1.0, opt.init_max_px / maxside);
+    if (maxside < 48) s = 2.0;
+    cv::Mat search = roi_img;
+    if (s != 1.0) {
+        cv::resize(roi_img, search, {}, s, s, s < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+    }
+    if (search.channels() == 1) cv::cvtColor(search, search, cv::COLOR_GRAY2BGR);
+    auto to_search = [&](double u, double v) { return cv::Point2d((u - org.x + 0.5) * s - 0.5, (v - org.y + 0.5) * s - 0.5); };
+    const cv::Point2d b0 = to_search(box.x - 0.5, box.y - 0.5);
+    const Box box_s{b0.x, b0.y, box.w * s, box.h * s};
+    const double aspect = pad.width_m / pad.height_m;
+    std::vector<cv::Point2d> q;
+    if (!initial_quad(search, box_s, aspect, q)) {
+        obs.reason = "no pad outline (too few straight edges in the region)";
+        return obs;
+    }
+    for (auto& p : q) p = cv::Point2d((p.x + 0.5) / s - 0.5 + org.x, (p.y + 0.5) / s - 0.5 + org.y);
+    q = order_clockwise(q);
+
+    // Step 2: sub-pixel sides: edge points along each side's normal, straight lines fitted in
+    // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
+    cv::Mat f;
+    roi_img.convertTo(f, CV_32F);
+    cv::GaussianBlur(f, f, {0, 0}, 0.7);
+    std::array<cv::Point2d, 4> cn;  // corners, normalised
+    for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
+    std::array<Line, 4> sides;
+    double edge_ss = 0;
+    int edge_n = 0;
+    const double fmean = 0.5 * (cam.fx + cam.fy);
+    const int rounds = opt.subpixel ? std::max(1, opt.refine_iterations) : 0;
+    for (int it = 0; it < rounds; ++it) {
+        edge_ss = 0;
+        edge_n = 0;
+        std::array<Line, 4> fitted;
+        bool all = true;
+        for (size_t i = 0; i < 4; ++i) {
+            const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
+            const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
+            const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
+            const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
+            const double radius = it == 0 ? std::max(2.0, 0.06 * len) : 1.5;
+            const int ns = std::clamp(static_cast<int>(len), 8, 120);
+            const auto pts = edge_points(f, org, cam, a, b, margin, 1 - margin, radius, ns);
+            double rms = 0;
+            fitted[i] = fit_line(pts, &rms);
+            if (!fitted[i].ok || pts.size() < 4) {
+                all = false;
+                break;
+            }
+            edge_ss += rms * rms * static_cast<double>(pts.size());
+            edge_n += static_cast<int>(pts.size());
+        }
+        if (!all) {
+            obs.reason = "pad edges not found around the outline";
+            return obs;
+        }
+        std::array<cv::Point2d, 4> nc;
+        for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4], fitted[i]);
+        for (const auto& p : nc)
+            if (!std::isfinite(p.x) || !std::isfinite(p.y)) {
+                obs.reason = "pad sides do not meet";
+                return obs;
+            }
+        cn = nc;
+        sides = fitted;
+    }
+    std::vector<cv::Point2d> cpx(4);
+    for (size_t i = 0; i < 4; ++i) cpx[i] = cam.distort(cn[i]);
+    if (!detail::is_convex(cpx)) {
+        obs.reason = "outline is not convex";
+        return obs;
+    }
+    obs.edge_points = edge_n;
+    obs.edge_rms_px = edge_n ? std::sqrt(edge_ss / edge_n) * fmean : 0.0;
+
+    // Step 3: order. A quadrant pad: the rotation whose quadrant colours best match the pad's.
+    // A plain pad: by the image, the long side matching width_m first, from the top-left.
+    std::array<int, 4> order{0, 1, 2, 3};
+    if (pad.has_quadrants() && opt.label) {
+        const cv::Mat H = cv::getPerspectiveTransform(
+            std::vector<cv::Point2f>{{0, 0}, {1, 0}, {1, 1}, {0, 1}},
+            std::vector<cv::Point2f>{cv::Point2f(cpx[0]), cv::Point2f(cpx[1]), cv::Point2f(cpx[2]), cv::Point2f(cpx[3])});
+        const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
+        std::array<cv::Vec3d, 4> col;
+        const bool grey = img.channels() == 1;
+        for (size_t i = 0; i < 4; ++i) {
+            std::vector<cv::Point2d> src, dst;
+            for (int a = -1; a <= 1; ++a)
+                for (int b = -1; b <= 1; ++b) src.emplace_back(qc[i].x + 0.1 * a, qc[i].y + 0.1 * b);
+            cv::perspectiveTransform(src, dst, H);
+            cv::Vec3d acc(0, 0, 0);
+            int cnt = 0;
+            for (const auto& p : dst) {
+                float v[3] = {0, 0, 0};
+                if (sample(f, p.x - org.x, p.y - org.y, v)) {
+                    acc += grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
+                    ++cnt;
+                }
+            }
+            col[i] = cnt ? acc / cnt : cv::Vec3d(0, 0, 0);
+        }
+        // Pad order of quadrants around the corners: TL, TR, BR, BL -> quadrants[0], [1], [3], [2].
+        std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),
+                                     colour_bgr(pad.quadrants[3]), colour_bgr(pad.quadrants[2])};
+        if (grey)
+            for (auto& r : ref) {
+                const double g = 0.114 * r[0] + 0.587 * r[1] + 0.299 * r[2];
+                r = {g, g, g};
+            }
+        auto centred = [](std::array<cv::Vec3d, 4> v) {
+            cv::Vec3d m = 0.25 * (v[0] + v[1] + v[2] + v[3]);
+            double n = 0;
+            for (auto& x : v) {
+                x -= m;
+                n += x.dot(x);
+            }
+            n = std::sqrt(std::max(n, 1e-12));
+            for (auto& x : v) x /= n;
+            return v;
+        };
+        const auto cc = centred(col), rr = centred(ref);
+        std::array<double, 4> score{};
+        for (int k = 0; k < 4; ++k)
+            for (int j = 0; j < 4; ++j) score[static_cast<size_t>(k)] += cc[static_cast<size_t>((k + j) % 4)].dot(rr[static_cast<size_t>(j)]);
+        std::array<int, 4> idx{0, 1, 2, 3};
+        std::sort(idx.begin(), idx.end(), [&](int x, int y) { return score[static_cast<size_t>(x)] > score[static_cast<size_t>(y)]; });
+        const int k = idx[0];
+        obs.label_margin = 0.5 * (score[static_cast<size_t>(idx[0])] - score[static_cast<size_t>(idx[1])]);
+        if (score[static_cast<size_t>(k)] < 0.5) {
+            obs.reason = "quadrant colours do not match the pad";
+            return obs;
+        }
+        for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (k + j) % 4;
+        obs.labelled = obs.label_margin >= opt.min_label_margin;
+        if (!obs.labelled) {
+            obs.reason = "quadrant colours too ambiguous to label the corners";
+            return obs;
+        }
+    } else {
+        auto len = [&](int i) {
+            const auto& a = cpx[static_cast<size_t>(i)];
+            const auto& b = cpx[static_cast<size_t>((i + 1) % 4)];
+            return std::hypot(b.x - a.x, b.y - a.y);
+        };
+        const bool first_long = len(0) + len(2) >= len(1) + len(3);
+        const bool want_long = pad.width_m >= pad.height_m;
+        // cpx[0] is nearest the image top-left; start there or at the next corner to put W first.
+        const int start = (first_long == want_long || std::abs(pad.width_m - pad.height_m) < 1e-9) ? 0 : 3;
+        for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (start + j) % 4;
+    }
+    std::array<cv::Point2d, 4> ocn;
+    std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners)
+    for (size_t j = 0; j < 4; ++j) {
+        ocn[j] = cn[static_cast<size_t>(order[j])];
+        osides[j] = sides[static_cast<size_t>(order[j])];
+    }
+    obs.corners.clear();
+    obs.points.clear();
+    obs.point_ids.clear();
+    for (size_t j = 0; j < 4; ++j) {
+        obs.corners.push_back(cam.distort(ocn[j]));
+        obs.points.push_back(obs.corners.back());
+        obs.point_ids.push_back(static_cast<int>(j));
+    }
+
+    // Step 4: inner points (quadrant pad): the two lines between the quadrants, their crossing
+    // (the centre) and where they meet the sides (the edge midpoints).
+    if (pad.has_quadrants() && opt.inner_points && opt.subpixel) {
+        std::vector<cv::Point2f> mdl, nrm;
+        const double W = pad.width_m, Hh = pad.height_m;
+        const std::vector<cv::Point2d> pc{{-W / 2, Hh / 2}, {W / 2, Hh / 2}, {W / 2, -Hh / 2}, {-W / 2, -Hh / 2}};
+        for (size_t j = 0; j < 4; ++j) {
+            mdl.emplace_back(cv::Point2f(pc[j]));
+            nrm.emplace_back(cv::Point2f(ocn[j]));
+        }
+        const cv::Mat Hm = cv::getPerspectiveTransform(mdl, nrm);
+        auto mapm = [&](double x, double y) {
+            std::vector<cv::Point2d> in{{x, y}}, out;
+            cv::perspectiveTransform(in, out, Hm);
+            return out[0];
+        };
+        auto cross_line = [&](const cv::Point2d& m0, const cv::Point2d& m1) {
+            // Two half-segments, avoiding the centre junction and the outer sides.
+            std::vector<cv::Point2d> pts;
+            for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
+                const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
+                const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
+                const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
+                const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
+                const auto e = edge_points(f, org, cam, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 60));
+                pts.insert(pts.end(), e.begin(), e.end());
+            }
+            return pts.size() >= 6 ? fit_line(pts) : Line{};
+        };
+        const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
+        const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
+        if (vert.ok && horz.ok) {
+            const std::array<cv::Point2d, 5> inner{intersect(vert, horz), intersect(vert, osides[0]), intersect(horz, osides[1]),
+                                                   intersect(vert, osides[2]), intersect(horz, osides[3])};
+            bool good = true;
+            for (const auto& p : inner) good = good && std::isfinite(p.x) && std::isfinite(p.y);
+            if (good)
+                for (size_t j = 0; j < 5; ++j) {
+                    obs.points.push_back(cam.distort(inner[j]));
+                    obs.point_ids.push_back(kCentre + static_cast<int>(j));
+                }
+        }
+    }
+    obs.found = true;
+    obs.reason.clear();
+    return obs;
+}
+
+}  // namespace padpose

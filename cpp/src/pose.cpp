@@ -1,0 +1,382 @@
+#include "padpose/pose.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+#include <opencv2/calib3d.hpp>
+
+namespace padpose {
+
+namespace {
+
+using Mat3 = Eigen::Matrix3d;
+using Vec3 = Eigen::Vector3d;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+
+constexpr double kDeg = M_PI / 180.0;
+
+Mat3 to_eigen(const cv::Matx33d& m) {
+    Mat3 r;
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
+    return r;
+}
+cv::Matx33d to_cv(const Mat3& m) {
+    cv::Matx33d r;
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
+    return r;
+}
+
+Mat3 exp_so3(const Vec3& w) {
+    const double th = w.norm();
+    if (th < 1e-12) return Mat3::Identity();
+    return Eigen::AngleAxisd(th, w / th).toRotationMatrix();
+}
+
+Mat3 nearest_rotation(const Mat3& M) {
+    Eigen::JacobiSVD<Mat3> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Mat3 D = Mat3::Identity();
+    D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() > 0 ? 1.0 : -1.0;
+    return svd.matrixU() * D * svd.matrixV().transpose();
+}
+
+/// R_padned_pad: N = pad +y, E = pad +x, D = pad -z (its own inverse).
+const Mat3& padned_from_pad() {
+    static const Mat3 M = (Mat3() << 0, 1, 0, 1, 0, 0, 0, 0, -1).finished();
+    return M;
+}
+
+struct Problem {
+    const std::vector<cv::Point2d>* px;
+    const std::vector<cv::Point3d>* model;
+    const Camera* cam;
+    bool use_prior = false;
+    Vec3 g_meas_cam = Vec3::UnitZ();   // gravity (down) seen in the camera frame
+    double sigma_px = 0.2;
+    double sigma_att = 1.0 * kDeg;
+
+    int n_res() const { return 2 * static_cast<int>(px->size()) + (use_prior ? 3 : 0); }
+
+    // Whitened residuals at (R, t).
+    Eigen::VectorXd residuals(const Mat3& R, const Vec3& t, bool* behind = nullptr) const {
+        Eigen::VectorXd r(n_res());
+        for (size_t i = 0; i < px->size(); ++i) {
+            const cv::Point3d& X = (*model)[i];
+            const Vec3 Xc = R * Vec3(X.x, X.y, X.z) + t;
+            cv::Point2d u;
+            if (Xc.z() <= 1e-9) {
+                if (behind) *behind = true;
+                u = {1e6, 1e6};
+            } else {
+                u = cam->distort({Xc.x() / Xc.z(), Xc.y() / Xc.z()});
+            }
+            r(2 * i) = (u.x - (*px)[i].x) / sigma_px;
+            r(2 * i + 1) = (u.y - (*px)[i].y) / sigma_px;
+        }
+        if (use_prior) {
+            const Vec3 g_pred = R * Vec3(0, 0, -1);
+            const Vec3 c = g_pred.cross(g_meas_cam) / sigma_att;
+            r.tail<3>() = c;
+        }
+        return r;
+    }
+
+    Eigen::MatrixXd jacobian(const Mat3& R, const Vec3& t) const {
+        Eigen::MatrixXd J(n_res(), 6);
+        const double hr = 1e-6, ht = 1e-6 * std::max(1.0, t.norm());
+        for (int k = 0; k < 6; ++k) {
+            Vec6 d = Vec6::Zero();
+            const double h = k < 3 ? hr : ht;
+            d(k) = h;
+            Mat3 Rp = exp_so3(d.head<3>()) * R, Rm = exp_so3(-d.head<3>()) * R;
+            J.col(k) = (residuals(Rp, t + d.tail<3>()) - residuals(Rm, t - d.tail<3>())) / (2 * h);
+        }
+        return J;
+    }
+
+    // Levenberg-Marquardt on the whitened cost; returns the final cost.
+    double refine(Mat3& R, Vec3& t, int max_it) const {
+        double lambda = 1e-3;
+        Eigen::VectorXd r = residuals(R, t);
+        double cost = r.squaredNorm();
+        for (int it = 0; it < max_it; ++it) {
+            const Eigen::MatrixXd J = jacobian(R, t);
+            const Mat6 A = J.transpose() * J;
+            const Vec6 g = J.transpose() * r;
+            bool improved = false;
+            for (int tries = 0; tries < 10; ++tries) {
+                Mat6 Ad = A;
+                Ad.diagonal() += lambda * A.diagonal().cwiseMax(1e-9);
+                const Vec6 dx = -Ad.ldlt().solve(g);
+                if (!dx.allFinite()) break;
+                const Mat3 Rn = exp_so3(dx.head<3>()) * R;
+                const Vec3 tn = t + dx.tail<3>();
+                bool behind = false;
+                const Eigen::VectorXd rn = residuals(Rn, tn, &behind);
+                const double cn = rn.squaredNorm();
+                if (!behind && cn < cost) {
+                    const double rel = (cost - cn) / std::max(cost, 1e-30);
+                    R = Rn;
+                    t = tn;
+                    r = rn;
+                    cost = cn;
+                    lambda = std::max(lambda / 10, 1e-10);
+                    improved = true;
+                    if (rel < 1e-12 || dx.norm() < 1e-12) return cost;
+                    break;
+                }
+                lambda *= 10;
+            }
+            if (!improved) break;
+        }
+        return cost;
+    }
+};
+
+void check_inputs(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model) {
+    if (px.size() != model.size())
+        throw std::invalid_argument("pose: need as many image points as model points");
+    if (px.size() < 4) throw std::invalid_argument("pose: need at least 4 points");
+    for (const auto& p : px)
+        if (!std::isfinite(p.x) || !std::isfinite(p.y)) throw std::invalid_argument("pose: image points must be finite");
+    for (const auto& p : model)
+        if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z))
+            throw std::invalid_argument("pose: model points must be finite");
+}
+
+}  // namespace
+
+cv::Matx33d rotation_zyx(double yaw, double pitch, double roll) {
+    const Mat3 R = (Eigen::AngleAxisd(yaw, Vec3::UnitZ()) * Eigen::AngleAxisd(pitch, Vec3::UnitY()) *
+                    Eigen::AngleAxisd(roll, Vec3::UnitX()))
+                       .toRotationMatrix();
+    return to_cv(R);
+}
+
+cv::Vec3d euler_zyx(const cv::Matx33d& R) {
+    const double pitch = std::asin(std::clamp(-R(2, 0), -1.0, 1.0));
+    const double roll = std::atan2(R(2, 1), R(2, 2));
+    const double yaw = std::atan2(R(1, 0), R(0, 0));
+    return {roll, pitch, yaw};
+}
+
+double rotation_angle_deg(const cv::Matx33d& Ra, const cv::Matx33d& Rb) {
+    const Mat3 D = to_eigen(Ra).transpose() * to_eigen(Rb);
+    return std::acos(std::clamp((D.trace() - 1.0) / 2.0, -1.0, 1.0)) / kDeg;
+}
+
+cv::Matx33d pad_cam_from_attitude(const Attitude& att, double psi, const cv::Matx33d& R_body_cam) {
+    const Mat3 R_pn_body = to_eigen(rotation_zyx(psi, att.pitch, att.roll));
+    return to_cv(padned_from_pad().transpose() * R_pn_body * to_eigen(R_body_cam));
+}
+
+PoseEstimate solve_pose_linear(const std::vector<cv::Point2d>& xn, const std::vector<cv::Point3d>& model) {
+    check_inputs(xn, model);
+    for (const auto& p : model)
+        if (std::abs(p.z) > 1e-12) throw std::invalid_argument("solve_pose_linear: model points must lie on z = 0");
+    const int n = static_cast<int>(xn.size());
+    // Hartley normalisation of both point sets for conditioning.
+    auto norm_of = [n](auto get) {
+        Eigen::Vector2d c(0, 0);
+        for (int i = 0; i < n; ++i) c += get(i);
+        c /= n;
+        double d = 0;
+        for (int i = 0; i < n; ++i) d += (get(i) - c).norm();
+        d /= n;
+        if (d < 1e-15) throw std::invalid_argument("solve_pose_linear: degenerate (coincident) points");
+        const double s = std::sqrt(2.0) / d;
+        Mat3 T;
+        T << s, 0, -s * c.x(), 0, s, -s * c.y(), 0, 0, 1;
+        return T;
+    };
+    const Mat3 Ti = norm_of([&](int i) { return Eigen::Vector2d(xn[static_cast<size_t>(i)].x, xn[static_cast<size_t>(i)].y); });
+    const Mat3 Tm = norm_of([&](int i) { return Eigen::Vector2d(model[static_cast<size_t>(i)].x, model[static_cast<size_t>(i)].y); });
+    // Step 1: stack x_i x (H X_i) = 0, two rows per point, linear in the 9 entries of H = [r1 r2 t].
+    Eigen::MatrixXd F(2 * n, 9);
+    for (int i = 0; i < n; ++i) {
+        const Vec3 x = Ti * Vec3(xn[static_cast<size_t>(i)].x, xn[static_cast<size_t>(i)].y, 1);
+        const Vec3 X = Tm * Vec3(model[static_cast<size_t>(i)].x, model[static_cast<size_t>(i)].y, 1);
+        F.row(2 * i) << 0, 0, 0, -x.z() * X.transpose(), x.y() * X.transpose();
+        F.row(2 * i + 1) << x.z() * X.transpose(), 0, 0, 0, -x.x() * X.transpose();
+    }
+    // Step 2: the least-squares null vector of F.
+    Eigen::JacobiSVD<Eigen::MatrixXd> svd(F, Eigen::ComputeFullV);
+    const Eigen::VectorXd h = svd.matrixV().col(8);
+    Mat3 Hn;
+    Hn << h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), h(8);
+    Mat3 H = Ti.inverse() * Hn * Tm;
+    // Step 3: restore the scale (rotation columns of unit norm) and the sign (pad in front: t_z > 0).
+    const double lambda = 2.0 / (H.col(0).norm() + H.col(1).norm());
+    if (!std::isfinite(lambda)) throw std::invalid_argument("solve_pose_linear: degenerate geometry");
+    H *= lambda;
+    if (H(2, 2) < 0) H = -H;
+    // Step 4: the nearest rotation to [r1 r2 r1 x r2].
+    Mat3 M;
+    M.col(0) = H.col(0);
+    M.col(1) = H.col(1);
+    M.col(2) = H.col(0).cross(H.col(1));
+    const Mat3 R = nearest_rotation(M);
+    PoseEstimate pe;
+    pe.ok = true;
+    pe.R_cam_pad = to_cv(R);
+    pe.t_cam_pad = {H(0, 2), H(1, 2), H(2, 2)};
+    pe.R_pad_cam = pe.R_cam_pad.t();
+    const Vec3 C = -R.transpose() * H.col(2);
+    pe.position_m = {C.x(), C.y(), C.z()};
+    pe.n_points = n;
+    return pe;
+}
+
+PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model, const Camera& cam,
+                           const std::optional<Attitude>& attitude, const PoseOptions& opt) {
+    check_inputs(px, model);
+    cam.validate();
+    if (attitude && !(std::isfinite(attitude->roll) && std::isfinite(attitude->pitch) && std::isfinite(attitude->yaw)))
+        throw std::invalid_argument("pose: attitude must be finite");
+    if (!(opt.attitude_sigma_deg > 0) || !(opt.pixel_sigma_floor > 0))
+        throw std::invalid_argument("pose: attitude_sigma_deg and pixel_sigma_floor must be positive");
+    const Mat3 Rbc = to_eigen(opt.R_body_cam);
+    if (!Rbc.allFinite() || std::abs(Rbc.determinant() - 1.0) > 1e-6 ||
+        (Rbc.transpose() * Rbc - Mat3::Identity()).norm() > 1e-6)
+        throw std::invalid_argument("pose: R_body_cam must be a rotation matrix");
+
+    // Step 1: candidates from the linear/homography method and IPPE, on undistorted points.
+    std::vector<cv::Point2d> xn(px.size());
+    for (size_t i = 0; i < px.size(); ++i) xn[i] = cam.undistort(px[i]);
+    std::vector<std::pair<Mat3, Vec3>> cands;
+    try {
+        const PoseEstimate lin = solve_pose_linear(xn, model);
+        cands.emplace_back(to_eigen(lin.R_cam_pad), Vec3(lin.t_cam_pad[0], lin.t_cam_pad[1], lin.t_cam_pad[2]));
+    } catch (const std::invalid_argument&) {
+    }
+    if (opt.method == PoseMethod::Ippe) {
+        std::vector<cv::Point3f> obj;
+        std::vector<cv::Point2f> img;
+        for (size_t i = 0; i < px.size(); ++i) {
+            obj.emplace_back(static_cast<float>(model[i].x), static_cast<float>(model[i].y), static_cast<float>(model[i].z));
+            img.emplace_back(static_cast<float>(xn[i].x), static_cast<float>(xn[i].y));
+        }
+        std::vector<cv::Mat> rvecs, tvecs;
+        try {
+            cv::solvePnPGeneric(obj, img, cv::Matx33d::eye(), cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE);
+        } catch (const cv::Exception&) {
+            rvecs.clear();
+        }
+        for (size_t k = 0; k < rvecs.size(); ++k) {
+            cv::Matx33d Rk;
+            cv::Rodrigues(rvecs[k], Rk);
+            cv::Vec3d tk(tvecs[k].at<double>(0), tvecs[k].at<double>(1), tvecs[k].at<double>(2));
+            cands.emplace_back(to_eigen(Rk), Vec3(tk[0], tk[1], tk[2]));
+        }
+    }
+    PoseEstimate pe;
+    pe.n_points = static_cast<int>(px.size());
+    if (cands.empty()) {
+        pe.reason = "no pose solution (degenerate points)";
+        return pe;
+    }
+
+    Problem prob{&px, &model, &cam};
+    prob.sigma_px = opt.pixel_sigma_floor;
+    prob.sigma_att = opt.attitude_sigma_deg * kDeg;
+    const bool refine = opt.refine && opt.method != PoseMethod::Linear;
+    const int dof_res = 2 * pe.n_points - 6;
+
+    // Step 2: refine every candidate on reprojection error alone; keep the best.
+    auto best_of = [&](const Problem& p) {
+        double best = std::numeric_limits<double>::infinity();
+        std::pair<Mat3, Vec3> bestc = cands.front();
+        for (auto c : cands) {
+            if (c.second.z() <= 0) continue;
+            const double cost = refine ? p.refine(c.first, c.second, opt.max_iterations) : p.residuals(c.first, c.second).squaredNorm();
+            if (cost < best) {
+                best = cost;
+                bestc = c;
+            }
+        }
+        return std::make_pair(bestc, best);
+    };
+    auto [sol, cost] = best_of(prob);
+    if (!std::isfinite(cost)) {
+        pe.reason = "no pose with the pad in front of the camera";
+        return pe;
+    }
+    pe.solutions_tried = static_cast<int>(cands.size());
+    const double rms_free = std::sqrt(cost / (2.0 * pe.n_points)) * prob.sigma_px;
+    const double sigma_est = dof_res > 0 ? rms_free * std::sqrt(2.0 * pe.n_points / dof_res) : 0.0;
+    prob.sigma_px = std::max(opt.pixel_sigma_floor, sigma_est);
+
+    // Step 3: with an attitude, gravity from the autopilot fixes roll and pitch (MAP with a prior of
+    // attitude_sigma_deg); every candidate is refined again and the best posterior wins.
+    if (attitude) {
+        const Mat3 R_ned_body_rp = to_eigen(rotation_zyx(0.0, attitude->pitch, attitude->roll));
+        prob.g_meas_cam = Rbc.transpose() * (R_ned_body_rp.transpose() * Vec3::UnitZ());
+        prob.use_prior = true;
+        // Add the attitude-implied rotation with the yaw taken from the free solution as a candidate.
+        const Mat3 R_pad_cam_free = sol.first.transpose();
+        const Mat3 R_pn_body = padned_from_pad() * R_pad_cam_free * Rbc.transpose();
+        const double psi = std::atan2(R_pn_body(1, 0), R_pn_body(0, 0));
+        const Mat3 R_att = to_eigen(pad_cam_from_attitude(*attitude, psi, opt.R_body_cam)).transpose();
+        cands.emplace_back(R_att, sol.second);
+        std::tie(sol, cost) = best_of(prob);
+        pe.attitude_used = true;
+        pe.solutions_tried = static_cast<int>(cands.size());
+    }
+
+    const Mat3 R = sol.first;
+    const Vec3 t = sol.second;
+    // Step 4: report, with the covariance from the whitened Gauss-Newton Hessian.
+    double ss = 0;
+    for (size_t i = 0; i < px.size(); ++i) {
+        const cv::Point3d& X = model[i];
+        const Vec3 Xc = R * Vec3(X.x, X.y, X.z) + t;
+        const cv::Point2d u = cam.distort({Xc.x() / Xc.z(), Xc.y() / Xc.z()});
+        ss += (u.x - px[i].x) * (u.x - px[i].x) + (u.y - px[i].y) * (u.y - px[i].y);
+    }
+    pe.ok = true;
+    pe.reprojection_rms_px = std::sqrt(ss / static_cast<double>(px.size()));
+    pe.pixel_sigma_px = prob.sigma_px;
+    pe.R_cam_pad = to_cv(R);
+    pe.t_cam_pad = {t.x(), t.y(), t.z()};
+    pe.R_pad_cam = pe.R_cam_pad.t();
+    const Vec3 C = -R.transpose() * t;
+    pe.position_m = {C.x(), C.y(), C.z()};
+    const Mat3 R_pn_body = padned_from_pad() * R.transpose() * Rbc.transpose();
+    const cv::Vec3d e = euler_zyx(to_cv(R_pn_body));
+    pe.rpy_deg = {e[0] / kDeg, e[1] / kDeg, e[2] / kDeg};
+    if (attitude) {
+        const Vec3 g_pred = R * Vec3(0, 0, -1);
+        pe.gravity_error_deg = std::acos(std::clamp(g_pred.dot(prob.g_meas_cam), -1.0, 1.0)) / kDeg;
+    }
+    const Eigen::MatrixXd J = prob.jacobian(R, t);
+    const Mat6 A = J.transpose() * J;
+    Eigen::FullPivLU<Mat6> lu(A);
+    if (lu.isInvertible()) {
+        const Mat6 S = lu.inverse();
+        Eigen::Matrix<double, 3, 6> JC;
+        const double h = 1e-6;
+        for (int k = 0; k < 6; ++k) {
+            Vec6 d = Vec6::Zero();
+            d(k) = h;
+            const Mat3 Rp = exp_so3(d.head<3>()) * R, Rm = exp_so3(-d.head<3>()) * R;
+            const Vec3 Cp = -Rp.transpose() * (t + d.tail<3>()), Cm = -Rm.transpose() * (t - d.tail<3>());
+            JC.col(k) = (Cp - Cm) / (2 * h);
+        }
+        const Mat3 PC = JC * S * JC.transpose();
+        const Mat3 PT = S.block<3, 3>(3, 3);
+        pe.position_cov = to_cv(PC);
+        pe.t_cov = to_cv(PT);
+    } else {
+        const double inf = std::numeric_limits<double>::infinity();
+        pe.position_cov = cv::Matx33d(inf, 0, 0, 0, inf, 0, 0, 0, inf);
+        pe.t_cov = pe.position_cov;
+    }
+    return pe;
+}
+
+}  // namespace padpose

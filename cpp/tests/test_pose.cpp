@@ -1,0 +1,143 @@
+#include "padpose/pose.hpp"
+#include "selftest.hpp"
+#include "test_util.hpp"
+
+using namespace padpose;
+
+namespace {
+std::vector<cv::Point2d> project_all(const Camera& cam, const std::vector<cv::Point3d>& X, const cv::Matx33d& R,
+                                     const cv::Vec3d& t, double noise) {
+    std::normal_distribution<double> N(0, 1);
+    std::vector<cv::Point2d> px;
+    for (const auto& p : X) {
+        const cv::Vec3d c = R * cv::Vec3d(p.x, p.y, p.z) + t;
+        cv::Point2d u = cam.project(c);
+        u.x += noise * N(selftest::rng());
+        u.y += noise * N(selftest::rng());
+        px.push_back(u);
+    }
+    return px;
+}
+}  // namespace
+
+TEST_CASE("pose/convention_straight_above") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    cv::Matx33d R;
+    cv::Vec3d t;
+    testutil::pose_above(10.0, 0, 0, 0, 0, 0, R, t);
+    const auto px = project_all(cam, pad.points(), R, t, 0.0);
+    const PoseEstimate pe = estimate_pose(px, pad.points(), cam);
+    REQUIRE(pe.ok);
+    REQUIRE_NEAR(pe.position_m[2], 10.0, 1e-6);
+    REQUIRE_NEAR(pe.position_m[0], 0.0, 1e-6);
+    const cv::Matx33d expect(1, 0, 0, 0, -1, 0, 0, 0, -1);
+    REQUIRE(rotation_angle_deg(pe.R_pad_cam, expect) < 1e-5);
+    REQUIRE_NEAR(pe.rpy_deg[0], 0.0, 1e-5);
+    REQUIRE_NEAR(pe.rpy_deg[2], 0.0, 1e-5);
+}
+
+TEST_CASE("pose/exact_points_any_yaw") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    for (double yaw_deg : {0.0, 30.0, 90.0, 180.0, -135.0}) {
+        cv::Matx33d R;
+        cv::Vec3d t;
+        testutil::pose_above(12.0, 1.0, -0.8, yaw_deg * M_PI / 180, 0.1, -0.12, R, t);
+        const auto px = project_all(cam, pad.points(), R, t, 0.0);
+        const PoseEstimate pe = estimate_pose(px, pad.points(), cam);
+        REQUIRE(pe.ok);
+        const cv::Vec3d C = -(R.t() * t);
+        REQUIRE(cv::norm(pe.position_m - C) < 1e-6);
+        REQUIRE(rotation_angle_deg(pe.R_cam_pad, R) < 1e-5);
+        REQUIRE(pe.reprojection_rms_px < 1e-6);
+        REQUIRE_NEAR(pe.rpy_deg[2], yaw_deg, 1e-4);
+    }
+}
+
+TEST_CASE("pose/noisy_points_with_attitude_beat_without") {
+    // A small pad far away: tilt is weakly observed; the autopilot's gravity fixes it.
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper_quarter");
+    double lat_free = 0, lat_att = 0;
+    const int n = 60;
+    std::normal_distribution<double> N(0, 1);
+    for (int i = 0; i < n; ++i) {
+        cv::Matx33d R;
+        cv::Vec3d t;
+        const double roll = 0.15 * N(selftest::rng()), pitch = 0.15 * N(selftest::rng());
+        testutil::pose_above(12.0, 0.5, 0.3, 0.4, pitch, roll, R, t);
+        const auto px = project_all(cam, pad.points(), R, t, 0.15);
+        const cv::Vec3d C = -(R.t() * t);
+        const PoseEstimate a = estimate_pose(px, pad.points(), cam);
+        PoseOptions o;
+        o.attitude_sigma_deg = 0.5;
+        const Attitude att{roll + 0.5 * M_PI / 180 * N(selftest::rng()), pitch + 0.5 * M_PI / 180 * N(selftest::rng()), 0};
+        const PoseEstimate b = estimate_pose(px, pad.points(), cam, att, o);
+        REQUIRE(a.ok && b.ok && b.attitude_used);
+        lat_free += std::hypot(a.position_m[0] - C[0], a.position_m[1] - C[1]) / n;
+        lat_att += std::hypot(b.position_m[0] - C[0], b.position_m[1] - C[1]) / n;
+    }
+    REQUIRE(lat_att < 0.02 * 12.0);   // mean lateral error under 2 % of the height
+    REQUIRE(lat_att < 0.5 * lat_free);
+}
+
+TEST_CASE("pose/covariance_matches_scatter") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    cv::Matx33d R;
+    cv::Vec3d t;
+    testutil::pose_above(15.0, 0.3, 0.2, 0.7, 0.05, 0.05, R, t);
+    const cv::Vec3d C = -(R.t() * t);
+    double sz2 = 0, pred = 0;
+    const int n = 200;
+    for (int i = 0; i < n; ++i) {
+        const auto px = project_all(cam, pad.points(), R, t, 0.3);
+        PoseOptions o;
+        o.pixel_sigma_floor = 0.3;
+        const PoseEstimate pe = estimate_pose(px, pad.points(), cam, std::nullopt, o);
+        sz2 += (pe.t_cam_pad[2] - t[2]) * (pe.t_cam_pad[2] - t[2]) / n;
+        pred += pe.t_cov(2, 2) / n;
+        (void)C;
+    }
+    // Reported depth variance within a factor 2 of the observed scatter.
+    REQUIRE(pred > 0.5 * sz2 && pred < 2.0 * sz2);
+}
+
+TEST_CASE("pose/bad_input_throws") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    std::vector<cv::Point2d> three{{1, 1}, {2, 2}, {3, 1}};
+    std::vector<cv::Point3d> m3(pad.points().begin(), pad.points().begin() + 3);
+    REQUIRE_THROWS(estimate_pose(three, m3, cam));
+    std::vector<cv::Point2d> nanp(9, {NAN, 1});
+    REQUIRE_THROWS(estimate_pose(nanp, pad.points(), cam));
+    Camera bad = cam;
+    bad.fx = 0;
+    std::vector<cv::Point2d> ok(9, {1, 1});
+    REQUIRE_THROWS(estimate_pose(ok, pad.points(), bad));
+}
+
+TEST_CASE("linear/exact_and_noisy") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    cv::Matx33d R;
+    cv::Vec3d t;
+    testutil::pose_above(6.0, 0.4, -0.2, 1.1, 0.2, -0.1, R, t);
+    std::vector<cv::Point2d> xn;
+    for (const auto& p : pad.points()) {
+        const cv::Vec3d c = R * cv::Vec3d(p.x, p.y, p.z) + t;
+        xn.emplace_back(c[0] / c[2], c[1] / c[2]);
+    }
+    const PoseEstimate e = solve_pose_linear(xn, pad.points());
+    REQUIRE(rotation_angle_deg(e.R_cam_pad, R) < 1e-4);
+    REQUIRE(cv::norm(e.t_cam_pad - t) < 1e-8);
+    std::normal_distribution<double> N(0, 0.2 / cam.fx);
+    for (auto& p : xn) {
+        p.x += N(selftest::rng());
+        p.y += N(selftest::rng());
+    }
+    const PoseEstimate n = solve_pose_linear(xn, pad.points());
+    REQUIRE(rotation_angle_deg(n.R_cam_pad, R) < 1.0);
+    REQUIRE(cv::norm(n.t_cam_pad - t) < 0.01 * cv::norm(t));
+}

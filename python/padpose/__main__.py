@@ -1,0 +1,3 @@
+from padpose.cli import main
+
+raise SystemExit(main())
