@@ -74,7 +74,7 @@ def write_frames(folder: Path, frames, t0: float, corrupt=()):
 
 def start_peer(url, t0, out, *extra):
     return subprocess.Popen([sys.executable, str(HERE / "mavpeer.py"), "--url", url, "--t0", repr(t0), "--out", str(out),
-                             "--duration", "25", *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                             "--duration", "25", *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def read_peer(path):
@@ -304,3 +304,66 @@ def test_through_mavproxy(tmp_path, descent):
     assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 2, stats.reasons
     assert len(got) == stats.sent  # every target reached the autopilot through the router
     check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
+
+
+def test_cli_run_log_and_replay(tmp_path, descent, capsys):
+    """`padpose run` end to end without a link (bench mode), frames saved; `padpose replay` re-estimates
+    them (PNG, lossless) with the logged boxes and attitude and reproduces the logged poses exactly."""
+    from padpose.cli import main
+
+    cam, pad, frames = descent
+    sub = frames[:8]
+    truth_file = write_frames(tmp_path / "frames", sub, 1700000000.0)
+    cam_file = tmp_path / "cam.yaml"
+    padpose.save_camera(cam, str(cam_file))
+    argv = ["run", "--source", str(tmp_path / "frames"), "--fast", "--camera", str(cam_file), "--pad", "paper",
+            "--mavlink", "none", "--no-attitude", "--model", f"truth:{truth_file}", "--log", str(tmp_path / "logs"),
+            "--save-frames", "png", "--quiet", "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["frames"] == 8 and summary["sent"] == 0
+    assert summary["reasons"].get("no MAVLink link") == 7  # frame 0 confirms the track; nothing to send to
+    log = Path(summary["log"])
+    recs = read_records(log)
+    assert len(recs) == 8 and all(r.get("frame_file") for r in recs)
+    for r, (_, truth, tr) in zip(recs, sub):
+        # no attitude prior on the bench: a 40 px pad at 9 m gives the plain PnP's few-percent error
+        assert np.linalg.norm(np.array(r["pose"]["position_m"]) - tr["position_m"]) < 0.05 * tr["position_m"][2]
+    assert main(["replay", str(log), "--json"]) == 0
+    out = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    assert out[-1]["compared"] == 8 and out[-1]["max_difference_m"] < 1e-4  # the log rounds to 0.01 mm
+
+
+def test_bad_config_is_a_clear_error(tmp_path, capsys):
+    from padpose.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("gates:\n  min_pad_pix: 20\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "gates.min_pad_pix" in err and "did you mean 'gates.min_pad_px'" in err
+    bad.write_text("mavlink:\n  autopilot: inav\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    assert "must be one of ardupilot, px4" in capsys.readouterr().err
+    bad.write_text("filter: [1, 2\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+    assert main(["run", "--activate", "gps", "--source", "x"]) == 2
+    assert "activation.land_at" in capsys.readouterr().err
+    # The shipped example holds every key at its default.
+    assert config_mod.load(HERE.parent / "tools" / "padpose.example.yaml") == config_mod.defaults()
+    assert (HERE.parent / "tools" / "padpose.example.yaml").read_text() == config_mod.example_yaml()
+
+
+def test_flight_log_survives_a_power_cut(tmp_path):
+    """Records older than the flush interval are on disk even if the process dies without closing."""
+    log = FlightLog(tmp_path / "log", flush_interval_s=0.2)
+    for i in range(5):
+        log.record({"index": i, "t_capture": float(i)})
+    time.sleep(0.25)
+    log.record({"index": 5, "t_capture": 5.0})  # this one triggers the flush of all six
+    log.record({"index": 6, "t_capture": 6.0})  # still buffered: lost in a power cut
+    with open(tmp_path / "log" / "frames.jsonl", "a") as f:
+        f.write('{"index": 7, "t_cap')          # a torn last line is skipped
+    assert [r["index"] for r in read_records(tmp_path / "log")] == [0, 1, 2, 3, 4, 5]
+    log.close()

@@ -92,7 +92,7 @@ filter:
 log:
   # folder for flight logs (one sub-folder per run); null: no log
   dir: null
-  # also keep the frames: none, jpg (one file each, replayable) or video (MJPG .avi)
+  # also keep the frames: none, jpg or png (one file each; png replays exactly) or video (MJPG .avi)
   save_frames: "none"
   # the log is flushed to disk at least this often, s (a power cut loses at most this much)
   flush_s: 1.0

@@ -33,7 +33,8 @@ def register(subparsers):
                    help="when to look for the pad (default: gps with --land-at, else the config's)")
     p.add_argument("--no-attitude", action="store_true", help="do not require the autopilot's attitude (bench tests)")
     p.add_argument("--log", help="flight log folder (a sub-folder per run)")
-    p.add_argument("--save-frames", choices=("none", "jpg", "video"), help="keep the frames in the log")
+    p.add_argument("--save-frames", choices=("none", "jpg", "png", "video"),
+                   help="keep the frames in the log (png: lossless, replay reproduces the flight exactly)")
     p.add_argument("--max-frames", type=int, help="stop after this many frames")
     p.add_argument("--quiet", action="store_true", help="no per-frame table")
     p.add_argument("--json", action="store_true", help="print the run's summary as JSON")

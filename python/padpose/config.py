@@ -68,7 +68,7 @@ SCHEMA: dict[str, Key] = {
     "filter.reset_after": Key(5, "int", "this many rejected measurements in a row drop the track", min=1),
     "filter.confirm": Key(2, "int", "measurements a new track needs before anything is sent", min=1, max=100),
     "log.dir": Key(None, "str?", "folder for flight logs (one sub-folder per run); null: no log"),
-    "log.save_frames": Key("none", "choice", "also keep the frames: none, jpg (one file each, replayable) or video (MJPG .avi)", choices=("none", "jpg", "video")),
+    "log.save_frames": Key("none", "choice", "also keep the frames: none, jpg or png (one file each; png replays exactly) or video (MJPG .avi)", choices=("none", "jpg", "png", "video")),
     "log.flush_s": Key(1.0, "float", "the log is flushed to disk at least this often, s (a power cut loses at most this much)", min=0.05, max=10),
     "print_every": Key(1, "int", "print one table row every N frames (0: none)", min=0),
 }
@@ -164,7 +164,9 @@ def validate(values: dict) -> dict:
     cfg = defaults()
     for name, v in values.items():
         if name not in SCHEMA:
-            close = [s for s in SCHEMA if s.split(".")[-1] == name.split(".")[-1]]
+            import difflib
+
+            close = difflib.get_close_matches(name, list(SCHEMA), n=1, cutoff=0.75)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(f"config key '{name}': unknown{hint}; known keys: see `padpose run --help-config`")
         cfg[name] = _check(name, SCHEMA[name], v)

@@ -5,7 +5,7 @@
                   gate decisions, what was sent), buffered and flushed with ``fsync`` at least once a
                   second, so a power cut loses at most the last second.
 ``events.jsonl``  link lost / reconnected, source errors, start and stop (flushed at once).
-``frames/``       optional: each frame as JPEG, named ``frame<index>_<unix capture time>.jpg`` (the
+``frames/``       optional: each frame as JPEG or PNG (lossless: replay reproduces the flight exactly), named ``frame<index>_<unix capture time>.jpg|png`` (the
                   image-folder source reads them back with their capture times), or ``frames.avi``
                   (MJPG) when video is asked for.
 A truncated last line (power cut mid-write) is skipped by :func:`read_records`.
@@ -57,8 +57,8 @@ class FlightLog:
 
     def __init__(self, folder: str | os.PathLike, meta: dict | None = None, save_frames: str = "none",
                  flush_interval_s: float = 1.0, jpeg_quality: int = 90, video_fps: float = 20.0):
-        if save_frames not in ("none", "jpg", "video"):
-            raise ValueError(f"save_frames must be none, jpg or video, not {save_frames!r}")
+        if save_frames not in ("none", "jpg", "png", "video"):
+            raise ValueError(f"save_frames must be none, jpg, png or video, not {save_frames!r}")
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.save_frames = save_frames
@@ -71,7 +71,7 @@ class FlightLog:
         self._buf: list[str] = []
         self._last_flush = time.monotonic()
         self.n_records = 0
-        if save_frames == "jpg":
+        if save_frames in ("jpg", "png"):
             (self.folder / "frames").mkdir(exist_ok=True)
         with open(self.folder / "meta.json", "w", encoding="utf-8") as f:
             json.dump(_clean(meta or {}), f, indent=1)
@@ -107,8 +107,9 @@ class FlightLog:
     def _save_image(self, rec: dict, image) -> None:
         import padpose
 
-        if self.save_frames == "jpg":
-            name = f"frame{int(rec.get('index', self.n_records)):06d}_{float(rec.get('t_capture', 0.0)):.6f}.jpg"
+        if self.save_frames in ("jpg", "png"):
+            name = (f"frame{int(rec.get('index', self.n_records)):06d}_{float(rec.get('t_capture', 0.0)):.6f}"
+                    f".{self.save_frames}")
             padpose.imwrite(str(self.folder / "frames" / name), image, self.jpeg_quality)
             rec["frame_file"] = f"frames/{name}"
         else:
