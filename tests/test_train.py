@@ -2,6 +2,7 @@
 and a few real training steps on labelled photos (loss falls, the export loads in onnxruntime)."""
 from __future__ import annotations
 
+import importlib.util
 import math
 from pathlib import Path
 
@@ -80,12 +81,16 @@ def test_table2_counts_and_f1():
     assert m["0-60px"]["tp"] == 1 and m["pad_free"]["fp_per_1000"] == 1000.0
 
 
-torch = pytest.importorskip("torch", reason="PyTorch is not installed (pip install 'padpose[train]')")
-pytest.importorskip("onnx", reason="onnx is not installed (pip install onnx)")
+needs_torch = pytest.mark.skipif(
+    importlib.util.find_spec("torch") is None or importlib.util.find_spec("onnx") is None,
+    reason="PyTorch and onnx are not installed (pip install 'padpose[train]')")
 
 
+@needs_torch
 def test_augment_warp_moves_pixels_and_boxes_together():
-    from padpose.train.augment import _affine_matrices, warp, warp_boxes, AugmentOptions
+    import torch
+
+    from padpose.train.augment import AugmentOptions, _affine_matrices, warp, warp_boxes
 
     img = torch.zeros(1, 3, 64, 96)
     img[0, :, 20:24, 30:34] = 1.0  # a bright square, pixel edges x 30..34, y 20..24
@@ -115,7 +120,10 @@ def test_loss_curve_png(tmp_path):
     assert int((img[:, :, 2] > 200).sum() - (img[:, :, 0] > 200).sum()) > 50  # the red val curve is drawn
 
 
+@needs_torch
 def test_model_export_runs_in_onnxruntime_at_two_sizes(tmp_path):
+    import torch
+
     from padpose.detect import Detector
     from padpose.train.model import PadNet, export_onnx
 
@@ -135,6 +143,7 @@ def test_model_export_runs_in_onnxruntime_at_two_sizes(tmp_path):
     assert det2.session.run(None, {"images": np.zeros((1, 192, 256, 3), np.uint8)})[0].shape == (1, 5, 24, 32)
 
 
+@needs_torch
 @pytest.mark.skipif(not FRAMES.is_dir(), reason=f"real labelled frames not found at {FRAMES}")
 def test_few_training_steps_on_real_frames_lower_the_loss(tmp_path):
     from padpose.detect import Detector

@@ -30,9 +30,8 @@ def _render_cached(path: Path, n: int, seed: int, split: str, spec):
     if path.is_file():
         z = np.load(path, allow_pickle=False)
         if int(z["n"]) == n and int(z["seed"]) == seed:
-            boxes = z["boxes"]
-            corners = z["corners"]
-            return [(z["images"][i], None if np.isnan(boxes[i, 0]) else boxes[i], None if np.isnan(boxes[i, 0])
+            images, boxes, corners = z["images"], z["boxes"], z["corners"]  # read each array once
+            return [(images[i], None if np.isnan(boxes[i, 0]) else boxes[i], None if np.isnan(boxes[i, 0])
                      else corners[i]) for i in range(n)], 0.0
     t0 = time.monotonic()
     frames = render_frames(n, seed, split, spec, progress=True)
@@ -86,6 +85,60 @@ def evaluate_renders(det, n_pad: int, n_free: int, seed: int) -> dict:
     return m
 
 
+def helipad_split(out_dir: Path) -> Path:
+    """Writes the scene/video split of the real helipad photos as image lists + DATA.yaml.
+
+    helipad-photos is one walk around a room (img_001..229 in order): train on img_001-160, test on
+    img_161-229 (the last part of the walk, another corner of the room). helipad-frames holds two
+    hand-held videos: train on 20190926_125848, test on 20190926_125935.
+    """
+    from padpose.train.renders import data_dir
+
+    d = data_dir()
+    if d is None:
+        raise SystemExit("train_default_model: ../shared/data not found (set PADPOSE_DATA)")
+    photos = sorted((d / "helipad-photos" / "images").glob("img_*.jpg"))
+    frames = sorted((d / "helipad-frames" / "images").glob("*.jpg"))
+    train = [p for p in photos if int(p.stem[4:]) <= 160] + [p for p in frames if "_125848_" in p.name]
+    val = [p for p in photos if int(p.stem[4:]) > 160] + [p for p in frames if "_125935_" in p.name]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "train.txt").write_text("".join(f"{p}\n" for p in train))
+    (out_dir / "val.txt").write_text("".join(f"{p}\n" for p in val))
+    y = out_dir / "data.yaml"
+    y.write_text("# scene/video split of ../shared/data helipad-photos + helipad-frames\n"
+                 "train: train.txt\nval: val.txt\nnames: [helipad]\n")
+    return y
+
+
+def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int) -> dict:
+    """Train on the real helipad photos' training part, Table 2 on the part it never saw."""
+    from padpose.detect import Detector
+    from padpose.train.dataset import load_data_yaml, load_samples
+    from padpose.train.evaluate import format_table2, predict_boxes, table2
+    from padpose.train.loop import TrainConfig, items_from_samples, save_outputs, train
+
+    y = helipad_split(out_dir)
+    data = load_data_yaml(y)
+    size = (320, 256)
+    tr = [s for src in data["train"] for s in load_samples(src)]
+    va = [s for src in data["val"] for s in load_samples(src)]
+    cfg = TrainConfig(input_size=size, epochs=epochs, min_steps_per_epoch=steps, seed=seed)
+    net, hist = train(items_from_samples(tr, size), items_from_samples(va, size), cfg)
+    model = out_dir / "helipad.onnx"
+    save_outputs(net, hist, model, cfg, {"data": "helipad-photos img_001-160 + helipad-frames 125848"})
+    det = Detector(model)
+    rows = table2(predict_boxes(det, [s.image_path for s in va]), [s.boxes for s in va])
+    print(format_table2(rows, f"Table 2: {len(va)} held-out real images (helipad-photos img_161-229, "
+                              "helipad-frames 125935)"))
+    res = {"train_images": len(tr), "val_images": len(va), "train_seconds": hist["train_seconds"],
+           "steps": len(hist["step_loss"]), "score_threshold": det.options.score_threshold,
+           "table2": [r.as_dict() for r in rows],
+           "command": f"python tools/train_default_model.py --helipad {out_dir} --epochs {epochs} "
+                      f"--steps-per-epoch {steps}"}
+    (out_dir / "table2.json").write_text(json.dumps(res, indent=1) + "\n")
+    return res
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="python/padpose/models/padpose_quadrant.onnx")
@@ -98,7 +151,12 @@ def main(argv=None) -> int:
     ap.add_argument("--eval-free", type=int, default=1000, help="fresh pad-free test renders")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-train", action="store_true", help="only evaluate the model at --out")
+    ap.add_argument("--helipad", default=None, metavar="OUT_DIR",
+                    help="instead: train on the real helipad photos (scene split), Table 2 on the rest")
     args = ap.parse_args(argv)
+    if args.helipad:
+        run_helipad(Path(args.helipad), args.epochs, args.steps_per_epoch, args.seed)
+        return 0
 
     import padpose
     from padpose.detect import Detector

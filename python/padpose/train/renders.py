@@ -138,7 +138,7 @@ def render_frames(n: int, seed: int, split: str = "train", spec: RenderSpec | No
     full_size: render at 640x480 (evaluation) instead of spec.scale of it (training)."""
     import padpose
 
-    from .loop import Progress
+    from .progress import Progress
 
     spec = spec or RenderSpec()
     base = padpose.camera_preset(FULL_CAMERA)
