@@ -168,3 +168,42 @@ def test_few_training_steps_on_real_frames_lower_the_loss(tmp_path):
     det = Detector(files["model"], score_threshold=0.01)
     boxes = det.detect(padpose.imread(str(images[0])))
     assert det.layout == "padpose-grid" and len(boxes) >= 1
+
+
+def test_cli_evaluate_prints_table2(tmp_path):
+    """`padpose train --evaluate` on a model whose one box is known: 1 TP, 1 FP, 1 FN at every threshold."""
+    import json
+    import subprocess
+    import sys
+
+    onnx = pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    from onnx import TensorProto, helper, numpy_helper
+
+    out = np.zeros((1, 5, 8), np.float32)
+    out[0, :, 0] = [320, 240, 100, 50, 0.9]  # YOLOv8 layout, input pixels
+    nodes = [helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
+             helper.make_node("Mul", ["m", "zero"], ["z"]), helper.make_node("Add", ["c", "z"], ["output0"])]
+    graph = helper.make_graph(nodes, "c", [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 640, 640])],
+                              [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 5, 8])],
+                              [numpy_helper.from_array(out, "c"), numpy_helper.from_array(np.zeros((), np.float32), "zero")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.save(model, str(tmp_path / "m.onnx"))
+    val = tmp_path / "val"
+    (val / "images").mkdir(parents=True)
+    for name, row in (("a", [0, 0.5, 0.375, 100 / 640, 50 / 640]), ("b", [0, 0.2, 0.8, 0.1, 0.1])):
+        padpose.imwrite(str(val / "images" / f"{name}.png"), np.zeros((640, 640, 3), np.uint8))
+        write_yolo_labels(val / "labels" / f"{name}.txt", [row])
+    (tmp_path / "d.yaml").write_text("train: val\nval: val\n")
+    r = subprocess.run([sys.executable, "-m", "padpose", "train", "--evaluate", str(tmp_path / "m.onnx"),
+                        "--data", str(tmp_path / "d.yaml"), "--json"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["images"] == 2 and [row["threshold"] for row in res["table2"]] == [0.25, 0.5, 0.75, 0.85, 0.9, 0.95, 0.99]
+    for row in res["table2"]:
+        assert (row["tp"], row["fp"], row["fn"], row["f1"]) == (1, 1, 1, 0.5)
+        assert row["average_iou"] == pytest.approx(1.0, abs=0.03)
+    r = subprocess.run([sys.executable, "-m", "padpose", "train", "--evaluate", str(tmp_path / "m.onnx")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--data" in r.stderr
