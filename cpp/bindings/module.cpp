@@ -1,4 +1,5 @@
 // The Python module padpose._core: only the list of binding functions.
+#include <opencv2/core/utils/logger.hpp>
 #include <pybind11/pybind11.h>
 
 namespace py = pybind11;
@@ -11,6 +12,8 @@ void bind_video(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
+    // Errors reach Python as exceptions with their reason; OpenCV's own log lines would only repeat them.
+    cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
     bind_core(m);
     bind_corners(m);
     bind_pose(m);

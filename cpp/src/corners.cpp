@@ -483,8 +483,12 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
 
     // Step 2: sub-pixel sides: edge points along each side's normal, straight lines fitted in
     // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
+    // The refinement reads a few pixels beyond the ROI: edge profiles extend radius + 2.5 px.
+    const int pad_px = 8;
+    const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
+    const cv::Point2d forg(frect.x, frect.y);
     cv::Mat f;
-    roi_img.convertTo(f, CV_32F);
+    img(frect).convertTo(f, CV_32F);
     cv::GaussianBlur(f, f, {0, 0}, 0.7);
     std::array<cv::Point2d, 4> cn;  // corners, normalised
     for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
@@ -505,7 +509,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
             const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
             const double radius = it == 0 ? std::max(2.0, 0.06 * len) : 1.5;
             const int ns = std::clamp(static_cast<int>(len), 8, 120);
-            const auto pts = edge_points(f, org, cam, a, b, margin, 1 - margin, radius, ns);
+            const auto pts = edge_points(f, forg, cam, a, b, margin, 1 - margin, radius, ns);
             double rms = 0;
             fitted[i] = fit_line(pts, &rms);
             if (!fitted[i].ok || pts.size() < 4) {
@@ -557,7 +561,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
             int cnt = 0;
             for (const auto& p : dst) {
                 float v[3] = {0, 0, 0};
-                if (sample(f, p.x - org.x, p.y - org.y, v)) {
+                if (sample(f, p.x - forg.x, p.y - forg.y, v)) {
                     acc += grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
                     ++cnt;
                 }
@@ -652,7 +656,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
                 const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
                 const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                 const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                const auto e = edge_points(f, org, cam, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 60));
+                const auto e = edge_points(f, forg, cam, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 60));
                 pts.insert(pts.end(), e.begin(), e.end());
             }
             return pts.size() >= 6 ? fit_line(pts) : Line{};

@@ -1,0 +1,116 @@
+"""``padpose estimate``: pad corners and camera pose for images."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from . import _core
+from .cli import UsageError
+from .pipeline import FrameResult, estimate_frame
+from .resources import load_camera_arg, load_pad_arg
+
+EXAMPLE = """example:
+  padpose estimate frame.jpg --camera rpi_v2_640x480 --pad paper --bbox 250,180,140,110 --attitude 2.5,-1.0 --json
+  (one JSON object a line, per image; --bbox skips the detector)"""
+
+
+def register(sub):
+    p = sub.add_parser("estimate", help="pad corners and camera pose for images",
+                       description="Find the pad's corners in each image and solve the camera's pose.",
+                       epilog=EXAMPLE, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("images", nargs="+", metavar="IMG")
+    p.add_argument("--camera", default="rpi_v2_640x480", help="OpenCV calibration YAML or preset (default: %(default)s)")
+    p.add_argument("--pad", default="paper", help="pad YAML or preset: paper, paper_quarter (default: %(default)s)")
+    p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
+    p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED)")
+    p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
+    p.add_argument("--corners", choices=["lines", "paper"], default="lines", help="corner method (default: %(default)s)")
+    p.add_argument("--pose", choices=["ippe", "homography", "linear"], default="ippe", help="pose method (default: %(default)s)")
+    p.add_argument("--model", help="ONNX detector model (default: the bundled one)")
+    p.add_argument("--json", action="store_true", help="one JSON object a line")
+    p.set_defaults(func=run)
+
+
+def _floats(text, n_min, n_max, what):
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{what} must be numbers separated by commas, got '{text}'") from None
+    if not n_min <= len(vals) <= n_max or not all(math.isfinite(v) for v in vals):
+        raise UsageError(f"{what} needs {n_min}{'-' + str(n_max) if n_max != n_min else ''} finite numbers, got '{text}'")
+    return vals
+
+
+def _detector(model):
+    try:
+        from . import detect  # the ONNX detector (optional: needs onnxruntime)
+    except ImportError as exc:
+        return None, f"no detector ({exc})"
+    try:
+        return detect.Detector(model) if model else detect.Detector(), ""
+    except (ValueError, OSError, ImportError, RuntimeError) as exc:
+        return None, f"no detector ({exc})"
+
+
+def run(args) -> int:
+    try:
+        camera = load_camera_arg(args.camera)
+        pad = load_pad_arg(args.pad)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    box = _floats(args.bbox, 4, 4, "--bbox") if args.bbox else None
+    if box is not None and not (box[2] > 0 and box[3] > 0):
+        raise UsageError("--bbox width and height must be positive")
+    attitude = None
+    if args.attitude:
+        a = _floats(args.attitude, 2, 3, "--attitude")
+        attitude = _core.Attitude(math.radians(a[0]), math.radians(a[1]), math.radians(a[2]) if len(a) > 2 else 0.0)
+    copt = _core.CornerOptions()
+    copt.method = getattr(_core.CornerMethod, args.corners)
+    popt = _core.PoseOptions()
+    popt.method = getattr(_core.PoseMethod, args.pose)
+    if not args.attitude_sigma > 0:
+        raise UsageError("--attitude-sigma must be positive")
+    popt.attitude_sigma_deg = args.attitude_sigma
+    detector, why = (None, "") if box is not None else _detector(args.model)
+    n_found = 0
+    for path in args.images:
+        res = _one(path, box, detector, why, camera, pad, attitude, copt, popt)
+        n_found += res.found
+        if args.json:
+            print(json.dumps(res.to_json(path)), flush=True)
+        elif res.found:
+            x, y, z = res.pose.position_m
+            print(f"{path}: position {x:+.3f} {y:+.3f} {z:+.3f} m, reprojection {res.pose.reprojection_rms_px:.2f} px", flush=True)
+        else:
+            print(f"{path}: not found ({res.reason})", flush=True)
+    if not args.json:
+        print(f"{n_found}/{len(args.images)} images with a pose", file=sys.stderr)
+    return 0
+
+
+def _one(path, box, detector, why, camera, pad, attitude, copt, popt) -> FrameResult:
+    import time
+
+    try:
+        img = _core.imread(path)
+    except ValueError as exc:
+        return FrameResult(False, str(exc))
+    detect_ms = 0.0
+    if box is None:
+        if detector is None:
+            return FrameResult(False, why or "no detector")
+        t0 = time.perf_counter()
+        boxes = detector.detect(img)
+        detect_ms = (time.perf_counter() - t0) * 1e3
+        if not boxes:
+            return FrameResult(False, "detector found no pad", ms={"detect": detect_ms})
+        b = boxes[0]
+        use = [b[0], b[1], b[2], b[3]]
+    else:
+        use = box
+    try:
+        return estimate_frame(img, use, camera, pad, attitude, copt, popt, detect_ms=detect_ms)
+    except ValueError as exc:
+        return FrameResult(False, str(exc), bbox=use)

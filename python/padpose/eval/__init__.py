@@ -1,0 +1,1 @@
+"""Evaluation: suites of rendered frames with known truth, and the error metrics on them."""

@@ -1,0 +1,85 @@
+"""Frame + box -> pose: the one call the CLI, the loop and the evaluation share.
+
+ROI, corners and pose run in the C++ core; this module only composes them and times each stage.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _core
+
+
+@dataclass
+class FrameResult:
+    """What one frame gave. ``pose`` is set only when ``found``."""
+
+    found: bool
+    reason: str = ""
+    bbox: list | None = None
+    observation: object | None = None  # _core.PadObservation
+    pose: object | None = None  # _core.PoseEstimate
+    ms: dict = field(default_factory=dict)
+
+    def to_json(self, image=None) -> dict:
+        """The CLI contract: one JSON object per image."""
+        out: dict = {"image": image} if image is not None else {}
+        out["found"] = bool(self.found)
+        if not self.found:
+            out["reason"] = self.reason
+            if self.bbox is not None:
+                out["bbox"] = [round(float(v), 3) for v in self.bbox]
+            return out
+        p = self.pose
+        out.update({
+            "bbox": [round(float(v), 3) for v in self.bbox],
+            "corners_px": np.round(self.observation.corners, 4).tolist(),
+            "labelled": bool(self.observation.labelled),
+            "n_points": int(p.n_points),
+            "position_m": np.round(p.position_m, 5).tolist(),
+            "t_cam_pad_m": np.round(p.t_cam_pad, 5).tolist(),
+            "R_pad_cam": np.round(p.R_pad_cam, 6).tolist(),
+            "rpy_deg": np.round(p.rpy_deg, 4).tolist(),
+            "reprojection_rms_px": round(float(p.reprojection_rms_px), 4),
+            "position_cov_m2": np.asarray(p.position_cov).round(8).tolist(),
+            "attitude_used": bool(p.attitude_used),
+            "ms": {k: round(v, 3) for k, v in self.ms.items()},
+        })
+        return out
+
+
+def _box(b):
+    if isinstance(b, _core.Box):
+        return b
+    vals = [float(v) for v in b]
+    if len(vals) != 4:
+        raise ValueError("bbox needs 4 numbers: x, y, w, h")
+    return _core.Box(*vals)
+
+
+def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
+                   detect_ms=0.0) -> FrameResult:
+    """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or
+    ``_core.Attitude`` (radians). Bad input raises ValueError; "no pad here" is ``found=False``."""
+    box = _box(box)
+    bbox = [box.x, box.y, box.w, box.h]
+    copt = corner_options or _core.CornerOptions()
+    popt = pose_options or _core.PoseOptions()
+    t0 = time.perf_counter()
+    obs = _core.detect_corners(image, box, camera, pad, copt)
+    t1 = time.perf_counter()
+    ms = {"detect": float(detect_ms), "corners": (t1 - t0) * 1e3}
+    if not obs.found:
+        return FrameResult(False, obs.reason, bbox, obs, None, ms)
+    ids = list(obs.point_ids)
+    model = np.asarray(pad.points())[ids]
+    pose = _core.estimate_pose(obs.points, model, camera, attitude, popt)
+    ms["pose"] = (time.perf_counter() - t1) * 1e3
+    if not pose.ok:
+        return FrameResult(False, pose.reason, bbox, obs, pose, ms)
+    if not all(math.isfinite(v) for v in np.asarray(pose.position_m)):
+        return FrameResult(False, "pose is not finite", bbox, obs, pose, ms)
+    return FrameResult(True, "", bbox, obs, pose, ms)
