@@ -1,0 +1,178 @@
+#!/usr/bin/env bash
+# Build the Debian packages in a clean copy of the tree, install them, check them, remove them.
+#
+#   tools/build_deb.sh [--check] [--keep DIR] [--no-install] [--untracked]
+#
+#   --check       run dh_auto_test (ctest: the C++ selftests and pytest with Debian's python3);
+#                 without it the build uses DEB_BUILD_OPTIONS=nocheck and the installed packages are
+#                 checked instead (padpose_selftest, import, padpose estimate, a find_package consumer).
+#   --keep DIR    copy the .deb files and the build log to DIR
+#   --no-install  only build and run lintian (for a machine where you are not root)
+#   --untracked   also copy untracked files that git does not ignore (default: tracked files only)
+#
+# The build runs with a clean environment (env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root) so
+# no venv or pyenv python leaks into it. Installing needs root (apt-get install ./*.deb); the packages
+# are purged again at the end, also on failure. Exit code 0 only when every step passed.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+CHECK=0
+KEEP=""
+INSTALL=1
+UNTRACKED=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --check) CHECK=1 ;;
+    --keep) KEEP="$2"; shift ;;
+    --no-install) INSTALL=0 ;;
+    --untracked) UNTRACKED=1 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    *) echo "build_deb.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
+  esac
+  shift
+done
+
+PKGS="libpadpose0 libpadpose-dev padpose-tools python3-padpose"
+CLEAN_ENV=(env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root LANG=C.UTF-8 DEBIAN_FRONTEND=noninteractive)
+step() { printf '\n== %s\n' "$*"; }
+fail() { echo "build_deb.sh: FAIL: $*" >&2; exit 1; }
+
+for tool in dpkg-buildpackage dh; do
+  command -v "$tool" >/dev/null || fail "$tool is missing: apt-get install dpkg-dev debhelper fakeroot"
+done
+if [ "$INSTALL" = 1 ] && [ "$(id -u)" != 0 ]; then
+  fail "installing the packages needs root (or use --no-install)"
+fi
+if [ "$INSTALL" = 1 ]; then
+  for p in $PKGS; do
+    if dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+      fail "$p is already installed on this machine; remove it first (this script purges what it installs)"
+    fi
+  done
+fi
+
+WORK="$(mktemp -d /tmp/padpose-deb.XXXXXX)"
+INSTALLED=0
+cleanup() {
+  rc=$?
+  if [ "$INSTALLED" = 1 ]; then
+    step "removing the packages"
+    "${CLEAN_ENV[@]}" apt-get purge -y -qq $PKGS >/dev/null || echo "build_deb.sh: could not purge $PKGS" >&2
+  fi
+  rm -rf "$WORK"
+  exit $rc
+}
+trap cleanup EXIT
+
+# Step 1: a clean copy of the tree: the files git tracks, as they are in the working tree (in CI,
+# a fresh clone, that is HEAD); with --untracked also the untracked files git does not ignore.
+# No build dirs, no venv, no __pycache__. It is the native source padpose-<version>.
+VERSION="$(dpkg-parsechangelog -l "$ROOT/debian/changelog" -S Version)"
+SRC="$WORK/padpose-$VERSION"
+step "copying the tree to $SRC"
+mkdir -p "$SRC"
+LS_ARGS=(--cached)
+[ "$UNTRACKED" = 1 ] && LS_ARGS+=(--others --exclude-standard)
+(cd "$ROOT" && git ls-files -z "${LS_ARGS[@]}" \
+   | xargs -0 -I{} sh -c 'test -e "{}" && printf "%s\0" "{}"' \
+   | tar --null -T - -cf -) | tar -xf - -C "$SRC"
+
+# Step 2: build with a clean environment.
+OPTS="parallel=2"
+[ "$CHECK" = 1 ] || OPTS="$OPTS nocheck"
+step "dpkg-buildpackage -us -uc -b (DEB_BUILD_OPTIONS=$OPTS)"
+t0=$(date +%s)
+(cd "$SRC" && "${CLEAN_ENV[@]}" DEB_BUILD_OPTIONS="$OPTS" dpkg-buildpackage -us -uc -b) \
+  >"$WORK/build.log" 2>&1 || { tail -60 "$WORK/build.log"; fail "dpkg-buildpackage failed (log above)"; }
+echo "built in $(( $(date +%s) - t0 )) s:"
+if [ "$CHECK" = 1 ]; then
+  grep -E "tests passed|tests failed|Test +#|passed, .* failed|skipped" "$WORK/build.log" | tail -25 || true
+fi
+ls -1 "$WORK"/*.deb
+if [ -n "$KEEP" ]; then
+  mkdir -p "$KEEP"
+  cp "$WORK"/*.deb "$WORK"/*.changes "$WORK/build.log" "$KEEP"/
+fi
+
+# Step 3: lintian: no errors allowed (warnings are printed).
+if command -v lintian >/dev/null; then
+  step "lintian"
+  CHANGES="$(ls "$WORK"/*.changes)"
+  "${CLEAN_ENV[@]}" lintian --fail-on error "$CHANGES" \
+    || fail "lintian reports errors"
+  echo "lintian: no errors"
+else
+  echo "(lintian not installed: skipped)"
+fi
+
+[ "$INSTALL" = 1 ] || { echo "build_deb.sh: built (not installed: --no-install)"; exit 0; }
+
+# Step 4: install the packages (apt pulls their dependencies).
+step "apt-get install ./*.deb"
+INSTALLED=1
+(cd "$WORK" && "${CLEAN_ENV[@]}" apt-get install -y -qq --no-install-recommends ./*.deb >"$WORK/install.log" 2>&1) \
+  || { tail -30 "$WORK/install.log"; fail "apt-get install failed"; }
+dpkg-query -W $PKGS
+
+# Step 5: the installed packages work, from a directory outside the tree.
+RUN="$WORK/run"; mkdir -p "$RUN"; cd "$RUN"
+step "padpose_selftest"
+"${CLEAN_ENV[@]}" /usr/bin/padpose_selftest | tail -1
+step "import padpose"
+"${CLEAN_ENV[@]}" /usr/bin/python3 -c 'import padpose, sys; print("padpose", padpose.__version__, "from", padpose.__file__); sys.exit(0 if padpose.__file__.startswith("/usr/lib/python3/dist-packages/") else 1)' \
+  || fail "padpose is not imported from the installed package"
+
+step "padpose estimate on a rendered image with --bbox"
+# The truth is known: the camera sits 1.5 m above the pad, 0.2 m right and 0.1 m ahead.
+"${CLEAN_ENV[@]}" /usr/bin/python3 - <<'EOF'
+import json
+import padpose
+from padpose.sim import pose_from_attitude, render_frame
+cam = padpose.camera_preset("rpi_v2_640x480")
+pad = padpose.pad_preset("paper")
+R, C = pose_from_attitude(1.5, 0.2, 0.1, 0.3, 0.02, -0.03)
+img, truth = render_frame(cam, pad, R, C, seed=3)
+assert truth["visible"], truth
+padpose.imwrite("frame.png", img, 95)
+x, y, w, h = truth["bbox"]
+m = 0.1 * max(w, h)  # a detector-like box: 10 % larger than the tight box
+json.dump({"bbox": [x - m, y - m, w + 2 * m, h + 2 * m], "position_m": truth["position_m"]}, open("truth.json", "w"))
+EOF
+BBOX="$(/usr/bin/python3 -c 'import json; print(",".join(f"{v:.1f}" for v in json.load(open("truth.json"))["bbox"]))')"
+echo "padpose estimate frame.png --bbox $BBOX --json"
+"${CLEAN_ENV[@]}" /usr/bin/padpose estimate frame.png --camera rpi_v2_640x480 --pad paper --bbox "$BBOX" --json >estimate.json \
+  || fail "padpose estimate exited with an error"
+/usr/bin/python3 - <<'EOF' || fail "padpose estimate did not recover the rendered pose"
+import json, math
+est = json.loads(open("estimate.json").read().splitlines()[0])
+truth = json.load(open("truth.json"))
+assert est["found"], est
+err = math.dist(est["position_m"], truth["position_m"])
+print(f"position {est['position_m']} truth {truth['position_m']}: error {err * 1000:.1f} mm, "
+      f"reprojection {est['reprojection_rms_px']:.3f} px")
+assert err < 0.02 * truth["position_m"][2], "position error above 2 % of the height"
+EOF
+
+step "libpadpose-dev: find_package(padpose) and pkg-config"
+mkdir -p consumer && cd consumer
+cat > CMakeLists.txt <<'EOF'
+cmake_minimum_required(VERSION 3.18)
+project(consumer CXX)
+find_package(padpose REQUIRED)
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE padpose::padpose)
+EOF
+cat > main.cpp <<'EOF'
+#include <padpose/version.hpp>
+#include <iostream>
+int main() { std::cout << "padpose " << padpose::version() << "\n"; return padpose::version().empty(); }
+EOF
+"${CLEAN_ENV[@]}" cmake -S . -B b -DCMAKE_BUILD_TYPE=Release >cmake.log 2>&1 || { cat cmake.log; fail "find_package(padpose) failed"; }
+"${CLEAN_ENV[@]}" cmake --build b >>cmake.log 2>&1 || { cat cmake.log; fail "the find_package consumer does not build"; }
+./b/consumer
+"${CLEAN_ENV[@]}" g++ -std=c++17 main.cpp -o pc_consumer $(pkg-config --cflags --libs padpose) || fail "pkg-config padpose does not build"
+./pc_consumer
+cd "$RUN"
+
+echo
+echo "build_deb.sh: OK ($PKGS built, installed, checked)"
