@@ -9,6 +9,7 @@ void bind_corners(py::module_& m);
 void bind_pose(py::module_& m);
 void bind_calibrate(py::module_& m);
 void bind_video(py::module_& m);
+void bind_sharp(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
@@ -19,4 +20,5 @@ PYBIND11_MODULE(_core, m) {
     bind_pose(m);
     bind_calibrate(m);
     bind_video(m);
+    bind_sharp(m);
 }

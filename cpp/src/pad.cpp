@@ -126,13 +126,19 @@ PadModel pad_preset(const std::string& name) {
     } else if (name == "paper_quarter") {
         p.width_m = 0.355;
         p.height_m = 0.28;
+    } else if (name == "sharp_squares") {
+        // Squares like the Sharp et al. target: a 2 x 2 checker whose diagonal squares touch only at
+        // the centre (4-connected segments); one light square yellow so the labels are unique.
+        p.width_m = 0.30;
+        p.height_m = 0.30;
+        p.quadrants = {"black", "white", "yellow", "black"};
     } else {
-        throw std::invalid_argument("unknown pad preset '" + name + "' (known: paper, paper_quarter)");
+        throw std::invalid_argument("unknown pad preset '" + name + "' (known: paper, paper_quarter, sharp_squares)");
     }
     p.name = name;
     return p;
 }
 
-std::vector<std::string> pad_preset_names() { return {"paper", "paper_quarter"}; }
+std::vector<std::string> pad_preset_names() { return {"paper", "paper_quarter", "sharp_squares"}; }
 
 }  // namespace padpose

@@ -1,0 +1,56 @@
+// Bindings of the Sharp, Shakernia & Sastry detector (padpose/sharp.hpp): type conversion only.
+#include <cstring>
+#include <optional>
+
+#include <pybind11/stl.h>
+
+#include "numpy_cv.hpp"
+#include "padpose/sharp.hpp"
+
+namespace py = pybind11;
+using namespace padpose;
+using padpose::py_detail::mat_view;
+
+void bind_sharp(py::module_& m) {
+    py::class_<SharpOptions>(m, "SharpOptions", "Options of detect_corners_sharp (units on each member in sharp.hpp).")
+        .def(py::init<>())
+        .def_readwrite("roi_scale", &SharpOptions::roi_scale)
+        .def_readwrite("light_pct", &SharpOptions::light_pct)
+        .def_readwrite("dark_pct", &SharpOptions::dark_pct)
+        .def_readwrite("hist_tail", &SharpOptions::hist_tail)
+        .def_readwrite("min_area_px", &SharpOptions::min_area_px)
+        .def_readwrite("max_side_dev_px", &SharpOptions::max_side_dev_px)
+        .def_readwrite("subpixel", &SharpOptions::subpixel)
+        .def_readwrite("edge_radius_px", &SharpOptions::edge_radius_px)
+        .def_readwrite("min_contrast", &SharpOptions::min_contrast)
+        .def_readwrite("refine_iterations", &SharpOptions::refine_iterations);
+
+    m.def("detect_corners_sharp", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
+                                     const SharpOptions& opt) {
+        const cv::Mat mm = mat_view(img);
+        py::gil_scoped_release nogil;
+        return detect_corners_sharp(mm, box, cam, pad, opt);
+    }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = SharpOptions{},
+       "Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation "
+       "as detect_corners. Bad input raises ValueError; no pad is found=False.");
+    m.def("estimate_pose_sharp", [](const PadObservation& obs, const Camera& cam, const PadModel& pad,
+                                    const std::optional<Attitude>& att, const PoseOptions& opt) {
+        py::gil_scoped_release nogil;
+        return estimate_pose_sharp(obs, cam, pad, att, opt);
+    }, py::arg("observation"), py::arg("camera"), py::arg("pad"), py::arg("attitude") = py::none(),
+       py::arg("options") = PoseOptions{},
+       "The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it).");
+    m.def("label_components_4", [](const py::handle& mask) {
+        const cv::Mat mm = mat_view(mask, "mask");
+        if (mm.channels() != 1) throw std::invalid_argument("mask must be H x W uint8");
+        cv::Mat labels;
+        int n = 0;
+        {
+            py::gil_scoped_release nogil;
+            n = detail::label_components_4(mm, labels);
+        }
+        py::array_t<int> out({labels.rows, labels.cols});
+        std::memcpy(out.mutable_data(), labels.data, sizeof(int) * labels.total());
+        return py::make_tuple(n, out);
+    }, py::arg("mask"), "Two-pass 4-connected component labelling (union-find): (n, labels int32, 0 = background).");
+}
