@@ -1,0 +1,306 @@
+"""``padpose demo``: the main job on a built-in default, with nothing but the clone.
+
+Renders a simulated descent (``padpose.sim.trajectory``: 30 m to touchdown, wind drift, attitude
+oscillation), runs the whole pipeline on each frame -- detector (or, without a bundled model, the
+simulator's truth box jittered like a detector, and it says so), tracker, corners, pose with the
+simulated IMU attitude, the constant-velocity Kalman filter -- and prints a per-second table of
+estimated against true position. Writes into ``--out``: ``demo.avi`` (annotated; PNG frames when the
+core has no video writer), ``trajectory.png`` (estimated vs true), ``frames.jsonl`` (per frame) and
+``summary.json``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from .cli import UsageError
+
+NOTE_TRUTH_BOX = ("no bundled detector model: boxes come from the simulator's truth, each edge jittered by up to "
+                  "5 % of the box like a detector's")
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "demo", help="render a simulated descent and run the whole pipeline on it",
+        description="Renders a simulated descent from 30 m to touchdown (wind drift, attitude oscillation), runs "
+                    "detector, tracker, corners, pose and the Kalman filter on it, prints estimated vs true "
+                    "position once a second, and writes an annotated video and a trajectory plot.",
+        epilog="Example: padpose demo --out out/demo --seconds 12 --fps 10")
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--seconds", type=float, default=12.0, help="length of the simulated descent, s (default 12)")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per simulated second (default 10)")
+    p.add_argument("--frames", type=int, default=None, help="stop after this many frames (default: all)")
+    p.add_argument("--start-height", type=float, default=30.0, help="start height, m (default 30)")
+    p.add_argument("--seed", type=int, default=3, help="seed of the flight and the render (default 3)")
+    p.add_argument("--supersample", type=int, default=3, help="supersampling of the pad per axis (default 3)")
+    p.add_argument("--no-detector", action="store_true", help="use the jittered truth box even if a model exists")
+    p.add_argument("--no-video", action="store_true", help="write no annotated frames")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object instead of the table")
+    p.set_defaults(func=run)
+    return p
+
+
+class TruthBoxDetector:
+    """Stands in for the ONNX detector: the simulator's truth box, each edge moved by up to ``jitter``
+    of the box size (seeded), as ``padpose.eval.suites.run_case`` does. ``truth`` is set per frame."""
+
+    def __init__(self, jitter=0.05, seed=0):
+        self.jitter = jitter
+        self.rng = np.random.default_rng(seed)
+        self.truth = None
+
+    def detect(self, image):
+        from .detect import Detection
+
+        t = self.truth
+        if t is None or not t.get("visible") or t.get("bbox") is None:
+            return []
+        x, y, w, h = t["bbox"]
+        j = self.rng.uniform(-self.jitter, self.jitter, 4)
+        return [Detection(x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1]), 1.0)]
+
+
+def _make_detector(force_truth):
+    """(detector, note): the bundled ONNX model when it loads, else the truth-box stand-in."""
+    if not force_truth:
+        try:
+            from .detect import DEFAULT_MODEL, Detector
+
+            if DEFAULT_MODEL.is_file():
+                return Detector(), f"detector: {DEFAULT_MODEL.name}"
+        except (ImportError, ValueError) as exc:  # ModelError is a ValueError
+            return TruthBoxDetector(), f"{NOTE_TRUTH_BOX} (detector unavailable: {exc})"
+    return TruthBoxDetector(), NOTE_TRUTH_BOX
+
+
+def _annotate(img, truth, step, res, filt_pos, t):
+    from .eval import plot
+
+    out = np.array(img, copy=True)
+    if truth.get("corners_px") is not None and truth.get("visible"):
+        for u, v in truth["corners_px"]:
+            plot.marker(out, u, v, (0, 0, 255), 4)
+    if step is not None and step.box is not None:
+        b = step.box
+        plot.box(out, (b.x, b.y, b.w, b.h), (0, 255, 255) if step.source == "detector" else (255, 160, 0))
+    if res is not None and res.found:
+        c = np.asarray(res.observation.corners)
+        plot.polyline(out, c, (0, 255, 0), thickness=1, closed=True)
+        plot.fill_rect(out, c[0, 0] - 2, c[0, 1] - 2, 5, 5, (0, 255, 0))  # TL
+    z = truth["position_m"][2]
+    line1 = f"T {t:5.1f}S  TRUE H {z:5.2f} X {truth['position_m'][0]:+5.2f} Y {truth['position_m'][1]:+5.2f}"
+    if filt_pos is not None:
+        line2 = f"EST  H {filt_pos[2]:5.2f} X {filt_pos[0]:+5.2f} Y {filt_pos[1]:+5.2f}"
+    else:
+        line2 = "EST  NONE"
+    src = step.source.upper() if step is not None else "-"
+    plot.text(out, line1, 6, 6, (255, 255, 255), bg=(0, 0, 0))
+    plot.text(out, line2 + f"  {src}", 6, 18, (0, 255, 0) if filt_pos is not None else (0, 0, 255), bg=(0, 0, 0))
+    return out
+
+
+def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, seed=3, supersample=3,
+             force_truth_box=False, video=True, progress=True, stream=None):
+    """Runs the demo; returns the summary dict (rows = the per-second table)."""
+    from . import _core
+    from .filter import ConstantVelocityKF, FilterOptions
+    from .pipeline import estimate_frame
+    from .sim.render import Ground
+    from .sim.trajectory import DescentOptions, FrameWriter, descent, render_descent
+    from .tracker import Tracker
+    from .train.progress import Progress
+
+    stream = stream or sys.stdout
+    camera = _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset("paper")
+    opts = DescentOptions(start_height_m=start_height, seconds=seconds, fps=fps, seed=seed)
+    states = descent(opts)
+    if frames is not None:
+        states = states[:max(1, frames)]
+    detector, note = _make_detector(force_truth_box)
+    # The detector at least once a second; at 10 fps the attitude oscillation moves the pad up to ~15 px between
+    # frames, so the held box is grown 1.8x about the last corners (the corner stage adds its own 1.5x ROI).
+    tracker = Tracker(detector, max_tracked=int(round(fps)), margin=1.8 if fps < 20 else 1.3)
+    # The camera descends at up to ~4 m/s relative to the pad: a wide initial velocity prior.
+    kf = ConstantVelocityKF(FilterOptions(init_vel_sigma=5.0, accel_sigma=3.0))
+    imu_rng = np.random.default_rng(seed + 11)
+    imu_sigma = math.radians(0.5)
+    popt = _core.PoseOptions()
+    popt.attitude_sigma_deg = 0.5
+    os.makedirs(out_dir, exist_ok=True)
+    writer = FrameWriter(os.path.join(out_dir, "demo.avi"), fps, camera.width, camera.height) if video else None
+    bar = Progress(len(states), "demo") if progress else None
+    records = []
+    t_start = time.perf_counter()
+    ground = Ground("procedural", seed=seed + 5)
+    for (img, truth), st in zip(render_descent(states, camera, pad, ground=ground, supersample=supersample), states):
+        if isinstance(detector, TruthBoxDetector):
+            detector.truth = truth
+        t0 = time.perf_counter()
+        step = tracker.box_for(img)
+        res = None
+        if step.box is not None:
+            att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
+            try:
+                res = estimate_frame(img, step.box, camera, pad, att, None, popt, detect_ms=step.ms)
+            except ValueError:  # a box that left the image
+                res = None
+            if res is not None:
+                tracker.update(res)
+            else:
+                tracker.update_from(False)
+        pipe_ms = 1e3 * (time.perf_counter() - t0)
+        meas = None
+        if res is not None and res.found:
+            meas = np.asarray(res.pose.position_m, float)
+            kf.update(st.t, meas, np.asarray(res.pose.position_cov, float))
+        filt = None
+        if kf.initialised and not kf.stale(st.t):
+            filt, _ = kf.predicted(st.t)
+        rec = {"index": st.index, "t": st.t, "true": [float(v) for v in st.position_m], "visible": truth["visible"],
+               "pad_px": truth["pad_px"], "source": step.source,
+               "found": bool(res is not None and res.found),
+               "measured": None if meas is None else meas.tolist(),
+               "filtered": None if filt is None else [float(v) for v in filt],
+               "ms": round(pipe_ms, 3)}
+        if res is not None and res.found:
+            rec["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners)
+                                                                - np.asarray(truth["corners_px"]), axis=1)))
+        records.append(rec)
+        if writer is not None:
+            writer.write(_annotate(img, truth, step, res, filt, st.t))
+        if bar:
+            bar.update(1, f"h {st.position_m[2]:5.1f} m")
+    if bar:
+        bar.close()
+    if writer is not None:
+        writer.close()
+    wall = time.perf_counter() - t_start
+    summary = summarise_demo(records, fps)
+    summary.update({"note": note, "frames": len(records), "fps": fps, "seconds": seconds, "seed": seed,
+                    "wall_s": round(wall, 2), "tracker": dict(tracker.stats),
+                    "video": None if writer is None else writer.path, "video_kind": None if writer is None else writer.kind})
+    with open(os.path.join(out_dir, "frames.jsonl"), "w") as f:
+        for r in records:
+            f.write(json.dumps(r) + "\n")
+    plot_path = os.path.join(out_dir, "trajectory.png")
+    write_trajectory_plot(records, plot_path)
+    summary["plot"] = plot_path
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    return summary
+
+
+def summarise_demo(records, fps):
+    """Per-second rows (the frame at each whole second) and error statistics over the frames where the pad
+    was fully in view. Height error = |z_est - z| / z; horizontal = |(x, y)_est - (x, y)| / z (position_m)."""
+    rows = []
+    step = max(1, int(round(fps)))
+    for r in records[::step]:
+        row = {"t": round(r["t"], 2), "true": r["true"], "visible": r["visible"], "source": r["source"],
+               "filtered": r["filtered"], "measured": r["measured"]}
+        if r["filtered"] is not None:
+            z = r["true"][2]
+            row["height_err_pct"] = 100 * abs(r["filtered"][2] - z) / z
+            row["horiz_err_pct"] = 100 * math.hypot(r["filtered"][0] - r["true"][0], r["filtered"][1] - r["true"][1]) / z
+        rows.append(row)
+    vis = [r for r in records if r["visible"]]
+    found = [r for r in vis if r["found"]]
+    filt = [r for r in vis if r["filtered"] is not None]
+
+    def errs(rs, key):
+        h = [abs(r[key][2] - r["true"][2]) / r["true"][2] for r in rs]
+        xy = [math.hypot(r[key][0] - r["true"][0], r[key][1] - r["true"][1]) / r["true"][2] for r in rs]
+        return h, xy
+
+    out = {"rows": rows, "visible_frames": len(vis), "found_frames": len(found),
+           "found_rate": len(found) / max(1, len(vis))}
+    for key, rs in (("measured", found), ("filtered", filt)):
+        h, xy = errs(rs, key)
+        out[key] = {"n": len(rs),
+                    "height_err_med_pct": 100 * float(np.median(h)) if h else float("nan"),
+                    "height_err_p95_pct": 100 * float(np.percentile(h, 95)) if h else float("nan"),
+                    "horiz_err_med_pct": 100 * float(np.median(xy)) if xy else float("nan"),
+                    "horiz_err_p95_pct": 100 * float(np.percentile(xy, 95)) if xy else float("nan")}
+    ce = [r["corner_err_px"] for r in found if "corner_err_px" in r]
+    out["corner_err_mean_px"] = float(np.mean(ce)) if ce else float("nan")
+    ms = [r["ms"] for r in records if r["found"]]
+    out["pipeline_ms_median"] = float(np.median(ms)) if ms else float("nan")
+    return out
+
+
+def format_table(summary) -> str:
+    lines = [f"{'t s':>5} {'true x':>7} {'true y':>7} {'true h':>7} | {'est x':>7} {'est y':>7} {'est h':>7} | "
+             f"{'h err %':>7} {'xy err %':>8}  box"]
+    for r in summary["rows"]:
+        tx, ty, tz = r["true"]
+        if r["filtered"] is not None:
+            ex, ey, ez = r["filtered"]
+            lines.append(f"{r['t']:5.1f} {tx:7.2f} {ty:7.2f} {tz:7.2f} | {ex:7.2f} {ey:7.2f} {ez:7.2f} | "
+                         f"{r['height_err_pct']:7.2f} {r['horiz_err_pct']:8.2f}  {r['source']}")
+        else:
+            why = "pad not fully in view" if not r["visible"] else "no estimate"
+            lines.append(f"{r['t']:5.1f} {tx:7.2f} {ty:7.2f} {tz:7.2f} | {'-':>7} {'-':>7} {'-':>7} | "
+                         f"{'-':>7} {'-':>8}  {r['source']} ({why})")
+    m, f = summary["measured"], summary["filtered"]
+    lines.append("")
+    lines.append(f"pad fully in view in {summary['visible_frames']} of {summary['frames']} frames; found in "
+                 f"{summary['found_frames']} ({100 * summary['found_rate']:.1f} %)")
+    lines.append(f"per frame (measured): height error median {m['height_err_med_pct']:.2f} % (p95 "
+                 f"{m['height_err_p95_pct']:.2f} %), horizontal median {m['horiz_err_med_pct']:.2f} % of height "
+                 f"(p95 {m['horiz_err_p95_pct']:.2f} %), corners {summary['corner_err_mean_px']:.3f} px mean")
+    lines.append(f"filtered (Kalman):    height error median {f['height_err_med_pct']:.2f} % (p95 "
+                 f"{f['height_err_p95_pct']:.2f} %), horizontal median {f['horiz_err_med_pct']:.2f} % of height "
+                 f"(p95 {f['horiz_err_p95_pct']:.2f} %)")
+    tr = summary["tracker"]
+    lines.append(f"boxes: {tr.get('detector', 0)} detector, {tr.get('tracked', 0)} tracked, {tr.get('none', 0)} none; "
+                 f"pipeline {summary['pipeline_ms_median']:.2f} ms median per found frame")
+    return "\n".join(lines)
+
+
+def write_trajectory_plot(records, path):
+    from . import _core
+    from .eval import plot
+
+    t = np.array([r["t"] for r in records])
+    true = np.array([r["true"] for r in records])
+    meas = np.array([r["measured"] if r["measured"] is not None else [np.nan] * 3 for r in records])
+    filt = np.array([r["filtered"] if r["filtered"] is not None else [np.nan] * 3 for r in records])
+    panels = []
+    for k, name in ((2, "HEIGHT M"), (0, "X M (PAD RIGHT)"), (1, "Y M (PAD TOP)")):
+        panels.append(plot.chart([
+            {"x": t, "y": true[:, k], "colour": (0, 0, 0), "label": "TRUE", "thickness": 2},
+            {"x": t, "y": meas[:, k], "colour": (0, 0, 220), "label": "MEASURED", "style": "dots"},
+            {"x": t, "y": filt[:, k], "colour": (0, 160, 0), "label": "FILTERED", "thickness": 1},
+        ], width=720, height=260, title=f"ESTIMATED VS TRUE: {name}", xlabel="TIME S"))
+    img = plot.stack(panels, cols=1)
+    _core.imwrite(path, np.ascontiguousarray(img), 95)
+    return path
+
+
+def run(args):
+    if args.seconds <= 0 or args.fps <= 0:
+        raise UsageError("--seconds and --fps must be positive")
+    if args.frames is not None and args.frames < 1:
+        raise UsageError("--frames must be at least 1")
+    if args.start_height <= 1.0:
+        raise UsageError("--start-height must be above 1 m")
+    if args.supersample < 1 or args.supersample > 4:
+        raise UsageError("--supersample must be 1-4")
+    s = run_demo(args.out, args.seconds, args.fps, args.frames, args.start_height, args.seed, args.supersample,
+                 args.no_detector, not args.no_video, progress=True)
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    print(f"padpose demo: {s['frames']} frames, {s['seconds']:g} s at {s['fps']:g} fps, seed {s['seed']}")
+    print(f"note: {s['note']}")
+    print("attitude: the simulated IMU's roll and pitch (0.5 deg noise) go to the pose as its prior")
+    print(format_table(s))
+    print(f"wrote {s['video']} ({s['video_kind']}), {s['plot']}, {os.path.join(args.out, 'frames.jsonl')} "
+          f"in {s['wall_s']:.1f} s")
+    return 0
