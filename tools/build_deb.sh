@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Build the Debian packages in a clean copy of the tree, install them, check them, remove them.
 #
-#   tools/build_deb.sh [--check] [--keep DIR] [--no-install] [--untracked]
+#   tools/build_deb.sh [--check] [--keep DIR] [--no-install] [--ref REF | --worktree]
 #
 #   --check       run dh_auto_test (ctest: the C++ selftests and pytest with Debian's python3);
 #                 without it the build uses DEB_BUILD_OPTIONS=nocheck and the installed packages are
 #                 checked instead (padpose_selftest, import, padpose estimate, a find_package consumer).
 #   --keep DIR    copy the .deb files and the build log to DIR
 #   --no-install  only build and run lintian (for a machine where you are not root)
-#   --untracked   also copy untracked files that git does not ignore (default: tracked files only)
+#   --ref REF     build the committed tree of REF (default HEAD), via git archive
+#   --worktree    build the files git tracks as they are in the working tree instead
 #
 # The build runs with a clean environment (env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root) so
 # no venv or pyenv python leaks into it. Installing needs root (apt-get install ./*.deb); the packages
@@ -19,14 +20,16 @@ ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 CHECK=0
 KEEP=""
 INSTALL=1
-UNTRACKED=0
+WORKTREE=0
+REF=HEAD
 while [ $# -gt 0 ]; do
   case "$1" in
     --check) CHECK=1 ;;
     --keep) KEEP="$2"; shift ;;
     --no-install) INSTALL=0 ;;
-    --untracked) UNTRACKED=1 ;;
-    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    --worktree) WORKTREE=1 ;;
+    --ref) REF="$2"; shift ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) echo "build_deb.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -64,18 +67,20 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# Step 1: a clean copy of the tree: the files git tracks, as they are in the working tree (in CI,
-# a fresh clone, that is HEAD); with --untracked also the untracked files git does not ignore.
-# No build dirs, no venv, no __pycache__. It is the native source padpose-<version>.
-VERSION="$(dpkg-parsechangelog -l "$ROOT/debian/changelog" -S Version)"
+# Step 1: a clean copy of the tree: the committed tree of REF (default HEAD; in CI, a fresh clone),
+# or with --worktree the files git tracks as they are now in the working tree. No build dirs, no
+# venv, no __pycache__, no one's uncommitted work. It is the native source padpose-<version>.
 SRC="$WORK/padpose-$VERSION"
-step "copying the tree to $SRC"
 mkdir -p "$SRC"
-LS_ARGS=(--cached)
-[ "$UNTRACKED" = 1 ] && LS_ARGS+=(--others --exclude-standard)
-(cd "$ROOT" && git ls-files -z "${LS_ARGS[@]}" \
-   | xargs -0 -I{} sh -c 'test -e "{}" && printf "%s\0" "{}"' \
-   | tar --null -T - -cf -) | tar -xf - -C "$SRC"
+if [ "$WORKTREE" = 1 ]; then
+  step "copying the working tree's tracked files to $SRC"
+  (cd "$ROOT" && git ls-files -z --cached | xargs -0 -I{} sh -c 'test -e "{}" && printf "%s\0" "{}"' \
+     | tar --null -T - -cf -) | tar -xf - -C "$SRC"
+else
+  step "git archive $REF to $SRC ($(git -C "$ROOT" rev-parse --short "$REF"))"
+  git -C "$ROOT" archive "$REF" | tar -xf - -C "$SRC"
+fi
+VERSION="$(dpkg-parsechangelog -l "$SRC/debian/changelog" -S Version)"
 
 # Step 2: build with a clean environment.
 OPTS="parallel=2"
@@ -83,7 +88,11 @@ OPTS="parallel=2"
 step "dpkg-buildpackage -us -uc -b (DEB_BUILD_OPTIONS=$OPTS)"
 t0=$(date +%s)
 (cd "$SRC" && "${CLEAN_ENV[@]}" DEB_BUILD_OPTIONS="$OPTS" dpkg-buildpackage -us -uc -b) \
-  >"$WORK/build.log" 2>&1 || { tail -60 "$WORK/build.log"; fail "dpkg-buildpackage failed (log above)"; }
+  >"$WORK/build.log" 2>&1 || {
+    grep -B2 -A25 -E "FAILED|Error [0-9]|error:|\*\*\* .* failed" "$WORK/build.log" | head -150
+    tail -40 "$WORK/build.log"
+    [ -z "$KEEP" ] || { mkdir -p "$KEEP"; cp "$WORK/build.log" "$KEEP"/; }
+    fail "dpkg-buildpackage failed (log above${KEEP:+; whole log in $KEEP/build.log})"; }
 echo "built in $(( $(date +%s) - t0 )) s:"
 if [ "$CHECK" = 1 ]; then
   grep -E "tests passed|tests failed|Test +#|passed, .* failed|skipped" "$WORK/build.log" | tail -25 || true

@@ -1,0 +1,65 @@
+"""The Debian packages: tools/build_deb.sh builds them from a clean copy of the tree, installs them,
+checks the installed padpose_selftest, the module, ``padpose estimate`` on a rendered frame with known
+truth and a find_package(padpose) consumer, then purges them.
+
+Runs where it can (CI runs as root with dpkg-dev, debhelper, dh-python and fakeroot from
+requirements/apt.txt); skips with the reason elsewhere, and inside a Debian build itself.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("libpadpose0", "libpadpose-dev", "padpose-tools", "python3-padpose")
+
+
+def _why_not() -> str | None:
+    if os.environ.get("PADPOSE_DEB_BUILD"):
+        return "running inside a Debian package build (debian/rules sets PADPOSE_DEB_BUILD)"
+    missing = [t for t in ("dpkg-buildpackage", "dh", "dh_python3", "git") if shutil.which(t) is None]
+    if missing:
+        return f"{', '.join(missing)} not found (apt-get install dpkg-dev debhelper dh-python fakeroot)"
+    if os.geteuid() != 0:
+        return "installing the packages needs root (tools/build_deb.sh --no-install builds them only)"
+    if not (ROOT / ".git").exists():
+        return f"{ROOT} is not a git checkout (build_deb.sh copies the files git tracks)"
+    installed = subprocess.run(["dpkg-query", "-W", "-f=${Package} ${Status}\n", *PACKAGES],
+                               capture_output=True, text=True).stdout
+    already = [line.split()[0] for line in installed.splitlines() if "install ok installed" in line]
+    if already:
+        return f"{', '.join(already)} already installed here; build_deb.sh would purge them"
+    return None
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(_why_not() is not None, reason=str(_why_not()))
+def test_packages_build_install_and_work(tmp_path):
+    proc = subprocess.run([str(ROOT / "tools" / "build_deb.sh"), "--keep", str(tmp_path)],
+                          capture_output=True, text=True, timeout=3600)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-6000:]
+
+    debs = sorted(p.name.split("_")[0] for p in tmp_path.glob("*.deb"))
+    assert debs == sorted(PACKAGES), debs
+
+    # The installed C++ test binary ran every test and none failed.
+    m = re.search(r"^(\d+) passed, (\d+) failed$", out, re.M)
+    assert m, out[-3000:]
+    assert int(m.group(1)) > 0 and int(m.group(2)) == 0, m.group(0)
+
+    # The installed module came from the package, and `padpose estimate --bbox` recovered the rendered
+    # camera position (1.5 m above the pad) within 2 % of the height: 30 mm.
+    assert "from /usr/lib/python3/dist-packages/padpose/" in out, out[-3000:]
+    m = re.search(r"error ([0-9.]+) mm, reprojection ([0-9.]+) px", out)
+    assert m, out[-3000:]
+    assert float(m.group(1)) < 30.0 and float(m.group(2)) < 1.0, m.group(0)
+
+    # find_package(padpose) and pkg-config both built a program that prints the library version.
+    assert out.count("padpose 0.") >= 3, out[-3000:]
+    assert "build_deb.sh: OK" in out
