@@ -10,6 +10,7 @@ void bind_pose(py::module_& m);
 void bind_calibrate(py::module_& m);
 void bind_video(py::module_& m);
 void bind_sharp(py::module_& m);
+void bind_threads(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
@@ -21,4 +22,5 @@ PYBIND11_MODULE(_core, m) {
     bind_calibrate(m);
     bind_video(m);
     bind_sharp(m);
+    bind_threads(m);
 }

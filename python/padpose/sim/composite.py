@@ -74,14 +74,14 @@ def target_box(camera, R_pad_cam, position_m, half, margin=2):
 
 def render_composite(camera, R_pad_cam, position_m, target, *, ground: Ground | None = None, supersample=3, seed=0,
                      blur_sigma=0.0, motion_blur_px=0.0, motion_angle_deg=0.0, noise_sigma=0.0, jpeg_quality=None,
-                     exposure=1.0):
+                     exposure=1.0, white_balance=(1.0, 1.0, 1.0), vignette=0.0, shadow=None):
     """Renders the ground plus ``target`` (a ``(colour_at, half)`` pair). Returns the BGR image; get the
     truth from ``render.pad_truth`` (the pad) or ``project_points`` (any target's corners)."""
     colour_at, half = target
     R = np.asarray(R_pad_cam, float)
     C = np.asarray(position_m, float)
     base, _ = render_frame(camera, _core.pad_preset("paper"), R, C, ground=ground or Ground(seed=seed), supersample=1,
-                           seed=seed, draw_pad=False)
+                           seed=seed, draw_pad=False, shadow=shadow)
     img = base.astype(np.float64)
     win = target_box(camera, R, C, half)
     if win is not None:
@@ -96,11 +96,20 @@ def render_composite(camera, R_pad_cam, position_m, target, *, ground: Ground | 
         Y = C[1] + lam * d[..., 1]
         inside, col = colour_at(X, Y)
         inside &= hit
+        if shadow is not None:  # the same straight-edged shadow render_frame casts, over the target too
+            strength, offset, angle = shadow
+            a = np.deg2rad(angle)
+            col = np.where(((np.cos(a) * X + np.sin(a) * Y) > offset)[..., None], col * (1.0 - strength), col)
         cover = inside.mean(axis=(2, 3))
         tcol = (col * inside[..., None]).sum(axis=(2, 3)) / np.maximum(inside.sum(axis=(2, 3)), 1)[..., None]
         patch = img[y0:y1, x0:x1]
         img[y0:y1, x0:x1] = patch * (1 - cover[..., None]) + tcol * cover[..., None]
-    img = np.clip(img * exposure, 0, 255).astype(np.uint8)
+    img = img * exposure * np.asarray(white_balance, float)[None, None, :]
+    if vignette > 0:
+        yy, xx = np.mgrid[0:camera.height, 0:camera.width]
+        r2 = ((xx - camera.cx) ** 2 + (yy - camera.cy) ** 2) / (camera.width / 2) ** 2
+        img = img * (1.0 - vignette * r2)[..., None]
+    img = np.clip(img, 0, 255).astype(np.uint8)
     if blur_sigma > 0:
         img = _core.gaussian_blur(img, blur_sigma)
     if motion_blur_px >= 1:

@@ -1,0 +1,12 @@
+// Bindings for OpenCV's worker-thread count, so benchmarks can run the core on one thread.
+#include <opencv2/core/utility.hpp>
+#include <pybind11/pybind11.h>
+
+namespace py = pybind11;
+
+void bind_threads(py::module_& m) {
+    m.def("set_num_threads", [](int n) { cv::setNumThreads(n); }, py::arg("n"),
+          "Threads OpenCV may use inside the core (cv::setNumThreads): 1 = run on the calling thread only, "
+          "0 or less = OpenCV's default.");
+    m.def("get_num_threads", []() { return cv::getNumThreads(); }, "OpenCV's current thread count.");
+}
