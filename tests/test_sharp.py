@@ -1,0 +1,109 @@
+"""The second seed's detector (Sharp, Shakernia & Sastry) through Python: the slides' tripod case,
+labels that follow the pad at any heading, the squares pad, and the binding's error handling.
+Truth comes from padpose.sim.render (exact projections of the pad model)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from padpose import _core
+from padpose.pipeline import FrameResult
+from padpose.sharp import estimate_frame_sharp
+from padpose.sim import render
+
+CAM = _core.camera_preset("rpi_v2_640x480")
+
+
+def tripod_pose(alpha_deg, beta_deg, gamma_deg, T_mm):
+    """The slides' snapshot parameters: Euler angles of the camera against one looking straight down at
+    the pad (R_cam_pad = Rz(gamma) Ry(beta) Rx(alpha) diag(1, -1, -1)); T = pad centre in the camera."""
+    d = np.deg2rad
+    R_cam_pad = np.asarray(_core.rotation_zyx(d(gamma_deg), d(beta_deg), d(alpha_deg))) @ np.diag([1.0, -1.0, -1.0])
+    t = np.asarray(T_mm, float) * 1e-3
+    return R_cam_pad, t
+
+
+def corner_error(obs, truth):
+    return float(np.max(np.linalg.norm(np.asarray(obs.corners) - np.asarray(truth["corners_px"]), axis=1)))
+
+
+def point_error(obs, truth):
+    pts = np.asarray(truth["points_px"])[list(obs.point_ids)]
+    return float(np.max(np.linalg.norm(np.asarray(obs.points) - pts, axis=1)))
+
+
+@pytest.mark.parametrize("effects", [{}, {"noise_sigma": 2.0, "blur_sigma": 0.8, "jpeg_quality": 85}],
+                         ids=["clean", "noise_blur_jpeg"])
+def test_tripod_case_beats_the_slides(effects):
+    # Slides: alpha 10, beta -5, gamma -90 deg, T = (-50, 100, 1100) mm; their errors were 1.6 deg and
+    # 5.6 / 3.7 / 79.9 mm. Required here: under 1 deg and under 1 % of the range.
+    pad = _core.pad_preset("paper_quarter")
+    R, t = tripod_pose(10, -5, -90, (-50, 100, 1100))
+    img, truth = render.render_frame(CAM, pad, R.T, -R.T @ t, supersample=2, seed=3, **effects)
+    res = estimate_frame_sharp(img, truth["bbox"], CAM, pad)
+    assert isinstance(res, FrameResult)
+    assert res.found, res.reason
+    assert res.observation.labelled
+    assert point_error(res.observation, truth) < 0.5
+    assert corner_error(res.observation, truth) < 1.0
+    rot_err = _core.rotation_angle_deg(res.pose.R_cam_pad, R)
+    t_err = np.linalg.norm(np.asarray(res.pose.t_cam_pad) - t)
+    assert rot_err < 1.0
+    assert t_err < 0.01 * np.linalg.norm(t)
+    js = res.to_json("tripod.png")
+    assert js["found"] and js["labelled"] and js["n_points"] == 6
+    # The linear method alone on the same points: also a valid pose, and the refinement's
+    # reprojection error is no larger.
+    lin_opt = _core.PoseOptions()
+    lin_opt.method = _core.PoseMethod.linear
+    lin = _core.estimate_pose_sharp(res.observation, CAM, pad, None, lin_opt)
+    assert lin.ok
+    assert _core.rotation_angle_deg(lin.R_cam_pad, R) < 3.0
+    assert res.pose.reprojection_rms_px <= lin.reprojection_rms_px + 1e-9
+
+
+@pytest.mark.parametrize("pad_name", ["paper", "sharp_squares"])
+def test_labels_follow_the_pad_at_any_heading(pad_name):
+    cam = CAM.scaled(0.5)
+    pad = _core.pad_preset(pad_name)
+    height = 4.0 if pad_name == "paper" else 0.9
+    for k, yaw in enumerate([0.0, 1.7, -2.6]):
+        R_pad_cam, pos = render.pose_from_attitude(height, 0.05 * height, -0.04 * height, yaw, 0.12, -0.08)
+        img, truth = render.render_frame(cam, pad, R_pad_cam, pos, supersample=2, seed=10 + k, noise_sigma=1.5)
+        res = estimate_frame_sharp(img, truth["bbox"], cam, pad)
+        assert res.found, (yaw, res.reason)
+        assert point_error(res.observation, truth) < 0.6, yaw
+        assert corner_error(res.observation, truth) < 1.5, yaw
+        # The pad centre in the camera (what LANDING_TARGET carries) within 2 % of the range.
+        t_true = np.asarray(truth["t_cam_pad"])
+        assert np.linalg.norm(np.asarray(res.pose.t_cam_pad) - t_true) < 0.02 * np.linalg.norm(t_true), yaw
+
+
+def test_no_pad_is_not_found():
+    cam = CAM.scaled(0.5)
+    pad = _core.pad_preset("paper")
+    R_pad_cam, pos = render.pose_from_attitude(4.0)
+    img, truth = render.render_frame(cam, pad, R_pad_cam, pos, supersample=1, seed=5, draw_pad=False)
+    res = estimate_frame_sharp(img, truth["bbox"], cam, pad)
+    assert not res.found
+    assert res.reason
+    assert res.pose is None
+
+
+def test_label_components_4_and_bad_input():
+    m = np.zeros((12, 12), np.uint8)
+    m[1:4, 1:4] = 1
+    m[4:7, 4:7] = 1  # touches the first square only at a corner
+    m[9, 2:11] = 1
+    n, labels = _core.label_components_4(m)
+    assert n == 3
+    assert labels[2, 2] != labels[5, 5]
+    assert len(np.unique(labels[9, 2:11])) == 1 and labels[9, 2] > 0
+    assert (labels == 0).sum() == (m == 0).sum()
+    pad = _core.pad_preset("paper")
+    with pytest.raises(ValueError):
+        _core.detect_corners_sharp(np.zeros((10, 10), np.float32), _core.Box(0, 0, 5, 5), CAM, pad)
+    opt = _core.SharpOptions()
+    opt.light_pct = 0.1  # below dark_pct
+    with pytest.raises(ValueError):
+        _core.detect_corners_sharp(np.zeros((100, 100), np.uint8), _core.Box(10, 10, 50, 50), CAM, pad, opt)
