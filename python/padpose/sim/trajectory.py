@@ -55,6 +55,7 @@ class DescentOptions:
     gust_m_per_m: float = 0.04          # gust amplitude per metre of height (drift shrinks near the ground)
     oscillation_deg: float = 2.0        # attitude oscillation amplitude
     yaw_drift_deg_s: float = 3.0        # slow yaw drift
+    max_tilt_deg: float = 20.0          # a multirotor's lean limit
     seed: int = 0
 
 
@@ -99,6 +100,8 @@ def descent(options: DescentOptions | None = None) -> list[DescentState]:
         a_right = -sy * aN + cy * aE  # body right
         pitch = -math.atan2(a_fwd, G) + osc * math.sin(2 * math.pi * f_osc[0] * t[i] + ph_osc[0])
         roll = math.atan2(a_right, G) + osc * math.sin(2 * math.pi * f_osc[1] * t[i] + ph_osc[1])
+        lim = math.radians(o.max_tilt_deg)
+        pitch, roll = min(lim, max(-lim, pitch)), min(lim, max(-lim, roll))
         R, C = pose_from_attitude(h[i], pos[i, 0], pos[i, 1], float(yaw[i]), pitch, roll)
         states.append(DescentState(i, float(t[i]), C, R, roll, pitch, float(yaw[i]), vel[i].copy()))
     return states

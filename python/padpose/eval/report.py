@@ -1,0 +1,449 @@
+"""``padpose eval`` suites and their report: the paper's tables beside the paper's numbers.
+
+The cases come from ``padpose.eval.suites`` (poses, render settings, attitude noise) and are scored
+with its error definitions (see ``suites.run_case``). Frames are rendered with
+``padpose.sim.composite.render_composite`` -- the same rays, distortion and truth as
+``render.render_frame``, with the pad supersampled and the ground at one sample per pixel -- which
+is ~15x faster and lets a suite of hundreds of frames run on a small machine.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .. import _core
+from ..pipeline import estimate_frame
+from ..sim.composite import pad_target, render_composite
+from ..sim.render import Ground, pad_truth, photo_grounds, pose_from_attitude, render_frame
+from .suites import Case, full_suite, quarter_suite, summarise
+
+# ----------------------------------------------------------------------------- the paper's numbers
+PAPER_TABLE2 = [  # threshold, average IoU %, TP, FP, FN, F1 (YOLOv3, 38 test images)
+    (0.25, 88.85, 38, 0, 0, 1.0), (0.5, 88.85, 38, 0, 0, 1.0), (0.75, 88.85, 38, 0, 0, 1.0),
+    (0.85, 88.85, 38, 0, 0, 1.0), (0.9, 89.14, 37, 0, 1, 0.99), (0.95, 89.14, 37, 0, 1, 0.99),
+    (0.99, 89.4, 33, 0, 5, 0.93)]
+PAPER_TABLE3 = [("YOLOv3, GTX 1060 (Environment 1)", 0.0451, 22.17), ("YOLOv3-tiny, Raspberry Pi 3", 10.901, 0.0917)]
+PAPER_CORNER_PX = (4.0, 2.0)  # mean, std of the corner error (paper 5.4)
+# Table 4 rows: GT height, X, Y; computed height, X, Y; error % Z, X, Y; the paper's note.
+PAPER_TABLE4 = [
+    (10.85, 3.6, 2.3, 11.38, 1.72, 0.78, 4.88, 52.22, 66.09, "high yaw difference"),
+    (16.1, 0.6, 0.85, 14.05, 4.19, 4.48, 12.73, 598.33, 427.06, "high yaw difference"),
+    (6.65, 3.65, 0.05, 6.72, 3.78, 0.06, 1.05, 3.56, 20.00, "low yaw difference"),
+    (10.85, 3.6, 2.3, 9.99, 4.7, 3.26, 7.93, 30.56, 41.74, "no correction"),
+    (10.85, 3.6, 2.3, 10.28, 4.3, 2.16, 5.25, 19.44, 6.09, "pitch correction"),
+]
+PAPER_AVERAGE_CORRECTED = (4.0, 12.0, 13.0)  # % Z, X, Y after the pitch correction (paper 5.5)
+TABLE4_POSES = [(6.65, 3.65, 0.05), (10.85, 3.6, 2.3), (16.1, 0.6, 0.85)]
+TABLE4_YAWS_DEG = (0, 30, 90, 180)
+# The slide deck's tripod case (slide 17: measured pose and its computed result) and the four other
+# poses of slide 18 (angles alpha, beta, gamma in degrees, T in mm).
+SLIDES_TRIPOD = [
+    (10.0, -5.0, -90.0, -50.0, 100.0, 1100.0),
+    (-4.0896, 13.2417, 0.7939, 20.0179, -44.7538, 1328.044),
+    (-9.3765, 1.7582, 88.6290, 104.7199, 12.5841, 1262.6163),
+    (25.9018, -2.3746, 1.1843, -81.1413, -24.0769, 981.6103),
+    (10.2972, -22.4489, 4.8908, -28.9989, -65.1032, 1097.4525),
+]
+SLIDES_TRIPOD_ERR = ((1.5833, 0.3937, 0.3855), (5.5957, 3.7444, 79.8926))  # deg alpha beta gamma; mm x y z
+
+# The core issue's accuracy bounds ("Accuracy this must reach").
+BOUNDS_FULL = {"height_med": 0.005, "height_p95": 0.02, "lateral_med": 0.015, "rot_med_deg": 1.0}
+BOUND_CORNER_PX = 0.3   # mean corner error for pads >= 20 px
+BOUNDS_QUARTER = {"height_med": 0.025, "lateral_med": 0.02}
+
+
+# ----------------------------------------------------------------------------- scoring one case
+def render_case(case: Case, camera, ground):
+    pad = _core.pad_preset(case.pad)
+    R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
+    img = render_composite(camera, R, C, pad_target(pad, seed=case.seed), ground=ground, supersample=3, seed=case.seed,
+                           **case.render)
+    return img, pad_truth(camera, pad, R, C), pad, R, C
+
+
+def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05):
+    """``suites.run_case``'s scoring (the same box jitter, attitude noise and error definitions) on a
+    frame rendered elsewhere."""
+    rng = np.random.default_rng(case.seed + 7)
+    x, y, w, h = truth["bbox"]
+    j = rng.uniform(-box_jitter, box_jitter, 4)
+    box = [x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1])]
+    att = None
+    popt = _core.PoseOptions()
+    if case.attitude_noise_deg is not None:
+        s = math.radians(case.attitude_noise_deg)
+        att = _core.Attitude(case.roll + rng.normal(0, s), case.pitch + rng.normal(0, s), 0.0)
+        popt.attitude_sigma_deg = max(case.attitude_noise_deg, 0.1)
+    res = estimate_frame(img, box, camera, pad, att, None, popt)
+    out = {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"], "found": res.found,
+           "reason": res.reason, "ms": res.ms, "attitude": att is not None}
+    if not res.found:
+        return out, res
+    tc = np.asarray(truth["corners_px"])
+    out["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1)))
+    p = res.pose
+    pos = np.asarray(p.position_m)
+    t_true = np.asarray(truth["t_cam_pad"])
+    t_est = np.asarray(p.t_cam_pad)
+    out["height_err"] = abs(pos[2] - C[2]) / C[2]
+    out["lateral_err"] = float(np.linalg.norm(t_est[:2] - t_true[:2]) / C[2])
+    out["lateral_pad_err"] = float(np.linalg.norm(pos[:2] - C[:2]) / C[2])
+    out["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(p.R_pad_cam), R)
+    out["paper_pct"] = [100 * abs((C[2] - pos[2]) / C[2]),
+                        100 * abs((C[0] - pos[0]) / C[0]) if abs(C[0]) > 1e-9 else float("nan"),
+                        100 * abs((C[1] - pos[1]) / C[1]) if abs(C[1]) > 1e-9 else float("nan")]
+    return out, res
+
+
+class Grounds:
+    """Ground per case: procedural, or (every other case) a real photo from ../shared/data when present."""
+
+    def __init__(self, photos=True):
+        self.photos = photo_grounds(limit=8) if photos else []
+
+    def __call__(self, seed):
+        if self.photos and seed % 2:
+            return Ground("photo", seed=seed, photo=self.photos[seed % len(self.photos)],
+                          metres_per_texel=0.004 + 0.004 * (seed % 3))
+        return Ground("procedural", seed=seed)
+
+
+def run_cases(cases, camera, grounds, progress=None):
+    out = []
+    for c in cases:
+        img, truth, pad, R, C = render_case(c, camera, grounds(c.seed))
+        r, _ = score(c, img, truth, pad, R, C, camera)
+        out.append(r)
+        if progress:
+            progress.update(1, f"h {c.height:4.1f} m")
+    return out
+
+
+# ----------------------------------------------------------------------------- suites
+def table4_cases(reps, seed=40):
+    rng = np.random.default_rng(seed)
+    cases = []
+    for h, x, y in TABLE4_POSES:
+        for yaw in TABLE4_YAWS_DEG:
+            for att in (False, True):
+                for _ in range(reps):
+                    pitch, roll = np.deg2rad(rng.uniform(-8, 8, 2))
+                    render = dict(blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=90)
+                    cases.append(Case(h, x, y, math.radians(yaw), pitch, roll, "paper_quarter",
+                                      int(rng.integers(1 << 30)), render, 0.5 if att else None))
+    return cases
+
+
+def _euler_xyz(Rm):
+    """alpha, beta, gamma (deg) of R = Rz(gamma) Ry(beta) Rx(alpha)."""
+    beta = math.asin(-max(-1.0, min(1.0, Rm[2, 0])))
+    alpha = math.atan2(Rm[2, 1], Rm[2, 2])
+    gamma = math.atan2(Rm[1, 0], Rm[0, 0])
+    return np.degrees([alpha, beta, gamma])
+
+
+def _rot(alpha, beta, gamma):
+    a, b, g = np.radians([alpha, beta, gamma])
+    Rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    Ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    Rz = np.array([[math.cos(g), -math.sin(g), 0], [math.sin(g), math.cos(g), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+FACING = np.diag([1.0, -1.0, -1.0])  # R_cam_pad of a camera looking straight at the pad, image top toward its top
+
+
+def tripod_cases(camera, seed=60):
+    """The slides' tripod poses. Interpretation (the slides do not define it): R_cam_pad =
+    Rz(gamma) Ry(beta) Rx(alpha) * R_facing, T = the pad centre in the camera frame (t_cam_pad), mm.
+    The quarter pad (0.355 x 0.28 m) stands in for the slides' small target."""
+    pad = _core.pad_preset("paper_quarter")
+    out = []
+    for k, (a, b, g, tx, ty, tz) in enumerate(SLIDES_TRIPOD):
+        Rcp = _rot(a, b, g) @ FACING
+        t = np.array([tx, ty, tz]) / 1000.0
+        Rpc = Rcp.T
+        C = -Rpc @ t
+        img = render_composite(camera, Rpc, C, pad_target(pad, seed=seed + k), ground=Ground("procedural", seed=seed + k),
+                               supersample=3, seed=seed + k, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=90)
+        truth = pad_truth(camera, pad, Rpc, C)
+        out.append(((a, b, g), t, img, truth, pad, Rpc, C, seed + k))
+    return out
+
+
+def run_tripod(camera):
+    rows = []
+    for (a, b, g), t, img, truth, pad, Rpc, C, s in tripod_cases(camera):
+        rng = np.random.default_rng(s)
+        x, y, w, h = truth["bbox"]
+        j = rng.uniform(-0.05, 0.05, 4)
+        res = estimate_frame(img, [x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1])],
+                             camera, pad)
+        row = {"true_deg": [a, b, g], "true_T_mm": (1000 * t).tolist(), "found": res.found, "reason": res.reason,
+               "pad_px": truth["pad_px"]}
+        if res.found:
+            Rcp = np.asarray(res.pose.R_cam_pad)
+            est = _euler_xyz(Rcp @ FACING.T)
+            d = (est - np.array([a, b, g]) + 180) % 360 - 180
+            row["est_deg"] = est.tolist()
+            row["angle_err_deg"] = np.abs(d).tolist()
+            row["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(res.pose.R_pad_cam), Rpc)
+            te = 1000 * np.asarray(res.pose.t_cam_pad)
+            row["est_T_mm"] = te.tolist()
+            row["T_err_mm"] = np.abs(te - 1000 * t).tolist()
+        rows.append(row)
+    return rows
+
+
+def hard_cases(n_per_kind, seed=70, camera=None):
+    """Each kind on its own: motion blur, over/under exposure, a shadow over the pad, JPEG 60, pads of
+    12-20 px (the full pad at 35-59 m)."""
+    camera = camera or _core.camera_preset("rpi_v2_640x480")
+    rng = np.random.default_rng(seed)
+    kinds = {}
+    base = full_suite(n_per_kind * 5, seed=seed, camera=camera, effects=False)
+    it = iter(base)
+    for kind in ("motion_blur", "over_exposure", "under_exposure", "shadow", "jpeg60"):
+        cs = []
+        for _ in range(n_per_kind):
+            c = next(it)
+            r = dict(blur_sigma=0.5, noise_sigma=2.0)
+            if kind == "motion_blur":
+                r.update(motion_blur_px=float(rng.uniform(5, 12)), motion_angle_deg=float(rng.uniform(0, 180)))
+            elif kind == "over_exposure":
+                r.update(exposure=float(rng.uniform(1.5, 1.9)))
+            elif kind == "under_exposure":
+                r.update(exposure=float(rng.uniform(0.3, 0.45)))
+            elif kind == "shadow":
+                r.update(shadow=(float(rng.uniform(0.4, 0.6)), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(0, 360))))
+            else:
+                r.update(jpeg_quality=60)
+            c.render = r
+            cs.append(c)
+        kinds[kind] = cs
+    tiny = []
+    padm = _core.pad_preset("paper")
+    while len(tiny) < n_per_kind:
+        h = float(rng.uniform(35, 59))
+        half = 0.5 * h * min(camera.cx / camera.fx, camera.cy / camera.fy)
+        x, y = rng.uniform(-half, half, 2)
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        pitch, roll = np.deg2rad(rng.uniform(-10, 10, 2))
+        R, C = pose_from_attitude(h, x, y, yaw, pitch, roll)
+        if not pad_truth(camera, padm, R, C)["visible"]:
+            continue
+        tiny.append(Case(h, x, y, yaw, pitch, roll, "paper", int(rng.integers(1 << 30)),
+                         dict(blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=90), 0.5))
+    kinds["tiny_12_20px_attitude"] = tiny
+    return kinds
+
+
+def run_negatives(n, camera, seed=90, detector=None):
+    """Frames with no pad: the corner stage is handed a random box (as a false detection would); a
+    pose that comes back is a false positive. The detector, when present, is run on the same frames."""
+    rng = np.random.default_rng(seed)
+    pad = _core.pad_preset("paper")
+    grounds = Grounds()
+    fp, det_fp, reasons = 0, 0, {}
+    for k in range(n):
+        h = float(rng.uniform(2, 30))
+        R, C = pose_from_attitude(h, 0, 0, float(rng.uniform(-math.pi, math.pi)), *np.deg2rad(rng.uniform(-10, 10, 2)))
+        img, _ = render_frame(camera, pad, R, C, ground=grounds(int(rng.integers(1 << 30))), supersample=1,
+                              seed=k, draw_pad=False, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=90)
+        w = float(rng.uniform(20, 160))
+        hh = w * float(rng.uniform(0.6, 1.0))
+        x = float(rng.uniform(0, camera.width - w - 1))
+        y = float(rng.uniform(0, camera.height - hh - 1))
+        res = estimate_frame(img, [x, y, w, hh], camera, pad)
+        if res.found:
+            fp += 1
+        else:
+            reasons[res.reason] = reasons.get(res.reason, 0) + 1
+        if detector is not None and detector.detect(img):
+            det_fp += 1
+    return {"n": n, "false_poses": fp, "reasons": reasons, "detector_false": det_fp if detector is not None else None}
+
+
+def load_detector():
+    try:
+        from ..detect import DEFAULT_MODEL, Detector
+
+        if DEFAULT_MODEL.is_file():
+            return Detector(threads=1), f"the bundled model {DEFAULT_MODEL.name}"
+        return None, "no bundled detector model (python/padpose/models/ is empty)"
+    except (ImportError, ValueError) as exc:
+        return None, f"detector unavailable: {exc}"
+
+
+def run_table2(n, camera, detector, seed=80):
+    """Detection on fresh renders of the full suite's poses plus as many pad-free frames: Table 2 and
+    the detector's time (Table 3)."""
+    import time
+
+    from ..train.evaluate import table2
+
+    grounds = Grounds()
+    preds, truths, ms = [], [], []
+    for c in full_suite(n, seed=seed, camera=camera):
+        img, truth, *_ = render_case(c, camera, grounds(c.seed))
+        t0 = time.perf_counter()
+        dets = detector.detect(img)
+        ms.append(1e3 * (time.perf_counter() - t0))
+        preds.append(np.array([[d.x, d.y, d.w, d.h] for d in dets]).reshape(-1, 4))
+        truths.append(np.array([truth["bbox"]]))
+    rows = table2(preds, truths)
+    return rows, float(np.median(ms))
+
+
+# ----------------------------------------------------------------------------- statistics
+def yaw_bins(results):
+    out = []
+    for lo in (-180, -90, 0, 90):
+        sel = [r for r in results if lo <= r["yaw_deg"] < lo + 90 or (lo == 90 and r["yaw_deg"] == 180)]
+        s = summarise(sel)
+        s["yaw"] = [lo, lo + 90]
+        out.append(s)
+    return out
+
+
+def check_full(results):
+    """The core issue's bounds for the full pad suite: list of (name, value, bound, ok)."""
+    s = summarise(results)
+    checks = []
+    for k, b in BOUNDS_FULL.items():
+        checks.append((k, s[k], b, bool(s[k] <= b)))
+    for yb in yaw_bins(results):
+        for k in ("height_med", "lateral_med", "rot_med_deg"):
+            if yb["found"]:
+                checks.append((f"{k} yaw {yb['yaw'][0]}..{yb['yaw'][1]}", yb[k], BOUNDS_FULL[k], bool(yb[k] <= BOUNDS_FULL[k])))
+    big = [r["corner_err_px"] for r in results if r["found"] and r["pad_px"] >= 20]
+    cm = float(np.mean(big)) if big else float("nan")
+    checks.append(("corner_mean_px (pads >= 20 px)", cm, BOUND_CORNER_PX, bool(cm <= BOUND_CORNER_PX)))
+    checks.append(("found_rate", s["found_rate"], 0.95, bool(s["found_rate"] >= 0.95)))
+    return checks
+
+
+def check_quarter(results):
+    s = summarise(results)
+    return [(k, s[k], b, bool(s[k] <= b)) for k, b in BOUNDS_QUARTER.items()]
+
+
+# ----------------------------------------------------------------------------- formatting
+def _pct(v):
+    return "-" if v is None or not np.isfinite(v) else f"{100 * v:.2f} %"
+
+
+def md_checks(checks, title):
+    lines = [f"**{title}** (bounds from the core issue)", "", "| quantity | measured | bound | |", "|---|---:|---:|---|"]
+    for name, v, b, ok in checks:
+        unit = (lambda x: f"{x:.3f}") if ("px" in name or "deg" in name) else (lambda x: f"{100 * x:.2f} %")
+        lines.append(f"| {name} | {unit(v)} | {unit(b)} | {'ok' if ok else 'FAIL'} |")
+    return "\n".join(lines)
+
+
+def md_summary_table(groups):
+    lines = ["| set | frames | found | height med | height p95 | lateral med | rot med deg | corner mean px |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, res in groups:
+        s = summarise(res)
+        lines.append(f"| {name} | {s['n']} | {100 * s['found_rate']:.1f} % | {_pct(s['height_med'])} | "
+                     f"{_pct(s['height_p95'])} | {_pct(s['lateral_med'])} | {s['rot_med_deg']:.3f} | {s['corner_mean_px']:.3f} |")
+    return "\n".join(lines)
+
+
+def md_table4(results):
+    lines = ["| height m | GT X, Y m | yaw diff deg | attitude | found | Z % | X % | Y % | lateral % of h |",
+             "|---:|---|---:|---|---:|---:|---:|---:|---:|"]
+    k = 0
+    for h, x, y in TABLE4_POSES:
+        for yaw in TABLE4_YAWS_DEG:
+            for att in (False, True):
+                sel = [r for r in results if abs(r["height"] - h) < 1e-9 and abs(((r["yaw_deg"] - yaw + 180) % 360) - 180) < 1e-6
+                       and r["attitude"] == att]
+                ok = [r for r in sel if r["found"]]
+                pct = np.array([r["paper_pct"] for r in ok]) if ok else np.full((1, 3), np.nan)
+                med = np.nanmedian(pct, axis=0) if ok else [float("nan")] * 3
+                lat = float(np.median([r["lateral_pad_err"] for r in ok])) if ok else float("nan")
+                lines.append(f"| {h} | {x}, {y} | {yaw} | {'given' if att else 'none'} | {len(ok)}/{len(sel)} | "
+                             f"{med[0]:.2f} | {med[1]:.2f} | {med[2]:.2f} | {100 * lat:.2f} |")
+                k += 1
+    lines.append("")
+    lines.append("The paper's Table 4 (one image per row; error % = |GT - result| / GT):")
+    lines.append("")
+    lines.append("| height m | GT X, Y m | result h, X, Y m | Z % | X % | Y % | note |")
+    lines.append("|---:|---|---|---:|---:|---:|---|")
+    for r in PAPER_TABLE4:
+        lines.append(f"| {r[0]} | {r[1]}, {r[2]} | {r[3]}, {r[4]}, {r[5]} | {r[6]} | {r[7]} | {r[8]} | {r[9]} |")
+    lines.append(f"\nThe paper's average after its pitch correction: Z {PAPER_AVERAGE_CORRECTED[0]} %, "
+                 f"X {PAPER_AVERAGE_CORRECTED[1]} %, Y {PAPER_AVERAGE_CORRECTED[2]} %.")
+    return "\n".join(lines)
+
+
+def md_tripod(rows):
+    lines = ["| true alpha, beta, gamma deg | true T mm | found | angle err deg (a, b, g) | rotation err deg | T err mm (x, y, z) |",
+             "|---|---|---|---|---:|---|"]
+    for r in rows:
+        if r["found"]:
+            lines.append(f"| {', '.join(f'{v:.2f}' for v in r['true_deg'])} | {', '.join(f'{v:.1f}' for v in r['true_T_mm'])} | yes | "
+                         f"{', '.join(f'{v:.3f}' for v in r['angle_err_deg'])} | {r['rot_err_deg']:.3f} | "
+                         f"{', '.join(f'{v:.2f}' for v in r['T_err_mm'])} |")
+        else:
+            lines.append(f"| {', '.join(f'{v:.2f}' for v in r['true_deg'])} | {', '.join(f'{v:.1f}' for v in r['true_T_mm'])} | "
+                         f"no ({r['reason']}) | - | - | - |")
+    a, t = SLIDES_TRIPOD_ERR
+    lines.append(f"\nThe slides' result for the first pose: angle errors {a[0]}, {a[1]}, {a[2]} deg; "
+                 f"T errors {t[0]}, {t[1]}, {t[2]} mm.")
+    return "\n".join(lines)
+
+
+def md_table2(rows, det_ms):
+    lines = ["| IoU threshold | avg IoU % | TP | FP | FN | F1 | paper avg IoU % | paper TP/FP/FN | paper F1 |",
+             "|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+    for r, p in zip(rows, PAPER_TABLE2):
+        lines.append(f"| {r.threshold} | {100 * r.average_iou:.2f} | {r.tp} | {r.fp} | {r.fn} | {r.f1:.3f} | {p[1]} | "
+                     f"{p[2]}/{p[3]}/{p[4]} | {p[5]} |")
+    lines.append(f"\nDetector time (Table 3): {det_ms:.2f} ms median per 640x480 frame, one thread "
+                 f"({1000 / det_ms:.1f} FPS); the paper: " + "; ".join(f"{n} {s} s ({f} FPS)" for n, s, f in PAPER_TABLE3))
+    return "\n".join(lines)
+
+
+def plots(results_by_name, out_dir, prefix):
+    from . import plot
+
+    paths = []
+    allres = [r for _, res in results_by_name for r in res]
+    ok = [r for r in allres if r["found"]]
+    if ok:
+        h = np.array([r["height"] for r in ok])
+        series = [{"x": h, "y": 100 * np.array([r["height_err"] for r in ok]), "colour": (200, 0, 0),
+                   "label": "HEIGHT ERR %", "style": "dots"},
+                  {"x": h, "y": 100 * np.array([r["lateral_err"] for r in ok]), "colour": (0, 0, 200),
+                   "label": "LATERAL ERR %", "style": "dots"}]
+        ymax = float(np.percentile(np.concatenate([s["y"] for s in series]), 98)) * 1.2 + 1e-3
+        img = plot.chart(series, width=720, height=360, title="ERROR AGAINST HEIGHT", xlabel="HEIGHT M",
+                         ylim=(0.0, ymax))
+        p = os.path.join(out_dir, f"{prefix}_error_vs_height.png")
+        _core.imwrite(p, np.ascontiguousarray(img), 95)
+        paths.append(p)
+    if allres:
+        px = np.array([r["pad_px"] for r in allres])
+        edges = np.array([0, 12, 16, 20, 30, 50, 80, 120, 200, 400, 1000])
+        xs, ys = [], []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = [r["found"] for r, v in zip(allres, px) if lo <= v < hi]
+            if sel:
+                xs.append((lo + hi) / 2 if hi < 1000 else lo)
+                ys.append(100 * float(np.mean(sel)))
+        img = plot.chart([{"x": np.array(xs), "y": np.array(ys), "colour": (0, 120, 0), "label": "FOUND %"}],
+                         width=720, height=360, title="DETECTION RATE AGAINST PAD SIZE", xlabel="PAD WIDTH PX",
+                         ylim=(0.0, 105.0))
+        p = os.path.join(out_dir, f"{prefix}_found_vs_pad_px.png")
+        _core.imwrite(p, np.ascontiguousarray(img), 95)
+        paths.append(p)
+    return paths
+
+
+__all__ = ["render_case", "score", "run_cases", "table4_cases", "run_tripod", "hard_cases", "run_negatives",
+           "check_full", "check_quarter", "Grounds", "full_suite", "quarter_suite"]

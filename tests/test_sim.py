@@ -1,0 +1,126 @@
+"""The simulator's truth is exact: a noiseless, high-contrast pad lands where the truth says.
+
+A plain white pad on a black ground is rendered through the camera's distortion; along the normal
+of the true (distorted) projected edge at many points of each side, the 50 % crossing of the
+rendered intensity must lie on the true edge to within 0.05 px.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import padpose
+from padpose import _core
+from padpose.sim.composite import pad_target, render_composite
+from padpose.sim.render import Ground, pad_truth, pose_from_attitude, project_points, render_frame
+from padpose.sim.trajectory import DescentOptions, descent, read_truth, write_descent
+
+BLACK = Ground("photo", photo=np.zeros((4, 4, 3), np.uint8))
+LEVEL_IN, LEVEL_OUT = 235.0, 0.0
+
+
+def _bilinear(img, u, v):
+    h, w = img.shape
+    x0 = np.clip(np.floor(u).astype(int), 0, w - 2)
+    y0 = np.clip(np.floor(v).astype(int), 0, h - 2)
+    fx, fy = u - x0, v - y0
+    return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1]) + fy * ((1 - fx) * img[y0 + 1, x0]
+                                                                           + fx * img[y0 + 1, x0 + 1]))
+
+
+def edge_offsets(grey, camera, pad, R, C, n=40):
+    """Signed distance (px, + outward) of the 50 % crossing from the true edge, per side: list of arrays."""
+    W, H = pad.width_m / 2, pad.height_m / 2
+    sides = [((-W, H), (W, H), (0, 1)), ((W, H), (W, -H), (1, 0)), ((W, -H), (-W, -H), (0, -1)),
+             ((-W, -H), (-W, H), (-1, 0))]
+    out = []
+    s = np.linspace(0.1, 0.9, n)
+    for a, b, nrm in sides:
+        p = np.c_[a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]), np.zeros(n)]
+        q = p + 1e-4 * np.c_[np.full(n, nrm[0]), np.full(n, nrm[1]), np.zeros(n)]
+        e = project_points(camera, R, C, p)
+        f = project_points(camera, R, C, q)
+        d = f - e
+        d /= np.linalg.norm(d, axis=1, keepdims=True)  # outward image normal at the true edge point
+        t = np.arange(-3.0, 3.0001, 0.02)
+        prof = np.stack([_bilinear(grey, e[:, 0] + k * d[:, 0], e[:, 1] + k * d[:, 1]) for k in t], 1)
+        half = 0.5 * (LEVEL_IN + LEVEL_OUT)
+        offs = []
+        for row in prof:
+            below = np.nonzero((row[:-1] >= half) & (row[1:] < half))[0]
+            assert below.size, "no crossing along the normal"
+            i = below[np.argmin(np.abs(t[below]))]
+            offs.append(t[i] + (row[i] - half) / (row[i] - row[i + 1]) * (t[i + 1] - t[i]))
+        out.append(np.array(offs))
+    return out
+
+
+@pytest.fixture(scope="module")
+def plain_pad():
+    return _core.PadModel(1.42, 1.12, [], "plain")
+
+
+def test_render_frame_edges_land_on_the_truth(plain_pad):
+    # A quarter-size camera keeps the full supersampled render cheap; the distortion is the paper's.
+    cam = _core.camera_preset("rpi_v2_640x480").scaled(0.25)
+    R, C = pose_from_attitude(2.6, 0.3, -0.2, math.radians(27), math.radians(6), math.radians(-4))
+    img, truth = render_frame(cam, plain_pad, R, C, ground=BLACK, supersample=8, colour_jitter=0.0)
+    assert truth["visible"]
+    grey = img[..., 1].astype(float)
+    for offs in edge_offsets(grey, cam, plain_pad, R, C):
+        assert abs(offs.mean()) < 0.05, offs.mean()
+        assert np.sqrt(np.mean(offs ** 2)) < 0.1
+
+
+def test_composite_edges_land_on_the_truth_near_the_corner_of_the_image(plain_pad):
+    # Full-size camera, the pad off to the side where the distortion is strong.
+    cam = _core.camera_preset("rpi_v2_640x480")
+    R, C = pose_from_attitude(5.0, 2.0, 1.2, math.radians(-50), math.radians(5), math.radians(3))
+    truth = pad_truth(cam, plain_pad, R, C)
+    assert truth["visible"]
+    img = render_composite(cam, R, C, pad_target(plain_pad), ground=BLACK, supersample=8)
+    grey = img[..., 1].astype(float)
+    for offs in edge_offsets(grey, cam, plain_pad, R, C):
+        assert abs(offs.mean()) < 0.05, offs.mean()
+        assert np.sqrt(np.mean(offs ** 2)) < 0.1
+
+
+def test_truth_corners_are_the_projection_of_the_model(plain_pad):
+    cam = _core.camera_preset("rpi_v2_640x480")
+    R, C = pose_from_attitude(10.0, 0.0, 0.0, 0.0)
+    truth = pad_truth(cam, plain_pad, R, C)
+    # Straight above the centre, image top toward the pad's top: TL is up-left of the principal point.
+    tl, tr, br, bl = np.asarray(truth["corners_px"])
+    assert tl[0] < cam.cx < tr[0] and tl[1] < cam.cy < bl[1]
+    assert br[0] > cam.cx and br[1] > cam.cy
+    # Width in pixels ~ f * W / h (distortion is small near the centre).
+    assert abs((tr[0] - tl[0]) - cam.fx * 1.42 / 10.0) < 0.5
+
+
+def test_descent_goes_from_30_m_to_touchdown_and_its_truth_file_matches(tmp_path):
+    opts = DescentOptions(seconds=30.0, fps=2.0, seed=2, start_height_m=30.0)
+    states = descent(opts)
+    assert len(states) == 61
+    assert states[0].position_m[2] == pytest.approx(30.0)
+    assert states[-1].position_m[2] == pytest.approx(opts.end_height_m)
+    assert all(a.position_m[2] > b.position_m[2] for a, b in zip(states, states[1:]))
+    # Attitude oscillates (not all zero) and stays within a plausible envelope.
+    tilt = [max(abs(s.roll), abs(s.pitch)) for s in states]
+    assert max(tilt) > math.radians(0.5) and max(tilt) <= math.radians(20) + 1e-9
+    # Wind drift: the lateral track is not a straight line to the pad.
+    xy = np.array([s.position_m[:2] for s in states])
+    assert np.ptp(xy[:, 0]) > 0.5 or np.ptp(xy[:, 1]) > 0.5
+    frames = DescentOptions(seconds=0.5, fps=4.0, seed=2)
+    path, truth_path, n = write_descent(tmp_path, frames, video=False, supersample=2)
+    recs = read_truth(truth_path)
+    assert n == 3 and len(recs) == 3
+    assert recs[0]["position_m"][2] == pytest.approx(30.0)
+    cam = _core.camera_preset("rpi_v2_640x480")
+    first = padpose.imread(str(tmp_path / "frames" / "frame_00000.png"))
+    assert first.shape == (cam.height, cam.width, 3)
+    R = np.asarray(recs[0]["R_pad_cam"])
+    px = project_points(cam, R, recs[0]["position_m"], np.zeros((1, 3)))[0]
+    # The pad's centre is where the four quadrant colours meet: red/blue/white/black around it.
+    u, v = int(round(px[0])), int(round(px[1]))
+    patch = first[v - 6:v + 7, u - 6:u + 7].astype(float)
+    assert patch.std() > 30  # the centre is on the pad, not on plain ground
