@@ -207,3 +207,20 @@ def test_cli_evaluate_prints_table2(tmp_path):
     r = subprocess.run([sys.executable, "-m", "padpose", "train", "--evaluate", str(tmp_path / "m.onnx")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "--data" in r.stderr
+
+
+@needs_torch
+def test_crops_hold_the_whole_pad():
+    """Crops placed on a pad keep all of it (a cut pad would be taught as background)."""
+    import torch
+
+    from padpose.train.augment import AugmentOptions, augment_batch
+
+    g = torch.Generator().manual_seed(7)
+    imgs = torch.full((16, 3, 256, 320), 0.5)
+    boxes = [torch.tensor([[60.0, 50.0, 60.0 + s, 50.0 + s]]) for s in torch.linspace(10, 140, 16).tolist()]
+    opt = AugmentOptions(rotate_deg=0, scale=(1, 1), shift=0, hflip=0, crop_on_pad=1.0)
+    _, out = augment_batch(imgs, boxes, [None] * 16, opt, g, (192, 160))
+    sides = [float(b[0, 2] - b[0, 0]) for b in out]
+    assert all(len(b) == 1 for b in out)
+    assert sides == pytest.approx(torch.linspace(10, 140, 16).tolist(), abs=1e-3)

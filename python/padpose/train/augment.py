@@ -127,7 +127,7 @@ def _motion_blur(img: torch.Tensor, length: float, angle: float) -> torch.Tensor
 
 def _crop_offsets(n: int, boxes: list[torch.Tensor], m: torch.Tensor, size: tuple[int, int],
                   out: tuple[int, int], opt: "AugmentOptions", g: torch.Generator) -> torch.Tensor:
-    """Top-left corners of the crop windows: around a pad (placed at random inside) with
+    """Top-left corners of the crop windows: holding a whole pad (placed at random inside) with
     probability opt.crop_on_pad, else anywhere; kept inside the canvas where they fit."""
     w, h = size
     cw, ch = out
@@ -136,9 +136,16 @@ def _crop_offsets(n: int, boxes: list[torch.Tensor], m: torch.Tensor, size: tupl
     for i, b in enumerate(boxes):
         if b.numel() and float(r[i, 0]) < opt.crop_on_pad:
             k = int(r[i, 1] * b.shape[0]) % b.shape[0]
-            c = (b[k, :2] + b[k, 2:]) / 2 @ m[i, :2, :2].T + m[i, :2, 2]
-            off[i, 0] = c[0] - (0.15 + 0.7 * r[i, 2]) * cw
-            off[i, 1] = c[1] - (0.15 + 0.7 * r[i, 3]) * ch
+            wb = warp_boxes(b[k:k + 1], m[i])[0]  # the pad's box after the warp
+            for axis, size_out in ((0, cw), (1, ch)):
+                lo_edge, hi_edge = float(wb[axis]), float(wb[axis + 2])
+                if hi_edge - lo_edge <= 0.9 * size_out:
+                    # the whole pad inside the crop, anywhere (a pad cut by the crop edge would be
+                    # dropped from the targets and so taught as background)
+                    lo, hi = hi_edge - 0.95 * size_out, lo_edge - 0.05 * size_out
+                else:  # larger than the crop: centre it
+                    lo = hi = (lo_edge + hi_edge - size_out) / 2
+                off[i, axis] = lo + float(r[i, 2 + axis]) * (hi - lo)
         else:
             off[i, 0] = r[i, 2] * max(0, w - cw)
             off[i, 1] = r[i, 3] * max(0, h - ch)
