@@ -3,6 +3,8 @@ labels that follow the pad at any heading, the squares pad, and the binding's er
 Truth comes from padpose.sim.render (exact projections of the pad model)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -107,3 +109,46 @@ def test_label_components_4_and_bad_input():
     opt.light_pct = 0.1  # below dark_pct
     with pytest.raises(ValueError):
         _core.detect_corners_sharp(np.zeros((100, 100), np.uint8), _core.Box(10, 10, 50, 50), CAM, pad, opt)
+
+
+# ----------------------------------------------------------------------------- real photos
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "chessboard-left"
+
+
+def _rodrigues(r):
+    th = np.linalg.norm(r)
+    k = r / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+def test_square_corners_on_real_chessboard_photos():
+    """Steps 1-3 (threshold, 4-connected squares, convexity corners + sub-pixel sides) on OpenCV's 13 real
+    chessboard photos: the black squares' corners must land on the board's inner corners as OpenCV's
+    own calibration reprojects them (its per-view extrinsics; 0.39 px RMS)."""
+    if not (DATA / "left_intrinsics.yml").exists():
+        pytest.skip(f"real chessboard photos not present at {DATA} (see ../shared/data/README.md)")
+    import yaml
+
+    ref = yaml.safe_load((DATA / "left_intrinsics.yml").read_text().replace("%YAML:1.0", "").replace("!!opencv-matrix", ""))
+    cam = _core.load_camera(str(DATA / "left_intrinsics.yml"))
+    ext = np.array(ref["extrinsic_parameters"]["data"]).reshape(-1, 6)
+    files = sorted(DATA.glob("left*.jpg"))
+    assert len(files) == len(ext) == 13
+    square = ref["square_size"]
+    obj = np.array([[i * square, j * square, 0.0] for j in range(ref["board_height"]) for i in range(ref["board_width"])])
+    dists, well_covered = [], 0
+    for f, e in zip(files, ext):
+        img = _core.imread(str(f))
+        R, t = _rodrigues(e[:3]), e[3:]
+        truth = np.array([cam.project(R @ p + t) for p in obj])
+        quads = _core.find_quads_sharp(img, _core.Box(0, 0, img.shape[1], img.shape[0]), cam, False)
+        assert quads, f.name
+        pts = np.concatenate(quads)
+        d = np.linalg.norm(pts[:, None, :] - truth[None], axis=2)
+        near = d.min(axis=1) < 3.0
+        dists.extend(d.min(axis=1)[near])
+        well_covered += len(set(d.argmin(axis=1)[near])) >= 40
+    assert np.median(dists) < 0.35
+    assert np.percentile(dists, 90) < 0.8
+    assert well_covered >= 9  # views where at least 40 of the 54 inner corners were found

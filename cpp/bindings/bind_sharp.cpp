@@ -33,6 +33,19 @@ void bind_sharp(py::module_& m) {
     }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = SharpOptions{},
        "Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation "
        "as detect_corners. Bad input raises ValueError; no pad is found=False.");
+    m.def("find_quads_sharp", [](const py::handle& img, const Box& box, const Camera& cam, bool light,
+                                 const SharpOptions& opt) {
+        const cv::Mat mm = mat_view(img);
+        std::vector<std::vector<cv::Point2d>> q;
+        {
+            py::gil_scoped_release nogil;
+            q = find_quads_sharp(mm, box, cam, light, opt);
+        }
+        py::list out;
+        for (const auto& c : q) out.append(padpose::py_detail::to_array(c));
+        return out;
+    }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("light"), py::arg("options") = SharpOptions{},
+       "Every convex quadrilateral region of one polarity (steps 1-3): a list of 4 x 2 corner arrays, pixels.");
     m.def("estimate_pose_sharp", [](const PadObservation& obs, const Camera& cam, const PadModel& pad,
                                     const std::optional<Attitude>& att, const PoseOptions& opt) {
         py::gil_scoped_release nogil;

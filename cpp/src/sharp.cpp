@@ -319,7 +319,7 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
 }
 
 /// Connected components of one mask that are convex quadrilaterals not touching the work image's border.
-std::vector<Segment> quad_segments(const cv::Mat& mask, bool light, const SharpOptions& opt) {
+std::vector<Segment> quad_segments(const cv::Mat& mask, bool light, const SharpOptions& opt, size_t max_keep = 6) {
     cv::Mat labels;
     const int n = detail::label_components_4(mask, labels);
     std::vector<int> area(static_cast<size_t>(n + 1), 0);
@@ -377,7 +377,7 @@ std::vector<Segment> quad_segments(const cv::Mat& mask, bool light, const SharpO
         out.push_back(s);
     }
     std::sort(out.begin(), out.end(), [](const Segment& a, const Segment& b) { return a.area > b.area; });
-    if (out.size() > 6) out.resize(6);
+    if (out.size() > max_keep) out.resize(max_keep);
     return out;
 }
 
@@ -612,6 +612,36 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
     obs.edge_points = nn;
     obs.edge_rms_px = nn ? std::sqrt(ss / nn) : 0.0;
     return obs;
+}
+
+std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const Box& box, const Camera& cam, bool light,
+                                                       const SharpOptions& opt) {
+    check_image(img);
+    cam.validate();
+    if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("sharp: roi_scale must be >= 1");
+    if (!(opt.dark_pct > 0 && opt.dark_pct < opt.light_pct && opt.light_pct < 1))
+        throw std::invalid_argument("sharp: need 0 < dark_pct < light_pct < 1");
+    const cv::Rect rect = to_rect(roi_from_box(box, opt.roi_scale, img.cols, img.rows), img.cols, img.rows);
+    std::vector<std::vector<cv::Point2d>> out;
+    if (rect.width < 8 || rect.height < 8) return out;
+    const cv::Mat gray8 = to_gray(img(rect));
+    double gmin = 0, gmax = 0;
+    const double t_light = detail::histogram_threshold(gray8, opt.light_pct, opt.hist_tail, &gmin, &gmax);
+    const double t_dark = gmin + opt.dark_pct * (gmax - gmin);
+    if (gmax - gmin < 2 * opt.min_contrast) return out;
+    const cv::Mat mask = light ? cv::Mat(gray8 > t_light) : cv::Mat(gray8 < t_dark);
+    cv::Mat g;
+    gray8.convertTo(g, CV_32F);
+    const cv::Point2d org(rect.x, rect.y);
+    for (const auto& s : quad_segments(mask, light, opt, std::numeric_limits<size_t>::max())) {
+        std::vector<cv::Point2d> q = s.corners;
+        double ss = 0;
+        int n = 0;
+        if (opt.subpixel && !refine_quad(g, org, cam, opt, q, ss, n)) continue;
+        for (auto& p : q) p += org;
+        out.push_back(q);
+    }
+    return out;
 }
 
 PoseEstimate estimate_pose_sharp(const PadObservation& obs, const Camera& cam, const PadModel& pad,

@@ -51,6 +51,13 @@ struct SharpOptions {
 PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                                     const SharpOptions& opt = {});
 
+/// Steps 1-3 alone: every convex quadrilateral region of one polarity (light: above the light
+/// threshold, else below the dark one) inside roi_from_box(box, opt.roi_scale), as 4 corners in
+/// distorted full-image pixels, cyclic and clockwise on screen, sub-pixel when opt.subpixel.
+/// Largest region first. Throws std::invalid_argument on bad input.
+std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const Box& box, const Camera& cam, bool light,
+                                                       const SharpOptions& opt = {});
+
 /// The pose from a sharp observation: the slides' linear SVD method, then the nonlinear refinement on
 /// reprojection error (estimate_pose, PoseMethod::Homography; PoseMethod::Linear skips the refinement).
 /// Throws std::invalid_argument if obs is not found.
