@@ -70,7 +70,7 @@ trap cleanup EXIT
 # Step 1: a clean copy of the tree: the committed tree of REF (default HEAD; in CI, a fresh clone),
 # or with --worktree the files git tracks as they are now in the working tree. No build dirs, no
 # venv, no __pycache__, no one's uncommitted work. It is the native source padpose-<version>.
-SRC="$WORK/padpose-$VERSION"
+SRC="$WORK/tree"
 mkdir -p "$SRC"
 if [ "$WORKTREE" = 1 ]; then
   step "copying the working tree's tracked files to $SRC"
@@ -81,6 +81,8 @@ else
   git -C "$ROOT" archive "$REF" | tar -xf - -C "$SRC"
 fi
 VERSION="$(dpkg-parsechangelog -l "$SRC/debian/changelog" -S Version)"
+mv "$SRC" "$WORK/padpose-$VERSION"
+SRC="$WORK/padpose-$VERSION"
 
 # Step 2: build with a clean environment.
 OPTS="parallel=2"
@@ -124,16 +126,20 @@ INSTALLED=1
 dpkg-query -W $PKGS
 
 # Step 5: the installed packages work, from a directory outside the tree.
+# Every check runs; the script fails at the end if any failed.
+FAILED=()
+bad() { echo "build_deb.sh: FAIL: $*" >&2; FAILED+=("$*"); }
 RUN="$WORK/run"; mkdir -p "$RUN"; cd "$RUN"
 step "padpose_selftest"
-"${CLEAN_ENV[@]}" /usr/bin/padpose_selftest | tail -1
+if "${CLEAN_ENV[@]}" /usr/bin/padpose_selftest >selftest.log 2>&1; then tail -1 selftest.log
+else grep -E "^FAIL" selftest.log || true; tail -1 selftest.log; bad "padpose_selftest"; fi
 step "import padpose"
 "${CLEAN_ENV[@]}" /usr/bin/python3 -c 'import padpose, sys; print("padpose", padpose.__version__, "from", padpose.__file__); sys.exit(0 if padpose.__file__.startswith("/usr/lib/python3/dist-packages/") else 1)' \
-  || fail "padpose is not imported from the installed package"
+  || bad "padpose is not imported from the installed package"
 
 step "padpose estimate on a rendered image with --bbox"
 # The truth is known: the camera sits 1.5 m above the pad, 0.2 m right and 0.1 m ahead.
-"${CLEAN_ENV[@]}" /usr/bin/python3 - <<'EOF'
+"${CLEAN_ENV[@]}" /usr/bin/python3 - <<'EOF' || bad "rendering the test frame with the installed padpose.sim failed"
 import json
 import padpose
 from padpose.sim import pose_from_attitude, render_frame
@@ -150,8 +156,8 @@ EOF
 BBOX="$(/usr/bin/python3 -c 'import json; print(",".join(f"{v:.1f}" for v in json.load(open("truth.json"))["bbox"]))')"
 echo "padpose estimate frame.png --bbox $BBOX --json"
 "${CLEAN_ENV[@]}" /usr/bin/padpose estimate frame.png --camera rpi_v2_640x480 --pad paper --bbox "$BBOX" --json >estimate.json \
-  || fail "padpose estimate exited with an error"
-/usr/bin/python3 - <<'EOF' || fail "padpose estimate did not recover the rendered pose"
+  || bad "padpose estimate exited with an error"
+/usr/bin/python3 - <<'EOF' || bad "padpose estimate did not recover the rendered pose"
 import json, math
 est = json.loads(open("estimate.json").read().splitlines()[0])
 truth = json.load(open("truth.json"))
@@ -176,12 +182,22 @@ cat > main.cpp <<'EOF'
 #include <iostream>
 int main() { std::cout << "padpose " << padpose::version() << "\n"; return padpose::version().empty(); }
 EOF
-"${CLEAN_ENV[@]}" cmake -S . -B b -DCMAKE_BUILD_TYPE=Release >cmake.log 2>&1 || { cat cmake.log; fail "find_package(padpose) failed"; }
-"${CLEAN_ENV[@]}" cmake --build b >>cmake.log 2>&1 || { cat cmake.log; fail "the find_package consumer does not build"; }
-./b/consumer
-"${CLEAN_ENV[@]}" g++ -std=c++17 main.cpp -o pc_consumer $(pkg-config --cflags --libs padpose) || fail "pkg-config padpose does not build"
-./pc_consumer
+if "${CLEAN_ENV[@]}" cmake -S . -B b -DCMAKE_BUILD_TYPE=Release >cmake.log 2>&1 \
+   && "${CLEAN_ENV[@]}" cmake --build b >>cmake.log 2>&1; then
+  ./b/consumer || bad "the find_package(padpose) consumer does not run"
+else
+  cat cmake.log; bad "find_package(padpose) consumer does not configure or build"
+fi
+if "${CLEAN_ENV[@]}" g++ -std=c++17 main.cpp -o pc_consumer $("${CLEAN_ENV[@]}" pkg-config --cflags --libs padpose); then
+  ./pc_consumer || bad "the pkg-config consumer does not run"
+else
+  bad "pkg-config padpose does not build a consumer"
+fi
 cd "$RUN"
 
 echo
+if [ ${#FAILED[@]} -gt 0 ]; then
+  echo "build_deb.sh: ${#FAILED[@]} check(s) failed:"; printf '  %s\n' "${FAILED[@]}"
+  exit 1
+fi
 echo "build_deb.sh: OK ($PKGS built, installed, checked)"

@@ -83,9 +83,9 @@ for ARCH in "${ARCHES[@]}"; do
   cp -L /etc/resolv.conf "$CH/etc/resolv.conf" 2>/dev/null || true
 
   # Step 2: the build dependencies for the target and the cross build, on a clean copy of the tree.
-  step "git archive $REF ($(git -C "$ROOT" rev-parse --short "$REF")) to $SRC"
   rm -rf "$CH/build"
   SRC="$CH/build/padpose-$VERSION"
+  step "git archive $REF ($(git -C "$ROOT" rev-parse --short "$REF")) to $SRC"
   mkdir -p "$SRC"
   git -C "$ROOT" archive "$REF" | tar -xf - -C "$SRC"
   step "apt-get build-dep -a $ARCH ."
