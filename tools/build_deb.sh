@@ -86,10 +86,11 @@ SRC="$WORK/padpose-$VERSION"
 
 # Step 2: build with a clean environment.
 OPTS="parallel=2"
-[ "$CHECK" = 1 ] || OPTS="$OPTS nocheck"
-step "dpkg-buildpackage -us -uc -b (DEB_BUILD_OPTIONS=$OPTS)"
+PROFILE=()
+[ "$CHECK" = 1 ] || { OPTS="$OPTS nocheck"; PROFILE=(-Pnocheck); }  # the profile drops the test-only build deps
+step "dpkg-buildpackage -us -uc -b ${PROFILE[*]} (DEB_BUILD_OPTIONS=$OPTS)"
 t0=$(date +%s)
-(cd "$SRC" && "${CLEAN_ENV[@]}" DEB_BUILD_OPTIONS="$OPTS" dpkg-buildpackage -us -uc -b) \
+(cd "$SRC" && "${CLEAN_ENV[@]}" DEB_BUILD_OPTIONS="$OPTS" dpkg-buildpackage -us -uc -b "${PROFILE[@]}") \
   >"$WORK/build.log" 2>&1 || {
     grep -B2 -A25 -E "FAILED|Error [0-9]|error:|\*\*\* .* failed" "$WORK/build.log" | head -150
     tail -40 "$WORK/build.log"
