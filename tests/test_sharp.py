@@ -74,6 +74,7 @@ def test_labels_follow_the_pad_at_any_heading(pad_name):
         img, truth = render.render_frame(cam, pad, R_pad_cam, pos, supersample=2, seed=10 + k, noise_sigma=1.5)
         res = estimate_frame_sharp(img, truth["bbox"], cam, pad)
         assert res.found, (yaw, res.reason)
+        assert len(res.observation.points) == (6 if pad_name == "paper" else 9), yaw
         assert point_error(res.observation, truth) < 0.6, yaw
         assert corner_error(res.observation, truth) < 1.5, yaw
         # The pad centre in the camera (what LANDING_TARGET carries) within 2 % of the range.

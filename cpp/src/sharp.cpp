@@ -554,28 +554,67 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
         return obs;
     }
 
-    // Step 5: sub-pixel sides; the measured points are the labelled corners of both segments.
+    // Step 5: the other quadrants, where a segment of their grey lies where the pair's homography
+    // puts them (e.g. the squares pad's second black and its yellow square).
+    std::vector<std::pair<std::vector<cv::Point2d>, std::array<int, 4>>> chosen{{best.light->corners, best.light_ids},
+                                                                               {best.dark->corners, best.dark_ids}};
+    {
+        const cv::Matx33d H = pad_homography(pad, best);
+        const auto P = pad.points();
+        // The thresholds on the pad's own grey scale say which quadrants are segments.
+        const double g0 = qgrey[static_cast<size_t>(qd)], g1 = qgrey[static_cast<size_t>(ql)];
+        for (int q = 0; q < 4; ++q) {
+            if (q == ql || q == qd) continue;
+            const double gq = qgrey[static_cast<size_t>(q)];
+            const bool want_light = gq > g0 + opt.light_pct * (g1 - g0);
+            const bool want_dark = gq < g0 + opt.dark_pct * (g1 - g0);
+            if (!want_light && !want_dark) continue;
+            const auto model = quadrant_points(q);
+            std::array<cv::Point2d, 4> pred;
+            for (int i = 0; i < 4; ++i)
+                pred[static_cast<size_t>(i)] = apply_h(H, P[static_cast<size_t>(model[static_cast<size_t>(i)])].x, P[static_cast<size_t>(model[static_cast<size_t>(i)])].y);
+            const double side = std::sqrt(std::abs(signed_area({pred.begin(), pred.end()})));
+            const double tol = std::max(2.5, 0.15 * side);
+            for (const auto& cand : want_light ? L : D) {
+                if (&cand == best.light || &cand == best.dark) continue;
+                int k0 = -1;
+                for (int k = 0; k < 4 && k0 < 0; ++k) {
+                    bool all = true;
+                    for (int i = 0; i < 4 && all; ++i)
+                        all = cv::norm(cand.corners[static_cast<size_t>((k + i) % 4)] - pred[static_cast<size_t>(i)]) <= tol;
+                    if (all) k0 = k;
+                }
+                if (k0 < 0) continue;
+                chosen.emplace_back(cand.corners, labels_from(q, k0));
+                break;
+            }
+        }
+    }
+
+    // Step 6: sub-pixel sides; the measured points are the labelled corners of the segments.
     const cv::Point2d org(rect.x, rect.y);
-    std::array<std::vector<cv::Point2d>, 2> quads{best.light->corners, best.dark->corners};
     double ss = 0;
     int nn = 0;
     if (opt.subpixel) {
-        for (auto& q : quads) {
+        for (size_t c = 0; c < chosen.size(); ++c) {
             double s1 = 0;
             int n1 = 0;
-            if (!refine_quad(g, org, cam, opt, q, s1, n1)) {
-                obs.reason = "a region's sides have too few edge points";
-                return obs;
+            if (!refine_quad(g, org, cam, opt, chosen[c].first, s1, n1)) {
+                if (c < 2) {
+                    obs.reason = "a region's sides have too few edge points";
+                    return obs;
+                }
+                chosen.resize(c);  // an extra segment that does not refine is left out
+                break;
             }
             ss += s1, nn += n1;
         }
     }
     std::array<cv::Point2d, kNumPadPoints> sum{};
     std::array<int, kNumPadPoints> cnt{};
-    for (int s = 0; s < 2; ++s) {
-        const auto& ids = s ? best.dark_ids : best.light_ids;
+    for (const auto& [quad, ids] : chosen) {
         for (int i = 0; i < 4; ++i) {
-            sum[static_cast<size_t>(ids[static_cast<size_t>(i)])] += quads[static_cast<size_t>(s)][static_cast<size_t>(i)] + org;
+            sum[static_cast<size_t>(ids[static_cast<size_t>(i)])] += quad[static_cast<size_t>(i)] + org;
             ++cnt[static_cast<size_t>(ids[static_cast<size_t>(i)])];
         }
     }
@@ -590,7 +629,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
         src.emplace_back(static_cast<float>(P[static_cast<size_t>(id)].x), static_cast<float>(P[static_cast<size_t>(id)].y));
         dst.emplace_back(static_cast<float>(xn.x), static_cast<float>(xn.y));
     }
-    // Step 6: outer corners the segments do not reach, through the homography of the measured points.
+    // Step 7: outer corners the segments do not reach, through the homography of the measured points.
     const cv::Mat Hm = cv::findHomography(src, dst, 0);
     if (Hm.empty()) {
         obs.reason = "degenerate point layout";

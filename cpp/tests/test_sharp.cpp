@@ -201,7 +201,7 @@ TEST_CASE("sharp/squares_pad") {
         const cv::Mat img = testutil::render_pad(cam, pad, R, t, 2);
         const PadObservation o = detect_corners_sharp(img, box_of(cam, pad, R, t), cam, pad);
         REQUIRE(o.found);
-        REQUIRE(o.points.size() == 6);
+        REQUIRE(o.points.size() == 9);
         REQUIRE(max_point_error(o, cam, pad, R, t) < 0.5);
     }
 }
