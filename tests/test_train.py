@@ -224,3 +224,21 @@ def test_crops_hold_the_whole_pad():
     sides = [float(b[0, 2] - b[0, 0]) for b in out]
     assert all(len(b) == 1 for b in out)
     assert sides == pytest.approx(torch.linspace(10, 140, 16).tolist(), abs=1e-3)
+
+
+def test_pick_threshold_drops_the_weaker_false_positives():
+    from padpose.detect import Detection, DetectorOptions
+    from padpose.train.evaluate import pick_threshold
+
+    class Fake:
+        options = DetectorOptions(score_threshold=0.3)
+
+        def detect(self, img):
+            out = [Detection(10, 10, 20, 20, 0.8), Detection(50, 50, 10, 10, 0.52)]
+            return [d for d in out if d.score >= self.options.score_threshold]
+
+    imgs = [np.zeros((80, 80, 3), np.uint8)] * 3
+    truths = [np.array([[10.0, 10.0, 20.0, 20.0]])] * 3
+    thr, f1 = pick_threshold(Fake(), imgs, truths)
+    assert thr == pytest.approx(0.55) and f1 == pytest.approx(1.0)
+    assert Fake.options.score_threshold == 0.3  # left as it was

@@ -114,7 +114,7 @@ def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int) -> dict:
     """Train on the real helipad photos' training part, Table 2 on the part it never saw."""
     from padpose.detect import Detector
     from padpose.train.dataset import load_data_yaml, load_samples
-    from padpose.train.evaluate import format_table2, predict_boxes, table2
+    from padpose.train.evaluate import format_table2, pick_threshold, predict_boxes, table2
     from padpose.train.loop import TrainConfig, items_from_samples, save_outputs, train
 
     y = helipad_split(out_dir)
@@ -125,7 +125,10 @@ def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int) -> dict:
     cfg = TrainConfig(input_size=size, epochs=epochs, min_steps_per_epoch=steps, seed=seed)
     net, hist = train(items_from_samples(tr, size), items_from_samples(va, size), cfg)
     model = out_dir / "helipad.onnx"
-    save_outputs(net, hist, model, cfg, {"data": "helipad-photos img_001-160 + helipad-frames 125848"})
+    meta = {"data": "helipad-photos img_001-160 + helipad-frames 125848"}
+    save_outputs(net, hist, model, cfg, meta)
+    thr, _ = pick_threshold(Detector(model), [s.image_path for s in tr], [s.boxes for s in tr])
+    save_outputs(net, hist, model, cfg, {**meta, "score_threshold": f"{thr:.2f}"})
     det = Detector(model)
     rows = table2(predict_boxes(det, [s.image_path for s in va]), [s.boxes for s in va])
     print(format_table2(rows, f"Table 2: {len(va)} held-out real images (helipad-photos img_161-229, "

@@ -65,6 +65,14 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _xywh(xyxy_edges):
+    """Canvas boxes (x1 y1 x2 y2 pixel edges) -> x y w h in the project's pixel convention."""
+    import numpy as np
+
+    b = np.asarray(xyxy_edges, float).reshape(-1, 4)
+    return np.stack([b[:, 0] - 0.5, b[:, 1] - 0.5, b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], axis=1)
+
+
 def run(args) -> int:
     from padpose.cli import UsageError
 
@@ -114,6 +122,14 @@ def run(args) -> int:
           file=sys.stderr)
     net, hist = train(train_items, val_items, cfg)
     files = save_outputs(net, hist, args.out, cfg)
+    from padpose.detect import Detector
+    from padpose.train.evaluate import pick_threshold
+
+    # The recommended score threshold: best F1 at IoU 0.5 on the training images (not on val).
+    thr, f1 = pick_threshold(Detector(files["model"]), [it.image for it in train_items],
+                             [_xywh(it.boxes) for it in train_items])
+    files = save_outputs(net, hist, args.out, cfg, {"score_threshold": f"{thr:.2f}"})
+    print(f"padpose train: score threshold {thr:.2f} (F1 {f1:.3f} at IoU 0.5 on the training images)", file=sys.stderr)
     summary = {"model": files["model"], "loss_png": files["loss_png"], "train_seconds": hist["train_seconds"],
                "final_train_loss": hist["train_loss"][-1], "final_val_loss": hist["val_loss"][-1]}
     print(json.dumps(summary) if args.json else

@@ -134,3 +134,27 @@ def by_size(predictions, truths, ranges=((16, 1e9), (12, 16), (0, 12)), threshol
     nfp = int(sum(len(np.asarray(p).reshape(-1, 4)) for p in free))
     out["pad_free"] = {"frames": len(free), "fp": nfp, "fp_per_1000": 1000.0 * nfp / len(free) if free else float("nan")}
     return out
+
+
+def pick_threshold(detector, images, truths, iou: float = 0.5, grid=None) -> tuple[float, float]:
+    """The score threshold with the best F1 at ``iou`` on these (training) images: (threshold, F1).
+
+    Pick it on the training images, never on the images you report Table 2 for.
+    """
+    import padpose
+
+    old = detector.options.score_threshold
+    detector.options.score_threshold = 0.05
+    scored = []
+    try:
+        for im in images:
+            img = padpose.imread(str(im)) if not isinstance(im, np.ndarray) else im
+            scored.append(np.array([[d.x, d.y, d.w, d.h, d.score] for d in detector.detect(img)], float).reshape(-1, 5))
+    finally:
+        detector.options.score_threshold = old
+    best = (0.3, -1.0)
+    for t in grid if grid is not None else np.round(np.arange(0.3, 0.951, 0.05), 2):
+        f1 = table2([p[p[:, 4] >= t, :4] for p in scored], truths, (iou,))[0].f1
+        if f1 > best[1] + 1e-9:
+            best = (float(t), float(f1))
+    return best
