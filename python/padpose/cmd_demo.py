@@ -204,7 +204,7 @@ def summarise_demo(records, fps):
     for r in records[::step]:
         row = {"t": round(r["t"], 2), "true": r["true"], "visible": r["visible"], "source": r["source"],
                "filtered": r["filtered"], "measured": r["measured"]}
-        if r["filtered"] is not None:
+        if r["filtered"] is not None and r["visible"]:
             z = r["true"][2]
             row["height_err_pct"] = 100 * abs(r["filtered"][2] - z) / z
             row["horiz_err_pct"] = 100 * math.hypot(r["filtered"][0] - r["true"][0], r["filtered"][1] - r["true"][1]) / z
@@ -229,6 +229,9 @@ def summarise_demo(records, fps):
                     "horiz_err_p95_pct": 100 * float(np.percentile(xy, 95)) if xy else float("nan")}
     ce = [r["corner_err_px"] for r in found if "corner_err_px" in r]
     out["corner_err_mean_px"] = float(np.mean(ce)) if ce else float("nan")
+    out["corner_err_median_px"] = float(np.median(ce)) if ce else float("nan")
+    # A pose more than 10 % off in height counts as a wrong find (the filter's gate should reject it).
+    out["wrong_finds"] = int(sum(1 for r in found if abs(r["measured"][2] - r["true"][2]) > 0.1 * r["true"][2]))
     ms = [r["ms"] for r in records if r["found"]]
     out["pipeline_ms_median"] = float(np.median(ms)) if ms else float("nan")
     return out
@@ -239,10 +242,11 @@ def format_table(summary) -> str:
              f"{'h err %':>7} {'xy err %':>8}  box"]
     for r in summary["rows"]:
         tx, ty, tz = r["true"]
-        if r["filtered"] is not None:
+        if r["filtered"] is not None and r["visible"]:
             ex, ey, ez = r["filtered"]
+            note = "" if r["measured"] is not None else " (predicted: no measurement this frame)"
             lines.append(f"{r['t']:5.1f} {tx:7.2f} {ty:7.2f} {tz:7.2f} | {ex:7.2f} {ey:7.2f} {ez:7.2f} | "
-                         f"{r['height_err_pct']:7.2f} {r['horiz_err_pct']:8.2f}  {r['source']}")
+                         f"{r['height_err_pct']:7.2f} {r['horiz_err_pct']:8.2f}  {r['source']}{note}")
         else:
             why = "pad not fully in view" if not r["visible"] else "no estimate"
             lines.append(f"{r['t']:5.1f} {tx:7.2f} {ty:7.2f} {tz:7.2f} | {'-':>7} {'-':>7} {'-':>7} | "
@@ -253,7 +257,8 @@ def format_table(summary) -> str:
                  f"{summary['found_frames']} ({100 * summary['found_rate']:.1f} %)")
     lines.append(f"per frame (measured): height error median {m['height_err_med_pct']:.2f} % (p95 "
                  f"{m['height_err_p95_pct']:.2f} %), horizontal median {m['horiz_err_med_pct']:.2f} % of height "
-                 f"(p95 {m['horiz_err_p95_pct']:.2f} %), corners {summary['corner_err_mean_px']:.3f} px mean")
+                 f"(p95 {m['horiz_err_p95_pct']:.2f} %), corners {summary['corner_err_median_px']:.3f} px median "
+                 f"({summary['corner_err_mean_px']:.3f} mean); {summary['wrong_finds']} wrong finds (height off > 10 %)")
     lines.append(f"filtered (Kalman):    height error median {f['height_err_med_pct']:.2f} % (p95 "
                  f"{f['height_err_p95_pct']:.2f} %), horizontal median {f['horiz_err_med_pct']:.2f} % of height "
                  f"(p95 {f['horiz_err_p95_pct']:.2f} %)")

@@ -97,11 +97,29 @@ def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05):
     return out, res
 
 
+def find_data_dir():
+    """``$PADPOSE_DATA``, else the first ``shared/data`` beside a folder above this file (the source tree
+    and a build tree both sit under the project's root, beside ``shared/``), else None."""
+    env = os.environ.get("PADPOSE_DATA")
+    if env:
+        return env
+    d = os.path.dirname(os.path.abspath(__file__))
+    for _ in range(8):
+        cand = os.path.join(d, "shared", "data")
+        if os.path.isdir(cand):
+            return cand
+        parent = os.path.dirname(d)
+        if parent == d:
+            break
+        d = parent
+    return None
+
+
 class Grounds:
     """Ground per case: procedural, or (every other case) a real photo from ../shared/data when present."""
 
     def __init__(self, photos=True):
-        self.photos = photo_grounds(limit=8) if photos else []
+        self.photos = photo_grounds(find_data_dir(), limit=8) if photos else []
 
     def __call__(self, seed):
         if self.photos and seed % 2:
