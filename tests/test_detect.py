@@ -206,7 +206,14 @@ def test_tracker_skips_the_detector_while_held_and_falls_back_when_lost():
     assert seq == [DETECTOR, TRACKED, TRACKED, DETECTOR, TRACKED, TRACKED]
 
 
+def _have_grounds():
+    from padpose.train.renders import ground_photo_paths
+
+    return bool(ground_photo_paths("test"))
+
+
 @pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="the bundled model has not been trained yet")
+@pytest.mark.skipif(not _have_grounds(), reason="../shared/data (the held-out ground photos) not found")
 def test_bundled_model_on_fresh_renders():
     """Renders it never saw (new seed, held-out ground photos or procedural grounds), 640x480."""
     from padpose.train.evaluate import by_size, iou_matrix, predict_boxes

@@ -123,7 +123,7 @@ def build_targets(boxes: list[torch.Tensor], gh: int, gw: int, stride: int = STR
 
 
 def detection_loss(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = STRIDE) -> tuple[torch.Tensor, dict]:
-    """Focal objectness loss over all cells + (1 - GIoU) and log-size L1 on the positive cells."""
+    """Objectness loss over all cells + (1 - GIoU) and log-size L1 on the positive cells."""
     n, _, gh, gw = grid.shape
     bi, ys, xs, tb = build_targets(boxes, gh, gw, stride)
     obj_t = torch.zeros((n, gh, gw), device=grid.device)
@@ -131,10 +131,11 @@ def detection_loss(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = 
     logits = grid[:, 0]
     p = torch.sigmoid(logits)
     ce = F.binary_cross_entropy_with_logits(logits, obj_t, reduction="none")
-    pt = torch.where(obj_t > 0, p, 1 - p)
-    alpha = torch.where(obj_t > 0, 0.25, 0.75)
+    # Positives: plain cross-entropy (scores near 1 for a clear pad, so one threshold works across
+    # models); negatives: focal-weighted (RetinaNet's gamma 2), as almost every cell is background.
+    weight = torch.where(obj_t > 0, torch.ones_like(p), p.detach() ** 2)
     npos = max(1, int(bi.numel()))
-    l_obj = (alpha * (1 - pt) ** 2 * ce).sum() / npos
+    l_obj = (weight * ce).sum() / npos
     if bi.numel():
         pred = decode(grid, stride)[bi, ys, xs]
         iou, giou = _giou(pred, tb)
