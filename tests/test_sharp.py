@@ -53,7 +53,7 @@ def test_tripod_case_beats_the_slides(effects):
     assert rot_err < 1.0
     assert t_err < 0.01 * np.linalg.norm(t)
     js = res.to_json("tripod.png")
-    assert js["found"] and js["labelled"] and js["n_points"] == 6
+    assert js["found"] and js["labelled"] and js["n_points"] >= 6
     # The linear method alone on the same points: also a valid pose, and the refinement's
     # reprojection error is no larger.
     lin_opt = _core.PoseOptions()
@@ -74,7 +74,8 @@ def test_labels_follow_the_pad_at_any_heading(pad_name):
         img, truth = render.render_frame(cam, pad, R_pad_cam, pos, supersample=2, seed=10 + k, noise_sigma=1.5)
         res = estimate_frame_sharp(img, truth["bbox"], cam, pad)
         assert res.found, (yaw, res.reason)
-        assert len(res.observation.points) == (6 if pad_name == "paper" else 9), yaw
+        # Paper pad: white and black segments (6 points) plus the red/blue half where its edges show.
+        assert len(res.observation.points) >= 6 if pad_name == "paper" else len(res.observation.points) == 9, yaw
         assert point_error(res.observation, truth) < 0.6, yaw
         assert corner_error(res.observation, truth) < 1.5, yaw
         # The pad centre in the camera (what LANDING_TARGET carries) within 2 % of the range.

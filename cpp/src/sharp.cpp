@@ -253,7 +253,8 @@ cv::Point2d intersect(const LineFit& a, const LineFit& b, bool& ok) {
 /// profiles normal to it; the crossings (undistorted) fitted with straight lines, which intersect in
 /// the corners. q: local pixels, cyclic. Returns false when a side has too few edge points.
 bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, const SharpOptions& opt,
-                 std::vector<cv::Point2d>& q, double& ss_px, int& n_px) {
+                 std::vector<cv::Point2d>& q, double& ss_px, int& n_px, double min_coverage = 0.0,
+                 double max_rms_px = std::numeric_limits<double>::infinity()) {
     const double r = opt.edge_radius_px, step = 0.25;
     const int ns = static_cast<int>(std::lround(2 * r / step)) + 1;
     const int nend = std::max(2, ns / 6);
@@ -267,7 +268,9 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
             const cv::Point2d d = (b - a) * (1.0 / L), n(-d.y, d.x);
             const double margin = std::max(r + 1.0, 0.08 * L);
             std::vector<cv::Point2d> pts;
+            int samples = 0;
             for (double t = margin; t <= L - margin; t += 1.0) {
+                ++samples;
                 const cv::Point2d p = a + t * d;
                 bool inside = true;
                 for (int k = 0; k < ns && inside; ++k) {
@@ -299,8 +302,9 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
             std::vector<cv::Point2d> kept;
             for (const auto& p : pts)
                 if (std::abs(cross2(lf.d, p - lf.c)) <= gate) kept.push_back(p);
-            if (kept.size() < 3) return false;
+            if (kept.size() < 3 || static_cast<double>(kept.size()) < min_coverage * samples) return false;
             lines[static_cast<size_t>(i)] = fit_line(kept);
+            if (lines[static_cast<size_t>(i)].rms * cam.fx > max_rms_px) return false;
         }
         for (int i = 0; i < 4; ++i) {
             bool ok = false;
@@ -410,6 +414,7 @@ cv::Matx33d pad_homography(const PadModel& pad, const Hypothesis& h) {
     const auto P = pad.points();
     std::vector<cv::Point2f> src, dst;
     for (int s = 0; s < 2; ++s) {
+        if (!(s ? h.dark : h.light)) continue;
         const Segment& g = s ? *h.dark : *h.light;
         const auto& ids = s ? h.dark_ids : h.light_ids;
         for (int i = 0; i < 4; ++i) {
@@ -501,8 +506,8 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
 
     // Step 2 and 3: connected components (4-connectivity) that are convex quadrilaterals; their corners.
     const std::vector<Segment> L = quad_segments(light, true, opt), D = quad_segments(dark, false, opt);
-    if (L.empty() || D.empty()) {
-        obs.reason = L.empty() ? "no light quadrilateral region" : "no dark quadrilateral region";
+    if (L.empty() && D.empty()) {
+        obs.reason = "no light or dark quadrilateral region";
         return obs;
     }
 
@@ -550,21 +555,44 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
             if (h.score > best.score) best = h;
         }
     if (!best.light || best.score < 0.8) {
-        obs.reason = best.light ? "regions found but their grey pattern does not match the pad" : "no light and dark regions that meet as the pad's quadrants";
-        return obs;
+        // One segment alone (its partner merged with the ground, or too dark or light to segment):
+        // each of its four labellings predicts the whole pad; the grey pattern must match it closely.
+        Hypothesis single;
+        for (int pol = 0; pol < 2; ++pol)
+            for (const auto& a : pol ? D : L)
+                for (int k = 0; k < 4; ++k) {
+                    Hypothesis h;
+                    (pol ? h.dark : h.light) = &a;
+                    (pol ? h.dark_ids : h.light_ids) = labels_from(pol ? qd : ql, k);
+                    const cv::Matx33d H = pad_homography(pad, h);
+                    if (H(2, 2) == 0 && H(0, 0) == 0) continue;
+                    h.score = grey_agreement(g, pad, H, qgrey);
+                    if (h.score > single.score) single = h;
+                }
+        if (single.score < 0.9) {
+            obs.reason = best.light ? "regions found but their grey pattern does not match the pad"
+                                    : "no light and dark regions that meet as the pad's quadrants";
+            return obs;
+        }
+        best = single;
     }
 
     // Step 5: the other quadrants, where a segment of their grey lies where the pair's homography
     // puts them (e.g. the squares pad's second black and its yellow square).
-    std::vector<std::pair<std::vector<cv::Point2d>, std::array<int, 4>>> chosen{{best.light->corners, best.light_ids},
-                                                                               {best.dark->corners, best.dark_ids}};
+    std::vector<std::pair<std::vector<cv::Point2d>, std::array<int, 4>>> chosen;
+    if (best.light) chosen.emplace_back(best.light->corners, best.light_ids);
+    if (best.dark) chosen.emplace_back(best.dark->corners, best.dark_ids);
+    const size_t n_required = chosen.size();
+    std::array<bool, 4> have_quadrant{};
+    have_quadrant[static_cast<size_t>(ql)] = best.light != nullptr;
+    have_quadrant[static_cast<size_t>(qd)] = best.dark != nullptr;
     {
         const cv::Matx33d H = pad_homography(pad, best);
         const auto P = pad.points();
         // The thresholds on the pad's own grey scale say which quadrants are segments.
         const double g0 = qgrey[static_cast<size_t>(qd)], g1 = qgrey[static_cast<size_t>(ql)];
         for (int q = 0; q < 4; ++q) {
-            if (q == ql || q == qd) continue;
+            if (have_quadrant[static_cast<size_t>(q)]) continue;
             const double gq = qgrey[static_cast<size_t>(q)];
             const bool want_light = gq > g0 + opt.light_pct * (g1 - g0);
             const bool want_dark = gq < g0 + opt.dark_pct * (g1 - g0);
@@ -586,6 +614,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
                 }
                 if (k0 < 0) continue;
                 chosen.emplace_back(cand.corners, labels_from(q, k0));
+                have_quadrant[static_cast<size_t>(q)] = true;
                 break;
             }
         }
@@ -600,7 +629,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
             double s1 = 0;
             int n1 = 0;
             if (!refine_quad(g, org, cam, opt, chosen[c].first, s1, n1)) {
-                if (c < 2) {
+                if (c < n_required) {
                     obs.reason = "a region's sides have too few edge points";
                     return obs;
                 }
@@ -608,6 +637,57 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
                 break;
             }
             ss += s1, nn += n1;
+        }
+    }
+    // Step 6b: quadrants no segment gave, refined from their predicted outline where their sides show
+    // (two missing neighbours as one quad: the default pad's red and blue share only a weak edge).
+    if (opt.subpixel) {
+        const auto P = pad.points();
+        std::vector<cv::Point2f> src, dst;
+        for (const auto& [quad, ids] : chosen)
+            for (int i = 0; i < 4; ++i) {
+                const auto& X = P[static_cast<size_t>(ids[static_cast<size_t>(i)])];
+                src.emplace_back(static_cast<float>(X.x), static_cast<float>(X.y));
+                dst.emplace_back(static_cast<float>(quad[static_cast<size_t>(i)].x), static_cast<float>(quad[static_cast<size_t>(i)].y));
+            }
+        const cv::Mat Hm = cv::findHomography(src, dst, 0);
+        std::vector<int> missing;
+        for (int q = 0; q < 4; ++q)
+            if (!have_quadrant[static_cast<size_t>(q)]) missing.push_back(q);
+        std::vector<std::array<int, 4>> regions;
+        if (missing.size() == 2 && ((missing[0] ^ missing[1]) == 1 || (missing[0] ^ missing[1]) == 2)) {
+            const auto a = quadrant_points(missing[0]), b = quadrant_points(missing[1]);
+            std::vector<int> outer;
+            for (int id : a)
+                if (std::find(b.begin(), b.end(), id) == b.end()) outer.push_back(id);
+            for (int id : b)
+                if (std::find(a.begin(), a.end(), id) == a.end()) outer.push_back(id);
+            cv::Point2d c(0, 0);
+            for (int id : outer) c += cv::Point2d(P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y) * 0.25;
+            std::sort(outer.begin(), outer.end(), [&](int u, int v) {
+                return std::atan2(P[static_cast<size_t>(u)].y - c.y, P[static_cast<size_t>(u)].x - c.x) <
+                       std::atan2(P[static_cast<size_t>(v)].y - c.y, P[static_cast<size_t>(v)].x - c.x);
+            });
+            regions.push_back({outer[0], outer[1], outer[2], outer[3]});
+        } else {
+            for (int q : missing) regions.push_back(quadrant_points(q));
+        }
+        if (!Hm.empty()) {
+            const cv::Matx33d H(Hm);
+            for (const auto& ids : regions) {
+                std::vector<cv::Point2d> pred;
+                for (int id : ids) pred.push_back(apply_h(H, P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y));
+                const double tol = std::max(1.5, 0.08 * std::sqrt(std::abs(signed_area(pred))));
+                std::vector<cv::Point2d> q = pred;
+                double s1 = 0;
+                int n1 = 0;
+                if (!refine_quad(g, org, cam, opt, q, s1, n1, 0.6, 0.5)) continue;
+                bool close = true;
+                for (int i = 0; i < 4; ++i) close = close && cv::norm(q[static_cast<size_t>(i)] - pred[static_cast<size_t>(i)]) <= tol;
+                if (!close) continue;
+                chosen.emplace_back(q, ids);
+                ss += s1, nn += n1;
+            }
         }
     }
     std::array<cv::Point2d, kNumPadPoints> sum{};

@@ -158,7 +158,7 @@ TEST_CASE("sharp/tripod_case") {
     const PadObservation o = detect_corners_sharp(img, box_of(cam, pad, R, t), cam, pad);
     REQUIRE(o.found);
     REQUIRE(o.labelled);
-    REQUIRE(o.points.size() == 6);
+    REQUIRE(o.points.size() >= 6);
     REQUIRE(max_point_error(o, cam, pad, R, t) < 0.3);
     for (int i = 0; i < 4; ++i) REQUIRE(cv::norm(o.corners[static_cast<size_t>(i)] - project(cam, R, t, pad.corners()[static_cast<size_t>(i)])) < 1.0);
     const PoseEstimate p = estimate_pose_sharp(o, cam, pad);
@@ -171,8 +171,8 @@ TEST_CASE("sharp/tripod_case") {
     REQUIRE(l.ok);
     REQUIRE(rotation_angle_deg(l.R_cam_pad, R) < 2.0);
     REQUIRE(p.reprojection_rms_px <= l.reprojection_rms_px + 1e-9);
-    std::fprintf(stderr, "tripod: points within %.3f px; refined %.4f deg, %.2f mm; linear %.4f deg, %.2f mm\n",
-                 max_point_error(o, cam, pad, R, t), rotation_angle_deg(p.R_cam_pad, R), 1e3 * cv::norm(p.t_cam_pad - t),
+    std::fprintf(stderr, "tripod: %zu points within %.3f px; refined %.4f deg, %.2f mm; linear %.4f deg, %.2f mm\n",
+                 o.points.size(), max_point_error(o, cam, pad, R, t), rotation_angle_deg(p.R_cam_pad, R), 1e3 * cv::norm(p.t_cam_pad - t),
                  rotation_angle_deg(l.R_cam_pad, R), 1e3 * cv::norm(l.t_cam_pad - t));
 }
 
