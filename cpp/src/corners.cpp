@@ -218,13 +218,57 @@ double side_support(const cv::Mat& dist, const cv::Point2d& a, const cv::Point2d
 }
 
 /// Initial quad (pixels of the search image) from Hough-line families scored against edges and the box.
-bool initial_quad(const cv::Mat& search, const Box& box_s, double aspect, std::vector<cv::Point2d>& quad) {
+struct Scored {
+    double score;
+    std::vector<cv::Point2d> quad;
+};
+
+/// Score of a candidate quad: edge support along its sides, fit of its box to the detector's, aspect.
+double score_quad(const cv::Mat& dist, const Box& box_s, double aspect, const std::vector<cv::Point2d>& q) {
+    double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
+    for (const auto& p : q) {
+        x0 = std::min(x0, p.x); y0 = std::min(y0, p.y);
+        x1 = std::max(x1, p.x); y1 = std::max(y1, p.y);
+    }
+    const double ov = iou(box_s, {x0, y0, x1 - x0, y1 - y0});
+    double sup = 0, minsup = 1;
+    for (int s = 0; s < 4; ++s) {
+        const double v = side_support(dist, q[static_cast<size_t>(s)], q[static_cast<size_t>((s + 1) % 4)]);
+        sup += 0.25 * v;
+        minsup = std::min(minsup, v);
+    }
+    const double s02 = std::hypot(q[1].x - q[0].x, q[1].y - q[0].y) + std::hypot(q[3].x - q[2].x, q[3].y - q[2].y);
+    const double s13 = std::hypot(q[2].x - q[1].x, q[2].y - q[1].y) + std::hypot(q[0].x - q[3].x, q[0].y - q[3].y);
+    const double ar = s02 / std::max(s13, 1e-9);
+    const double ea = std::min(std::abs(std::log(ar / aspect)), std::abs(std::log(ar * aspect)));
+    return sup + 0.5 * minsup + 1.5 * ov - 1.0 * ea;
+}
+
+/// Candidate initial quads (pixels of the search image), best first: (a) quads from pairs of Hough
+/// lines in the two dominant orientations, (b) parallelograms inscribed in the detector's box (the
+/// slides' convexity property: each side of a convex polygon's bounding box touches a corner).
+std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, double aspect, int keep) {
+    std::vector<Scored> cands;
     const cv::Mat edges = auto_canny(search);
+    cv::Mat inv, dist;
+    cv::bitwise_not(edges, inv);
+    cv::distanceTransform(inv, dist, cv::DIST_L2, 3);
+    const int steps = 16;
+    for (int i = 0; i <= steps; ++i)
+        for (int j = 0; j <= steps; ++j) {
+            const double a = static_cast<double>(i) / steps, b = static_cast<double>(j) / steps;
+            const double x0 = box_s.x + 0.5, y0 = box_s.y + 0.5, x1 = box_s.x + box_s.w - 0.5, y1 = box_s.y + box_s.h - 0.5;
+            const double w = x1 - x0, h = y1 - y0;
+            std::vector<cv::Point2d> q{{x0 + a * w, y0}, {x1, y0 + b * h}, {x1 - a * w, y1}, {x0, y1 - b * h}};
+            if (!is_convex(q)) continue;
+            cands.push_back({score_quad(dist, box_s, aspect, q), q});
+        }
+    auto hough = [&]() {
     const double side = std::min(box_s.w, box_s.h);
     std::vector<cv::Vec4i> segs;
     const double min_len = std::max(4.0, 0.15 * side);
     cv::HoughLinesP(edges, segs, 1, CV_PI / 180, std::max(6, static_cast<int>(min_len * 0.6)), min_len, 2);
-    if (segs.size() < 2) return false;
+    if (segs.size() < 2) return;
     // Step 1: the dominant orientation and the strongest one at least 30 degrees from it.
     std::array<double, 180> hist{};
     for (const auto& s : segs) {
@@ -240,16 +284,12 @@ bool initial_quad(const cv::Mat& search, const Box& box_s, double aspect, std::v
         const int d = std::min(std::abs(i - a), 180 - std::abs(i - a));
         if (d >= 30 && (bbin < 0 || hist[static_cast<size_t>(i)] > hist[static_cast<size_t>(bbin)])) bbin = i;
     }
-    if (bbin < 0 || hist[static_cast<size_t>(bbin)] <= 0) return false;
+    if (bbin < 0 || hist[static_cast<size_t>(bbin)] <= 0) return;
     const double tol = std::max(2.0, 0.05 * side);
     const Family fa = make_family(segs, a * M_PI / 180, tol, 6);
     const Family fb = make_family(segs, bbin * M_PI / 180, tol, 6);
-    if (fa.lines.size() < 2 || fb.lines.size() < 2) return false;
-    cv::Mat inv, dist;
-    cv::bitwise_not(edges, inv);
-    cv::distanceTransform(inv, dist, cv::DIST_L2, 3);
+    if (fa.lines.size() < 2 || fb.lines.size() < 2) return;
     // Step 2: every pair of lines from each family makes a quad; score edge support, box fit, aspect.
-    double best = -1e9;
     for (size_t i = 0; i < fa.lines.size(); ++i)
         for (size_t j = i + 1; j < fa.lines.size(); ++j) {
             if (std::abs(fa.lines[i].offset - fa.lines[j].offset) < 0.25 * side) continue;
@@ -263,30 +303,27 @@ bool initial_quad(const cv::Mat& search, const Box& box_s, double aspect, std::v
                     bool finite = true;
                     for (const auto& p : q) finite = finite && std::isfinite(p.x) && std::isfinite(p.y);
                     if (!finite || !is_convex(q)) continue;
-                    double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
-                    for (const auto& p : q) {
-                        x0 = std::min(x0, p.x); y0 = std::min(y0, p.y);
-                        x1 = std::max(x1, p.x); y1 = std::max(y1, p.y);
-                    }
-                    const double ov = iou(box_s, {x0, y0, x1 - x0, y1 - y0});
-                    double sup = 0, minsup = 1;
-                    for (int s = 0; s < 4; ++s) {
-                        const double v = side_support(dist, q[static_cast<size_t>(s)], q[static_cast<size_t>((s + 1) % 4)]);
-                        sup += 0.25 * v;
-                        minsup = std::min(minsup, v);
-                    }
-                    const double s02 = std::hypot(q[1].x - q[0].x, q[1].y - q[0].y) + std::hypot(q[3].x - q[2].x, q[3].y - q[2].y);
-                    const double s13 = std::hypot(q[2].x - q[1].x, q[2].y - q[1].y) + std::hypot(q[0].x - q[3].x, q[0].y - q[3].y);
-                    const double ar = s02 / std::max(s13, 1e-9);
-                    const double ea = std::min(std::abs(std::log(ar / aspect)), std::abs(std::log(ar * aspect)));
-                    const double score = sup + 0.5 * minsup + 1.5 * ov - 1.0 * ea;
-                    if (score > best) {
-                        best = score;
-                        quad = q;
-                    }
+                    cands.push_back({score_quad(dist, box_s, aspect, q), q});
                 }
         }
-    return best > -1e8;
+    };
+    hough();
+    std::sort(cands.begin(), cands.end(), [](const Scored& x, const Scored& y) { return x.score > y.score; });
+    // Keep the best few that differ by more than 10 % of the box size.
+    std::vector<Scored> out;
+    const double tol = 0.1 * std::max(box_s.w, box_s.h);
+    for (const auto& c : cands) {
+        bool dup = false;
+        for (const auto& o : out) {
+            double d = 0;
+            const auto qa = order_clockwise(c.quad), qb = order_clockwise(o.quad);
+            for (size_t t = 0; t < 4; ++t) d = std::max(d, std::hypot(qa[t].x - qb[t].x, qa[t].y - qb[t].y));
+            dup = dup || d < tol;
+        }
+        if (!dup) out.push_back(c);
+        if (static_cast<int>(out.size()) >= keep) break;
+    }
+    return out;
 }
 
 /// Bilinear sample of a CV_32FC3 / CV_32FC1 image; returns false outside.
@@ -329,14 +366,28 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
         if (tl < 1e-12) continue;
         tan *= 1.0 / tl;
         const cv::Point2d nrm(-tan.y, tan.x);
-        bool inside = true;
-        for (int i = 0; i < total && inside; ++i) {
-            const double o = (i - m - guard) * step;
-            inside = sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, &prof[static_cast<size_t>(i * c)]);
+        // Near the image border the search shrinks to what lies inside (plateaus included).
+        bool inside = false;
+        int mm = m;
+        for (; mm >= 2 && !inside; --mm) {
+            const double reach = (mm + guard) * step;
+            float tmp[3];
+            inside = sample(f, p.x - reach * nrm.x - org.x, p.y - reach * nrm.y - org.y, tmp) &&
+                     sample(f, p.x + reach * nrm.x - org.x, p.y + reach * nrm.y - org.y, tmp);
+            if (inside) break;
         }
         if (!inside) continue;
+        for (int i = 0; i < total; ++i) {
+            const int off = i - m - guard;
+            if (std::abs(off) > mm + guard) {
+                std::fill_n(&prof[static_cast<size_t>(i * c)], c, 0.0f);
+                continue;
+            }
+            const double o = off * step;
+            sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, &prof[static_cast<size_t>(i * c)]);
+        }
         int best = -1;
-        for (int i = guard; i < total - guard; ++i) {
+        for (int i = m - mm + guard; i < total - guard - (m - mm); ++i) {
             double s = 0;
             for (int ch = 0; ch < c; ++ch) {
                 const double d = P(i + 1, ch) - P(i - 1, ch);
@@ -345,7 +396,7 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
             mag[static_cast<size_t>(i)] = s;
             if (best < 0 || s > mag[static_cast<size_t>(best)]) best = i;
         }
-        if (best <= guard || best >= total - guard - 1) continue;
+        if (best <= guard + (m - mm) || best >= total - guard - 1 - (m - mm)) continue;
         // Plateaus 2-2.5 px either side of the peak; the edge position is where a step with the same
         // area under the normalised profile would be (exact for area-sampled edges, robust to blur).
         double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
@@ -448,17 +499,17 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     cam.validate();
     pad.validate();
     if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("corners: roi_scale must be >= 1");
-    PadObservation obs;
-    obs.bbox = box;
-    obs.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
-    const cv::Rect rect = to_rect(obs.roi, img.cols, img.rows);
+    PadObservation head;
+    head.bbox = box;
+    head.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
+    const cv::Rect rect = to_rect(head.roi, img.cols, img.rows);
     if (rect.width < 6 || rect.height < 6) {
-        obs.reason = "pad too small (region under 6 px)";
-        return obs;
+        head.reason = "pad too small (region under 6 px)";
+        return head;
     }
     const cv::Mat roi_img = img(rect);
     const cv::Point2d org(rect.x, rect.y);
-    if (opt.method == CornerMethod::Paper) return paper_corners(roi_img, org, opt, obs);
+    if (opt.method == CornerMethod::Paper) return paper_corners(roi_img, org, opt, head);
 
     // Step 1: the initial quad on the ROI resampled so the box is about init_max_px (up for tiny pads).
     const double maxside = std::max(box.w, box.h);
@@ -473,16 +524,11 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     const cv::Point2d b0 = to_search(box.x - 0.5, box.y - 0.5);
     const Box box_s{b0.x, b0.y, box.w * s, box.h * s};
     const double aspect = pad.width_m / pad.height_m;
-    std::vector<cv::Point2d> q;
-    if (!initial_quad(search, box_s, aspect, q)) {
-        obs.reason = "no pad outline (too few straight edges in the region)";
-        return obs;
+    const auto cands = initial_quads(search, box_s, aspect, 4);
+    if (cands.empty()) {
+        head.reason = "no pad outline (too few straight edges in the region)";
+        return head;
     }
-    for (auto& p : q) p = cv::Point2d((p.x + 0.5) / s - 0.5 + org.x, (p.y + 0.5) / s - 0.5 + org.y);
-    q = order_clockwise(q);
-
-    // Step 2: sub-pixel sides: edge points along each side's normal, straight lines fitted in
-    // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
     // The refinement reads a few pixels beyond the ROI: edge profiles extend radius + 2.5 px.
     const int pad_px = 8;
     const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
@@ -490,194 +536,223 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     cv::Mat f;
     img(frect).convertTo(f, CV_32F);
     cv::GaussianBlur(f, f, {0, 0}, 0.7);
-    std::array<cv::Point2d, 4> cn;  // corners, normalised
-    for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
-    std::array<Line, 4> sides;
-    double edge_ss = 0;
-    int edge_n = 0;
-    const double fmean = 0.5 * (cam.fx + cam.fy);
-    const int rounds = opt.subpixel ? std::max(1, opt.refine_iterations) : 0;
-    for (int it = 0; it < rounds; ++it) {
-        edge_ss = 0;
-        edge_n = 0;
-        std::array<Line, 4> fitted;
-        bool all = true;
-        for (size_t i = 0; i < 4; ++i) {
-            const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
-            const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
-            const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
-            const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
-            const double radius = it == 0 ? std::max(2.0, 0.06 * len) : 1.5;
-            const int ns = std::clamp(static_cast<int>(len), 8, 120);
-            const auto pts = edge_points(f, forg, cam, a, b, margin, 1 - margin, radius, ns);
-            double rms = 0;
-            fitted[i] = fit_line(pts, &rms);
-            if (!fitted[i].ok || pts.size() < 4) {
-                all = false;
-                break;
-            }
-            edge_ss += rms * rms * static_cast<double>(pts.size());
-            edge_n += static_cast<int>(pts.size());
-        }
-        if (!all) {
-            obs.reason = "pad edges not found around the outline";
-            return obs;
-        }
-        std::array<cv::Point2d, 4> nc;
-        for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4], fitted[i]);
-        for (const auto& p : nc)
-            if (!std::isfinite(p.x) || !std::isfinite(p.y)) {
-                obs.reason = "pad sides do not meet";
-                return obs;
-            }
-        cn = nc;
-        sides = fitted;
-    }
-    std::vector<cv::Point2d> cpx(4);
-    for (size_t i = 0; i < 4; ++i) cpx[i] = cam.distort(cn[i]);
-    if (!detail::is_convex(cpx)) {
-        obs.reason = "outline is not convex";
-        return obs;
-    }
-    obs.edge_points = edge_n;
-    obs.edge_rms_px = edge_n ? std::sqrt(edge_ss / edge_n) * fmean : 0.0;
 
-    // Step 3: order. A quadrant pad: the rotation whose quadrant colours best match the pad's.
-    // A plain pad: by the image, the long side matching width_m first, from the top-left.
-    std::array<int, 4> order{0, 1, 2, 3};
-    if (pad.has_quadrants() && opt.label) {
-        const cv::Mat H = cv::getPerspectiveTransform(
-            std::vector<cv::Point2f>{{0, 0}, {1, 0}, {1, 1}, {0, 1}},
-            std::vector<cv::Point2f>{cv::Point2f(cpx[0]), cv::Point2f(cpx[1]), cv::Point2f(cpx[2]), cv::Point2f(cpx[3])});
-        const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
-        std::array<cv::Vec3d, 4> col;
-        const bool grey = img.channels() == 1;
-        for (size_t i = 0; i < 4; ++i) {
-            std::vector<cv::Point2d> src, dst;
-            for (int a = -1; a <= 1; ++a)
-                for (int b = -1; b <= 1; ++b) src.emplace_back(qc[i].x + 0.1 * a, qc[i].y + 0.1 * b);
-            cv::perspectiveTransform(src, dst, H);
-            cv::Vec3d acc(0, 0, 0);
-            int cnt = 0;
-            for (const auto& p : dst) {
-                float v[3] = {0, 0, 0};
-                if (sample(f, p.x - forg.x, p.y - forg.y, v)) {
-                    acc += grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
-                    ++cnt;
-                }
-            }
-            col[i] = cnt ? acc / cnt : cv::Vec3d(0, 0, 0);
-        }
-        // Pad order of quadrants around the corners: TL, TR, BR, BL -> quadrants[0], [1], [3], [2].
-        std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),
-                                     colour_bgr(pad.quadrants[3]), colour_bgr(pad.quadrants[2])};
-        if (grey)
-            for (auto& r : ref) {
-                const double g = 0.114 * r[0] + 0.587 * r[1] + 0.299 * r[2];
-                r = {g, g, g};
-            }
-        auto centred = [](std::array<cv::Vec3d, 4> v) {
-            cv::Vec3d m = 0.25 * (v[0] + v[1] + v[2] + v[3]);
-            double n = 0;
-            for (auto& x : v) {
-                x -= m;
-                n += x.dot(x);
-            }
-            n = std::sqrt(std::max(n, 1e-12));
-            for (auto& x : v) x /= n;
-            return v;
-        };
-        const auto cc = centred(col), rr = centred(ref);
-        std::array<double, 4> score{};
-        for (int k = 0; k < 4; ++k)
-            for (int j = 0; j < 4; ++j) score[static_cast<size_t>(k)] += cc[static_cast<size_t>((k + j) % 4)].dot(rr[static_cast<size_t>(j)]);
-        std::array<int, 4> idx{0, 1, 2, 3};
-        std::sort(idx.begin(), idx.end(), [&](int x, int y) { return score[static_cast<size_t>(x)] > score[static_cast<size_t>(y)]; });
-        const int k = idx[0];
-        obs.label_margin = 0.5 * (score[static_cast<size_t>(idx[0])] - score[static_cast<size_t>(idx[1])]);
-        if (score[static_cast<size_t>(k)] < 0.5) {
-            obs.reason = "quadrant colours do not match the pad";
-            return obs;
-        }
-        for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (k + j) % 4;
-        obs.labelled = obs.label_margin >= opt.min_label_margin;
-        if (!obs.labelled) {
-            obs.reason = "quadrant colours too ambiguous to label the corners";
-            return obs;
-        }
-    } else {
-        auto len = [&](int i) {
-            const auto& a = cpx[static_cast<size_t>(i)];
-            const auto& b = cpx[static_cast<size_t>((i + 1) % 4)];
-            return std::hypot(b.x - a.x, b.y - a.y);
-        };
-        const bool first_long = len(0) + len(2) >= len(1) + len(3);
-        const bool want_long = pad.width_m >= pad.height_m;
-        // cpx[0] is nearest the image top-left; start there or at the next corner to put W first.
-        const int start = (first_long == want_long || std::abs(pad.width_m - pad.height_m) < 1e-9) ? 0 : 3;
-        for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (start + j) % 4;
-    }
-    std::array<cv::Point2d, 4> ocn;
-    std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners)
-    for (size_t j = 0; j < 4; ++j) {
-        ocn[j] = cn[static_cast<size_t>(order[j])];
-        osides[j] = sides[static_cast<size_t>(order[j])];
-    }
-    obs.corners.clear();
-    obs.points.clear();
-    obs.point_ids.clear();
-    for (size_t j = 0; j < 4; ++j) {
-        obs.corners.push_back(cam.distort(ocn[j]));
-        obs.points.push_back(obs.corners.back());
-        obs.point_ids.push_back(static_cast<int>(j));
-    }
-
-    // Step 4: inner points (quadrant pad): the two lines between the quadrants, their crossing
-    // (the centre) and where they meet the sides (the edge midpoints).
-    if (pad.has_quadrants() && opt.inner_points && opt.subpixel) {
-        std::vector<cv::Point2f> mdl, nrm;
-        const double W = pad.width_m, Hh = pad.height_m;
-        const std::vector<cv::Point2d> pc{{-W / 2, Hh / 2}, {W / 2, Hh / 2}, {W / 2, -Hh / 2}, {-W / 2, -Hh / 2}};
-        for (size_t j = 0; j < 4; ++j) {
-            mdl.emplace_back(cv::Point2f(pc[j]));
-            nrm.emplace_back(cv::Point2f(ocn[j]));
-        }
-        const cv::Mat Hm = cv::getPerspectiveTransform(mdl, nrm);
-        auto mapm = [&](double x, double y) {
-            std::vector<cv::Point2d> in{{x, y}}, out;
-            cv::perspectiveTransform(in, out, Hm);
-            return out[0];
-        };
-        auto cross_line = [&](const cv::Point2d& m0, const cv::Point2d& m1) {
-            // Two half-segments, avoiding the centre junction and the outer sides.
-            std::vector<cv::Point2d> pts;
-            for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
-                const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
+    // Each candidate outline, best first, is refined and labelled; the first that passes wins.
+    auto attempt = [&](std::vector<cv::Point2d> q) -> PadObservation {
+        PadObservation obs = head;
+        for (auto& p : q) p = cv::Point2d((p.x + 0.5) / s - 0.5 + org.x, (p.y + 0.5) / s - 0.5 + org.y);
+        q = order_clockwise(q);
+        // Step 2: sub-pixel sides: edge points along each side's normal, straight lines fitted in
+        // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
+        std::array<cv::Point2d, 4> cn;  // corners, normalised
+        for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
+        std::array<Line, 4> sides;
+        double edge_ss = 0;
+        int edge_n = 0;
+        const double fmean = 0.5 * (cam.fx + cam.fy);
+        const int rounds = opt.subpixel ? std::max(1, opt.refine_iterations) : 0;
+        for (int it = 0; it < rounds; ++it) {
+            edge_ss = 0;
+            edge_n = 0;
+            std::array<Line, 4> fitted;
+            bool all = true;
+            for (size_t i = 0; i < 4; ++i) {
+                const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
                 const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
                 const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
-                const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                const auto e = edge_points(f, forg, cam, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 60));
-                pts.insert(pts.end(), e.begin(), e.end());
-            }
-            return pts.size() >= 6 ? fit_line(pts) : Line{};
-        };
-        const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
-        const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
-        if (vert.ok && horz.ok) {
-            const std::array<cv::Point2d, 5> inner{intersect(vert, horz), intersect(vert, osides[0]), intersect(horz, osides[1]),
-                                                   intersect(vert, osides[2]), intersect(horz, osides[3])};
-            bool good = true;
-            for (const auto& p : inner) good = good && std::isfinite(p.x) && std::isfinite(p.y);
-            if (good)
-                for (size_t j = 0; j < 5; ++j) {
-                    obs.points.push_back(cam.distort(inner[j]));
-                    obs.point_ids.push_back(kCentre + static_cast<int>(j));
+                const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
+                const double radius = it == 0 ? std::max(2.0, 0.06 * len) : 1.5;
+                const int ns = std::clamp(static_cast<int>(len), 8, 120);
+                const auto pts = edge_points(f, forg, cam, a, b, margin, 1 - margin, radius, ns);
+                double rms = 0;
+                fitted[i] = fit_line(pts, &rms);
+                if (!fitted[i].ok || pts.size() < 4) {
+                    all = false;
+                    break;
                 }
+                edge_ss += rms * rms * static_cast<double>(pts.size());
+                edge_n += static_cast<int>(pts.size());
+            }
+            if (!all) {
+                obs.reason = "pad edges not found around the outline";
+                return obs;
+            }
+            std::array<cv::Point2d, 4> nc;
+            for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4], fitted[i]);
+            for (const auto& p : nc)
+                if (!std::isfinite(p.x) || !std::isfinite(p.y)) {
+                    obs.reason = "pad sides do not meet";
+                    return obs;
+                }
+            cn = nc;
+            sides = fitted;
+        }
+        std::vector<cv::Point2d> cpx(4);
+        for (size_t i = 0; i < 4; ++i) cpx[i] = cam.distort(cn[i]);
+        if (!detail::is_convex(cpx)) {
+            obs.reason = "outline is not convex";
+            return obs;
+        }
+        obs.edge_points = edge_n;
+        obs.edge_rms_px = edge_n ? std::sqrt(edge_ss / edge_n) * fmean : 0.0;
+
+        // Step 3: order. A quadrant pad: the rotation whose quadrant colours best match the pad's.
+        // A plain pad: by the image, the long side matching width_m first, from the top-left.
+        std::array<int, 4> order{0, 1, 2, 3};
+        if (pad.has_quadrants() && opt.label) {
+            const cv::Mat H = cv::getPerspectiveTransform(
+                std::vector<cv::Point2f>{{0, 0}, {1, 0}, {1, 1}, {0, 1}},
+                std::vector<cv::Point2f>{cv::Point2f(cpx[0]), cv::Point2f(cpx[1]), cv::Point2f(cpx[2]), cv::Point2f(cpx[3])});
+            const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
+            std::array<cv::Vec3d, 4> col;
+            const bool grey = img.channels() == 1;
+            for (size_t i = 0; i < 4; ++i) {
+                std::vector<cv::Point2d> src, dst;
+                for (int a = -1; a <= 1; ++a)
+                    for (int b = -1; b <= 1; ++b) src.emplace_back(qc[i].x + 0.1 * a, qc[i].y + 0.1 * b);
+                cv::perspectiveTransform(src, dst, H);
+                cv::Vec3d acc(0, 0, 0);
+                int cnt = 0;
+                for (const auto& p : dst) {
+                    float v[3] = {0, 0, 0};
+                    if (sample(f, p.x - forg.x, p.y - forg.y, v)) {
+                        acc += grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
+                        ++cnt;
+                    }
+                }
+                col[i] = cnt ? acc / cnt : cv::Vec3d(0, 0, 0);
+            }
+            // Pad order of quadrants around the corners: TL, TR, BR, BL -> quadrants[0], [1], [3], [2].
+            std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),
+                                         colour_bgr(pad.quadrants[3]), colour_bgr(pad.quadrants[2])};
+            if (grey)
+                for (auto& r : ref) {
+                    const double g = 0.114 * r[0] + 0.587 * r[1] + 0.299 * r[2];
+                    r = {g, g, g};
+                }
+            auto centred = [](std::array<cv::Vec3d, 4> v) {
+                cv::Vec3d m = 0.25 * (v[0] + v[1] + v[2] + v[3]);
+                double n = 0;
+                for (auto& x : v) {
+                    x -= m;
+                    n += x.dot(x);
+                }
+                n = std::sqrt(std::max(n, 1e-12));
+                for (auto& x : v) x /= n;
+                return v;
+            };
+            const auto cc = centred(col), rr = centred(ref);
+            std::array<double, 4> score{};
+            for (int k = 0; k < 4; ++k)
+                for (int j = 0; j < 4; ++j) score[static_cast<size_t>(k)] += cc[static_cast<size_t>((k + j) % 4)].dot(rr[static_cast<size_t>(j)]);
+            std::array<int, 4> idx{0, 1, 2, 3};
+            std::sort(idx.begin(), idx.end(), [&](int x, int y) { return score[static_cast<size_t>(x)] > score[static_cast<size_t>(y)]; });
+            const int k = idx[0];
+            obs.label_margin = 0.5 * (score[static_cast<size_t>(idx[0])] - score[static_cast<size_t>(idx[1])]);
+            if (score[static_cast<size_t>(k)] < 0.7) {
+                obs.reason = "quadrant colours do not match the pad";
+                return obs;
+            }
+            for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (k + j) % 4;
+            obs.labelled = obs.label_margin >= opt.min_label_margin;
+            if (!obs.labelled) {
+                obs.reason = "quadrant colours too ambiguous to label the corners";
+                return obs;
+            }
+        } else {
+            auto len = [&](int i) {
+                const auto& a = cpx[static_cast<size_t>(i)];
+                const auto& b = cpx[static_cast<size_t>((i + 1) % 4)];
+                return std::hypot(b.x - a.x, b.y - a.y);
+            };
+            const bool first_long = len(0) + len(2) >= len(1) + len(3);
+            const bool want_long = pad.width_m >= pad.height_m;
+            // cpx[0] is nearest the image top-left; start there or at the next corner to put W first.
+            const int start = (first_long == want_long || std::abs(pad.width_m - pad.height_m) < 1e-9) ? 0 : 3;
+            for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (start + j) % 4;
+        }
+        std::array<cv::Point2d, 4> ocn;
+        std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners)
+        for (size_t j = 0; j < 4; ++j) {
+            ocn[j] = cn[static_cast<size_t>(order[j])];
+            osides[j] = sides[static_cast<size_t>(order[j])];
+        }
+        obs.corners.clear();
+        obs.points.clear();
+        obs.point_ids.clear();
+        for (size_t j = 0; j < 4; ++j) {
+            obs.corners.push_back(cam.distort(ocn[j]));
+            obs.points.push_back(obs.corners.back());
+            obs.point_ids.push_back(static_cast<int>(j));
+        }
+
+        // Step 4: inner points (quadrant pad): the two lines between the quadrants, their crossing
+        // (the centre) and where they meet the sides (the edge midpoints).
+        if (pad.has_quadrants() && opt.inner_points && opt.subpixel) {
+            std::vector<cv::Point2f> mdl, nrm;
+            const double W = pad.width_m, Hh = pad.height_m;
+            const std::vector<cv::Point2d> pc{{-W / 2, Hh / 2}, {W / 2, Hh / 2}, {W / 2, -Hh / 2}, {-W / 2, -Hh / 2}};
+            for (size_t j = 0; j < 4; ++j) {
+                mdl.emplace_back(cv::Point2f(pc[j]));
+                nrm.emplace_back(cv::Point2f(ocn[j]));
+            }
+            const cv::Mat Hm = cv::getPerspectiveTransform(mdl, nrm);
+            auto mapm = [&](double x, double y) {
+                std::vector<cv::Point2d> in{{x, y}}, out;
+                cv::perspectiveTransform(in, out, Hm);
+                return out[0];
+            };
+            auto cross_line = [&](const cv::Point2d& m0, const cv::Point2d& m1) {
+                // Two half-segments, avoiding the centre junction and the outer sides.
+                std::vector<cv::Point2d> pts;
+                for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
+                    const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
+                    const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
+                    const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
+                    const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
+                    const auto e = edge_points(f, forg, cam, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 60));
+                    pts.insert(pts.end(), e.begin(), e.end());
+                }
+                return pts.size() >= 6 ? fit_line(pts) : Line{};
+            };
+            const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
+            const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
+            if (vert.ok && horz.ok) {
+                const std::array<cv::Point2d, 5> inner{intersect(vert, horz), intersect(vert, osides[0]), intersect(horz, osides[1]),
+                                                       intersect(vert, osides[2]), intersect(horz, osides[3])};
+                bool good = true;
+                for (const auto& p : inner) good = good && std::isfinite(p.x) && std::isfinite(p.y);
+                if (good)
+                    for (size_t j = 0; j < 5; ++j) {
+                        obs.points.push_back(cam.distort(inner[j]));
+                        obs.point_ids.push_back(kCentre + static_cast<int>(j));
+                    }
+            }
+        }
+        obs.found = true;
+        obs.reason.clear();
+        return obs;
+    };
+    // Every candidate is tried: a single quadrant is also a rectangle of the pad's aspect, so the
+    // winner is the one that best explains the outline, the colours and the inner lines together.
+    std::string first_reason;
+    PadObservation best;
+    double best_q = -1e18;
+    for (const auto& c : cands) {
+        PadObservation r = attempt(c.quad);
+        if (!r.found) {
+            if (first_reason.empty()) first_reason = r.reason;
+            continue;
+        }
+        const double q = c.score + 2.0 * r.label_margin + (r.points.size() == kNumPadPoints ? 0.5 : 0.0);
+        if (q > best_q) {
+            best_q = q;
+            best = r;
         }
     }
-    obs.found = true;
-    obs.reason.clear();
-    return obs;
+    if (best.found) return best;
+    head.reason = first_reason;
+    return head;
 }
 
 }  // namespace padpose

@@ -26,7 +26,7 @@ struct CornerOptions {
     bool inner_points = true;      ///< also measure the centre and the four edge midpoints
     double init_max_px = 160.0;    ///< the initial quad is searched on the ROI scaled so the box is at most this, px
     int refine_iterations = 3;     ///< edge search / line fit rounds
-    double min_label_margin = 0.15;///< labelling is trusted when the best colour match beats the next by this (0-1)
+    double min_label_margin = 0.25;///< labelling is trusted when the best colour match beats the next by this (0-1)
 };
 
 /// What the corner stage saw. Points are distorted pixels in the full image.

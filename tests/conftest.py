@@ -1,0 +1,24 @@
+"""Shared fixtures. Real images come from ../shared/data (never copied into the repository)."""
+from __future__ import annotations
+
+import os
+import pathlib
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+DATA = pathlib.Path(os.environ.get("PADPOSE_DATA", REPO.parent / "shared" / "data"))
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> pathlib.Path:
+    if not DATA.is_dir():
+        pytest.skip(f"real test data folder {DATA} is absent (it lives beside the repository as ../shared/data)")
+    return DATA
+
+
+@pytest.fixture(scope="session")
+def camera():
+    import padpose
+
+    return padpose.camera_preset("rpi_v2_640x480")

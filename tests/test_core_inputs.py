@@ -1,0 +1,104 @@
+"""Bad input gives a clear ValueError (C++ std::invalid_argument), never a crash; "no pad" is found=False."""
+import numpy as np
+import pytest
+
+import padpose as pp
+from padpose.pipeline import estimate_frame
+
+
+@pytest.fixture
+def pad():
+    return pp.pad_preset("paper")
+
+
+def grey_frame():
+    return np.full((480, 640, 3), 120, np.uint8)
+
+
+@pytest.mark.parametrize("img, msg", [
+    (np.zeros((480, 640, 3), np.float32), "uint8"),
+    (np.zeros((480, 640, 4), np.uint8), "channels"),
+    (np.zeros((0, 640, 3), np.uint8), "empty"),
+    (np.zeros((480, 640, 3, 1), np.uint8), "dimensions"),
+    (np.zeros((480, 1280, 3), np.uint8)[:, ::2], "C-contiguous"),
+    ("not an image", "numpy array"),
+])
+def test_bad_images_raise_value_error(img, msg, camera, pad):
+    with pytest.raises(ValueError, match=msg):
+        pp.detect_corners(img, pp.Box(10, 10, 50, 50), camera, pad, pp.CornerOptions())
+
+
+def test_box_outside_image_raises(camera, pad):
+    with pytest.raises(ValueError, match="outside"):
+        pp.detect_corners(grey_frame(), pp.Box(700, 10, 50, 50), camera, pad, pp.CornerOptions())
+    with pytest.raises(ValueError, match="positive"):
+        pp.detect_corners(grey_frame(), pp.Box(10, 10, -5, 50), camera, pad, pp.CornerOptions())
+
+
+def test_no_pad_is_not_found_with_reason(camera, pad):
+    res = estimate_frame(grey_frame(), [200, 150, 120, 100], camera, pad)
+    assert res.found is False
+    assert res.reason
+    assert res.to_json("x")["found"] is False
+
+
+def test_non_finite_intrinsics_raise(pad):
+    cam = pp.camera_preset("rpi_v2_640x480")
+    cam.fx = float("nan")
+    with pytest.raises(ValueError, match="finite"):
+        pp.detect_corners(grey_frame(), pp.Box(10, 10, 50, 50), cam, pad, pp.CornerOptions())
+    with pytest.raises(ValueError, match="positive"):
+        pp.Camera(-1, 500, 320, 240, [0, 0, 0, 0, 0], 640, 480)
+
+
+def test_pose_needs_four_finite_points(camera, pad):
+    model = np.asarray(pad.points())
+    with pytest.raises(ValueError, match="at least 4"):
+        pp.estimate_pose(np.zeros((3, 2)), model[:3], camera)
+    bad = np.full((9, 2), np.nan)
+    with pytest.raises(ValueError, match="finite"):
+        pp.estimate_pose(bad, model, camera)
+    with pytest.raises(ValueError, match="N x 2"):
+        pp.estimate_pose(np.zeros((9, 3)), model, camera)
+
+
+def test_pad_file_errors(tmp_path):
+    f = tmp_path / "pad.yaml"
+    f.write_text("width_m: 1.0\n")
+    with pytest.raises(ValueError, match="height_m"):
+        pp.load_pad(str(f))
+    f.write_text("width_m: -1\nheight_m: 1\n")
+    with pytest.raises(ValueError, match="positive"):
+        pp.load_pad(str(f))
+    f.write_text("width_m: 1\nheight_m: 1\nquadrants: [red, blue]\n")
+    with pytest.raises(ValueError, match="four"):
+        pp.load_pad(str(f))
+    f.write_text("width_m: 0.8\nheight_m: 0.6\nquadrants: [red, blue, white, black]\n")
+    p = pp.load_pad(str(f))
+    assert (p.width_m, p.height_m) == (0.8, 0.6)
+
+
+def test_camera_file_errors_and_roundtrip(tmp_path):
+    f = tmp_path / "cam.yaml"
+    f.write_text("%YAML:1.0\n---\nimage_width: 640\n")
+    with pytest.raises(ValueError, match="camera_matrix"):
+        pp.load_camera(str(f))
+    f.write_text("this is: [not, opencv")
+    with pytest.raises(ValueError):
+        pp.load_camera(str(f))
+    cam = pp.camera_preset("rpi_v2_640x480")
+    pp.save_camera(cam, str(tmp_path / "ok.yaml"))
+    back = pp.load_camera(str(tmp_path / "ok.yaml"))
+    assert back.fx == 499 and back.fy == 501 and back.dist[0] == pytest.approx(0.17)
+
+
+def test_real_camera_file_loads(data_dir):
+    cam = pp.load_camera(str(data_dir / "helipad-picam" / "camera.yaml"))
+    assert cam.width > 0 and cam.fx > 100
+
+
+def test_corrupt_image_file_is_value_error(tmp_path):
+    f = tmp_path / "bad.jpg"
+    f.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
+    with pytest.raises(ValueError, match="corrupt"):
+        pp.imread(str(f))
