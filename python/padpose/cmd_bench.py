@@ -11,8 +11,9 @@ tag whose black square is as wide as the pad is tall (1.12 m). Timed per frame:
 
 A frame counts as detected when the method returns the target with its four corners within 2 px of
 the truth (AprilTag's corners are shifted by -0.5 px into the project's pixel-centre convention).
-Times are the thread's CPU time (``time.thread_time``: robust to other processes on a shared
-machine), median of ``--repeat`` runs per frame; the wall-clock median is printed beside it.
+Times are the process's CPU time (``time.process_time``: every thread of this process counts, so
+work that leaks onto another thread is not hidden, and other processes on a shared machine do not
+inflate it), median of ``--repeat`` runs per frame; the wall-clock median is printed beside it.
 """
 from __future__ import annotations
 
@@ -63,9 +64,9 @@ def single_thread():
 def _timed(fn, repeat):
     cpu, wall, out = [], [], None
     for _ in range(repeat):
-        t0, w0 = time.thread_time(), time.perf_counter()
+        t0, w0 = time.process_time(), time.perf_counter()
         out = fn()
-        cpu.append(1e3 * (time.thread_time() - t0))
+        cpu.append(1e3 * (time.process_time() - t0))
         wall.append(1e3 * (time.perf_counter() - w0))
     return out, float(np.median(cpu)), float(np.median(wall))
 
@@ -212,7 +213,7 @@ NAMES = {"full": "padpose full (detector every frame)", "tracked": "padpose trac
 
 
 def format_bench(s) -> str:
-    lines = [f"{s['frames']} poses x 2 renders (pad, tag), 640x480, {s['threads']}, CPU ms of the thread "
+    lines = [f"{s['frames']} poses x 2 renders (pad, tag), 640x480, {s['threads']}, CPU ms of the process "
              f"(median of {s['repeat']} runs per frame)", f"  {s['detector']}"]
     if s["apriltag"]:
         lines.append(f"  {s['apriltag']}")

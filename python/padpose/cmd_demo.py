@@ -275,7 +275,8 @@ def write_trajectory_plot(records, path):
     t = np.array([r["t"] for r in records])
     true = np.array([r["true"] for r in records])
     meas = np.array([r["measured"] if r["measured"] is not None else [np.nan] * 3 for r in records])
-    filt = np.array([r["filtered"] if r["filtered"] is not None else [np.nan] * 3 for r in records])
+    # The filter keeps predicting for a while after the pad leaves the view: plot it only while in view.
+    filt = np.array([r["filtered"] if r["filtered"] is not None and r["visible"] else [np.nan] * 3 for r in records])
     panels = []
     for k, name in ((2, "HEIGHT M"), (0, "X M (PAD RIGHT)"), (1, "Y M (PAD TOP)")):
         panels.append(plot.chart([
