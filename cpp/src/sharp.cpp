@@ -639,6 +639,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
             ss += s1, nn += n1;
         }
     }
+    const size_t n_segments = chosen.size();
     // Step 6b: quadrants no segment gave, refined from their predicted outline where their sides show
     // (two missing neighbours as one quad: the default pad's red and blue share only a weak edge).
     if (opt.subpixel) {
@@ -654,27 +655,33 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
         std::vector<int> missing;
         for (int q = 0; q < 4; ++q)
             if (!have_quadrant[static_cast<size_t>(q)]) missing.push_back(q);
-        std::vector<std::array<int, 4>> regions;
-        if (missing.size() == 2 && ((missing[0] ^ missing[1]) == 1 || (missing[0] ^ missing[1]) == 2)) {
-            const auto a = quadrant_points(missing[0]), b = quadrant_points(missing[1]);
-            std::vector<int> outer;
-            for (int id : a)
-                if (std::find(b.begin(), b.end(), id) == b.end()) outer.push_back(id);
-            for (int id : b)
-                if (std::find(a.begin(), a.end(), id) == a.end()) outer.push_back(id);
-            cv::Point2d c(0, 0);
-            for (int id : outer) c += cv::Point2d(P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y) * 0.25;
-            std::sort(outer.begin(), outer.end(), [&](int u, int v) {
-                return std::atan2(P[static_cast<size_t>(u)].y - c.y, P[static_cast<size_t>(u)].x - c.x) <
-                       std::atan2(P[static_cast<size_t>(v)].y - c.y, P[static_cast<size_t>(v)].x - c.x);
-            });
-            regions.push_back({outer[0], outer[1], outer[2], outer[3]});
-        } else {
-            for (int q : missing) regions.push_back(quadrant_points(q));
-        }
+        // Candidate regions: pairs of side-by-side missing quadrants as one quad first, then single ones.
+        std::vector<std::pair<std::array<int, 4>, std::vector<int>>> regions;  // outline ids, quadrants covered
+        for (size_t i = 0; i < missing.size(); ++i)
+            for (size_t j = i + 1; j < missing.size(); ++j) {
+                const int x = missing[i] ^ missing[j];
+                if (x != 1 && x != 2) continue;
+                const auto a = quadrant_points(missing[i]), b = quadrant_points(missing[j]);
+                std::vector<int> outer;
+                for (int id : a)
+                    if (std::find(b.begin(), b.end(), id) == b.end()) outer.push_back(id);
+                for (int id : b)
+                    if (std::find(a.begin(), a.end(), id) == a.end()) outer.push_back(id);
+                cv::Point2d c(0, 0);
+                for (int id : outer) c += cv::Point2d(P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y) * 0.25;
+                std::sort(outer.begin(), outer.end(), [&](int u, int v) {
+                    return std::atan2(P[static_cast<size_t>(u)].y - c.y, P[static_cast<size_t>(u)].x - c.x) <
+                           std::atan2(P[static_cast<size_t>(v)].y - c.y, P[static_cast<size_t>(v)].x - c.x);
+                });
+                regions.push_back({{outer[0], outer[1], outer[2], outer[3]}, {missing[i], missing[j]}});
+            }
+        for (int q : missing) regions.push_back({quadrant_points(q), {q}});
         if (!Hm.empty()) {
             const cv::Matx33d H(Hm);
-            for (const auto& ids : regions) {
+            for (const auto& [ids, covers] : regions) {
+                bool taken = false;
+                for (int q : covers) taken = taken || have_quadrant[static_cast<size_t>(q)];
+                if (taken) continue;
                 std::vector<cv::Point2d> pred;
                 for (int id : ids) pred.push_back(apply_h(H, P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y));
                 const double tol = std::max(1.5, 0.08 * std::sqrt(std::abs(signed_area(pred))));
@@ -686,9 +693,39 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
                 for (int i = 0; i < 4; ++i) close = close && cv::norm(q[static_cast<size_t>(i)] - pred[static_cast<size_t>(i)]) <= tol;
                 if (!close) continue;
                 chosen.emplace_back(q, ids);
+                for (int c : covers) have_quadrant[static_cast<size_t>(c)] = true;
                 ss += s1, nn += n1;
             }
         }
+    }
+    // Step 6c: a refined outline must agree with the plane through all the points; the worst one that
+    // does not (by more than 0.75 px) is dropped, and the check repeats.
+    while (chosen.size() > n_segments) {
+        const auto P = pad.points();
+        std::vector<cv::Point2f> src, dst;
+        for (const auto& [quad, ids] : chosen)
+            for (int i = 0; i < 4; ++i) {
+                const cv::Point2d xn = cam.undistort(quad[static_cast<size_t>(i)] + org);
+                src.emplace_back(static_cast<float>(P[static_cast<size_t>(ids[static_cast<size_t>(i)])].x),
+                                 static_cast<float>(P[static_cast<size_t>(ids[static_cast<size_t>(i)])].y));
+                dst.emplace_back(static_cast<float>(xn.x), static_cast<float>(xn.y));
+            }
+        const cv::Mat Hm = cv::findHomography(src, dst, 0);
+        if (Hm.empty()) {
+            chosen.resize(n_segments);
+            break;
+        }
+        const cv::Matx33d H(Hm);
+        double worst = 0;
+        size_t worst_c = 0;
+        for (size_t c = n_segments; c < chosen.size(); ++c)
+            for (int i = 0; i < 4; ++i) {
+                const auto& X = P[static_cast<size_t>(chosen[c].second[static_cast<size_t>(i)])];
+                const cv::Point2d e = cam.distort(apply_h(H, X.x, X.y)) - (chosen[c].first[static_cast<size_t>(i)] + org);
+                if (cv::norm(e) > worst) worst = cv::norm(e), worst_c = c;
+            }
+        if (worst <= 0.75) break;
+        chosen.erase(chosen.begin() + static_cast<long>(worst_c));
     }
     std::array<cv::Point2d, kNumPadPoints> sum{};
     std::array<int, kNumPadPoints> cnt{};
