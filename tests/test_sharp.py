@@ -154,3 +154,24 @@ def test_square_corners_on_real_chessboard_photos():
     assert np.median(dists) < 0.35
     assert np.percentile(dists, 90) < 0.8
     assert well_covered >= 9  # views where at least 40 of the 54 inner corners were found
+
+
+def test_real_photo_grounds():
+    """The pad on real photos as ground (OpenCV's chessboard views and helipad frames): the dark ground
+    touches the black quadrant, the case the slides call the thresholding's weakness. The pipeline
+    falls back to the segments that stay separate plus the outlines their homography predicts."""
+    grounds = render.photo_grounds(data_dir=str(DATA.parent), limit=4)
+    if not grounds:
+        pytest.skip(f"real photos not present under {DATA.parent} (see ../shared/data/README.md)")
+    pad = _core.pad_preset("paper")
+    errs = []
+    for k, (h, yaw) in enumerate([(6.0, 0.7), (9.0, -2.2), (12.0, 2.9)]):
+        R_pad_cam, pos = render.pose_from_attitude(h, 0.1 * h, -0.05 * h, yaw, 0.1, -0.12)
+        ground = render.Ground(kind="photo", photo=grounds[k % len(grounds)], metres_per_texel=0.01 * h)
+        img, truth = render.render_frame(CAM, pad, R_pad_cam, pos, supersample=2, seed=k, ground=ground,
+                                         noise_sigma=2.0, blur_sigma=0.6, jpeg_quality=85)
+        res = estimate_frame_sharp(img, truth["bbox"], CAM, pad)
+        assert res.found, (k, res.reason)
+        assert point_error(res.observation, truth) < 0.8, k
+        errs.append(_core.rotation_angle_deg(np.asarray(res.pose.R_pad_cam), np.asarray(truth["R_pad_cam"])))
+    assert max(errs) < 2.0
