@@ -73,8 +73,8 @@ def test_render_frame_edges_land_on_the_truth(plain_pad):
 
 
 def test_composite_edges_land_on_the_truth_near_the_corner_of_the_image(plain_pad):
-    # Full-size camera, the pad off to the side where the distortion is strong.
-    cam = _core.camera_preset("rpi_v2_640x480")
+    # The pad off to the side where the distortion is strong (quarter-size camera: cheap 8x8 supersampling).
+    cam = _core.camera_preset("rpi_v2_640x480").scaled(0.25)
     R, C = pose_from_attitude(5.0, 2.0, 1.2, math.radians(-50), math.radians(5), math.radians(3))
     truth = pad_truth(cam, plain_pad, R, C)
     assert truth["visible"]
