@@ -221,5 +221,31 @@ def read_truth(path) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-__all__ = ["DescentOptions", "DescentState", "descent", "render_descent", "write_descent", "read_truth",
+__all__ = ["DescentOptions", "DescentState", "descent", "render_descent", "write_descent", "read_truth", "main",
            "FrameWriter", "has_video_writer"]
+
+
+def main(argv=None):
+    """``python -m padpose.sim.trajectory --out DIR [--seconds 30] [--fps 30] [--seed 0] [--png]``:
+    renders a descent as DIR/descent.avi (or DIR/frames/*.png) plus DIR/truth.jsonl."""
+    import argparse
+
+    from ..train.progress import Progress
+
+    ap = argparse.ArgumentParser(prog="python -m padpose.sim.trajectory", description=main.__doc__)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--png", action="store_true", help="PNG frames instead of a video")
+    a = ap.parse_args(argv)
+    opts = DescentOptions(seconds=a.seconds, fps=a.fps, seed=a.seed)
+    bar = Progress(int(round(a.seconds * a.fps)) + 1, "descent")
+    path, truth, n = write_descent(a.out, opts, video=not a.png, progress=lambda k, total: bar.update(1))
+    bar.close()
+    print(f"wrote {n} frames to {path} and their truth to {truth}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
