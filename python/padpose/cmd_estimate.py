@@ -11,7 +11,7 @@ from .pipeline import FrameResult, estimate_frame
 from .resources import load_camera_arg, load_pad_arg
 
 EXAMPLE = """example:
-  padpose estimate frame.jpg --camera rpi_v2_640x480 --pad paper --bbox 250,180,140,110 --attitude 2.5,-1.0 --json
+  padpose estimate frame.jpg --camera rpi_v2_640x480 --pad paper --bbox 250,180,140,110 --attitude=2.5,-1.0 --json
   (one JSON object a line, per image; --bbox skips the detector)"""
 
 
@@ -23,7 +23,7 @@ def register(sub):
     p.add_argument("--camera", default="rpi_v2_640x480", help="OpenCV calibration YAML or preset (default: %(default)s)")
     p.add_argument("--pad", default="paper", help="pad YAML or preset: paper, paper_quarter (default: %(default)s)")
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
-    p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED)")
+    p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED); write --attitude=-2,1 for negative values")
     p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
     p.add_argument("--corners", choices=["lines", "paper"], default="lines", help="corner method (default: %(default)s)")
     p.add_argument("--pose", choices=["ippe", "homography", "linear"], default="ippe", help="pose method (default: %(default)s)")
