@@ -45,7 +45,7 @@ def test_packages_build_install_and_work(tmp_path):
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-6000:]
 
-    debs = sorted(p.name.split("_")[0] for p in tmp_path.glob("*.deb"))
+    debs = sorted(p.name.split("_")[0] for p in tmp_path.glob("*.deb") if "-dbgsym_" not in p.name)
     assert debs == sorted(PACKAGES), debs
 
     # The installed C++ test binary ran every test and none failed.
@@ -54,11 +54,11 @@ def test_packages_build_install_and_work(tmp_path):
     assert int(m.group(1)) > 0 and int(m.group(2)) == 0, m.group(0)
 
     # The installed module came from the package, and `padpose estimate --bbox` recovered the rendered
-    # camera position (1.5 m above the pad) within 2 % of the height: 30 mm.
+    # camera position (4 m above the pad, debian/tests/estimate) within 20 mm (0.5 % of the height).
     assert "from /usr/lib/python3/dist-packages/padpose/" in out, out[-3000:]
     m = re.search(r"error ([0-9.]+) mm, reprojection ([0-9.]+) px", out)
     assert m, out[-3000:]
-    assert float(m.group(1)) < 30.0 and float(m.group(2)) < 1.0, m.group(0)
+    assert float(m.group(1)) < 20.0 and float(m.group(2)) < 1.0, m.group(0)
 
     # find_package(padpose) and pkg-config both built a program that prints the library version.
     assert out.count("padpose 0.") >= 3, out[-3000:]

@@ -10,6 +10,7 @@
 #   --no-install  only build and run lintian (for a machine where you are not root)
 #   --ref REF     build the committed tree of REF (default HEAD), via git archive
 #   --worktree    build the files git tracks as they are in the working tree instead
+#   --debs DIR    skip the build: install and check the .deb files in DIR (from --keep)
 #
 # The build runs with a clean environment (env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root) so
 # no venv or pyenv python leaks into it. Installing needs root (apt-get install ./*.deb); the packages
@@ -22,6 +23,7 @@ KEEP=""
 INSTALL=1
 WORKTREE=0
 REF=HEAD
+DEBS=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --check) CHECK=1 ;;
@@ -29,7 +31,8 @@ while [ $# -gt 0 ]; do
     --no-install) INSTALL=0 ;;
     --worktree) WORKTREE=1 ;;
     --ref) REF="$2"; shift ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    --debs) DEBS="$(cd "$2" && pwd)"; shift ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
     *) echo "build_deb.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -67,6 +70,12 @@ cleanup() {
 }
 trap cleanup EXIT
 
+if [ -n "$DEBS" ]; then
+  step "using the packages in $DEBS"
+  cp "$DEBS"/*.deb "$DEBS"/*.changes "$DEBS"/*.buildinfo "$WORK"/ 2>/dev/null || cp "$DEBS"/*.deb "$WORK"/
+  SRC="$ROOT"
+  VERSION="$(dpkg-parsechangelog -l "$ROOT/debian/changelog" -S Version)"
+else
 # Step 1: a clean copy of the tree: the committed tree of REF (default HEAD; in CI, a fresh clone),
 # or with --worktree the files git tracks as they are now in the working tree. No build dirs, no
 # venv, no __pycache__, no one's uncommitted work. It is the native source padpose-<version>.
@@ -103,14 +112,14 @@ fi
 ls -1 "$WORK"/*.deb
 if [ -n "$KEEP" ]; then
   mkdir -p "$KEEP"
-  cp "$WORK"/*.deb "$WORK"/*.changes "$WORK/build.log" "$KEEP"/
+  cp "$WORK"/*.deb "$WORK"/*.changes "$WORK"/*.buildinfo "$WORK/build.log" "$KEEP"/
+fi
 fi
 
 # Step 3: lintian: no errors allowed (warnings are printed).
 if command -v lintian >/dev/null; then
   step "lintian"
-  CHANGES="$(ls "$WORK"/*.changes)"
-  "${CLEAN_ENV[@]}" lintian --fail-on error "$CHANGES" \
+  "${CLEAN_ENV[@]}" lintian --fail-on error "$WORK"/*.deb \
     || fail "lintian reports errors"
   echo "lintian: no errors"
 else
@@ -120,9 +129,11 @@ fi
 [ "$INSTALL" = 1 ] || { echo "build_deb.sh: built (not installed: --no-install)"; exit 0; }
 
 # Step 4: install the packages (apt pulls their dependencies).
-step "apt-get install ./*.deb"
+step "apt-get install ./<package>_${VERSION}_*.deb"
 INSTALLED=1
-(cd "$WORK" && "${CLEAN_ENV[@]}" apt-get install -y -qq --no-install-recommends ./*.deb >"$WORK/install.log" 2>&1) \
+DEBS_TO_INSTALL=()
+for p in $PKGS; do DEBS_TO_INSTALL+=("$WORK/${p}_${VERSION}_"*.deb); done  # not the -dbgsym packages
+(cd "$WORK" && "${CLEAN_ENV[@]}" apt-get install -y -qq --no-install-recommends "${DEBS_TO_INSTALL[@]}" >"$WORK/install.log" 2>&1) \
   || { tail -30 "$WORK/install.log"; fail "apt-get install failed"; }
 dpkg-query -W $PKGS
 
@@ -138,36 +149,10 @@ step "import padpose"
 "${CLEAN_ENV[@]}" /usr/bin/python3 -c 'import padpose, sys; print("padpose", padpose.__version__, "from", padpose.__file__); sys.exit(0 if padpose.__file__.startswith("/usr/lib/python3/dist-packages/") else 1)' \
   || bad "padpose is not imported from the installed package"
 
-step "padpose estimate on a rendered image with --bbox"
-# The truth is known: the camera sits 1.5 m above the pad, 0.2 m right and 0.1 m ahead.
-"${CLEAN_ENV[@]}" /usr/bin/python3 - <<'EOF' || bad "rendering the test frame with the installed padpose.sim failed"
-import json
-import padpose
-from padpose.sim import pose_from_attitude, render_frame
-cam = padpose.camera_preset("rpi_v2_640x480")
-pad = padpose.pad_preset("paper")
-R, C = pose_from_attitude(1.5, 0.2, 0.1, 0.3, 0.02, -0.03)
-img, truth = render_frame(cam, pad, R, C, seed=3)
-assert truth["visible"], truth
-padpose.imwrite("frame.png", img, 95)
-x, y, w, h = truth["bbox"]
-m = 0.1 * max(w, h)  # a detector-like box: 10 % larger than the tight box
-json.dump({"bbox": [x - m, y - m, w + 2 * m, h + 2 * m], "position_m": truth["position_m"]}, open("truth.json", "w"))
-EOF
-BBOX="$(/usr/bin/python3 -c 'import json; print(",".join(f"{v:.1f}" for v in json.load(open("truth.json"))["bbox"]))')"
-echo "padpose estimate frame.png --bbox $BBOX --json"
-"${CLEAN_ENV[@]}" /usr/bin/padpose estimate frame.png --camera rpi_v2_640x480 --pad paper --bbox "$BBOX" --json >estimate.json \
-  || bad "padpose estimate exited with an error"
-/usr/bin/python3 - <<'EOF' || bad "padpose estimate did not recover the rendered pose"
-import json, math
-est = json.loads(open("estimate.json").read().splitlines()[0])
-truth = json.load(open("truth.json"))
-assert est["found"], est
-err = math.dist(est["position_m"], truth["position_m"])
-print(f"position {est['position_m']} truth {truth['position_m']}: error {err * 1000:.1f} mm, "
-      f"reprojection {est['reprojection_rms_px']:.3f} px")
-assert err < 0.02 * truth["position_m"][2], "position error above 2 % of the height"
-EOF
+step "padpose estimate on a rendered image with --bbox (debian/tests/estimate)"
+mkdir -p estimate
+"${CLEAN_ENV[@]}" AUTOPKGTEST_TMP="$RUN/estimate" sh "$SRC/debian/tests/estimate" \
+  || bad "padpose estimate did not recover the rendered pose"
 
 step "libpadpose-dev: find_package(padpose) and pkg-config"
 mkdir -p consumer && cd consumer
