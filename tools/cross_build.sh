@@ -8,6 +8,7 @@
 #   --chroot-base  where the chroots live (default /var/tmp/padpose-cross); a chroot that exists is reused
 #   --keep DIR     copy the cross-built .deb files to DIR/<arch>/
 #   --ref REF      the commit to build (default HEAD), taken with git archive
+#   --test-only    skip the build: test the packages an earlier run left in the chroot's /build
 #
 # For each architecture:
 #   1. a clean bookworm chroot: mmdebstrap --variant=buildd --architectures=amd64,<arch> bookworm DIR
@@ -25,6 +26,7 @@ ARCHES=()
 BASE=/var/tmp/padpose-cross
 KEEP=""
 REF=HEAD
+TEST_ONLY=0
 MIRROR="${PADPOSE_MIRROR:-http://deb.debian.org/debian}"
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -32,7 +34,8 @@ while [ $# -gt 0 ]; do
     --chroot-base) BASE="$2"; shift ;;
     --keep) KEEP="$2"; shift ;;
     --ref) REF="$2"; shift ;;
-    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+    --test-only) TEST_ONLY=1 ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     *) echo "cross_build.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -40,6 +43,8 @@ done
 [ ${#ARCHES[@]} -gt 0 ] || ARCHES=(arm64 armhf)
 
 fail() { echo "cross_build.sh: FAIL: $*" >&2; exit 1; }
+FAILED=()
+bad() { echo "cross_build.sh: FAIL: $*" >&2; FAILED+=("$*"); }  # a test failed: go on, fail at the end
 step() { printf '\n== [%s] %s\n' "$ARCH" "$*"; }
 [ "$(id -u)" = 0 ] || fail "needs root (mmdebstrap, chroot)"
 command -v mmdebstrap >/dev/null || fail "mmdebstrap is missing: apt-get install mmdebstrap"
@@ -82,6 +87,7 @@ for ARCH in "${ARCHES[@]}"; do
   done
   cp -L /etc/resolv.conf "$CH/etc/resolv.conf" 2>/dev/null || true
 
+  if [ "$TEST_ONLY" = 0 ]; then
   # Step 2: the build dependencies for the target and the cross build, on a clean copy of the tree.
   rm -rf "$CH/build"
   SRC="$CH/build/padpose-$VERSION"
@@ -106,16 +112,21 @@ for ARCH in "${ARCHES[@]}"; do
   done
   file -L "$CH"/build/padpose-$VERSION/obj-$TRIPLET/padpose_selftest 2>/dev/null | sed 's|.*/||' || true
   if [ -n "$KEEP" ]; then mkdir -p "$KEEP/$ARCH"; cp "$CH"/build/*.deb "$KEEP/$ARCH"/; fi
+  fi
 
   # Step 3: the tests, under qemu. The C++ packages install into the chroot as foreign packages.
   step "installing libpadpose0:$ARCH padpose-tools:$ARCH in the chroot"
   in_chroot sh -c "cd /build && apt-get install -y -qq --no-install-recommends \
       ./libpadpose0_${VERSION}_$ARCH.deb ./padpose-tools_${VERSION}_$ARCH.deb" >"$BASE/install-$ARCH.log" 2>&1 \
     || { tail -20 "$BASE/install-$ARCH.log"; fail "installing the $ARCH packages failed"; }
-  step "$QEMU -L $CH $CH/usr/bin/padpose_selftest"
+  # qemu runs inside the chroot, so the chroot is the library root and its absolute symlinks (the
+  # BLAS/LAPACK alternatives OpenCV links) resolve there; qemu-user-static is static, a copy will do.
+  cp "$QEMU" "$CH/usr/local/bin/"
+  Q="/usr/local/bin/$(basename "$QEMU")"
+  step "chroot $CH $Q /usr/bin/padpose_selftest"
   t0=$(date +%s)
-  "${CLEAN_ENV[@]}" "$QEMU" -L "$CH" "$CH/usr/bin/padpose_selftest" >"$BASE/selftest-$ARCH.log" 2>&1 \
-    || { tail -20 "$BASE/selftest-$ARCH.log"; fail "the $ARCH padpose_selftest failed under qemu"; }
+  in_chroot "$Q" /usr/bin/padpose_selftest >"$BASE/selftest-$ARCH.log" 2>&1 \
+    || { grep -E "^FAIL" "$BASE/selftest-$ARCH.log"; bad "the $ARCH padpose_selftest failed under qemu"; }
   echo "$(tail -1 "$BASE/selftest-$ARCH.log") ($(( $(date +%s) - t0 )) s under qemu)"
 
   # The target's python3.11 with numpy and yaml, unpacked to /opt/py-<arch> in the chroot.
@@ -123,17 +134,17 @@ for ARCH in "${ARCHES[@]}"; do
   PYR="/opt/py-$ARCH"
   rm -rf "$CH$PYR" "$CH/build/py"; mkdir -p "$CH$PYR" "$CH/build/py"
   PYPKGS="python3.11-minimal libpython3.11-minimal libpython3.11-stdlib python3-numpy python3-yaml libyaml-0-2
-          libblas3 liblapack3 libgfortran5 libexpat1 zlib1g libffi8 libmpdec3 libbz2-1.0 liblzma5"
+          libblas3 liblapack3 libgfortran5 libexpat1 zlib1g libffi8 libbz2-1.0 liblzma5"
   in_chroot sh -c "cd /build/py && apt-get download -qq $(for p in $PYPKGS; do printf '%s:%s ' "$p" "$ARCH"; done)" \
     >"$BASE/pydownload-$ARCH.log" 2>&1 || { tail -20 "$BASE/pydownload-$ARCH.log"; fail "downloading the $ARCH python failed"; }
   for deb in "$CH"/build/py/*.deb "$CH"/build/python3-padpose_"${VERSION}"_"$ARCH".deb; do
     dpkg-deb -x "$deb" "$CH$PYR"
   done
   L="$PYR/usr/lib/$TRIPLET"
-  "${CLEAN_ENV[@]}" "$QEMU" -L "$CH" \
+  in_chroot "$Q" \
       -E PYTHONHOME="$PYR/usr" -E PYTHONPATH="$PYR/usr/lib/python3/dist-packages" -E PYTHONNOUSERSITE=1 \
-      -E LD_LIBRARY_PATH="$L:$L/blas:$L/lapack" \
-      "$CH$PYR/usr/bin/python3.11" - <<'EOF' || fail "the $ARCH python module failed under qemu"
+      -E LD_LIBRARY_PATH="$L:$L/blas:$L/lapack:/usr/lib/$TRIPLET/blas:/usr/lib/$TRIPLET/lapack" \
+      "$PYR/usr/bin/python3.11" - <<'EOF' || bad "the $ARCH python module failed under qemu"
 import platform, numpy as np, padpose
 from padpose import _core
 print("python", platform.python_version(), platform.machine(), "padpose", padpose.__version__, "from", padpose.__file__)
@@ -154,7 +165,11 @@ err = float(np.linalg.norm(np.asarray(est.position_m) - C))
 print(f"estimate_pose: ok={est.ok} position {np.round(est.position_m, 4).tolist()} truth {C.tolist()} error {err * 1e3:.3f} mm")
 assert est.ok and err < 1e-3, (est.reason, err)
 EOF
-  echo "[$ARCH] OK in $(( $(date +%s) - t_arch )) s"
+  echo "[$ARCH] done in $(( $(date +%s) - t_arch )) s"
 done
 echo
+if [ ${#FAILED[@]} -gt 0 ]; then
+  echo "cross_build.sh: ${#FAILED[@]} test(s) failed:"; printf '  %s\n' "${FAILED[@]}"
+  exit 1
+fi
 echo "cross_build.sh: OK (${ARCHES[*]})"
