@@ -205,7 +205,7 @@ bool is_convex(const std::vector<cv::Point2d>& q) {
 /// Fraction of points along a - b that lie within 1.5 px of an edge pixel (dist: distance transform).
 double side_support(const cv::Mat& dist, const cv::Point2d& a, const cv::Point2d& b) {
     const double len = std::hypot(b.x - a.x, b.y - a.y);
-    const int n = std::max(6, static_cast<int>(len / 2));
+    const int n = std::clamp(static_cast<int>(len / 2), 6, 24);
     int hit = 0, tot = 0;
     for (int k = 1; k < n; ++k) {
         const double t = static_cast<double>(k) / n;
@@ -253,7 +253,7 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
     cv::Mat inv, dist;
     cv::bitwise_not(edges, inv);
     cv::distanceTransform(inv, dist, cv::DIST_L2, 3);
-    const int steps = 16;
+    const int steps = 10;
     for (int i = 0; i <= steps; ++i)
         for (int j = 0; j <= steps; ++j) {
             const double a = static_cast<double>(i) / steps, b = static_cast<double>(j) / steps;
@@ -532,9 +532,19 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     // The refinement reads a few pixels beyond the ROI: edge profiles extend radius + 2.5 px.
     const int pad_px = 8;
     const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
-    const cv::Point2d forg(frect.x, frect.y);
-    cv::Mat f;
-    img(frect).convertTo(f, CV_32F);
+    // Large pads are refined at reduced resolution (at most refine_max_px across): the fit stays far
+    // below a pixel of the full image, and the time stays flat with pad size.
+    const double r = std::min(1.0, opt.refine_max_px / maxside);
+    const Camera camr = r < 1.0 ? cam.scaled(r) : cam;
+    const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
+    auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
+    cv::Mat f, small;
+    if (r < 1.0) {
+        cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
+        small.convertTo(f, CV_32F);
+    } else {
+        img(frect).convertTo(f, CV_32F);
+    }
     cv::GaussianBlur(f, f, {0, 0}, 0.7);
 
     // Each candidate outline, best first, is refined and labelled; the first that passes wins.
@@ -558,12 +568,12 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
             bool all = true;
             for (size_t i = 0; i < 4; ++i) {
                 const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
-                const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
+                const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                 const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                 const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
                 const double radius = it == 0 ? std::max(2.0, 0.06 * len) : 1.5;
-                const int ns = std::clamp(static_cast<int>(len), 8, 120);
-                const auto pts = edge_points(f, forg, cam, a, b, margin, 1 - margin, radius, ns);
+                const int ns = std::clamp(static_cast<int>(len), 8, 60);
+                const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns);
                 double rms = 0;
                 fitted[i] = fit_line(pts, &rms);
                 if (!fitted[i].ok || pts.size() < 4) {
@@ -615,7 +625,8 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
                 int cnt = 0;
                 for (const auto& p : dst) {
                     float v[3] = {0, 0, 0};
-                    if (sample(f, p.x - forg.x, p.y - forg.y, v)) {
+                    const cv::Point2d pr = to_patch_scale(p);
+                    if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
                         acc += grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
                         ++cnt;
                     }
@@ -626,9 +637,9 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
             std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),
                                          colour_bgr(pad.quadrants[3]), colour_bgr(pad.quadrants[2])};
             if (grey)
-                for (auto& r : ref) {
-                    const double g = 0.114 * r[0] + 0.587 * r[1] + 0.299 * r[2];
-                    r = {g, g, g};
+                for (auto& rc : ref) {
+                    const double g = 0.114 * rc[0] + 0.587 * rc[1] + 0.299 * rc[2];
+                    rc = {g, g, g};
                 }
             auto centred = [](std::array<cv::Vec3d, 4> v) {
                 cv::Vec3d m = 0.25 * (v[0] + v[1] + v[2] + v[3]);
@@ -707,10 +718,10 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
                 std::vector<cv::Point2d> pts;
                 for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
                     const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
-                    const cv::Point2d pa = cam.distort(a), pb = cam.distort(b);
+                    const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                     const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                     const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                    const auto e = edge_points(f, forg, cam, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 60));
+                    const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 30));
                     pts.insert(pts.end(), e.begin(), e.end());
                 }
                 return pts.size() >= 6 ? fit_line(pts) : Line{};
@@ -739,16 +750,18 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     PadObservation best;
     double best_q = -1e18;
     for (const auto& c : cands) {
-        PadObservation r = attempt(c.quad);
-        if (!r.found) {
-            if (first_reason.empty()) first_reason = r.reason;
+        PadObservation res = attempt(c.quad);
+        if (!res.found) {
+            if (first_reason.empty()) first_reason = res.reason;
             continue;
         }
-        const double q = c.score + 2.0 * r.label_margin + (r.points.size() == kNumPadPoints ? 0.5 : 0.0);
+        const double q = c.score + 2.0 * res.label_margin + (res.points.size() == kNumPadPoints ? 0.5 : 0.0);
         if (q > best_q) {
             best_q = q;
-            best = r;
+            best = res;
         }
+        // A clear winner needs no second opinion: a plain pad, or all nine points and unambiguous colours.
+        if (!pad.has_quadrants() || !opt.label || (res.points.size() == kNumPadPoints && res.label_margin >= 0.4)) break;
     }
     if (best.found) return best;
     head.reason = first_reason;
