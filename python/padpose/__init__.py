@@ -53,4 +53,7 @@ from ._core import (  # noqa: F401  (re-exported API)
     version,
 )
 
+# The second seed's method (Sharp, Shakernia & Sastry) and the calibration / video parts of the core.
+from ._core import SharpOptions, detect_corners_sharp, estimate_pose_sharp, find_quads_sharp, label_components_4  # noqa: F401,E402
+
 __version__ = version()

@@ -25,7 +25,9 @@ def register(sub):
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
     p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED); write --attitude=-2,1 for negative values")
     p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
-    p.add_argument("--corners", choices=["lines", "paper"], default="lines", help="corner method (default: %(default)s)")
+    p.add_argument("--method", choices=["lines", "paper", "sharp"], default="lines",
+                   help="corner method: lines (default: sub-pixel, colour-labelled), paper (the seed paper's "
+                        "Canny+Hough+Harris), sharp (Sharp, Shakernia & Sastry: threshold, components, convex corners)")
     p.add_argument("--pose", choices=["ippe", "homography", "linear"], default="ippe", help="pose method (default: %(default)s)")
     p.add_argument("--model", help="ONNX detector model (default: the bundled one)")
     p.add_argument("--json", action="store_true", help="one JSON object a line")
@@ -67,7 +69,8 @@ def run(args) -> int:
         a = _floats(args.attitude, 2, 3, "--attitude")
         attitude = _core.Attitude(math.radians(a[0]), math.radians(a[1]), math.radians(a[2]) if len(a) > 2 else 0.0)
     copt = _core.CornerOptions()
-    copt.method = getattr(_core.CornerMethod, args.corners)
+    if args.method != "sharp":
+        copt.method = getattr(_core.CornerMethod, args.method)
     popt = _core.PoseOptions()
     popt.method = getattr(_core.PoseMethod, args.pose)
     if not args.attitude_sigma > 0:
@@ -76,7 +79,7 @@ def run(args) -> int:
     detector, why = (None, "") if box is not None else _detector(args.model)
     n_found = 0
     for path in args.images:
-        res = _one(path, box, detector, why, camera, pad, attitude, copt, popt)
+        res = _one(path, box, detector, why, camera, pad, attitude, copt, popt, args.method == "sharp")
         n_found += res.found
         if args.json:
             print(json.dumps(res.to_json(path)), flush=True)
@@ -90,7 +93,7 @@ def run(args) -> int:
     return 0
 
 
-def _one(path, box, detector, why, camera, pad, attitude, copt, popt) -> FrameResult:
+def _one(path, box, detector, why, camera, pad, attitude, copt, popt, sharp=False) -> FrameResult:
     import time
 
     try:
@@ -111,6 +114,10 @@ def _one(path, box, detector, why, camera, pad, attitude, copt, popt) -> FrameRe
     else:
         use = box
     try:
+        if sharp:
+            from .sharp import estimate_frame_sharp
+
+            return estimate_frame_sharp(img, use, camera, pad, attitude, pose_options=popt, detect_ms=detect_ms)
         return estimate_frame(img, use, camera, pad, attitude, copt, popt, detect_ms=detect_ms)
     except ValueError as exc:
         return FrameResult(False, str(exc), bbox=use)
