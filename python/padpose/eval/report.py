@@ -66,6 +66,9 @@ def render_case(case: Case, camera, ground):
 def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05):
     """``suites.run_case``'s scoring (the same box jitter, attitude noise and error definitions) on a
     frame rendered elsewhere."""
+    if truth.get("bbox") is None or not truth.get("visible"):
+        return {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"], "found": False,
+                "reason": "pad not fully in view", "ms": {}, "attitude": case.attitude_noise_deg is not None}, None
     rng = np.random.default_rng(case.seed + 7)
     x, y, w, h = truth["bbox"]
     j = rng.uniform(-box_jitter, box_jitter, 4)
@@ -147,7 +150,13 @@ def table4_cases(reps, seed=40):
         for yaw in TABLE4_YAWS_DEG:
             for att in (False, True):
                 for _ in range(reps):
-                    pitch, roll = np.deg2rad(rng.uniform(-8, 8, 2))
+                    padm = _core.pad_preset("paper_quarter")
+                    cam = _core.camera_preset("rpi_v2_640x480")
+                    for _try in range(100):  # a tilt that keeps the whole pad in view
+                        pitch, roll = np.deg2rad(rng.uniform(-8, 8, 2))
+                        Rm, Cm = pose_from_attitude(h, x, y, math.radians(yaw), pitch, roll)
+                        if pad_truth(cam, padm, Rm, Cm)["visible"]:
+                            break
                     render = dict(blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=90)
                     cases.append(Case(h, x, y, math.radians(yaw), pitch, roll, "paper_quarter",
                                       int(rng.integers(1 << 30)), render, 0.5 if att else None))
