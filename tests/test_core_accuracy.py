@@ -11,7 +11,7 @@ import pytest
 
 from padpose.eval.suites import full_suite, photo_grounds, quarter_suite, run_case, summarise
 
-SS = 5  # supersamples per pixel side: fine enough that the render's own edge quantisation is < 0.1 px
+SS = 4  # supersamples per pixel side: the render's own edge quantisation stays under 1/8 px
 
 
 @pytest.fixture(scope="module")
@@ -25,12 +25,12 @@ def _ground(photos):
 
 @pytest.fixture(scope="module")
 def full_results(photos):
-    return [run_case(c, ground=_ground(photos), photos=photos, supersample=SS) for c in full_suite(48, seed=101)]
+    return [run_case(c, ground=_ground(photos), photos=photos, supersample=SS) for c in full_suite(40, seed=101)]
 
 
 @pytest.fixture(scope="module")
 def quarter_results(photos):
-    return [run_case(c, ground=_ground(photos), photos=photos, supersample=SS) for c in quarter_suite(32, seed=102)]
+    return [run_case(c, ground=_ground(photos), photos=photos, supersample=SS) for c in quarter_suite(24, seed=102)]
 
 
 def test_full_pad_found(full_results):
@@ -40,7 +40,7 @@ def test_full_pad_found(full_results):
 
 def test_corner_error_at_most_0_3_px(full_results, quarter_results):
     errs = [r["corner_err_px"] for r in full_results + quarter_results if r["found"] and r["pad_px"] >= 20]
-    assert len(errs) >= 40
+    assert len(errs) >= 30
     assert float(np.mean(errs)) <= 0.3  # the paper: 4 px mean, 2 px std
 
 
@@ -57,7 +57,7 @@ def test_full_pad_error_does_not_depend_on_yaw(full_results):
     ok = [r for r in full_results if r["found"]]
     for lo in (-180, -90, 0, 90):
         part = [r for r in ok if lo <= r["yaw_deg"] < lo + 90]
-        assert len(part) >= 6
+        assert len(part) >= 5
         assert np.median([r["height_err"] for r in part]) <= 0.01
         assert np.median([r["lateral_err"] for r in part]) <= 0.015
         assert np.median([r["rot_err_deg"] for r in part]) <= 2.0

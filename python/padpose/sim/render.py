@@ -58,7 +58,8 @@ def _rays(fx, fy, cx, cy, dist, width, height, ss):
     v = (np.arange(height)[:, None, None, None] + off[None, None, :, None])
     u, v = np.broadcast_arrays(u, v)
     x, y = _undistort(cam, u.astype(np.float64), v.astype(np.float64))
-    rays = np.stack([x, y, np.ones_like(x)], axis=-1)  # H, W, ss, ss, 3
+    # float32: 1e-7 relative is far below a pixel at any height, and halves the memory traffic.
+    rays = np.stack([x, y, np.ones_like(x)], axis=-1).astype(np.float32)  # H, W, ss, ss, 3
     rays.setflags(write=False)
     return rays
 
@@ -209,32 +210,40 @@ def render_frame(camera, pad, R_pad_cam, position_m, *, ground: Ground | None = 
     rays = rays_for(camera, supersample)
     R = np.asarray(R_pad_cam, float)
     C = np.asarray(position_m, float)
-    d = rays @ R.T  # pad-frame directions
+    d = rays @ R.T.astype(np.float32)  # pad-frame directions
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = -C[2] / d[..., 2]
     hit = lam > 0
     lam = np.where(hit, lam, 0.0)
     X = C[0] + lam * d[..., 0]
     Y = C[1] + lam * d[..., 1]
-    col = ground.colour(X, Y)
-    sky = np.array([200.0, 190.0, 180.0])
-    col[~hit] = sky
+    # The ground is smooth at the scale of a pixel: its colour is taken once per pixel (at the mean of
+    # the pixel's sample points); the pad's edges, which need it, get the full supersampling.
+    n = supersample * supersample
+    shade = np.ones(X.shape, np.float32)
+    if shadow is not None:
+        strength, offset, angle = shadow
+        a = np.deg2rad(angle)
+        shade = np.where(hit & ((np.cos(a) * X + np.sin(a) * Y) > offset), 1.0 - strength, 1.0)
     if draw_pad:
         W, H = pad.width_m / 2, pad.height_m / 2
         on = hit & (np.abs(X) <= W) & (np.abs(Y) <= H)
+    else:
+        on = np.zeros(X.shape, bool)
+    ground_w = ((hit & ~on) * shade).sum(axis=(2, 3)) / n
+    sky_w = (~hit).sum(axis=(2, 3)) / n
+    Xp, Yp = X.mean(axis=(2, 3)), Y.mean(axis=(2, 3))
+    img = ground.colour(Xp, Yp) * ground_w[..., None] + np.array([200.0, 190.0, 180.0]) * sky_w[..., None]
+    if draw_pad:
         if pad.has_quadrants():
             q = np.where(Y > 0, 0, 2) + np.where(X > 0, 1, 0)  # TL TR BL BR
             refs = np.array([np.asarray(_core.colour_bgr(c)) for c in pad.quadrants], float)
             refs = np.clip(refs + rng.uniform(-colour_jitter, colour_jitter, refs.shape), 0, 255)
-            col[on] = refs[q[on]]
+            for k in range(4):
+                wk = ((on & (q == k)) * shade).sum(axis=(2, 3)) / n
+                img += refs[k] * wk[..., None]
         else:
-            col[on] = np.array([235.0, 235.0, 235.0])
-    if shadow is not None:
-        strength, offset, angle = shadow
-        a = np.deg2rad(angle)
-        side = (np.cos(a) * X + np.sin(a) * Y) > offset
-        col[hit & side] *= (1.0 - strength)
-    img = col.mean(axis=(2, 3))  # average the supersamples
+            img += np.array([235.0, 235.0, 235.0]) * ((on * shade).sum(axis=(2, 3)) / n)[..., None]
     # Exposure, white balance, vignetting.
     img = img * exposure * np.asarray(white_balance, float)[None, None, :]
     if vignette > 0:
