@@ -119,7 +119,7 @@ TEST_CASE("pose/bad_input_throws") {
     REQUIRE_THROWS(estimate_pose(ok, pad.points(), bad));
 }
 
-TEST_CASE("linear/exact_and_noisy") {
+TEST_CASE("pose/linear_exact_and_noisy") {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");
     cv::Matx33d R;
