@@ -115,8 +115,9 @@ for ARCH in "${ARCHES[@]}"; do
   fi
 
   # Step 3: the tests, under qemu. The C++ packages install into the chroot as foreign packages.
+  # --reinstall: an earlier run may have left the same version installed.
   step "installing libpadpose0:$ARCH padpose-tools:$ARCH in the chroot"
-  in_chroot sh -c "cd /build && apt-get install -y -qq --no-install-recommends \
+  in_chroot sh -c "cd /build && apt-get install -y -qq --reinstall --no-install-recommends \
       ./libpadpose0_${VERSION}_$ARCH.deb ./padpose-tools_${VERSION}_$ARCH.deb" >"$BASE/install-$ARCH.log" 2>&1 \
     || { tail -20 "$BASE/install-$ARCH.log"; fail "installing the $ARCH packages failed"; }
   # qemu runs inside the chroot, so the chroot is the library root and its absolute symlinks (the
