@@ -688,6 +688,16 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
             ocn[j] = cn[static_cast<size_t>(order[j])];
             osides[j] = sides[static_cast<size_t>(order[j])];
         }
+        // A half or a quarter of the pad is a rectangle too: its aspect gives it away. Perspective
+        // within the tilts a landing sees changes the apparent aspect by well under 1.6x.
+        {
+            auto dn = [&](size_t i, size_t j) { return std::hypot(ocn[i].x - ocn[j].x, ocn[i].y - ocn[j].y); };
+            const double ar = (dn(0, 1) + dn(2, 3)) / std::max(dn(1, 2) + dn(3, 0), 1e-12);
+            if (std::abs(std::log(ar / (pad.width_m / pad.height_m))) > std::log(1.6)) {
+                obs.reason = "outline's aspect does not match the pad";
+                return obs;
+            }
+        }
         obs.corners.clear();
         obs.points.clear();
         obs.point_ids.clear();

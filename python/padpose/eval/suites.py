@@ -138,3 +138,35 @@ def summarise(results):
 
 
 __all__ = ["Case", "full_suite", "quarter_suite", "run_case", "summarise", "photo_grounds"]
+
+
+def main(argv=None):
+    """Prints the core's accuracy on the two suites the tests assert (a benchmark, not a test):
+    python -m padpose.eval.suites [--n-full 40] [--n-quarter 24] [--seed-full 101] [--seed-quarter 102]"""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m padpose.eval.suites", description=main.__doc__)
+    ap.add_argument("--n-full", type=int, default=40)
+    ap.add_argument("--n-quarter", type=int, default=24)
+    ap.add_argument("--seed-full", type=int, default=101)
+    ap.add_argument("--seed-quarter", type=int, default=102)
+    ap.add_argument("--supersample", type=int, default=4)
+    a = ap.parse_args(argv)
+    photos = photo_grounds(limit=12)
+    ground = "photo" if photos else "procedural"
+    out = {}
+    for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full)),
+                        ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter))):
+        res = [run_case(c, ground=ground, photos=photos, supersample=a.supersample) for c in cases]
+        s = summarise(res)
+        errs = [r["corner_err_px"] for r in res if r["found"] and r["pad_px"] >= 20]
+        s["corner_median_px"] = float(np.median(errs)) if errs else float("nan")
+        s["ms_corners_median"] = float(np.median([r["ms"].get("corners", np.nan) for r in res if r["found"]]))
+        out[name] = {k: round(v, 4) if isinstance(v, float) else v for k, v in s.items()}
+        print(name, json.dumps(out[name]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
