@@ -69,5 +69,8 @@ eval: build
 wheel: deps
 	$(VPY) -m pip wheel --no-deps --no-build-isolation -w dist .
 
+deb:
+	tools/build_deb.sh
+
 clean:
 	rm -rf $(BUILD) dist out

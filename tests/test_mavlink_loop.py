@@ -25,6 +25,9 @@ from padpose.loop import FlightLoop, TruthBoxes
 from padpose.mavlink import MavLink
 from padpose.sources import FolderSource
 
+needs_pymavlink = pytest.mark.skipif(importlib.util.find_spec("pymavlink") is None,
+                                     reason="pymavlink is not installed (pip install pymavlink)")
+
 HERE = Path(__file__).resolve().parent
 _spec = importlib.util.spec_from_file_location("mavpeer", HERE / "mavpeer.py")
 mavpeer = importlib.util.module_from_spec(_spec)
@@ -142,6 +145,7 @@ def check_targets(got, recs, autopilot, boot0, t0):
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+@needs_pymavlink
 def test_landing_target_matches_truth(tmp_path, descent, autopilot):
     cam, pad, frames = descent
     port = free_port()
@@ -175,6 +179,7 @@ def test_landing_target_matches_truth(tmp_path, descent, autopilot):
     check_targets(got, recs, autopilot, boot0, t0)
 
 
+@needs_pymavlink
 def test_reconnect_after_peer_restart(tmp_path, descent):
     """TCP link; the autopilot process is killed at 0.5 s and a new one started 0.1 s later: the loop
     goes on, reopens the link, sends again, and the log has every frame."""
@@ -230,6 +235,7 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
         assert min(abs(ref_time(m, "ardupilot", boot2) - t) for t in sent2) < 0.005
 
 
+@needs_pymavlink
 def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     """Frames 5 and 6 are corrupt files; between 1.2 s and 1.8 s the autopilot streams NaN attitude.
     Nothing is sent for those frames, every frame is logged with its reason, the others are sent."""

@@ -253,7 +253,7 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
     cv::Mat inv, dist;
     cv::bitwise_not(edges, inv);
     cv::distanceTransform(inv, dist, cv::DIST_L2, 3);
-    const int steps = 10;
+    const int steps = 16;
     for (int i = 0; i <= steps; ++i)
         for (int j = 0; j <= steps; ++j) {
             const double a = static_cast<double>(i) / steps, b = static_cast<double>(j) / steps;
@@ -571,7 +571,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
                 const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                 const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                 const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
-                const double radius = it == 0 ? std::max(2.0, 0.06 * len) : 1.5;
+                const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
                 const int ns = std::clamp(static_cast<int>(len), 8, 60);
                 const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns);
                 double rms = 0;
@@ -765,7 +765,9 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
             if (first_reason.empty()) first_reason = res.reason;
             continue;
         }
-        const double q = c.score + 2.0 * res.label_margin + (res.points.size() == kNumPadPoints ? 0.5 : 0.0);
+        // Straight, well-fitted sides and found inner lines mark the true outline.
+        const double q = c.score + 2.0 * res.label_margin + (res.points.size() == kNumPadPoints ? 1.0 : 0.0) -
+                         3.0 * res.edge_rms_px;
         if (q > best_q) {
             best_q = q;
             best = res;

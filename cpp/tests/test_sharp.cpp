@@ -112,8 +112,8 @@ TEST_CASE("sharp/linear_pose_six_points") {
         xn.emplace_back(c[0] / c[2], c[1] / c[2]);
     }
     const PoseEstimate e = solve_pose_linear(xn, X);
-    REQUIRE(rotation_angle_deg(e.R_cam_pad, R) < 1e-6);
-    REQUIRE(cv::norm(e.t_cam_pad - t) < 1e-9);
+    REQUIRE(rotation_angle_deg(e.R_cam_pad, R) < 1e-4);  // acos near 1: ~1e-6 deg is rounding (aarch64 FMA)
+    REQUIRE(cv::norm(e.t_cam_pad - t) < 1e-8);
     // Noise: 0.3 px on every point. The linear solution is unbiased but noisy in the tilt (a 160 px pad);
     // the nonlinear refinement (estimate_pose_sharp) must do better on the same points.
     std::normal_distribution<double> N(0, 0.3);
