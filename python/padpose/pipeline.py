@@ -60,26 +60,37 @@ def _box(b):
     return _core.Box(*vals)
 
 
-def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
-                   detect_ms=0.0) -> FrameResult:
-    """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or
-    ``_core.Attitude`` (radians). Bad input raises ValueError; "no pad here" is ``found=False``."""
+def run_stages(box, find_corners, solve_pose, detect_ms=0.0) -> FrameResult:
+    """Runs a corner stage ``find_corners(box) -> PadObservation`` and a pose stage
+    ``solve_pose(observation) -> PoseEstimate``, times both, and applies the rules every method shares:
+    no corners or no pose is ``found=False`` with the stage's reason, and a non-finite pose is never
+    reported as found."""
     box = _box(box)
     bbox = [box.x, box.y, box.w, box.h]
-    copt = corner_options or _core.CornerOptions()
-    popt = pose_options or _core.PoseOptions()
     t0 = time.perf_counter()
-    obs = _core.detect_corners(image, box, camera, pad, copt)
+    obs = find_corners(box)
     t1 = time.perf_counter()
     ms = {"detect": float(detect_ms), "corners": (t1 - t0) * 1e3}
     if not obs.found:
         return FrameResult(False, obs.reason, bbox, obs, None, ms)
-    ids = list(obs.point_ids)
-    model = np.asarray(pad.points())[ids]
-    pose = _core.estimate_pose(obs.points, model, camera, attitude, popt)
+    pose = solve_pose(obs)
     ms["pose"] = (time.perf_counter() - t1) * 1e3
     if not pose.ok:
         return FrameResult(False, pose.reason, bbox, obs, pose, ms)
     if not all(math.isfinite(v) for v in np.asarray(pose.position_m)):
         return FrameResult(False, "pose is not finite", bbox, obs, pose, ms)
     return FrameResult(True, "", bbox, obs, pose, ms)
+
+
+def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
+                   detect_ms=0.0) -> FrameResult:
+    """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or
+    ``_core.Attitude`` (radians). Bad input raises ValueError; "no pad here" is ``found=False``."""
+    copt = corner_options or _core.CornerOptions()
+    popt = pose_options or _core.PoseOptions()
+    model = np.asarray(pad.points())
+    return run_stages(
+        box,
+        lambda b: _core.detect_corners(image, b, camera, pad, copt),
+        lambda obs: _core.estimate_pose(obs.points, model[list(obs.point_ids)], camera, attitude, popt),
+        detect_ms)

@@ -6,13 +6,8 @@ returns the same :class:`padpose.pipeline.FrameResult`.
 """
 from __future__ import annotations
 
-import math
-import time
-
-import numpy as np
-
 from . import _core
-from .pipeline import FrameResult, _box
+from .pipeline import FrameResult, run_stages
 
 
 def estimate_frame_sharp(image, box, camera, pad, attitude=None, sharp_options=None, pose_options=None,
@@ -24,20 +19,7 @@ def estimate_frame_sharp(image, box, camera, pad, attitude=None, sharp_options=N
     (``PoseMethod.linear`` keeps the linear solution alone). Bad input raises ValueError; "no pad
     here" is ``found=False`` with a reason.
     """
-    box = _box(box)
-    bbox = [box.x, box.y, box.w, box.h]
     sopt = sharp_options or _core.SharpOptions()
     popt = pose_options or _core.PoseOptions()
-    t0 = time.perf_counter()
-    obs = _core.detect_corners_sharp(image, box, camera, pad, sopt)
-    t1 = time.perf_counter()
-    ms = {"detect": float(detect_ms), "corners": (t1 - t0) * 1e3}
-    if not obs.found:
-        return FrameResult(False, obs.reason, bbox, obs, None, ms)
-    pose = _core.estimate_pose_sharp(obs, camera, pad, attitude, popt)
-    ms["pose"] = (time.perf_counter() - t1) * 1e3
-    if not pose.ok:
-        return FrameResult(False, pose.reason, bbox, obs, pose, ms)
-    if not all(math.isfinite(v) for v in np.asarray(pose.position_m)):
-        return FrameResult(False, "pose is not finite", bbox, obs, pose, ms)
-    return FrameResult(True, "", bbox, obs, pose, ms)
+    return run_stages(box, lambda b: _core.detect_corners_sharp(image, b, camera, pad, sopt),
+                      lambda obs: _core.estimate_pose_sharp(obs, camera, pad, attitude, popt), detect_ms)
