@@ -17,7 +17,7 @@ from .. import _core
 from ..pipeline import estimate_frame
 from ..sim.composite import pad_target, render_composite
 from ..sim.render import Ground, pad_truth, photo_grounds, pose_from_attitude, render_frame
-from .suites import Case, full_suite, quarter_suite, summarise
+from .suites import Case, full_suite, quarter_suite, score_frame, summarise
 
 # ----------------------------------------------------------------------------- the paper's numbers
 PAPER_TABLE2 = [  # threshold, average IoU %, TP, FP, FN, F1 (YOLOv3, 38 test images)
@@ -64,40 +64,8 @@ def render_case(case: Case, camera, ground):
 
 
 def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05):
-    """``suites.run_case``'s scoring (the same box jitter, attitude noise and error definitions) on a
-    frame rendered elsewhere."""
-    if truth.get("bbox") is None or not truth.get("visible"):
-        return {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"], "found": False,
-                "reason": "pad not fully in view", "ms": {}, "attitude": case.attitude_noise_deg is not None}, None
-    rng = np.random.default_rng(case.seed + 7)
-    x, y, w, h = truth["bbox"]
-    j = rng.uniform(-box_jitter, box_jitter, 4)
-    box = [x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1])]
-    att = None
-    popt = _core.PoseOptions()
-    if case.attitude_noise_deg is not None:
-        s = math.radians(case.attitude_noise_deg)
-        att = _core.Attitude(case.roll + rng.normal(0, s), case.pitch + rng.normal(0, s), 0.0)
-        popt.attitude_sigma_deg = max(case.attitude_noise_deg, 0.1)
-    res = estimate_frame(img, box, camera, pad, att, None, popt)
-    out = {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"], "found": res.found,
-           "reason": res.reason, "ms": res.ms, "attitude": att is not None}
-    if not res.found:
-        return out, res
-    tc = np.asarray(truth["corners_px"])
-    out["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1)))
-    p = res.pose
-    pos = np.asarray(p.position_m)
-    t_true = np.asarray(truth["t_cam_pad"])
-    t_est = np.asarray(p.t_cam_pad)
-    out["height_err"] = abs(pos[2] - C[2]) / C[2]
-    out["lateral_err"] = float(np.linalg.norm(t_est[:2] - t_true[:2]) / C[2])
-    out["lateral_pad_err"] = float(np.linalg.norm(pos[:2] - C[:2]) / C[2])
-    out["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(p.R_pad_cam), R)
-    out["paper_pct"] = [100 * abs((C[2] - pos[2]) / C[2]),
-                        100 * abs((C[0] - pos[0]) / C[0]) if abs(C[0]) > 1e-9 else float("nan"),
-                        100 * abs((C[1] - pos[1]) / C[1]) if abs(C[1]) > 1e-9 else float("nan")]
-    return out, res
+    """``suites.run_case``'s scoring on a frame rendered elsewhere (see ``suites.score_frame``)."""
+    return score_frame(case, img, truth, pad, R, C, camera, box_jitter)
 
 
 def find_data_dir():

@@ -88,9 +88,20 @@ def run_case(case: Case, camera=None, ground="procedural", photos=None, supersam
     R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
     img, truth = render_frame(camera, pad, R, C, ground=make_ground(ground, case.seed, photos), supersample=supersample,
                               seed=case.seed, **case.render)
+    out, _ = score_frame(case, img, truth, pad, R, C, camera, box_jitter, corner_options, pose_options)
+    return out
+
+
+def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corner_options=None, pose_options=None):
+    """Runs the pipeline on one rendered frame of ``case`` and scores it against ``truth``: a
+    detector-like box (each edge off by up to ``box_jitter`` of the size), the case's attitude noise,
+    and the error definitions at the top of this module. Returns (scores dict, FrameResult or None)."""
+    base = {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"],
+            "attitude": case.attitude_noise_deg is not None}
+    if truth.get("bbox") is None or not truth.get("visible"):
+        return {**base, "found": False, "reason": "pad not fully in view", "ms": {}}, None
     rng = np.random.default_rng(case.seed + 7)
     x, y, w, h = truth["bbox"]
-    # A detector-like box: each edge off by up to box_jitter of the size.
     j = rng.uniform(-box_jitter, box_jitter, 4)
     box = [x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1])]
     att = None
@@ -101,27 +112,27 @@ def run_case(case: Case, camera=None, ground="procedural", photos=None, supersam
         if pose_options is None:
             popt.attitude_sigma_deg = max(case.attitude_noise_deg, 0.1)
     res = estimate_frame(img, box, camera, pad, att, corner_options, popt)
-    out = {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"], "found": res.found,
-           "reason": res.reason, "ms": res.ms}
+    out = {**base, "found": res.found, "reason": res.reason, "ms": res.ms}
     if not res.found:
-        return out
+        return out, res
     tc = np.asarray(truth["corners_px"])
-    out["corner_err_px"] = float(np.mean(np.linalg.norm(res.observation.corners - tc, axis=1)))
+    out["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1)))
     p = res.pose
     pos = np.asarray(p.position_m)
+    C = np.asarray(C, float)
     t_true = np.asarray(truth["t_cam_pad"])
     t_est = np.asarray(p.t_cam_pad)
     out["height_err"] = abs(pos[2] - C[2]) / C[2]
     out["lateral_err"] = float(np.linalg.norm(t_est[:2] - t_true[:2]) / C[2])
     out["lateral_pad_err"] = float(np.linalg.norm(pos[:2] - C[:2]) / C[2])
-    out["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(p.R_pad_cam), R)
+    out["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(p.R_pad_cam), np.asarray(R))
     # The paper's percent formula, for its Table 4.
     out["paper_pct"] = [100 * abs((C[2] - pos[2]) / C[2]),
                         100 * abs((C[0] - pos[0]) / C[0]) if abs(C[0]) > 1e-9 else float("nan"),
                         100 * abs((C[1] - pos[1]) / C[1]) if abs(C[1]) > 1e-9 else float("nan")]
     out["sigma_z"] = float(math.sqrt(max(np.asarray(p.position_cov)[2, 2], 0)))
     out["err_z"] = float(pos[2] - C[2])
-    return out
+    return out, res
 
 
 def summarise(results):
