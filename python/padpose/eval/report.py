@@ -16,7 +16,7 @@ import numpy as np
 from .. import _core
 from ..pipeline import estimate_frame
 from ..sim.composite import pad_target, render_composite
-from ..sim.render import Ground, pad_truth, photo_grounds, pose_from_attitude, render_frame
+from ..sim.render import Ground, find_data_dir, pad_truth, photo_grounds, pose_from_attitude, render_frame
 from .suites import Case, full_suite, quarter_suite, score_frame, summarise
 
 # ----------------------------------------------------------------------------- the paper's numbers
@@ -66,24 +66,6 @@ def render_case(case: Case, camera, ground):
 def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05):
     """``suites.run_case``'s scoring on a frame rendered elsewhere (see ``suites.score_frame``)."""
     return score_frame(case, img, truth, pad, R, C, camera, box_jitter)
-
-
-def find_data_dir():
-    """``$PADPOSE_DATA``, else the first ``shared/data`` beside a folder above this file (the source tree
-    and a build tree both sit under the project's root, beside ``shared/``), else None."""
-    env = os.environ.get("PADPOSE_DATA")
-    if env:
-        return env
-    d = os.path.dirname(os.path.abspath(__file__))
-    for _ in range(8):
-        cand = os.path.join(d, "shared", "data")
-        if os.path.isdir(cand):
-            return cand
-        parent = os.path.dirname(d)
-        if parent == d:
-            break
-        d = parent
-    return None
 
 
 class Grounds:

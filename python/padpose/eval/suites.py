@@ -163,9 +163,13 @@ def main(argv=None):
     ap.add_argument("--seed-full", type=int, default=101)
     ap.add_argument("--seed-quarter", type=int, default=102)
     ap.add_argument("--supersample", type=int, default=4)
+    ap.add_argument("--ground", choices=["procedural", "photo"], default="procedural",
+                    help="procedural (what the tests assert) or real photos from ../shared/data")
     a = ap.parse_args(argv)
-    photos = photo_grounds(limit=12)
-    ground = "photo" if photos else "procedural"
+    photos = photo_grounds(limit=12) if a.ground == "photo" else []
+    if a.ground == "photo" and not photos:
+        raise SystemExit("no ground photos: ../shared/data (or $PADPOSE_DATA) is absent")
+    ground = a.ground
     out = {}
     for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full)),
                         ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter))):

@@ -145,10 +145,29 @@ class Ground:
         return c * (0.75 + 0.5 * t[..., 2:3])
 
 
+def find_data_dir():
+    """``$PADPOSE_DATA``, else the first ``shared/data`` beside a folder above this file (the source tree
+    and a build tree both sit under the project's root, beside ``shared/``), else None."""
+    env = os.environ.get("PADPOSE_DATA")
+    if env:
+        return env
+    d = os.path.dirname(os.path.abspath(__file__))
+    while True:
+        cand = os.path.join(d, "shared", "data")
+        if os.path.isdir(cand):
+            return cand
+        parent = os.path.dirname(d)
+        if parent == d:
+            return None
+        d = parent
+
+
 def photo_grounds(data_dir=None, limit=None):
     """Ground photos from the shared real-image folder (never copied into the repository).
     Returns a list of BGR arrays; empty where the folder is absent."""
-    d = data_dir or os.environ.get("PADPOSE_DATA", os.path.join(os.path.dirname(__file__), "..", "..", "..", "..", "shared", "data"))
+    d = data_dir or find_data_dir()
+    if d is None:
+        return []
     files = sorted(glob.glob(os.path.join(d, "helipad-frames", "images", "*.jpg")))
     files += sorted(glob.glob(os.path.join(d, "chessboard-left", "*.jpg")))
     out = []
