@@ -231,7 +231,7 @@ class FlightLoop:
             return None, {"source": "none"}
         b = dets[0].box
         return b, {"source": "detector", "score": getattr(dets[0], "score", None),
-                   "box": [round(b.x, 2), round(b.y, 2), round(b.w, 2), round(b.h, 2)]}
+                   "box": [round(b.x, 6), round(b.y, 6), round(b.w, 6), round(b.h, 6)]}  # replay needs the exact box
 
     def _print(self, rec):
         every = self.cfg["print_every"]
