@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _core
-from .render import Ground, project_points, rays_for, render_frame
+from .render import Ground, apply_camera_effects, project_points, rays_for, render_frame
 
 
 def pad_target(pad, colour_jitter=12.0, seed=0):
@@ -104,22 +104,10 @@ def render_composite(camera, R_pad_cam, position_m, target, *, ground: Ground | 
         tcol = (col * inside[..., None]).sum(axis=(2, 3)) / np.maximum(inside.sum(axis=(2, 3)), 1)[..., None]
         patch = img[y0:y1, x0:x1]
         img[y0:y1, x0:x1] = patch * (1 - cover[..., None]) + tcol * cover[..., None]
-    img = img * exposure * np.asarray(white_balance, float)[None, None, :]
-    if vignette > 0:
-        yy, xx = np.mgrid[0:camera.height, 0:camera.width]
-        r2 = ((xx - camera.cx) ** 2 + (yy - camera.cy) ** 2) / (camera.width / 2) ** 2
-        img = img * (1.0 - vignette * r2)[..., None]
-    img = np.clip(img, 0, 255).astype(np.uint8)
-    if blur_sigma > 0:
-        img = _core.gaussian_blur(img, blur_sigma)
-    if motion_blur_px >= 1:
-        img = _core.motion_blur(img, motion_blur_px, motion_angle_deg)
-    if noise_sigma > 0:
-        rng = np.random.default_rng(seed + 1)
-        img = np.clip(img + rng.normal(0, noise_sigma, img.shape), 0, 255).astype(np.uint8)
-    if jpeg_quality:
-        img = _core.imdecode(_core.imencode(np.ascontiguousarray(img), ".jpg", int(jpeg_quality)))
-    return np.ascontiguousarray(img)
+    return apply_camera_effects(img, camera, np.random.default_rng(seed + 1), exposure=exposure,
+                                white_balance=white_balance, vignette=vignette, blur_sigma=blur_sigma,
+                                motion_blur_px=motion_blur_px, motion_angle_deg=motion_angle_deg,
+                                noise_sigma=noise_sigma, jpeg_quality=jpeg_quality)
 
 
 __all__ = ["pad_target", "tag_target", "target_box", "render_composite"]

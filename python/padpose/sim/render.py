@@ -214,6 +214,27 @@ def pad_truth(camera, pad, R_pad_cam, position_m):
     return truth
 
 
+def apply_camera_effects(img, camera, rng, *, exposure=1.0, white_balance=(1.0, 1.0, 1.0), vignette=0.0,
+                         blur_sigma=0.0, motion_blur_px=0.0, motion_angle_deg=0.0, noise_sigma=0.0, jpeg_quality=None):
+    """The optics and sensor chain on a float BGR image of the scene (0-255): exposure, white balance,
+    vignetting, optics blur, motion blur, noise (drawn from ``rng``), JPEG. Returns uint8, C-contiguous."""
+    img = img * exposure * np.asarray(white_balance, float)[None, None, :]
+    if vignette > 0:
+        yy, xx = np.mgrid[0:camera.height, 0:camera.width]
+        r2 = ((xx - camera.cx) ** 2 + (yy - camera.cy) ** 2) / (camera.width / 2) ** 2
+        img = img * (1.0 - vignette * r2)[..., None]
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    if blur_sigma > 0:
+        img = _core.gaussian_blur(img, blur_sigma)
+    if motion_blur_px >= 1:
+        img = _core.motion_blur(img, motion_blur_px, motion_angle_deg)
+    if noise_sigma > 0:
+        img = np.clip(img + rng.normal(0, noise_sigma, img.shape), 0, 255).astype(np.uint8)
+    if jpeg_quality:
+        img = _core.imdecode(_core.imencode(np.ascontiguousarray(img), ".jpg", int(jpeg_quality)))
+    return np.ascontiguousarray(img)
+
+
 def render_frame(camera, pad, R_pad_cam, position_m, *, ground: Ground | None = None, supersample=3, seed=0,
                  blur_sigma=0.0, motion_blur_px=0.0, motion_angle_deg=0.0, noise_sigma=0.0, jpeg_quality=None,
                  exposure=1.0, white_balance=(1.0, 1.0, 1.0), vignette=0.0, shadow=None, colour_jitter=12.0,
@@ -263,21 +284,8 @@ def render_frame(camera, pad, R_pad_cam, position_m, *, ground: Ground | None = 
                 img += refs[k] * wk[..., None]
         else:
             img += np.array([235.0, 235.0, 235.0]) * ((on * shade).sum(axis=(2, 3)) / n)[..., None]
-    # Exposure, white balance, vignetting.
-    img = img * exposure * np.asarray(white_balance, float)[None, None, :]
-    if vignette > 0:
-        yy, xx = np.mgrid[0:camera.height, 0:camera.width]
-        r2 = ((xx - camera.cx) ** 2 + (yy - camera.cy) ** 2) / (camera.width / 2) ** 2
-        img = img * (1.0 - vignette * r2)[..., None]
-    img = np.clip(img, 0, 255).astype(np.uint8)
-    if blur_sigma > 0:
-        img = _core.gaussian_blur(img, blur_sigma)
-    if motion_blur_px >= 1:
-        img = _core.motion_blur(img, motion_blur_px, motion_angle_deg)
-    if noise_sigma > 0:
-        img = np.clip(img + rng.normal(0, noise_sigma, img.shape), 0, 255).astype(np.uint8)
-    if jpeg_quality:
-        img = _core.imdecode(_core.imencode(np.ascontiguousarray(img), ".jpg", int(jpeg_quality)))
-    img = np.ascontiguousarray(img)
+    img = apply_camera_effects(img, camera, rng, exposure=exposure, white_balance=white_balance, vignette=vignette,
+                               blur_sigma=blur_sigma, motion_blur_px=motion_blur_px,
+                               motion_angle_deg=motion_angle_deg, noise_sigma=noise_sigma, jpeg_quality=jpeg_quality)
     truth = pad_truth(camera, pad, R, C)
     return img, truth
