@@ -102,3 +102,20 @@ def test_corrupt_image_file_is_value_error(tmp_path):
     f.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     with pytest.raises(ValueError, match="corrupt"):
         pp.imread(str(f))
+
+
+def test_unpickled_and_loaded_uint8_images_are_accepted(camera, pad, tmp_path):
+    """An image that went through pickle or np.save/np.load has an equal but distinct uint8 dtype object;
+    the core must take it (this was once rejected as "must be uint8, got uint8")."""
+    import pickle
+
+    from padpose.sim.render import pad_truth, pose_from_attitude, render_frame
+
+    R, C = pose_from_attitude(6.0, 0.3, -0.2, 0.4)
+    img, truth = render_frame(camera, pad, R, C, supersample=2, seed=3)
+    np.save(tmp_path / "f.npy", img)
+    for other in (pickle.loads(pickle.dumps(img)), np.load(tmp_path / "f.npy"), img.astype(np.dtype("u1"))):
+        res = estimate_frame(other, truth["bbox"], camera, pad)
+        assert res.found, res.reason
+        err = np.linalg.norm(np.asarray(res.observation.corners) - np.asarray(pad_truth(camera, pad, R, C)["corners_px"]), axis=1)
+        assert err.mean() < 0.3

@@ -20,7 +20,9 @@ inline cv::Mat mat_view(const py::handle& obj, const char* what = "image") {
         throw std::invalid_argument(std::string(what) + " must be a numpy array, got " +
                                     std::string(py::str(py::type::of(obj).attr("__name__"))));
     auto a = py::reinterpret_borrow<py::array>(obj);
-    if (!a.dtype().is(py::dtype::of<std::uint8_t>()))
+    // By kind and type character, not by identity: an unpickled or np.load-ed uint8 array carries an
+    // equal but distinct dtype object. (Not itemsize(): pybind11 2.10 reads it at NumPy 1's offset.)
+    if (!a.dtype().is(py::dtype::of<std::uint8_t>()) && (a.dtype().kind() != 'u' || a.dtype().char_() != 'B'))
         throw std::invalid_argument(std::string(what) + " must be uint8, got " + std::string(py::str(a.dtype())));
     if (a.ndim() != 2 && a.ndim() != 3)
         throw std::invalid_argument(std::string(what) + " must be HxW or HxWx3, got " + std::to_string(a.ndim()) + " dimensions");
