@@ -5,10 +5,16 @@ simulated descent :func:`truth_state`, answers TIMESYNC on its own boot clock, a
 LANDING_TARGET it receives (with its fields and receive time) as a JSON line to --out.
 
     python tests/mavpeer.py --url udpin:127.0.0.1:PORT --t0 UNIX --out received.jsonl
-        [--duration S] [--bad-attitude A,B] [--mode LAND] [--signing-key FILE]
+        [--duration S] [--bad-attitude A,B] [--mode LAND | --mode LOITER,1.2,LAND] [--autopilot px4]
+        [--signing-key HEX]
 
 --t0: the Unix time of trajectory time 0 (frame 0's capture time).
 --bad-attitude A,B: between trajectory times A and B the ATTITUDE stream carries NaN.
+--mode M or M1,T,M2: the flight mode in the HEARTBEAT (M1 before trajectory time T, M2 after; a change
+  is announced at once). --autopilot: ardupilot (copter custom_mode numbers) or px4 (main/sub mode).
+--signing-key: the 32-byte key as 64 hex characters; outgoing messages are signed, unsigned or badly
+  signed incoming ones are rejected. Each LANDING_TARGET line has ``signed``, ``link_id`` and ``raw``
+  (the packet, hex) so a test can check the signature itself.
 """
 from __future__ import annotations
 
@@ -71,6 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bad-attitude", default="")
     ap.add_argument("--mode", default="LAND")
     ap.add_argument("--signing-key", default="")
+    ap.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
     a = ap.parse_args(argv)
     from pymavlink import mavutil
 
@@ -78,23 +85,37 @@ def main(argv=None) -> int:
     boot0 = time.time()
     conn = mavutil.mavlink_connection(a.url, source_system=1, source_component=1, input=True)
     if a.signing_key:
-        with open(a.signing_key) as f:
-            key = bytes.fromhex(f.read().strip())
+        key = bytes.fromhex(a.signing_key.strip())
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
     bad = [float(x) for x in a.bad_attitude.split(",")] if a.bad_attitude else None
-    modes = {"LAND": 9, "RTL": 6, "LOITER": 5, "GUIDED": 4}
+    sched = a.mode.split(",")
+    mode_before, t_switch, mode_after = (sched[0], float(sched[1]), sched[2]) if len(sched) == 3 else (sched[0], 0.0, sched[0])
+    copter = {"LAND": 9, "RTL": 6, "LOITER": 5, "GUIDED": 4}
+    px4 = {"LAND": (4, 6), "RTL": (4, 5), "LOITER": (4, 3), "MISSION": (4, 4), "POSCTL": (3, 0)}
+
+    def heartbeat(mode):
+        flags = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
+        if a.autopilot == "px4":
+            main, sub = px4[mode]
+            conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, flags, (main << 16) | (sub << 24),
+                                    mav.MAV_STATE_ACTIVE)
+        else:
+            conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, flags, copter[mode],
+                                    mav.MAV_STATE_ACTIVE)
+
     out = open(a.out, "a", encoding="utf-8")
     out.write(json.dumps({"peer_boot0": boot0, "pid": os.getpid()}) + "\n")
     out.flush()
     next_att = next_hb = 0.0
+    last_mode = None
     end = time.time() + a.duration
     while time.time() < end:
         now = time.time()
         boot_ms = int((now - boot0) * 1000)
-        if now >= next_hb:
-            conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED,
-                                    modes.get(a.mode, 9), mav.MAV_STATE_ACTIVE)
+        mode = mode_before if now - a.t0 < t_switch else mode_after
+        if now >= next_hb or mode != last_mode:
+            heartbeat(mode)
+            last_mode = mode
             next_hb = now + 1.0
         if now >= next_att:
             tt = now - a.t0
@@ -121,6 +142,8 @@ def main(argv=None) -> int:
                 d["q"] = list(d["q"])
                 d["t_rx"] = time.time()
                 d["signed"] = bool(getattr(msg, "_signed", False))
+                d["link_id"] = getattr(msg, "_link_id", None)
+                d["raw"] = bytes(msg.get_msgbuf()).hex()
                 out.write(json.dumps(d) + "\n")
                 out.flush()
             msg = conn.recv_match(blocking=False)

@@ -225,9 +225,11 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     _, got1 = read_peer(out1)
     heads2, got2 = read_peer(out2)
     assert len(got1) >= 2 and len(got2) >= 2, (len(got1), len(got2), stats.reasons)
-    # frames captured while no autopilot was there sent nothing
-    dead = [r for r in recs if t0 + 0.55 <= r["t_capture"] <= t0 + 0.7]
+    # frames processed while no autopilot was there sent nothing (under load a frame captured in the
+    # gap may be processed after the new peer is up: then it is sent, rightly)
+    dead = [r for r in recs if r.get("link") and not r["link"]["connected"]]
     assert dead and all(not r["sent"] for r in dead)
+    assert all(t0 + 0.45 <= r["t_capture"] for r in dead)
     # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
     boot2 = heads2[0]["peer_boot0"]
     sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + 0.6)

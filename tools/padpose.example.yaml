@@ -14,6 +14,8 @@ height: 0
 camera: "rpi_v2_640x480"
 # landing pad: a pad YAML file or a preset name
 pad: "paper"
+# corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)
+method: "lines"
 # R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)
 mount: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
 # camera centre relative to the vehicle's reference point in body FRD, m
@@ -30,19 +32,19 @@ mavlink:
   source_component: 191
   # the autopilot's system id (messages from others are ignored)
   target_system: 1
-  # file with a MAVLink 2 signing key (64 hex characters or 32 bytes); null: unsigned
+  # file with the MAVLink 2 signing key: 64 hex characters, 32 raw bytes, or a passphrase (SHA-256, as MAVProxy's `signing setup`); null: unsigned
   signing_key: null
   # nothing from the autopilot for this long: the link is lost and reopened, s
   link_timeout_s: 3.0
 
 activation:
-  # when to look for the pad: always, gps (within activation.within_m of activation.land_at), or autopilot_mode (in one of activation.modes)
+  # when to look for the pad: always, gps (within activation.within_m of activation.land_at; latched), autopilot_mode (while in one of activation.modes) or gps_or_mode
   mode: "always"
   # landing point [lat, lon] in degrees for activation.mode gps
   land_at: null
   # horizontal distance to land_at that starts detection, m
   within_m: 20.0
-  # autopilot flight modes that start detection (pymavlink mode names)
+  # flight modes that start detection: LAND, RTL (ArduPilot copter custom_mode 9, 6; PX4 AUTO.LAND, AUTO.RTL) or other names padpose.mavlink.flight_mode_name gives
   modes: ["LAND", "RTL"]
 
 detector:

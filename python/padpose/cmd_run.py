@@ -19,13 +19,17 @@ def register(subparsers):
     p.add_argument("--source", help="picam, /dev/video0 or 0, a GStreamer pipeline, a video file or an image folder")
     p.add_argument("--fast", action="store_true", default=None, help="a file source plays as fast as it can")
     p.add_argument("--fps", type=float, help="camera rate to ask for, or an unstamped image folder's rate")
-    p.add_argument("--start-time", type=float, help="Unix time of a file source's first frame (default: now)")
+    p.add_argument("--start-time", type=float, help="Unix time of a video file's or unstamped folder's first frame "
+                                                    "(default: now); a time in the future waits for it")
     p.add_argument("--camera", help="OpenCV calibration YAML or a camera preset")
     p.add_argument("--pad", help="pad YAML or a pad preset")
     p.add_argument("--mavlink", help="pymavlink URL (udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, "
                                      "/dev/serial0,921600) or 'none' for no link")
     p.add_argument("--autopilot", choices=("ardupilot", "px4"))
-    p.add_argument("--signing-key", help="MAVLink 2 signing key file (64 hex characters or 32 bytes)")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key file: 64 hex characters, 32 raw bytes, or a passphrase "
+                                         "(hashed with SHA-256 as MAVProxy's `signing setup PASSPHRASE`)")
+    p.add_argument("--method", choices=("lines", "paper", "sharp"),
+                   help="corner method (default lines): lines, paper (the seed paper's) or sharp (Sharp et al.)")
     p.add_argument("--model", help="ONNX detector model, or truth:FILE for simulator truth boxes")
     p.add_argument("--land-at", help="LAT,LON of the landing point: detection starts within --within metres of it")
     p.add_argument("--within", type=float, help="activation distance to --land-at, m")
@@ -45,7 +49,8 @@ def overrides_from_args(args) -> dict:
     o = {"source": args.source, "fast": args.fast, "fps": args.fps, "camera": args.camera, "pad": args.pad,
          "mavlink.url": args.mavlink, "mavlink.autopilot": args.autopilot, "mavlink.signing_key": args.signing_key,
          "detector.model": args.model, "activation.land_at": args.land_at, "activation.within_m": args.within,
-         "activation.mode": args.activate, "log.dir": args.log, "log.save_frames": args.save_frames}
+         "activation.mode": args.activate, "log.dir": args.log, "log.save_frames": args.save_frames,
+         "method": args.method}
     if args.land_at and not args.activate:
         o["activation.mode"] = "gps"
     if args.no_attitude:
@@ -152,7 +157,9 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
     summary = {"frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
                "bad_frames": stats.bad_frames, "reasons": stats.reasons,
                "log": str(log.folder) if log is not None else None,
-               "link": dict(link.counts) if link is not None else None}
+               "link": dict(link.counts) if link is not None else None,
+               "detector": loop.box_desc, "method": cfg["method"],
+               "tracker": dict(loop.tracker.stats) if loop.tracker is not None else None}
     if as_json:
         print(json.dumps(summary))
     else:

@@ -95,22 +95,23 @@ def make_box_source(model: str | None):
 
 
 # ----------------------------------------------------------------------------- estimate
-def _estimate(img, box, camera, pad, attitude, pose_options):
-    try:
-        from padpose.pipeline import estimate_frame  # noqa: PLC0415 - the lead's composition
-    except ImportError:
-        estimate_frame = None
-    if estimate_frame is not None:
-        return estimate_frame(img, box, camera, pad, attitude=attitude, pose_options=pose_options)
-    # Fallback while padpose.pipeline is not there: the same two core calls.
-    import padpose
+METHODS = ("lines", "paper", "sharp")
 
-    obs = padpose.detect_corners(img, box, camera, pad)
-    if not obs.found:
-        return SimpleNamespace(found=False, reason=obs.reason, bbox=box, observation=obs, pose=None)
-    model = np.asarray(pad.points())[list(obs.point_ids)] if len(obs.point_ids) else np.asarray(pad.points())
-    pose = padpose.estimate_pose(obs.points, model, camera, attitude, pose_options)
-    return SimpleNamespace(found=bool(pose.ok), reason=pose.reason, bbox=box, observation=obs, pose=pose)
+
+def _estimate(img, box, camera, pad, attitude, pose_options, method="lines"):
+    """Frame + box -> FrameResult by the chosen corner method (as ``padpose estimate --method``)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+    if method == "sharp":
+        from padpose.sharp import estimate_frame_sharp  # noqa: PLC0415
+
+        return estimate_frame_sharp(img, box, camera, pad, attitude, pose_options=pose_options)
+    from padpose import _core
+    from padpose.pipeline import estimate_frame  # noqa: PLC0415 - the lead's composition
+
+    copt = _core.CornerOptions()
+    copt.method = getattr(_core.CornerMethod, method)
+    return estimate_frame(img, box, camera, pad, attitude=attitude, corner_options=copt, pose_options=pose_options)
 
 
 # ----------------------------------------------------------------------------- activation
@@ -123,6 +124,13 @@ def haversine_m(lat1, lon1, lat2, lon2) -> float:
 
 
 class Activation:
+    """When the loop looks for the pad (paper: detection starts near the landing point).
+
+    ``always``; ``gps``: once GLOBAL_POSITION_INT puts the vehicle within ``within_m`` of ``land_at``
+    (latched: it stays on); ``autopilot_mode``: while the HEARTBEAT's flight mode is one of ``modes``
+    (LAND, RTL); ``gps_or_mode``: either. ``reason`` says why the last frame was (not) used.
+    """
+
     def __init__(self, cfg: dict):
         self.mode = cfg["activation.mode"]
         self.land_at = cfg["activation.land_at"]
@@ -131,29 +139,48 @@ class Activation:
         self.gps_latched = False
         self.reason = ""
 
+    def _gps(self, link, t: float) -> bool:
+        if self.gps_latched:
+            self.reason = f"within {self.within_m:g} m of the landing point"
+            return True
+        g = link.global_position_at(t)
+        if g is None:
+            g = link.global_pos.latest()[1]
+        if g is None:
+            self.reason = "no GPS position (GLOBAL_POSITION_INT) yet"
+            return False
+        d = haversine_m(g[0], g[1], self.land_at[0], self.land_at[1])
+        if d <= self.within_m:
+            self.gps_latched = True
+            self.reason = f"{d:.2f} m from the landing point, within {self.within_m:g} m"
+            return True
+        self.reason = f"{d:.2f} m from the landing point, starts within {self.within_m:g} m"
+        return False
+
+    def _flight_mode(self, link) -> bool:
+        if not link.mode:
+            self.reason = "no flight mode from the autopilot's HEARTBEAT yet"
+            return False
+        ok = link.mode.upper() in self.modes
+        self.reason = f"mode {link.mode}" + ("" if ok else f", starts in {' or '.join(sorted(self.modes))}")
+        return ok
+
     def active(self, link, t: float) -> bool:
         if self.mode == "always":
             self.reason = "always"
             return True
-        ok = False
-        if self.mode in ("gps", "gps_or_mode") and link is not None:
-            if not self.gps_latched:
-                g = link.global_position_at(t)
-                if g is None:
-                    g = link.global_pos.latest()[1]
-                if g is not None:
-                    d = haversine_m(g[0], g[1], self.land_at[0], self.land_at[1])
-                    self.reason = f"{d:.0f} m from the landing point"
-                    if d <= self.within_m:
-                        self.gps_latched = True
-                else:
-                    self.reason = "no GPS position"
-            ok = self.gps_latched
-        if not ok and self.mode in ("autopilot_mode", "gps_or_mode") and link is not None:
-            ok = link.mode.upper() in self.modes
-            self.reason = f"mode {link.mode or '?'}"
         if link is None:
             self.reason = "no MAVLink link to activate from"
+            return False
+        ok = False
+        why = []
+        if self.mode in ("gps", "gps_or_mode"):
+            ok = self._gps(link, t)
+            why.append(self.reason)
+        if not ok and self.mode in ("autopilot_mode", "gps_or_mode"):
+            ok = self._flight_mode(link)
+            why.append(self.reason)
+        self.reason = "; ".join(why)
         return ok
 
 
@@ -214,6 +241,8 @@ class FlightLoop:
                 self.tracker = None
         self.stats = LoopStats()
         self.autopilot = cfg["mavlink.autopilot"]
+        self.method = cfg.get("method", "lines")
+        self._was_active = False
         self._header_done = False
 
     # -------------------------------------------------------------- helpers
@@ -225,13 +254,17 @@ class FlightLoop:
         if self.tracker is not None:
             step = self.tracker.box_for(frame.image)
             info = step.to_json() if hasattr(step, "to_json") else {"source": step.source}
-            return step.box, info
+            b = step.box
+            if b is not None:  # replay needs the exact box the flight used
+                info["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]
+            info["detector_runs"] = int(self.tracker.stats.get("detector", 0) + self.tracker.stats.get("none", 0))
+            return b, info
         dets = self.detector.detect(frame.image)
         if not dets:
             return None, {"source": "none"}
         b = dets[0].box
         return b, {"source": "detector", "score": getattr(dets[0], "score", None),
-                   "box": [round(b.x, 6), round(b.y, 6), round(b.w, 6), round(b.h, 6)]}  # replay needs the exact box
+                   "box": [float(b.x), float(b.y), float(b.w), float(b.h)]}  # replay needs the exact box
 
     def _print(self, rec):
         every = self.cfg["print_every"]
@@ -274,7 +307,16 @@ class FlightLoop:
         if not active:
             rec["gates"] = [f"inactive ({self.activation.reason})"]
             self.stats.inactive += 1
+            if self._was_active:
+                # Left LAND/RTL: the old track and the held box are void when detection starts again.
+                self.kf.reset()
+                if self.tracker is not None:
+                    self.tracker.reset()
+            self._was_active = False
             return rec
+        if not self._was_active:
+            rec["activated"] = self.activation.reason
+        self._was_active = True
         if link is not None:
             rec["link"] = {"connected": link.connected, "mode": link.mode, "offset_s": link.offset_s}
         # Step 1: a box.
@@ -297,7 +339,7 @@ class FlightLoop:
         # Step 3: corners and pose.
         t0 = time.perf_counter()
         try:
-            fr = _estimate(frame.image, box, self.camera, self.pad, prior, self.pose_options)
+            fr = _estimate(frame.image, box, self.camera, self.pad, prior, self.pose_options, self.method)
         except ValueError as exc:
             rec["gates"] = [f"estimate failed: {exc}"]
             return rec

@@ -132,9 +132,21 @@ class History:
 
 
 def load_signing_key(path: str) -> bytes:
-    """A 32-byte MAVLink 2 signing key from a file: 64 hex characters, or 32 raw bytes."""
-    with open(path, "rb") as f:
-        data = f.read()
+    """The 32-byte MAVLink 2 signing key in a file.
+
+    * 64 hex characters (surrounding white space ignored): the key itself;
+    * exactly 32 bytes: the raw key;
+    * anything else: a passphrase (UTF-8, one trailing newline ignored), hashed with SHA-256 as
+      MAVProxy's ``signing setup PASSPHRASE`` does, so the same passphrase gives the same key on the
+      ground station. A 32-character passphrase needs its newline, or it is read as a raw key.
+    """
+    import hashlib
+
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as exc:
+        raise ValueError(f"signing key file {path}: cannot be read ({exc.strerror or exc})") from exc
     text = data.strip()
     if len(text) == 64:
         try:
@@ -143,7 +155,45 @@ def load_signing_key(path: str) -> bytes:
             pass
     if len(data) == 32:
         return data
-    raise ValueError(f"signing key file {path}: need 64 hex characters or 32 raw bytes, got {len(data)} bytes")
+    phrase = data[:-1] if data.endswith(b"\n") else data
+    phrase = phrase[:-1] if phrase.endswith(b"\r") else phrase
+    if not phrase:
+        raise ValueError(f"signing key file {path}: empty (need 64 hex characters, 32 raw bytes or a passphrase)")
+    try:
+        phrase.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"signing key file {path}: {len(data)} bytes that are neither a key (64 hex characters "
+                         "or 32 raw bytes) nor a UTF-8 passphrase") from exc
+    return hashlib.sha256(phrase).digest()
+
+
+# Flight modes that mean "landing now" (activation.modes): ArduPilot copter custom_mode numbers, and PX4's
+# custom_mode = main mode in bits 16-23, sub-mode in bits 24-31 (px4_custom_mode.h).
+ARDUCOPTER_MODES = {9: "LAND", 6: "RTL", 5: "LOITER", 4: "GUIDED", 3: "AUTO", 0: "STABILIZE", 2: "ALT_HOLD",
+                    16: "POSHOLD", 17: "BRAKE", 21: "SMART_RTL"}
+PX4_MAIN_AUTO = 4
+PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW_TARGET",
+                9: "PRECLAND"}
+PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
+_COPTER_TYPES = (2, 3, 4, 13, 14, 15, 29)  # MAV_TYPE_QUADROTOR, COAXIAL, HELICOPTER, HEXA, OCTO, TRICOPTER, DODECA
+
+
+def flight_mode_name(autopilot: int, vehicle_type: int, base_mode: int, custom_mode: int) -> str:
+    """The flight mode of a HEARTBEAT as a name ("LAND", "RTL", ...), from the numbers each autopilot
+    documents: ArduPilot copter custom_mode (LAND = 9, RTL = 6); PX4 main mode AUTO = 4 with sub-mode
+    LAND = 6, RTL = 5 (so PX4's AUTO.LAND is "LAND"). "" when no custom mode is flagged; otherwise
+    ``MODE(n)`` for a number not in the tables."""
+    if not base_mode & 1:  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        return ""
+    if autopilot == 3 and vehicle_type in _COPTER_TYPES:  # MAV_AUTOPILOT_ARDUPILOTMEGA
+        return ARDUCOPTER_MODES.get(int(custom_mode), f"MODE({int(custom_mode)})")
+    if autopilot == 12:  # MAV_AUTOPILOT_PX4
+        main = (int(custom_mode) >> 16) & 0xFF
+        sub = (int(custom_mode) >> 24) & 0xFF
+        if main == PX4_MAIN_AUTO:
+            return PX4_AUTO_SUB.get(sub, f"AUTO({sub})")
+        return PX4_MAIN.get(main, f"MODE({main})")
+    return f"MODE({int(custom_mode)})"
 
 
 class MavLink:
@@ -287,10 +337,13 @@ class MavLink:
         if mtype == "HEARTBEAT":
             if msg.type in (self.mav.MAV_TYPE_GCS, self.mav.MAV_TYPE_ONBOARD_CONTROLLER):
                 return
-            try:
-                self.mode = self.mavutil.mode_string_v10(msg)
-            except Exception:  # noqa: BLE001
-                self.mode = str(msg.custom_mode)
+            name = flight_mode_name(msg.autopilot, msg.type, msg.base_mode, msg.custom_mode)
+            if name.startswith("MODE("):  # not in our tables (a plane, a rover): pymavlink's name, if it has one
+                try:
+                    name = self.mavutil.mode_string_v10(msg) or name
+                except Exception:  # noqa: BLE001
+                    pass
+            self.mode = name
             self.armed = bool(msg.base_mode & self.mav.MAV_MODE_FLAG_SAFETY_ARMED)
         elif mtype == "TIMESYNC":
             self._handle_timesync(msg, t_rx)

@@ -82,14 +82,22 @@ class FrameSource:
 
 
 class _Pacer:
-    """Sleeps so that frame times t (seconds of media time) are delivered at wall time start + t."""
+    """Sleeps so that frame times t (seconds of media time) are delivered at wall time start + t.
 
-    def __init__(self, fast: bool):
+    ``start_at``: a Unix time; when it lies in the future, the first frame waits for it (so a replay can
+    be lined up with a simulated autopilot); the rest follow at the source's rate."""
+
+    def __init__(self, fast: bool, start_at: float | None = None):
         self.fast = fast
+        self.start_at = start_at
         self.wall0: float | None = None
         self.media0 = 0.0
 
     def wait(self, media_t: float) -> None:
+        if self.wall0 is None and self.start_at is not None:
+            delay = self.start_at - time.time()
+            if 0 < delay < 3600:
+                time.sleep(delay)
         if self.fast:
             return
         now = time.monotonic()
@@ -124,6 +132,7 @@ class FolderSource(FrameSource):
         self.fps = float(fps)
         self.fast = fast
         self.start_time = time.time() if start_time is None else float(start_time)
+        self._start_at = None if start_time is None else float(start_time)
         self.times = [capture_time_from_name(p.name) for p in self.files]
         self.stamped = all(t is not None for t in self.times)
         if not self.stamped:
@@ -136,7 +145,7 @@ class FolderSource(FrameSource):
     def _frames(self) -> Iterator[Frame]:
         import padpose
 
-        pacer = _Pacer(self.fast)
+        pacer = _Pacer(self.fast, None if self.stamped else self._start_at)
         for i, (path, t) in enumerate(zip(self.files, self.times)):
             pacer.wait(t)
             try:
@@ -157,15 +166,28 @@ class VideoSource(FrameSource):
         from padpose import _core
 
         self.source = str(source)
-        self.reader = _core.VideoReader(self.source, int(width), int(height), float(fps))
+        kind = _core.video_source_kind(self.source) if hasattr(_core, "video_source_kind") else ""
+        try:
+            self.reader = _core.VideoReader(self.source, int(width), int(height), float(fps))
+        except ValueError as exc:
+            if kind == "gstreamer":
+                raise ValueError(
+                    f"GStreamer pipeline {self.source!r} could not be started ({exc}). Try it with "
+                    "`gst-launch-1.0 ... ! fakesink`; it must end in appsink, and its elements need their "
+                    "plugins (gstreamer1.0-plugins-base/-good, gstreamer1.0-libcamera for libcamerasrc)") from exc
+            if kind == "device":
+                raise ValueError(f"V4L2 device {self.source!r} exists but could not be opened ({exc}): "
+                                 "is another program using it, or does it lack a video capture node?") from exc
+            raise
         self.kind = self.reader.kind
         self.fast = fast
         self.fps = self.reader.fps() if self.reader.fps() > 0 else float(fps)
         self.start_time = time.time() if start_time is None else float(start_time)
+        self._start_at = None if start_time is None else float(start_time)
         self.max_bad_in_row = max_bad_in_row
 
     def _frames(self) -> Iterator[Frame]:
-        pacer = _Pacer(self.fast or self.kind != "file")
+        pacer = _Pacer(self.fast or self.kind != "file", self._start_at if self.kind == "file" else None)
         bad_in_row = 0
         while True:
             r = self.reader.read()
@@ -188,55 +210,87 @@ class VideoSource(FrameSource):
         self.reader.release()
 
 
+def sensor_time_to_unix(sensor_ns: int, boottime_now_s: float | None = None, unix_now_s: float | None = None) -> float:
+    """A libcamera ``SensorTimestamp`` (ns on CLOCK_BOOTTIME: start of the exposure of the first row)
+    as Unix time: now on the Unix clock minus how long ago it was on the boot clock."""
+    b = time.clock_gettime(time.CLOCK_BOOTTIME) if boottime_now_s is None else boottime_now_s
+    u = time.time() if unix_now_s is None else unix_now_s
+    return u - (b - sensor_ns * 1e-9)
+
+
+def _import_picamera2():
+    try:
+        from picamera2 import Picamera2  # noqa: PLC0415 - optional, Raspberry Pi OS only
+    except ImportError as exc:
+        raise ValueError(
+            "the picam source needs picamera2, which ships with Raspberry Pi OS only: `sudo apt install "
+            "python3-picamera2` and create the venv with --system-site-packages (it is not on PyPI for "
+            f"other systems; elsewhere use a V4L2 device or a GStreamer pipeline): {exc}") from exc
+    return Picamera2
+
+
 class PicamSource(FrameSource):
-    """Raspberry Pi camera through picamera2 (libcamera), BGR frames with sensor timestamps."""
+    """Raspberry Pi camera through picamera2 (libcamera), BGR frames with sensor timestamps.
+
+    Each frame comes from one ``capture_request()``: its image (``make_array("main")``) and its metadata
+    (``get_metadata()``) belong to the same exposure, which separate ``capture_array()`` and
+    ``capture_metadata()`` calls do not guarantee."""
 
     kind = "picam"
 
-    def __init__(self, width: int = 640, height: int = 480, fps: float = 30.0, on_bad_frame=None):
+    def __init__(self, width: int = 640, height: int = 480, fps: float = 30.0, on_bad_frame=None,
+                 max_failures_in_row: int = 100):
         super().__init__(on_bad_frame)
-        try:
-            from picamera2 import Picamera2  # noqa: PLC0415 - optional, Raspberry Pi only
-        except ImportError as exc:
-            raise ValueError(
-                "the picam source needs picamera2 (Raspberry Pi OS: `sudo apt install python3-picamera2`; "
-                f"the venv must see system packages): {exc}") from exc
+        Picamera2 = _import_picamera2()
+        if not fps > 0:
+            raise ValueError("picam: fps must be > 0")
         self.fps = float(fps)
+        self.max_failures_in_row = int(max_failures_in_row)
         self.cam = Picamera2()
         # "RGB888" in libcamera's naming is B, G, R byte order in memory: what OpenCV calls BGR.
+        frame_us = int(round(1e6 / fps))
         cfg = self.cam.create_video_configuration(
             main={"size": (int(width), int(height)), "format": "RGB888"},
-            controls={"FrameDurationLimits": (int(1e6 / fps), int(1e6 / fps))})
+            controls={"FrameDurationLimits": (frame_us, frame_us)})
         self.cam.configure(cfg)
         self.cam.start()
 
     def _frames(self) -> Iterator[Frame]:
         index = 0
+        failures = 0
         while True:
             try:
                 req = self.cam.capture_request()
             except Exception as exc:  # noqa: BLE001 - the camera stack raises many kinds
                 self._bad(index, "", f"capture failed: {exc}")
                 index += 1
+                failures += 1
+                if failures >= self.max_failures_in_row:
+                    return
                 time.sleep(0.05)
                 continue
             try:
                 img = np.ascontiguousarray(req.make_array("main"))
-                meta = req.get_metadata()
+                meta = req.get_metadata() or {}
+            except Exception as exc:  # noqa: BLE001
+                self._bad(index, "", f"frame unreadable: {exc}")
+                index += 1
+                continue
             finally:
                 req.release()
+            failures = 0
+            if img.ndim == 3 and img.shape[2] == 4:  # XBGR8888 / XRGB8888 layouts: drop the padding byte
+                img = np.ascontiguousarray(img[:, :, :3])
             ts = meta.get("SensorTimestamp")
-            if ts is not None:
-                # Sensor time is CLOCK_BOOTTIME ns; move it to the Unix clock.
-                t = time.time() - (time.clock_gettime(time.CLOCK_BOOTTIME) - ts * 1e-9)
-            else:
-                t = time.time()
+            t = sensor_time_to_unix(int(ts)) if ts is not None else time.time()
             yield Frame(img, t, index, "")
             index += 1
 
     def close(self) -> None:
-        self.cam.stop()
-        self.cam.close()
+        try:
+            self.cam.stop()
+        finally:
+            self.cam.close()
 
 
 def open_source(spec: str, fast: bool = False, start_time: float | None = None, fps: float = 0.0,
@@ -248,6 +302,13 @@ def open_source(spec: str, fast: bool = False, start_time: float | None = None, 
         return PicamSource(width or 640, height or 480, fps or 30.0, on_bad_frame=on_bad_frame)
     if os.path.isdir(spec):
         return FolderSource(spec, fps=fps or 10.0, fast=fast, start_time=start_time, on_bad_frame=on_bad_frame)
+    if spec.isdigit() or spec.startswith("/dev/video"):
+        dev = f"/dev/video{spec}" if spec.isdigit() else spec
+        if not os.path.exists(dev):
+            present = sorted(str(p) for p in Path("/dev").glob("video*"))
+            raise ValueError(f"V4L2 device {dev} does not exist (video devices here: "
+                             f"{', '.join(present) if present else 'none'}); is the camera connected and its "
+                             "driver loaded? A Pi camera on libcamera is --source picam")
     is_live = spec.isdigit() or spec.startswith("/dev/video") or "!" in spec
     if not is_live and not os.path.exists(spec):
         raise ValueError(f"source {spec!r}: no such file or folder (and not picam, a device or a pipeline)")
