@@ -1,6 +1,8 @@
 """`padpose eval` on small suites, asserting the core issue's accuracy bounds ("Accuracy this must reach")
-on renders the tuning never saw: new seeds (301, 302) and new procedural grounds. The full suites run
-as benchmarks (`padpose eval --suite full`, `make eval`)."""
+on renders the tuning never saw: new seeds (301, 302) and new procedural grounds. The same full-pad frames
+are also scored with `--method sharp` (Sharp, Shakernia & Sastry), and the slides' tripod case runs through
+`padpose eval --suite tripod --method sharp`. The full suites run as benchmarks (`padpose eval --suite full`,
+`padpose eval --compare lines,sharp`, `make eval`)."""
 import json
 
 import pytest
@@ -16,9 +18,16 @@ def camera():
 
 
 @pytest.fixture(scope="module")
-def full_results(camera):
-    # Procedural grounds only, so the numbers do not depend on whether ../shared/data is present.
-    return R.run_cases(R.full_suite(24, seed=301, camera=camera), camera, R.Grounds(photos=False))
+def full_by_method(camera):
+    # Procedural grounds only, so the numbers do not depend on whether ../shared/data is present. Each
+    # frame is rendered once and scored by both methods (same box).
+    return R.run_cases_methods(R.full_suite(24, seed=301, camera=camera), camera, R.Grounds(photos=False),
+                               ("lines", "sharp"))
+
+
+@pytest.fixture(scope="module")
+def full_results(full_by_method):
+    return full_by_method["lines"]
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +52,9 @@ def test_full_pad_no_attitude_height_lateral_corners(full_results):
     assert not failed, failed
 
 
-@pytest.mark.xfail(strict=True, reason="the core misses these bounds on such renders: rotation error median 1.47 deg "
-                   "(bound 1 deg) and, for yaw 0..90 deg, height median 0.77 % (bound 0.5 %) on 40 frames of seed 301")
+@pytest.mark.xfail(strict=True, reason="the core misses these bounds on these 24 renders (seed 301, measured at "
+                   "4e50581): rotation error median 1.32 deg (bound 1 deg; 1.09 / 1.50 / 0.67 / 1.59 deg per yaw "
+                   "quadrant) and, for yaw 0..90 deg, height median 0.57 % (bound 0.5 %)")
 def test_full_pad_no_attitude_rotation_and_height_for_every_yaw(full_results):
     checks = _checks(R.check_full(full_results), _per_yaw_height_or_rotation)
     assert len(checks) == 1 + 4 + 4
@@ -83,7 +93,7 @@ def test_eval_cli_negatives_report(negatives):
 
 
 @pytest.mark.xfail(strict=True, reason="the core returns a pose for some random boxes on pad-free ground "
-                   "(3-4 of 8 here; `padpose eval --suite negatives`)")
+                   "(1 of 8 here at 4e50581, was 3-4; `padpose eval --suite negatives`)")
 def test_no_pose_without_a_pad(negatives):
     assert negatives[1]["negatives"]["false_poses"] == 0
 
@@ -91,3 +101,58 @@ def test_no_pose_without_a_pad(negatives):
 def test_eval_cli_rejects_bad_n(capsys):
     assert main(["eval", "--suite", "full", "--n", "0"]) == 2
     assert "--n" in capsys.readouterr().err
+
+
+def test_sharp_method_on_the_full_suite(full_by_method):
+    """`--method sharp` on the same 24 full-pad frames (2-30 m, no attitude). Measured at 4e50581: found 21/24
+    (it misses pads under ~40 px), corner mean 0.17 px, height median 0.16 % (p95 2.0 %), lateral median
+    0.02 %, rotation median 1.18 deg. Bounds: those with margin."""
+    s = R.summarise(full_by_method["sharp"])
+    assert s["n"] == 24
+    assert s["found_rate"] >= 0.8
+    assert s["corner_mean_px"] <= 0.3
+    assert s["height_med"] <= 0.004
+    assert s["height_p95"] <= 0.04
+    assert s["lateral_med"] <= 0.002
+    assert s["rot_med_deg"] <= 2.0
+    # Pads of 50 px and more: every one found.
+    big = [r for r in full_by_method["sharp"] if r["pad_px"] >= 50]
+    assert big and all(r["found"] for r in big)
+
+
+@pytest.fixture(scope="module")
+def tripod_sharp(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tripod")
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["eval", "--suite", "tripod", "--method", "sharp", "--out", str(out), "--json"])
+    return rc, json.loads(buf.getvalue()), (out / "report_tripod_sharp.md").read_text()
+
+
+def test_eval_cli_tripod_case_sharp_beats_the_slides(tripod_sharp):
+    """The slides' tripod poses through `padpose eval --suite tripod --method sharp`: the issue requires
+    rotation error < 1 deg and translation error < 1 % of the range (the slides: 1.6 deg, 79.9 mm at 1.1 m)."""
+    rc, res, report = tripod_sharp
+    assert rc == 0
+    assert res["method"] == "sharp"
+    rows = res["tripod"]
+    assert len(rows) == len(R.SLIDES_TRIPOD) == 5
+    for r in rows:
+        assert r["found"], r["reason"]
+        assert r["rot_err_deg"] < 1.0, r
+        assert r["T_err_pct_of_range"] < 1.0, r
+        assert max(r["angle_err_deg"]) < 1.0, r
+    assert res["summary"]["found"] == 5
+    assert "--method sharp" in report and report.count("| yes |") == 5
+
+
+def test_eval_cli_rejects_bad_method_lists(capsys):
+    assert main(["eval", "--compare", "lines"]) == 2
+    assert "--compare" in capsys.readouterr().err
+    assert main(["eval", "--compare", "lines,hough"]) == 2
+    assert main(["eval", "--compare", "lines,sharp", "--suite", "full"]) == 2
+    with pytest.raises(SystemExit):
+        main(["eval", "--suite", "full", "--method", "hough"])

@@ -1,5 +1,7 @@
-"""``padpose eval --suite paper|full|hard|negatives``: render a suite with exact truth, run the
-pipeline, print the tables beside the paper's published numbers, write a Markdown report and plots.
+"""``padpose eval --suite paper|full|hard|negatives|tripod [--method lines|paper|sharp]``: render a suite
+with exact truth, run the pipeline with the chosen corner/pose method, print the tables beside the
+paper's published numbers, write a Markdown report and plots. ``padpose eval --compare lines,sharp``
+prints the methods side by side on the same frames, with the slides' own results.
 
 - ``paper``: Table 2/3 (detection IoU table and time, when a detector model exists), the corner error
   (paper: 4 px mean, 2 px std), Table 4 (quarter pad at 6.65 / 10.85 / 16.1 m, yaw differences
@@ -7,7 +9,9 @@ pipeline, print the tables beside the paper's published numbers, write a Markdow
   issue's bounds, and the slides' tripod case;
 - ``full``: the full pad at 2-30 m, any yaw, roll/pitch within 15 deg, no attitude, against the bounds;
 - ``hard``: motion blur, over/under exposure, shadow, JPEG 60, pads of 12-20 px;
-- ``negatives``: frames with no pad.
+- ``negatives``: frames with no pad;
+- ``tripod``: the slides' tripod case alone (five poses at ~1.1 m).
+Methods: ``lines`` (default), ``paper`` (the seed paper's corners), ``sharp`` (Sharp, Shakernia & Sastry).
 """
 from __future__ import annotations
 
@@ -17,7 +21,8 @@ import sys
 
 from .cli import UsageError
 
-SUITES = ("paper", "full", "hard", "negatives")
+SUITES = ("paper", "full", "hard", "negatives", "tripod")
+METHODS = ("lines", "paper", "sharp")
 
 
 def register(subparsers):
@@ -25,8 +30,15 @@ def register(subparsers):
         "eval", help="the paper's tables on rendered suites, beside the paper's numbers",
         description="Renders a suite (exact truth), runs the pipeline with a detector-like box, and prints "
                     "the paper's tables beside its published numbers; writes a Markdown report and PNG plots.",
-        epilog="Example: padpose eval --suite paper --out out/eval")
-    p.add_argument("--suite", choices=SUITES, default="paper", help="which suite (default paper)")
+        epilog="Examples: padpose eval --suite paper --out out/eval; padpose eval --suite full --method sharp; "
+               "padpose eval --compare lines,sharp --n 100")
+    p.add_argument("--suite", choices=SUITES, default=None, help="which suite (default paper)")
+    p.add_argument("--method", choices=METHODS, default="lines",
+                   help="corner/pose method: lines (default), paper (the seed paper's Canny+Hough+Harris), sharp "
+                        "(Sharp, Shakernia & Sastry: threshold, components, convex corners, linear pose + refinement)")
+    p.add_argument("--compare", metavar="M1,M2",
+                   help="instead of one suite: these methods side by side on the same frames (full pad and quarter "
+                        "pad: --n each, default 100; hard: --n/5 per kind; the tripod poses), with the slides' results")
     p.add_argument("--n", type=int, default=None,
                    help="frames per sample (paper: 48 per sample and 3 per Table 4 cell; full: 200; hard: 20 per "
                         "kind; negatives: 100)")
@@ -53,19 +65,22 @@ def _jsonable(x):
     return x
 
 
-def evaluate(suite, n=None, seed=None, out_dir=None, progress=True):
-    """Runs one suite; returns (markdown text, results dict)."""
+def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="lines"):
+    """Runs one suite with one corner/pose method; returns (markdown text, results dict)."""
     from . import _core
     from .eval import report as R
     from .train.progress import Progress
 
     camera = _core.camera_preset("rpi_v2_640x480")
     grounds = R.Grounds()
-    md = [f"# padpose eval --suite {suite}", "",
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}")
+    md = [f"# padpose eval --suite {suite} --method {method}", "",
           f"Camera: the paper's Raspberry Pi v2.1 at 640x480 (rpi_v2_640x480). Boxes: the truth box with each edge "
           f"moved by up to 5 % (a detector's error). Grounds: procedural"
-          f"{' and real photos from ../shared/data' if grounds.photos else ' (../shared/data absent: no photos)'}."]
-    res: dict = {"suite": suite}
+          f"{' and real photos from ../shared/data' if grounds.photos and suite != 'tripod' else ''}"
+          f"{' (../shared/data absent: no photos)' if not grounds.photos and suite != 'tripod' else ''}."]
+    res: dict = {"suite": suite, "method": method}
     groups = []
     if suite == "paper":
         k = n or 48
@@ -75,10 +90,10 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True):
         quarter = R.quarter_suite(k, seed=(seed or 11) + 1, camera=camera)
         total = len(cases4) + len(full) + len(quarter) + len(R.SLIDES_TRIPOD)
         bar = Progress(total, "eval paper") if progress else None
-        r_full = R.run_cases(full, camera, grounds, bar)
-        r_quarter = R.run_cases(quarter, camera, grounds, bar)
-        r4 = R.run_cases(cases4, camera, grounds, bar)
-        tri = R.run_tripod(camera)
+        r_full = R.run_cases(full, camera, grounds, bar, method)
+        r_quarter = R.run_cases(quarter, camera, grounds, bar, method)
+        r4 = R.run_cases(cases4, camera, grounds, bar, method)
+        tri = R.run_tripod(camera, method)
         if bar:
             bar.update(len(R.SLIDES_TRIPOD))
             bar.close()
@@ -123,7 +138,7 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True):
         k = n or 200
         cases = R.full_suite(k, seed=seed or 21, camera=camera)
         bar = Progress(len(cases), "eval full") if progress else None
-        r = R.run_cases(cases, camera, grounds, bar)
+        r = R.run_cases(cases, camera, grounds, bar, method)
         if bar:
             bar.close()
         md += ["", "## Full pad, 2-30 m, any yaw, roll/pitch within 15 deg, no attitude", "",
@@ -140,17 +155,22 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True):
         k = n or 20
         kinds = R.hard_cases(k, seed=seed or 70, camera=camera)
         bar = Progress(sum(len(v) for v in kinds.values()), "eval hard") if progress else None
-        out = [(name, R.run_cases(cs, camera, grounds, bar)) for name, cs in kinds.items()]
+        out = [(name, R.run_cases(cs, camera, grounds, bar, method)) for name, cs in kinds.items()]
         if bar:
             bar.close()
         md += ["", "## Hard conditions (full pad, 2-30 m, no attitude; tiny pads with attitude)", "",
                R.md_summary_table(out)]
         res["summary"] = {name: R.summarise(r) for name, r in out}
         groups = out
+    elif suite == "tripod":
+        tri = R.run_tripod(camera, method)
+        md += ["", "## The slides' tripod case (quarter pad at ~1.1 m, no attitude)", "", R.md_tripod(tri)]
+        res["tripod"] = tri
+        res["summary"] = R.summarise_tripod(tri)
     else:
         k = n or 100
         det, det_note = R.load_detector()
-        neg = R.run_negatives(k, camera, seed=seed or 90, detector=det)
+        neg = R.run_negatives(k, camera, seed=seed or 90, detector=det, method=method)
         md += ["", "## Negatives: frames with no pad", "",
                f"{neg['n']} frames of ground only, the corner stage given a random 20-160 px box: "
                f"{neg['false_poses']} false poses ({100 * neg['false_poses'] / max(1, neg['n']):.1f} %)."]
@@ -162,11 +182,43 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True):
         res["negatives"] = neg
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-        pngs = R.plots(groups, out_dir, suite) if groups else []
+        pngs = R.plots(groups, out_dir, suite if method == "lines" else f"{suite}_{method}") if groups else []
         if pngs:
             md += ["", "## Plots", ""] + [f"![{os.path.basename(p)}]({os.path.basename(p)})" for p in pngs]
         res["plots"] = pngs
-        path = os.path.join(out_dir, f"report_{suite}.md")
+        path = os.path.join(out_dir, f"report_{suite}.md" if method == "lines" else f"report_{suite}_{method}.md")
+        with open(path, "w") as f:
+            f.write("\n".join(md) + "\n")
+        res["report"] = path
+    return "\n".join(md), _jsonable(res)
+
+
+def compare(methods, n=None, seed=None, out_dir=None, progress=True):
+    """The methods side by side on the same frames (``report.compare_methods``); (markdown, results)."""
+    from . import _core
+    from .eval import report as R
+    from .train.progress import Progress
+
+    k = n or 100
+    camera = _core.camera_preset("rpi_v2_640x480")
+    grounds = R.Grounds()
+    bar = Progress(2 * k + 6 * max(1, k // 5) + len(R.SLIDES_TRIPOD), "eval compare") if progress else None
+    sets, tri = R.compare_methods(methods, k, camera, grounds, seed, bar)
+    if bar:
+        bar.close()
+    cmd = f"padpose eval --compare {','.join(methods)} --n {k}" + (f" --seed {seed}" if seed else "")
+    md = [f"# {cmd}", "",
+          f"Each frame rendered once and given to every method with the same box (the truth box, each edge moved by up "
+          f"to 5 %) and attitude. Camera rpi_v2_640x480. Grounds: procedural"
+          f"{' and real photos from ../shared/data' if grounds.photos else ' (../shared/data absent: no photos)'}. "
+          "Height and lateral errors in % of the height; rotation = angle of R_est^T R_true.", "",
+          R.md_compare(sets, tri, methods)]
+    res = {"methods": list(methods), "n": k,
+           "summary": {name: {m: R.summarise(by[m]) for m in methods} for name, by in sets.items()},
+           "tripod": {m: R.summarise_tripod(tri[m]) for m in methods}}
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+        path = os.path.join(out_dir, f"report_compare_{'_'.join(methods)}.md")
         with open(path, "w") as f:
             f.write("\n".join(md) + "\n")
         res["report"] = path
@@ -176,7 +228,16 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True):
 def run(args):
     if args.n is not None and args.n < 1:
         raise UsageError("--n must be at least 1")
-    text, res = evaluate(args.suite, args.n, args.seed, args.out)
+    if args.compare:
+        methods = [m.strip() for m in args.compare.split(",") if m.strip()]
+        bad = [m for m in methods if m not in METHODS]
+        if bad or len(methods) < 2 or len(set(methods)) != len(methods):
+            raise UsageError(f"--compare needs two or more distinct methods of {', '.join(METHODS)}, got '{args.compare}'")
+        if args.suite is not None:
+            raise UsageError("--compare runs its own sets: leave out --suite")
+        text, res = compare(methods, args.n, args.seed, args.out)
+    else:
+        text, res = evaluate(args.suite or "paper", args.n, args.seed, args.out, method=args.method)
     if args.json:
         print(json.dumps(res))
     else:

@@ -14,10 +14,9 @@ import os
 import numpy as np
 
 from .. import _core
-from ..pipeline import estimate_frame
 from ..sim.composite import pad_target, render_composite
 from ..sim.render import Ground, find_data_dir, pad_truth, photo_grounds, pose_from_attitude, render_frame
-from .suites import Case, full_suite, quarter_suite, score_frame, summarise
+from .suites import Case, frame_estimator, full_suite, quarter_suite, score_frame, summarise
 
 # ----------------------------------------------------------------------------- the paper's numbers
 PAPER_TABLE2 = [  # threshold, average IoU %, TP, FP, FN, F1 (YOLOv3, 38 test images)
@@ -63,9 +62,9 @@ def render_case(case: Case, camera, ground):
     return img, pad_truth(camera, pad, R, C), pad, R, C
 
 
-def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05):
+def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, method="lines"):
     """``suites.run_case``'s scoring on a frame rendered elsewhere (see ``suites.score_frame``)."""
-    return score_frame(case, img, truth, pad, R, C, camera, box_jitter)
+    return score_frame(case, img, truth, pad, R, C, camera, box_jitter, method=method)
 
 
 class Grounds:
@@ -81,12 +80,19 @@ class Grounds:
         return Ground("procedural", seed=seed)
 
 
-def run_cases(cases, camera, grounds, progress=None):
-    out = []
+def run_cases(cases, camera, grounds, progress=None, method="lines"):
+    """Renders and scores each case with one method; a list of score dicts."""
+    return run_cases_methods(cases, camera, grounds, (method,), progress)[method]
+
+
+def run_cases_methods(cases, camera, grounds, methods, progress=None):
+    """Renders each case once and scores that frame with every method in ``methods`` (same box, same
+    attitude): {method: list of score dicts}."""
+    out = {m: [] for m in methods}
     for c in cases:
         img, truth, pad, R, C = render_case(c, camera, grounds(c.seed))
-        r, _ = score(c, img, truth, pad, R, C, camera)
-        out.append(r)
+        for m in methods:
+            out[m].append(score(c, img, truth, pad, R, C, camera, method=m)[0])
         if progress:
             progress.update(1, f"h {c.height:4.1f} m")
     return out
@@ -150,28 +156,40 @@ def tripod_cases(camera, seed=60):
     return out
 
 
-def run_tripod(camera):
-    rows = []
-    for (a, b, g), t, img, truth, pad, Rpc, C, s in tripod_cases(camera):
-        rng = np.random.default_rng(s)
-        x, y, w, h = truth["bbox"]
-        j = rng.uniform(-0.05, 0.05, 4)
-        res = estimate_frame(img, [x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1])],
-                             camera, pad)
-        row = {"true_deg": [a, b, g], "true_T_mm": (1000 * t).tolist(), "found": res.found, "reason": res.reason,
-               "pad_px": truth["pad_px"]}
-        if res.found:
-            Rcp = np.asarray(res.pose.R_cam_pad)
-            est = _euler_xyz(Rcp @ FACING.T)
-            d = (est - np.array([a, b, g]) + 180) % 360 - 180
-            row["est_deg"] = est.tolist()
-            row["angle_err_deg"] = np.abs(d).tolist()
-            row["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(res.pose.R_pad_cam), Rpc)
-            te = 1000 * np.asarray(res.pose.t_cam_pad)
-            row["est_T_mm"] = te.tolist()
-            row["T_err_mm"] = np.abs(te - 1000 * t).tolist()
-        rows.append(row)
-    return rows
+def run_tripod(camera, method="lines"):
+    """The slides' tripod poses (``tripod_cases``) with one method, no attitude; one row per pose."""
+    return run_tripod_methods(camera, (method,))[method]
+
+
+def run_tripod_methods(camera, methods):
+    """``run_tripod`` for several methods on the same frames and boxes: {method: rows}."""
+    cases = tripod_cases(camera)
+    return {m: [_tripod_row(case, camera, m) for case in cases] for m in methods}
+
+
+def _tripod_row(case, camera, method):
+    (a, b, g), t, img, truth, pad, Rpc, C, s = case
+    rng = np.random.default_rng(s)
+    x, y, w, h = truth["bbox"]
+    j = rng.uniform(-0.05, 0.05, 4)
+    res = frame_estimator(method)(img, [x + j[0] * w, y + j[1] * h, w * (1 + j[2] - j[0]), h * (1 + j[3] - j[1])],
+                                  camera, pad, None, _core.PoseOptions())
+    row = {"true_deg": [a, b, g], "true_T_mm": (1000 * t).tolist(), "found": res.found, "reason": res.reason,
+           "pad_px": truth["pad_px"], "range_mm": float(1000 * np.linalg.norm(t))}
+    if res.found:
+        row["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners)
+                                                            - np.asarray(truth["corners_px"]), axis=1)))
+        Rcp = np.asarray(res.pose.R_cam_pad)
+        est = _euler_xyz(Rcp @ FACING.T)
+        d = (est - np.array([a, b, g]) + 180) % 360 - 180
+        row["est_deg"] = est.tolist()
+        row["angle_err_deg"] = np.abs(d).tolist()
+        row["rot_err_deg"] = _core.rotation_angle_deg(np.asarray(res.pose.R_pad_cam), Rpc)
+        te = 1000 * np.asarray(res.pose.t_cam_pad)
+        row["est_T_mm"] = te.tolist()
+        row["T_err_mm"] = np.abs(te - 1000 * t).tolist()
+        row["T_err_pct_of_range"] = float(100 * np.linalg.norm(te - 1000 * t) / row["range_mm"])
+    return row
 
 
 def hard_cases(n_per_kind, seed=70, camera=None):
@@ -217,12 +235,13 @@ def hard_cases(n_per_kind, seed=70, camera=None):
     return kinds
 
 
-def run_negatives(n, camera, seed=90, detector=None):
+def run_negatives(n, camera, seed=90, detector=None, method="lines"):
     """Frames with no pad: the corner stage is handed a random box (as a false detection would); a
     pose that comes back is a false positive. The detector, when present, is run on the same frames."""
     rng = np.random.default_rng(seed)
     pad = _core.pad_preset("paper")
     grounds = Grounds()
+    estimate = frame_estimator(method)
     fp, det_fp, reasons = 0, 0, {}
     for k in range(n):
         h = float(rng.uniform(2, 30))
@@ -233,7 +252,7 @@ def run_negatives(n, camera, seed=90, detector=None):
         hh = w * float(rng.uniform(0.6, 1.0))
         x = float(rng.uniform(0, camera.width - w - 1))
         y = float(rng.uniform(0, camera.height - hh - 1))
-        res = estimate_frame(img, [x, y, w, hh], camera, pad)
+        res = estimate(img, [x, y, w, hh], camera, pad, None, _core.PoseOptions())
         if res.found:
             fp += 1
         else:
@@ -359,19 +378,80 @@ def md_table4(results):
 
 
 def md_tripod(rows):
-    lines = ["| true alpha, beta, gamma deg | true T mm | found | angle err deg (a, b, g) | rotation err deg | T err mm (x, y, z) |",
-             "|---|---|---|---|---:|---|"]
+    lines = ["| true alpha, beta, gamma deg | true T mm | found | angle err deg (a, b, g) | rotation err deg | T err mm (x, y, z) "
+             "| T err % of range |",
+             "|---|---|---|---|---:|---|---:|"]
     for r in rows:
         if r["found"]:
             lines.append(f"| {', '.join(f'{v:.2f}' for v in r['true_deg'])} | {', '.join(f'{v:.1f}' for v in r['true_T_mm'])} | yes | "
                          f"{', '.join(f'{v:.3f}' for v in r['angle_err_deg'])} | {r['rot_err_deg']:.3f} | "
-                         f"{', '.join(f'{v:.2f}' for v in r['T_err_mm'])} |")
+                         f"{', '.join(f'{v:.2f}' for v in r['T_err_mm'])} | {r['T_err_pct_of_range']:.3f} |")
         else:
             lines.append(f"| {', '.join(f'{v:.2f}' for v in r['true_deg'])} | {', '.join(f'{v:.1f}' for v in r['true_T_mm'])} | "
-                         f"no ({r['reason']}) | - | - | - |")
+                         f"no ({r['reason']}) | - | - | - | - |")
     a, t = SLIDES_TRIPOD_ERR
     lines.append(f"\nThe slides' result for the first pose: angle errors {a[0]}, {a[1]}, {a[2]} deg; "
                  f"T errors {t[0]}, {t[1]}, {t[2]} mm.")
+    return "\n".join(lines)
+
+
+def summarise_tripod(rows):
+    """found, rotation error median/max (deg), the largest Euler-angle error (deg, what the slides give),
+    the largest translation component error (mm) and the largest translation error in % of the range."""
+    ok = [r for r in rows if r["found"]]
+    def agg(fn, key):
+        return float(fn([r[key] for r in ok])) if ok else float("nan")
+    return {"n": len(rows), "found": len(ok), "found_rate": len(ok) / max(1, len(rows)),
+            "rot_med_deg": agg(np.median, "rot_err_deg"), "rot_max_deg": agg(np.max, "rot_err_deg"),
+            "angle_max_deg": agg(np.max, "angle_err_deg"), "T_err_max_mm": agg(np.max, "T_err_mm"),
+            "T_err_max_pct_of_range": agg(np.max, "T_err_pct_of_range"),
+            "corner_mean_px": agg(np.mean, "corner_err_px")}
+
+
+def compare_methods(methods, n, camera, grounds, seed=None, progress=None):
+    """The same frames scored by each method: the full pad (2-30 m, no attitude), the quarter pad with
+    attitude (6.65-16.1 m), the hard conditions (``n // 5`` per kind, all kinds together) and the slides'
+    tripod poses. Returns {set name: {method: score dicts}} and the tripod rows {method: rows}."""
+    kh = max(1, n // 5)
+    sets = {"full pad, 2-30 m, no attitude": full_suite(n, seed=seed or 21, camera=camera),
+            "quarter pad, 6.65-16.1 m, attitude": quarter_suite(n, seed=(seed or 11) + 1, camera=camera),
+            "hard (blur, exposure, shadow, JPEG 60, 12-20 px)": [c for cs in hard_cases(kh, seed=seed or 70,
+                                                                                       camera=camera).values() for c in cs]}
+    out = {name: run_cases_methods(cases, camera, grounds, methods, progress) for name, cases in sets.items()}
+    tri = run_tripod_methods(camera, methods)
+    if progress:
+        progress.update(len(SLIDES_TRIPOD))
+    return out, tri
+
+
+SLIDES_FLIGHT = (0.05, 4.0)  # the slides' in-flight result: position error m, rotation error deg
+
+
+def md_compare(results, tripod, methods):
+    """The side-by-side Markdown tables of ``compare_methods`` with the slides' own results."""
+    lines = ["| set | method | frames | found | corner mean px | height med | height p95 | lateral med | rotation med deg |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, by in results.items():
+        for m in methods:
+            s = summarise(by[m])
+            lines.append(f"| {name} | {m} | {s['n']} | {100 * s['found_rate']:.1f} % | {s['corner_mean_px']:.3f} | "
+                         f"{_pct(s['height_med'])} | {_pct(s['height_p95'])} | {_pct(s['lateral_med'])} | "
+                         f"{s['rot_med_deg']:.3f} |")
+    lines.append(f"| in flight (the slides) | Sharp et al. | - | - | - | - | - | {100 * SLIDES_FLIGHT[0]:.0f} cm | "
+                 f"{SLIDES_FLIGHT[1]:.0f} |")
+    a, t = SLIDES_TRIPOD_ERR
+    lines += ["", f"The slides' tripod poses (quarter pad at ~1.1 m, no attitude, {len(SLIDES_TRIPOD)} poses):", "",
+              "| method | found | corner mean px | rotation err med deg | rotation err max deg | largest angle err deg "
+              "| largest T err mm (x, y or z) | T err max % of range |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for m in methods:
+        s = summarise_tripod(tripod[m])
+        lines.append(f"| {m} | {s['found']}/{s['n']} | {s['corner_mean_px']:.3f} | {s['rot_med_deg']:.3f} | "
+                     f"{s['rot_max_deg']:.3f} | {s['angle_max_deg']:.3f} | {s['T_err_max_mm']:.2f} | "
+                     f"{s['T_err_max_pct_of_range']:.3f} |")
+    rng = float(np.linalg.norm(SLIDES_TRIPOD[0][3:]))
+    terr = float(np.linalg.norm(t))
+    lines.append(f"| the slides (first pose only) | 1/1 | - | - | - | {max(a):.1f} | {max(t):.1f} | {100 * terr / rng:.2f} |")
     return "\n".join(lines)
 
 
@@ -422,5 +502,6 @@ def plots(results_by_name, out_dir, prefix):
     return paths
 
 
-__all__ = ["render_case", "score", "run_cases", "table4_cases", "run_tripod", "hard_cases", "run_negatives",
+__all__ = ["render_case", "score", "run_cases", "run_cases_methods", "table4_cases", "run_tripod",
+           "run_tripod_methods", "summarise_tripod", "compare_methods", "md_compare", "hard_cases", "run_negatives",
            "check_full", "check_quarter", "Grounds", "full_suite", "quarter_suite"]

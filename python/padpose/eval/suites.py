@@ -8,6 +8,8 @@ Errors follow the README's definitions:
                  (what LANDING_TARGET carries), as a fraction of the height;
   rotation error angle of R_est^T R_true, degrees;
   corner error   mean distance of the four corners to the truth, pixels.
+Every scoring call takes ``method``: ``lines`` (the default corner method), ``paper`` (the seed
+paper's Canny + Hough + Harris) or ``sharp`` (Sharp, Shakernia & Sastry: ``padpose.sharp``).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import numpy as np
 
 from .. import _core
 from ..pipeline import estimate_frame
+from ..sharp import estimate_frame_sharp
 from ..sim.render import Ground, photo_grounds, pose_from_attitude, render_frame
 
 
@@ -33,6 +36,26 @@ class Case:
     seed: int = 0
     render: dict = field(default_factory=dict)
     attitude_noise_deg: float | None = None  # None: no attitude given
+
+
+METHODS = ("lines", "paper", "sharp")
+
+
+def frame_estimator(method="lines", corner_options=None):
+    """The frame + box -> pose call of one method, as ``fn(img, box, camera, pad, attitude, pose_options)
+    -> FrameResult``: ``pipeline.estimate_frame`` with ``CornerOptions.method`` set (lines, paper), or
+    ``sharp.estimate_frame_sharp`` (sharp). ``corner_options``, when given, is used as it is (lines and
+    paper only). An unknown method raises ValueError."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
+    if method == "sharp":
+        return lambda img, box, camera, pad, att, popt: estimate_frame_sharp(img, box, camera, pad, att,
+                                                                             pose_options=popt)
+    copt = corner_options
+    if copt is None:
+        copt = _core.CornerOptions()
+        copt.method = getattr(_core.CornerMethod, method)
+    return lambda img, box, camera, pad, att, popt: estimate_frame(img, box, camera, pad, att, copt, popt)
 
 
 def _sample_cases(n, seed, pad, h_range, tilt_deg, attitude_noise_deg, effects, camera):
@@ -82,20 +105,23 @@ def make_ground(kind, seed, photos=None):
 
 
 def run_case(case: Case, camera=None, ground="procedural", photos=None, supersample=3, box_jitter=0.05,
-             corner_options=None, pose_options=None):
+             corner_options=None, pose_options=None, method="lines"):
     camera = camera or _core.camera_preset("rpi_v2_640x480")
     pad = _core.pad_preset(case.pad)
     R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
     img, truth = render_frame(camera, pad, R, C, ground=make_ground(ground, case.seed, photos), supersample=supersample,
                               seed=case.seed, **case.render)
-    out, _ = score_frame(case, img, truth, pad, R, C, camera, box_jitter, corner_options, pose_options)
+    out, _ = score_frame(case, img, truth, pad, R, C, camera, box_jitter, corner_options, pose_options, method)
     return out
 
 
-def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corner_options=None, pose_options=None):
-    """Runs the pipeline on one rendered frame of ``case`` and scores it against ``truth``: a
-    detector-like box (each edge off by up to ``box_jitter`` of the size), the case's attitude noise,
-    and the error definitions at the top of this module. Returns (scores dict, FrameResult or None)."""
+def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corner_options=None, pose_options=None,
+                method="lines"):
+    """Runs the pipeline of ``method`` (see ``frame_estimator``) on one rendered frame of ``case`` and
+    scores it against ``truth``: a detector-like box (each edge off by up to ``box_jitter`` of the size),
+    the case's attitude noise, and the error definitions at the top of this module. Every method gets the
+    same box and attitude. Returns (scores dict, FrameResult or None)."""
+    estimate = frame_estimator(method, corner_options)
     base = {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"],
             "attitude": case.attitude_noise_deg is not None}
     if truth.get("bbox") is None or not truth.get("visible"):
@@ -111,7 +137,7 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
         att = _core.Attitude(case.roll + rng.normal(0, s), case.pitch + rng.normal(0, s), 0.0)
         if pose_options is None:
             popt.attitude_sigma_deg = max(case.attitude_noise_deg, 0.1)
-    res = estimate_frame(img, box, camera, pad, att, corner_options, popt)
+    res = estimate(img, box, camera, pad, att, popt)
     out = {**base, "found": res.found, "reason": res.reason, "ms": res.ms}
     if not res.found:
         return out, res
@@ -148,16 +174,18 @@ def summarise(results):
     }
 
 
-__all__ = ["Case", "full_suite", "quarter_suite", "run_case", "summarise", "photo_grounds"]
+__all__ = ["Case", "METHODS", "frame_estimator", "full_suite", "quarter_suite", "run_case", "summarise", "photo_grounds"]
 
 
 def main(argv=None):
     """Prints the core's accuracy on the two suites the tests assert (a benchmark, not a test):
-    python -m padpose.eval.suites [--n-full 40] [--n-quarter 24] [--seed-full 101] [--seed-quarter 102]"""
+    python -m padpose.eval.suites [--method lines|paper|sharp] [--n-full 40] [--n-quarter 24] [--seed-full 101]
+    [--seed-quarter 102]"""
     import argparse
     import json
 
     ap = argparse.ArgumentParser(prog="python -m padpose.eval.suites", description=main.__doc__)
+    ap.add_argument("--method", choices=METHODS, default="lines", help="corner/pose method (default lines)")
     ap.add_argument("--n-full", type=int, default=40)
     ap.add_argument("--n-quarter", type=int, default=24)
     ap.add_argument("--seed-full", type=int, default=101)
@@ -173,12 +201,12 @@ def main(argv=None):
     out = {}
     for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full)),
                         ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter))):
-        res = [run_case(c, ground=ground, photos=photos, supersample=a.supersample) for c in cases]
+        res = [run_case(c, ground=ground, photos=photos, supersample=a.supersample, method=a.method) for c in cases]
         s = summarise(res)
         errs = [r["corner_err_px"] for r in res if r["found"] and r["pad_px"] >= 20]
         s["corner_median_px"] = float(np.median(errs)) if errs else float("nan")
         s["ms_corners_median"] = float(np.median([r["ms"].get("corners", np.nan) for r in res if r["found"]]))
-        out[name] = {k: round(v, 4) if isinstance(v, float) else v for k, v in s.items()}
+        out[name] = {"method": a.method, **{k: round(v, 4) if isinstance(v, float) else v for k, v in s.items()}}
         print(name, json.dumps(out[name]), flush=True)
     return 0
 
