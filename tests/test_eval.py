@@ -31,8 +31,14 @@ def full_results(full_by_method):
 
 
 @pytest.fixture(scope="module")
-def quarter_results(camera):
-    return R.run_cases(R.quarter_suite(16, seed=302, camera=camera), camera, R.Grounds(photos=False))
+def quarter_by_method(camera):
+    return R.run_cases_methods(R.quarter_suite(16, seed=302, camera=camera), camera, R.Grounds(photos=False),
+                               ("lines", "sharp"))
+
+
+@pytest.fixture(scope="module")
+def quarter_results(quarter_by_method):
+    return quarter_by_method["lines"]
 
 
 def _checks(checks, select):
@@ -104,20 +110,28 @@ def test_eval_cli_rejects_bad_n(capsys):
 
 
 def test_sharp_method_on_the_full_suite(full_by_method):
-    """`--method sharp` on the same 24 full-pad frames (2-30 m, no attitude). Measured at 4e50581: found 21/24
-    (it misses pads under ~40 px), corner mean 0.17 px, height median 0.16 % (p95 2.0 %), lateral median
-    0.02 %, rotation median 1.18 deg. Bounds: those with margin."""
+    """`--method sharp` on the same 24 full-pad frames (2-30 m, no attitude, pads of 25-184 px). Measured:
+    found 24/24, corner mean 0.17 px, height median 0.17 % (p95 1.9 %), lateral median 0.02 %, rotation
+    median 1.32 deg (the default method: 0.13 px, 0.26 % / 1.2 %, 0.02 %, 1.32 deg). Bounds: those with margin."""
     s = R.summarise(full_by_method["sharp"])
     assert s["n"] == 24
-    assert s["found_rate"] >= 0.8
+    assert s["found_rate"] >= 0.95
     assert s["corner_mean_px"] <= 0.3
     assert s["height_med"] <= 0.004
     assert s["height_p95"] <= 0.04
     assert s["lateral_med"] <= 0.002
     assert s["rot_med_deg"] <= 2.0
-    # Pads of 50 px and more: every one found.
-    big = [r for r in full_by_method["sharp"] if r["pad_px"] >= 50]
-    assert big and all(r["found"] for r in big)
+
+
+def test_sharp_method_on_the_quarter_pad_with_attitude(quarter_by_method):
+    """`--method sharp` on the quarter-pad frames (6.65-16.1 m, pads of 14-27 px, attitude given). Measured:
+    found 16/16, corner mean 0.51 px, height median 0.45 %, lateral median 0.07 %; bounds: the core issue's
+    (2.5 %, 2 %) and the corner error with margin."""
+    s = R.summarise(quarter_by_method["sharp"])
+    assert s["found_rate"] >= 0.9
+    assert s["corner_mean_px"] <= 1.0
+    failed = [c for c in R.check_quarter(quarter_by_method["sharp"]) if not c[3]]
+    assert not failed, failed
 
 
 @pytest.fixture(scope="module")

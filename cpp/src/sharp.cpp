@@ -255,21 +255,26 @@ cv::Point2d intersect(const LineFit& a, const LineFit& b, bool& ok) {
 bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, const SharpOptions& opt,
                  std::vector<cv::Point2d>& q, double& ss_px, int& n_px, double min_coverage = 0.0,
                  double max_rms_px = std::numeric_limits<double>::infinity()) {
-    const double r = opt.edge_radius_px, step = 0.25;
-    const int ns = static_cast<int>(std::lround(2 * r / step)) + 1;
-    const int nend = std::max(2, ns / 6);
-    std::vector<double> f(static_cast<size_t>(ns));
+    const double step = 0.25;
+    std::vector<double> f;
     std::array<LineFit, 4> lines;
     for (int it = 0; it < std::max(1, opt.refine_iterations); ++it) {
         for (int i = 0; i < 4; ++i) {
             const cv::Point2d a = q[static_cast<size_t>(i)], b = q[static_cast<size_t>((i + 1) % 4)];
             const double L = cv::norm(b - a);
-            if (L < 4) return false;
+            if (L < 3) return false;
+            // Short sides (small pads): shorter profiles, kept off the corners by less, sampled more
+            // densely, so a side of ~10 px still gives enough edge points for a line.
+            const double r = std::min(opt.edge_radius_px, std::max(1.5, 0.25 * L));
+            const int ns = static_cast<int>(std::lround(2 * r / step)) + 1;
+            const int nend = std::max(2, ns / 6);
+            f.resize(static_cast<size_t>(ns));
             const cv::Point2d d = (b - a) * (1.0 / L), n(-d.y, d.x);
-            const double margin = std::max(r + 1.0, 0.08 * L);
+            const double margin = std::min(std::max(r + 1.0, 0.08 * L), 0.3 * L);
+            const double dt = std::clamp((L - 2 * margin) / 6.0, 0.25, 1.0);
             std::vector<cv::Point2d> pts;
             int samples = 0;
-            for (double t = margin; t <= L - margin; t += 1.0) {
+            for (double t = margin; t <= L - margin + 1e-9; t += dt) {
                 ++samples;
                 const cv::Point2d p = a + t * d;
                 bool inside = true;
