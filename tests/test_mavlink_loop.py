@@ -1,7 +1,8 @@
 """The flight loop against a real pymavlink peer on loopback playing the autopilot.
 
-Frames are the simulator's renders of the descent in tests/mavpeer.py (truth known exactly); the pad's
-box comes from the simulator's truth (TruthBoxes: these tests exercise everything *but* the detector).
+Frames are the simulator's renders of the descent in tests/mavpeer.py (truth known exactly). Most tests
+take the pad's box from the simulator's truth (TruthBoxes: everything *but* the detector);
+test_cli_run_with_the_onnx_detector runs the bundled ONNX detector and the tracker instead.
 """
 from __future__ import annotations
 
@@ -45,20 +46,32 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
     return port
 
 
+FPS_FAST = 20.0           # the detector test's camera rate
+N_FAST = 60               # frames of it (3 s of the descent)
+
+
 @pytest.fixture(scope="module")
-def descent():
-    """N_FRAMES rendered frames of the descent at FPS (320x240) and their truth."""
+def descent20():
+    """N_FAST rendered frames of the descent at FPS_FAST (320x240) and their truth."""
     from padpose.sim import render
 
     cam = padpose.camera_preset("rpi_v2_640x480").scaled(0.5)
     pad = padpose.pad_preset("paper")
     frames = []
-    for i in range(N_FRAMES):
-        tr = mavpeer.truth_frame(i / FPS)
+    for i in range(N_FAST):
+        tr = mavpeer.truth_frame(i / FPS_FAST)
         img, truth = render.render_frame(cam, pad, tr["R_pad_cam"], tr["position_m"], supersample=1, seed=i,
                                          blur_sigma=0.5, noise_sigma=1.5)
         frames.append((img, truth, tr))
     return cam, pad, frames
+
+
+@pytest.fixture(scope="module")
+def descent(descent20):
+    """N_FRAMES frames of the descent at FPS (every other frame of descent20) and their truth."""
+    cam, pad, frames = descent20
+    step = int(round(FPS_FAST / FPS))
+    return cam, pad, frames[::step][:N_FRAMES]
 
 
 def write_frames(folder: Path, frames, t0: float, corrupt=()):
@@ -375,3 +388,207 @@ def test_flight_log_survives_a_power_cut(tmp_path):
         f.write('{"index": 7, "t_cap')          # a torn last line is skipped
     assert [r["index"] for r in read_records(tmp_path / "log")] == [0, 1, 2, 3, 4, 5]
     log.close()
+
+
+# ----------------------------------------------------------------------------- detector, activation, signing, methods
+def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None, link_timeout=8.0, **cfg):
+    """The descent against a fresh peer: frames written stamped, the loop run on them with truth boxes.
+    Returns (stats, records, LANDING_TARGETs the peer received, the peer's boot time, t0, link)."""
+    cam, pad, fr = frames
+    port = free_port()
+    t0 = time.time() + 2.0
+    truth_file = write_frames(tmp_path / "frames", fr, t0)
+    peer_out = tmp_path / "peer.jsonl"
+    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, *peer_args)
+    link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0, **(link_kwargs or {}))
+    try:
+        up = wait_link(link, timeout=link_timeout)
+        if up:
+            while time.time() < t0 + 0.15:
+                time.sleep(0.01)
+            loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log", **cfg)
+            stats = loop.run()
+            log.close()
+            time.sleep(0.3)
+    finally:
+        link.close()
+        peer.kill()
+        peer.wait()
+    heads, got = read_peer(peer_out)
+    if not up:
+        return None, [], got, heads[0]["peer_boot0"] if heads else None, t0, link
+    return stats, read_records(tmp_path / "log"), got, heads[0]["peer_boot0"], t0, link
+
+
+@needs_pymavlink
+def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
+    """`padpose run` end to end with the bundled ONNX detector and the tracker (no truth boxes): 60 frames
+    at 640x480, 20 Hz, ArduPilot convention; every LANDING_TARGET against the simulator's truth.
+
+    The 640x480 frames are the 320x240 renders upscaled 2x with the matching camera (the renderer takes about
+    1 s per 640x480 frame on this machine); the frames play at their camera rate (not --fast), because the
+    peer streams the autopilot's attitude in real time and a frame must not arrive before its attitude."""
+    from padpose.cli import main
+
+    cam_half, pad, frames = descent20
+    cam = cam_half.scaled(2.0)
+    assert (cam.width, cam.height) == (640, 480)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, (img, _, _) in enumerate(frames):
+        padpose.imwrite(str(folder / f"frame{i:04d}.jpg"), padpose.resize(img, 640, 480), 95)
+    cam_file = tmp_path / "cam.yaml"
+    padpose.save_camera(cam, str(cam_file))
+    port = free_port()
+    t0 = time.time() + 3.5  # frame 0's capture time: the link has 3.5 s to come up
+    peer_out = tmp_path / "peer.jsonl"
+    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out)
+    argv = ["run", "--source", str(folder), "--fps", str(FPS_FAST), "--start-time", repr(t0), "--camera", str(cam_file),
+            "--pad", "paper", "--mavlink", f"udpout:127.0.0.1:{port}", "--autopilot", "ardupilot",
+            "--log", str(tmp_path / "logs"), "--quiet", "--json"]
+    try:
+        assert main(argv) == 0
+    finally:
+        time.sleep(0.2)
+        peer.kill()
+        peer.wait()
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["detector"].startswith("ONNX") and summary["method"] == "lines"
+    recs = read_records(summary["log"])
+    assert [r["index"] for r in recs] == list(range(N_FAST))
+    # The tracker's state per frame: the detector on the first frame, then the held ROI while the pad is held.
+    sources = [r["box"]["source"] for r in recs]
+    assert sources[0] == "detector" and recs[0]["box"]["score"] > 0.5
+    assert sources.count("tracked") == summary["tracker"]["tracked"] >= N_FAST - 10, summary["tracker"]
+    assert sources.count("detector") == summary["tracker"]["detector"] >= 1
+    for r, (_, truth, _) in zip(recs, frames):
+        if r["box"]["source"] == "detector":  # the detector's box against the truth (2x: the upscale)
+            tb = padpose.Box(*[2 * v + (0.5 if k < 2 else 0.0) for k, v in enumerate(truth["bbox"])])
+            assert padpose.iou(padpose.Box(*r["box"]["box"]), tb) > 0.6
+    print(f"detector loop: {summary['sent']} of {N_FAST} sent, tracker {summary['tracker']}, reasons {summary['reasons']}")
+    heads, got = read_peer(peer_out)
+    assert summary["sent"] >= N_FAST - 3, summary["reasons"]
+    assert len(got) == summary["sent"]
+    check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
+
+
+@needs_pymavlink
+def test_sharp_method_in_the_loop(tmp_path, descent):
+    """--method sharp (Sharp, Shakernia & Sastry corners) through the whole loop, PX4 convention."""
+    stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "px4", method="sharp")
+    assert stats is not None, "the loop's link never came up against the peer"
+    assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 3, stats.reasons
+    assert len(got) == stats.sent
+    check_targets(got, recs, "px4", boot0, t0)
+
+
+@needs_pymavlink
+def test_activation_near_the_landing_point(tmp_path, descent):
+    """--land-at/--within: the landing point lies 3 m ahead on the vehicle's track, the radius is crossed
+    at trajectory time 1.25 s. Before it nothing is sent and the log says how far; after it targets flow."""
+    n0 = mavpeer.truth_frame(0.0)["vehicle_ned"]
+    v = mavpeer.R_NED_PAD @ mavpeer.truth_state(0.0)[4]
+    v_h = np.array([v[0], v[1]])
+    speed = float(np.linalg.norm(v_h))
+    point = n0[:2] + 3.0 * v_h / speed
+    lat = mavpeer.HOME[0] + point[0] / 111320.0  # the peer's own flat-earth GPS
+    lon = mavpeer.HOME[1] + point[1] / (111320.0 * math.cos(math.radians(mavpeer.HOME[0])))
+    within = 3.0 - 1.25 * speed
+    stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "ardupilot", **{
+        "activation.mode": "gps", "activation.land_at": [lat, lon], "activation.within_m": within})
+    assert stats is not None
+    t_on = t0 + 1.25
+    before = [r for r in recs if r["t_capture"] < t_on]
+    after = [r for r in recs if r["t_capture"] > t_on]
+    assert len(before) == 13 and len(after) == 11
+    for r in before:
+        assert r["active"] is False and not r["sent"]
+        g = r["gates"][0]
+        assert g.startswith("inactive (") and "m from the landing point, starts within" in g
+        d = float(g.split("(")[1].split(" m")[0])
+        # the distance the log gives against the truth at capture time (haversine vs the peer's flat earth)
+        assert d == pytest.approx(3.0 - speed * (r["t_capture"] - t0), abs=0.03)
+    assert stats.inactive == 13
+    first = after[0]
+    assert first["activated"].endswith(f"within {within:g} m")
+    assert all(r["sent"] for r in after[1:])  # the new track confirms on its second frame
+    assert got and min(ref_time(m, "ardupilot", boot0) for m in got) > t_on
+    assert len(got) == stats.sent >= 9
+    check_targets(got, recs, "ardupilot", boot0, t0)
+
+
+@pytest.mark.parametrize("autopilot,mode", [("ardupilot", "LAND"), ("px4", "RTL")])
+@needs_pymavlink
+def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
+    """--activate autopilot_mode: the peer flies LOITER, then switches to LAND (ArduPilot copter
+    custom_mode 9) or RTL (PX4 AUTO=4 / RTL=5) at 1.25 s; nothing is sent before, targets after."""
+    stats, recs, got, boot0, t0, link = fly(tmp_path, descent, autopilot,
+                                            peer_args=("--autopilot", autopilot, "--mode", f"LOITER,1.25,{mode}"),
+                                            **{"activation.mode": "autopilot_mode"})
+    assert stats is not None
+    t_on = t0 + 1.25
+    before = [r for r in recs if r["t_capture"] < t_on]
+    after = [r for r in recs if r["t_capture"] > t_on]
+    assert len(before) == 13 and len(after) == 11
+    for r in before:
+        assert not r["sent"] and r["gates"] == ["inactive (mode LOITER, starts in LAND or RTL)"], r
+    assert all(r["active"] for r in after) and all(r["sent"] for r in after[1:])
+    assert link.mode == mode
+    assert got and min(ref_time(m, autopilot, boot0) for m in got) > t_on
+    assert len(got) == stats.sent >= 8
+    check_targets(got, recs, autopilot, boot0, t0)
+
+
+def _signature_ok(raw: bytes, key: bytes) -> bool:
+    """MAVLink 2 signature check: the last 6 bytes are SHA-256(key + packet up to them)[:6]."""
+    import hashlib
+
+    return hashlib.sha256(key + raw[:-6]).digest()[:6] == raw[-6:]
+
+
+@needs_pymavlink
+def test_signed_landing_target(tmp_path, descent):
+    """--signing-key with a passphrase file: the peer, holding SHA-256(passphrase) as MAVProxy would and
+    rejecting anything unsigned, receives every target signed; the signatures verify with that key and
+    not with another."""
+    import hashlib
+
+    from padpose.mavlink import load_signing_key
+
+    key_file = tmp_path / "key.txt"
+    key_file.write_text("correct horse battery staple\n")
+    key = hashlib.sha256(b"correct horse battery staple").digest()
+    assert load_signing_key(str(key_file)) == key
+    hex_file = tmp_path / "key.hex"
+    hex_file.write_text(key.hex() + "\n")
+    assert load_signing_key(str(hex_file)) == key
+    raw_file = tmp_path / "key.bin"
+    raw_file.write_bytes(key)
+    assert load_signing_key(str(raw_file)) == key
+    with pytest.raises(ValueError, match="empty"):
+        (tmp_path / "empty").write_text("")
+        load_signing_key(str(tmp_path / "empty"))
+    stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "ardupilot", peer_args=("--signing-key", key.hex()),
+                                         link_kwargs={"signing_key": load_signing_key(str(key_file))})
+    assert stats is not None, "no link: the loop and the signing peer did not accept each other"
+    assert len(got) == stats.sent >= N_FRAMES - 2
+    assert all(m["signed"] for m in got)
+    wrong = hashlib.sha256(b"wrong horse").digest()
+    raws = [bytes.fromhex(m["raw"]) for m in got]
+    assert all(r[0] == 0xFD and r[2] & 0x01 for r in raws)  # MAVLink 2, MAVLINK_IFLAG_SIGNED
+    assert all(_signature_ok(r, key) for r in raws)
+    assert not any(_signature_ok(r, wrong) for r in raws)
+    check_targets(got, recs, "ardupilot", boot0, t0)
+
+
+@needs_pymavlink
+def test_unsigned_loop_is_refused_by_a_signing_autopilot(tmp_path, descent):
+    """The same signing peer, the loop without a key: the loop reads the peer's signed packets (without a
+    key it does not check them), but the peer drops every unsigned message of the loop, so its TIMESYNC
+    requests are never answered (with the key, test_signed_landing_target gets them answered)."""
+    key = bytes(range(32))
+    stats, _, got, _, _, link = fly(tmp_path, descent, "ardupilot", peer_args=("--signing-key", key.hex()),
+                                    link_timeout=2.0)
+    assert stats is None  # wait_link never saw TIMESYNC replies: the loop did not start
+    assert link.counts["received"] > 50 and len(link.attitude) > 0  # the peer's stream did arrive
+    assert link.counts["timesync"] == 0 and got == []

@@ -157,12 +157,14 @@ class Activation:
         self.reason = f"{d:.2f} m from the landing point, starts within {self.within_m:g} m"
         return False
 
-    def _flight_mode(self, link) -> bool:
-        if not link.mode:
+    def _flight_mode(self, link, t: float) -> bool:
+        # The mode announced before the frame's capture (a frame taken before the switch to LAND is not used).
+        mode = link.mode_at(t) if hasattr(link, "mode_at") else link.mode
+        if not mode:
             self.reason = "no flight mode from the autopilot's HEARTBEAT yet"
             return False
-        ok = link.mode.upper() in self.modes
-        self.reason = f"mode {link.mode}" + ("" if ok else f", starts in {' or '.join(sorted(self.modes))}")
+        ok = mode.upper() in self.modes
+        self.reason = f"mode {mode}" + ("" if ok else f", starts in {' or '.join(sorted(self.modes))}")
         return ok
 
     def active(self, link, t: float) -> bool:
@@ -178,7 +180,7 @@ class Activation:
             ok = self._gps(link, t)
             why.append(self.reason)
         if not ok and self.mode in ("autopilot_mode", "gps_or_mode"):
-            ok = self._flight_mode(link)
+            ok = self._flight_mode(link, t)
             why.append(self.reason)
         self.reason = "; ".join(why)
         return ok

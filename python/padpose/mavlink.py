@@ -224,6 +224,8 @@ class MavLink:
         self.offset_s: float | None = None  # autopilot boot clock - local Unix clock
         self.rtt_s: float | None = None
         self.mode = ""
+        self._mode_changes: deque = deque(maxlen=64)  # (local time of the HEARTBEAT, new mode name)
+        self._mode_lock = threading.Lock()
         self.armed = False
         self.connected = False
         self.counts = {"received": 0, "bad_attitude": 0, "reconnects": 0, "sent_targets": 0, "timesync": 0}
@@ -343,6 +345,9 @@ class MavLink:
                     name = self.mavutil.mode_string_v10(msg) or name
                 except Exception:  # noqa: BLE001
                     pass
+            if name != self.mode:
+                with self._mode_lock:
+                    self._mode_changes.append((t_rx, name))
             self.mode = name
             self.armed = bool(msg.base_mode & self.mav.MAV_MODE_FLAG_SAFETY_ARMED)
         elif mtype == "TIMESYNC":
@@ -460,6 +465,16 @@ class MavLink:
                     self._new_attitude.wait(left)
         v = self.attitude.at(t, max_hold_s=max_hold_s)
         return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
+
+    def mode_at(self, t: float) -> str:
+        """The flight mode the autopilot had announced at local time t ("" before its first HEARTBEAT)."""
+        with self._mode_lock:
+            name = ""
+            for t_change, m in self._mode_changes:
+                if t_change > t:
+                    break
+                name = m
+            return name
 
     def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None:
         v = self.local_pos.at(t, max_hold_s=max_hold_s)
