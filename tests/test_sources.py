@@ -2,6 +2,7 @@
 matched at capture time; a video file written and read back at its own rate; corrupt frames."""
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -118,3 +119,212 @@ def test_bad_sources_raise_clear_errors(tmp_path):
     except ImportError:
         with pytest.raises(ValueError, match="picamera2"):
             open_source("picam")
+
+
+# ----------------------------------------------------------------------------- GStreamer, V4L2, picamera2
+def _gstreamer_or_skip():
+    try:
+        r = _core.VideoReader("videotestsrc num-buffers=1 ! videoconvert ! appsink")
+    except ValueError as exc:
+        pytest.skip(f"OpenCV here cannot run a GStreamer pipeline (Debian's libopencv-videoio links GStreamer; "
+                    f"videotestsrc needs `apt install gstreamer1.0-plugins-base`): {exc}")
+    r.release()
+
+
+def test_gstreamer_test_pattern_at_its_rate():
+    """videotestsrc through the core's cv::VideoCapture: 30 solid-red frames at 30 Hz, stamped at capture
+    on the Unix clock, delivered at the pipeline's rate (appsink syncs to the clock)."""
+    _gstreamer_or_skip()
+    src = open_source("videotestsrc pattern=red num-buffers=30 ! video/x-raw,width=160,height=120,framerate=30/1 "
+                      "! videoconvert ! appsink")
+    assert src.kind == "gstreamer" and src.fps == pytest.approx(30.0)
+    t_open = time.time()
+    frames = list(src)
+    src.close()
+    assert [f.index for f in frames] == list(range(30))
+    assert frames[0].image.shape == (120, 160, 3)
+    assert all(np.abs(f.image.reshape(-1, 3).mean(axis=0) - (0, 0, 255)).max() < 2 for f in frames)  # BGR red
+    dt = np.diff([f.t_capture for f in frames])
+    assert abs(frames[0].t_capture - t_open) < 0.5
+    assert np.median(dt) == pytest.approx(1 / 30, abs=0.006) and dt.min() > 0
+
+
+def test_gstreamer_decodes_a_rendered_video(tmp_path):
+    """A rendered descent written as MJPG .avi, read back through `filesrc ! decodebin ! videoconvert !
+    appsink`: every frame, the same pixels as the file reader gives, and the pad's position on them
+    against the simulator's truth."""
+    _gstreamer_or_skip()
+    from padpose.pipeline import estimate_frame
+    from padpose.sim import render
+
+    cam = padpose.camera_preset("rpi_v2_640x480").scaled(0.5)
+    pad = padpose.pad_preset("paper")
+    a = np.radians(10.0)  # looking down, tilted 10 degrees about the camera's x (a frontal pad is ambiguous)
+    R = np.diag([1.0, -1.0, -1.0]) @ np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    truths = []
+    clip = tmp_path / "descent.avi"
+    w = _core.VideoWriter(str(clip), 10.0, cam.width, cam.height, "MJPG")
+    for i in range(5):
+        pos = np.array([0.2 - 0.05 * i, -0.1, 6.0 - 0.4 * i])
+        img, truth = render.render_frame(cam, pad, R, pos, supersample=1, seed=i, noise_sigma=1.0)
+        w.write(img)
+        truths.append((pos, truth))
+    w.release()
+    src = open_source(f"filesrc location={clip} ! decodebin ! videoconvert ! appsink")
+    assert src.kind == "gstreamer"
+    got = list(src)
+    src.close()
+    ref = list(open_source(str(clip), fast=True))
+    assert len(got) == len(ref) == 5
+    for g, r, (pos, truth) in zip(got, ref, truths):
+        diff = np.abs(g.image.astype(int) - r.image.astype(int))
+        # the same JPEG decoded by GStreamer (I420, then videoconvert) and by OpenCV: chroma rounding only
+        assert diff.mean() < 3.0, diff.mean()
+        res = estimate_frame(g.image, truth["bbox"], cam, pad)
+        assert res.found, res.reason
+        # the pad in the camera frame (what the loop sends; without an attitude prior the camera's position
+        # in the pad frame carries PnP's tilt uncertainty, several % at 6 m)
+        t_true = np.asarray(truth["t_cam_pad"], float)
+        assert np.linalg.norm(np.asarray(res.pose.t_cam_pad) - t_true) < 0.01 * np.linalg.norm(t_true)
+
+
+def test_gstreamer_bad_pipeline_is_a_clear_error():
+    with pytest.raises(ValueError, match="GStreamer pipeline .* could not be started.*gst-launch-1.0"):
+        open_source("videotestsrc num-buffers=1 ! no_such_element_here ! appsink")
+
+
+def test_v4l2_device():
+    """A missing device is a clear error naming it and what is there; a present one delivers stamped frames."""
+    import glob
+
+    with pytest.raises(ValueError, match=r"V4L2 device /dev/video97 does not exist \(video devices here: "):
+        open_source("97")
+    with pytest.raises(ValueError, match="V4L2 device /dev/video98 does not exist"):
+        open_source("/dev/video98")
+    devs = sorted(glob.glob("/dev/video*"))
+    if not devs:
+        pytest.skip("no /dev/video* on this machine: only the missing-device error was tested")
+    src = open_source(devs[0])
+    t0 = time.time()
+    frames = []
+    for f in src:
+        frames.append(f)
+        if len(frames) == 5:
+            break
+    src.close()
+    assert len(frames) == 5 and frames[0].image.ndim in (2, 3)
+    assert all(t0 - 1.0 < f.t_capture < time.time() + 0.01 for f in frames)
+    assert np.all(np.diff([f.t_capture for f in frames]) > 0)
+
+
+class _FakeRequest:
+    def __init__(self, cam, n):
+        self.cam, self.n = cam, n
+
+    def make_array(self, name):
+        assert name == "main"
+        w, h = self.cam.config["main"]["size"]
+        img = np.zeros((h, w, 3), np.uint8)
+        img[:, :, 0] = self.n  # frame number in the blue channel
+        return img[:, ::-1][:, ::-1]  # a non-contiguous view, as a real buffer can be
+
+    def get_metadata(self):
+        return {"SensorTimestamp": self.cam.sensor_ns[self.n], "FrameDuration": 33333}
+
+    def release(self):
+        self.cam.released += 1
+
+
+def _fake_picamera2(sensor_ns, fail_at=()):
+    """A stand-in `picamera2` module with the calls the adapter makes."""
+    import types
+
+    class Picamera2:
+        instances = []
+
+        def __init__(self):
+            self.config = None
+            self.started = self.stopped = self.closed = False
+            self.sensor_ns = sensor_ns
+            self.released = 0
+            self.calls = 0
+            Picamera2.instances.append(self)
+
+        def create_video_configuration(self, main, controls):
+            return {"main": dict(main), "controls": dict(controls)}
+
+        def configure(self, cfg):
+            self.config = cfg
+
+        def start(self):
+            self.started = True
+
+        def capture_request(self):
+            self.calls += 1
+            if self.calls in fail_at:
+                raise RuntimeError("Camera frontend has timed out!")
+            return _FakeRequest(self, self.calls - 1 - sum(1 for c in fail_at if c < self.calls))
+
+        def stop(self):
+            self.stopped = True
+
+        def close(self):
+            self.closed = True
+
+    mod = types.ModuleType("picamera2")
+    mod.Picamera2 = Picamera2
+    return mod
+
+
+def test_picam_adapter_with_a_fake_picamera2(monkeypatch):
+    """The picam source's logic against a fake picamera2: video configuration (BGR "RGB888", size, frame
+    duration), one request per frame, contiguous images, SensorTimestamp (CLOCK_BOOTTIME ns) -> Unix capture
+    time, a failed capture counted and skipped, the camera stopped and closed."""
+    from padpose.sources import PicamSource, sensor_time_to_unix
+
+    boot_now = time.clock_gettime(time.CLOCK_BOOTTIME)
+    # exposures 40, 73 and 106 ms before now on the boot clock
+    sensor_ns = [int((boot_now - a) * 1e9) for a in (0.106, 0.073, 0.040)]
+    mod = _fake_picamera2(sensor_ns, fail_at=(2,))
+    monkeypatch.setitem(sys.modules, "picamera2", mod)
+    bad = []
+    t_before = time.time()
+    src = open_source("picam", fps=30.0, width=320, height=240, on_bad_frame=lambda *a: bad.append(a))
+    assert isinstance(src, PicamSource)
+    cam = mod.Picamera2.instances[-1]
+    assert cam.started and cam.config["main"] == {"size": (320, 240), "format": "RGB888"}
+    assert cam.config["controls"]["FrameDurationLimits"] == (33333, 33333)
+    frames = []
+    for f in src:
+        frames.append(f)
+        if len(frames) == 3:
+            break
+    src.close()
+    assert cam.stopped and cam.closed and cam.released == 3
+    assert [f.index for f in frames] == [0, 2, 3] and [b[0] for b in bad] == [1]
+    assert "Camera frontend has timed out" in bad[0][2] and src.stats.corrupt == 1
+    assert [int(f.image[0, 0, 0]) for f in frames] == [0, 1, 2]
+    assert all(f.image.flags["C_CONTIGUOUS"] and f.image.shape == (240, 320, 3) for f in frames)
+    for f, ago in zip(frames, (0.106, 0.073, 0.040)):
+        assert f.t_capture == pytest.approx(t_before - ago, abs=0.01)
+    # The conversion itself, on given clocks: 2.5 s after boot-time 100 s is Unix 1e9 + 2.5.
+    assert sensor_time_to_unix(102_500_000_000, boottime_now_s=103.0, unix_now_s=1e9 + 3.0) == pytest.approx(1e9 + 2.5)
+
+
+def test_picam_without_picamera2_says_how_to_get_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "picamera2", None)  # import fails as if it were not installed
+    with pytest.raises(ValueError, match=r"picamera2, which ships with Raspberry Pi OS only: `sudo apt install "
+                                         r"python3-picamera2`"):
+        open_source("picam")
+
+
+def test_start_time_in_the_future_waits(tmp_path):
+    """--start-time T ahead of now: the first frame of an unstamped folder is delivered at T, stamped T."""
+    img = np.full((20, 30, 3), 90, np.uint8)
+    for i in range(3):
+        padpose.imwrite(str(tmp_path / f"f{i}.png"), img)
+    t_start = time.time() + 0.4
+    src = open_source(str(tmp_path), fps=20.0, start_time=t_start)
+    got = [(f.t_capture, time.time()) for f in src]
+    assert [g[0] for g in got] == pytest.approx([t_start + i / 20 for i in range(3)])
+    assert got[0][1] >= t_start - 0.005 and got[2][1] >= t_start + 0.1 - 0.005

@@ -1,11 +1,16 @@
 """Frame sources behind one interface: iterate a source, get :class:`Frame` objects stamped at capture.
 
-* ``picam``: the Raspberry Pi camera through picamera2 (imported only when used); the capture time
-  is the sensor timestamp of the request (``SensorTimestamp``, CLOCK_BOOTTIME ns) moved to Unix time.
-* a V4L2 device (``/dev/video0`` or ``0``) or a GStreamer pipeline ending in ``appsink``: the core's
-  ``VideoReader`` (cv::VideoCapture); capture time = Unix wall clock when the grab returned.
+* ``picam``: the Raspberry Pi camera through picamera2 (imported only when used; Raspberry Pi OS only);
+  the capture time is the sensor timestamp of the request (``SensorTimestamp``, CLOCK_BOOTTIME ns)
+  moved to Unix time.
+* a V4L2 device (``/dev/video0`` or ``0``) or a GStreamer pipeline ending in ``appsink`` (any string
+  with ``!``, e.g. ``libcamerasrc ! video/x-raw,width=640,height=480 ! videoconvert ! appsink``): the
+  core's ``VideoReader`` (cv::VideoCapture; Debian's OpenCV has the GStreamer backend, the elements
+  need their plugin packages); capture time = Unix wall clock when the grab returned. A missing
+  device or a pipeline that does not start raises ValueError saying what to check.
 * a video file: ``VideoReader`` too; capture time = ``start_time`` + the frame's presentation time.
-  It plays at its own frame rate (as a camera would) unless ``fast=True``.
+  It plays at its own frame rate (as a camera would) unless ``fast=True``; a ``start_time`` in the
+  future makes the first frame wait for it.
 * an image folder: files sorted by name; a number of at least 9 digits with a fraction in the name
   (``image0001_1594965131.785864.jpg``) is the Unix capture time, otherwise frames are spaced by
   ``1/fps`` from ``start_time``. Paced like a file unless ``fast=True``.
