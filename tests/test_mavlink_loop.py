@@ -371,6 +371,20 @@ def test_bad_config_is_a_clear_error(tmp_path, capsys):
     assert "not valid YAML" in capsys.readouterr().err
     assert main(["run", "--activate", "gps", "--source", "x"]) == 2
     assert "activation.land_at" in capsys.readouterr().err
+    assert main(["run", "--land-at", "north", "--source", "x"]) == 2
+    assert "'activation.land_at': expected LAT,LON" in capsys.readouterr().err
+    assert main(["run", "--land-at", "47.1,8.2", "--within", "-3", "--source", "x"]) == 2
+    assert "'activation.within_m': must be >= 0.1" in capsys.readouterr().err
+    assert main(["run", "--signing-key", str(tmp_path / "no-such.key"), "--source", "x", "--no-attitude"]) == 2
+    assert "signing key file" in capsys.readouterr().err
+    # --land-at alone means activation by GPS
+    from padpose.cli import build_parser
+    from padpose.cmd_run import overrides_from_args
+
+    args = build_parser().parse_args(["run", "--land-at", "47.1,8.2", "--within", "5", "--method", "sharp"])
+    cfg = config_mod.load(None, overrides_from_args(args))
+    assert cfg["activation.mode"] == "gps" and cfg["activation.land_at"] == [47.1, 8.2]
+    assert cfg["activation.within_m"] == 5.0 and cfg["method"] == "sharp"
     # The shipped example holds every key at its default.
     assert config_mod.load(HERE.parent / "tools" / "padpose.example.yaml") == config_mod.defaults()
     assert (HERE.parent / "tools" / "padpose.example.yaml").read_text() == config_mod.example_yaml()
@@ -572,7 +586,7 @@ def test_signed_landing_target(tmp_path, descent):
                                          link_kwargs={"signing_key": load_signing_key(str(key_file))})
     assert stats is not None, "no link: the loop and the signing peer did not accept each other"
     assert len(got) == stats.sent >= N_FRAMES - 2
-    assert all(m["signed"] for m in got)
+    assert all(m["signed"] for m in got) and len({m["link_id"] for m in got}) == 1
     wrong = hashlib.sha256(b"wrong horse").digest()
     raws = [bytes.fromhex(m["raw"]) for m in got]
     assert all(r[0] == 0xFD and r[2] & 0x01 for r in raws)  # MAVLink 2, MAVLINK_IFLAG_SIGNED
