@@ -459,7 +459,7 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out)
     argv = ["run", "--source", str(folder), "--fps", str(FPS_FAST), "--start-time", repr(t0), "--camera", str(cam_file),
             "--pad", "paper", "--mavlink", f"udpout:127.0.0.1:{port}", "--autopilot", "ardupilot",
-            "--log", str(tmp_path / "logs"), "--quiet", "--json"]
+            "--log", str(tmp_path / "logs"), "--save-frames", "png", "--quiet", "--json"]
     try:
         assert main(argv) == 0
     finally:
@@ -484,6 +484,10 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     assert summary["sent"] >= N_FAST - 3, summary["reasons"]
     assert len(got) == summary["sent"]
     check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
+    # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses.
+    assert main(["replay", summary["log"], "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["compared"] == N_FAST and rep["max_difference_m"] < 1e-4, rep
 
 
 @needs_pymavlink
