@@ -74,29 +74,30 @@ Line fit_line(const std::vector<cv::Point2d>& pts, double* rms = nullptr) {
 
 /// Per-pixel colour gradient: for each pixel the Sobel response of the channel with the largest magnitude.
 void colour_gradient(const cv::Mat& img, cv::Mat& dx, cv::Mat& dy) {
-    std::vector<cv::Mat> ch;
-    cv::split(img, ch);
-    dx = cv::Mat::zeros(img.size(), CV_16S);
-    dy = cv::Mat::zeros(img.size(), CV_16S);
-    cv::Mat best = cv::Mat::zeros(img.size(), CV_32S);
-    for (const auto& c : ch) {
-        cv::Mat gx, gy;
-        cv::Sobel(c, gx, CV_16S, 1, 0, 3);
-        cv::Sobel(c, gy, CV_16S, 0, 1, 3);
-        for (int y = 0; y < img.rows; ++y) {
-            const short* px = gx.ptr<short>(y);
-            const short* py = gy.ptr<short>(y);
-            int* pb = best.ptr<int>(y);
-            short* ox = dx.ptr<short>(y);
-            short* oy = dy.ptr<short>(y);
-            for (int x = 0; x < img.cols; ++x) {
-                const int m = px[x] * px[x] + py[x] * py[x];
-                if (m > pb[x]) {
-                    pb[x] = m;
-                    ox[x] = px[x];
-                    oy[x] = py[x];
-                }
+    // Sobel on all channels at once, then per pixel the channel with the largest magnitude.
+    cv::Mat gx, gy;
+    cv::Sobel(img, gx, CV_16S, 1, 0, 3);
+    cv::Sobel(img, gy, CV_16S, 0, 1, 3);
+    const int nc = img.channels();
+    dx.create(img.size(), CV_16S);
+    dy.create(img.size(), CV_16S);
+    for (int y = 0; y < img.rows; ++y) {
+        const short* px = gx.ptr<short>(y);
+        const short* py = gy.ptr<short>(y);
+        short* ox = dx.ptr<short>(y);
+        short* oy = dy.ptr<short>(y);
+        if (nc == 3) {
+            for (int x = 0; x < img.cols; ++x, px += 3, py += 3) {
+                const int m0 = px[0] * px[0] + py[0] * py[0], m1 = px[1] * px[1] + py[1] * py[1],
+                          m2 = px[2] * px[2] + py[2] * py[2];
+                const int c01 = m1 > m0 ? 1 : 0;
+                const int c = m2 > std::max(m0, m1) ? 2 : c01;
+                ox[x] = px[c];
+                oy[x] = py[c];
             }
+        } else {
+            std::copy(px, px + img.cols, ox);
+            std::copy(py, py + img.cols, oy);
         }
     }
 }
@@ -105,16 +106,17 @@ void colour_gradient(const cv::Mat& img, cv::Mat& dx, cv::Mat& dy) {
 cv::Mat auto_canny(const cv::Mat& img) {
     cv::Mat dx, dy;
     colour_gradient(img, dx, dy);
-    std::vector<float> mags;
+    // The 98th percentile of the gradient magnitude, found on squared magnitudes (same order, no sqrt).
+    std::vector<int> mags;
     mags.reserve(static_cast<size_t>(img.total()));
     for (int y = 0; y < img.rows; ++y) {
         const short* px = dx.ptr<short>(y);
         const short* py = dy.ptr<short>(y);
-        for (int x = 0; x < img.cols; ++x) mags.push_back(std::hypot(static_cast<float>(px[x]), static_cast<float>(py[x])));
+        for (int x = 0; x < img.cols; ++x) mags.push_back(px[x] * px[x] + py[x] * py[x]);
     }
     const size_t k = static_cast<size_t>(0.98 * static_cast<double>(mags.size()));
     std::nth_element(mags.begin(), mags.begin() + static_cast<long>(k), mags.end());
-    const double hi = std::max(40.0, 0.35 * mags[k]);
+    const double hi = std::max(40.0, 0.35 * std::sqrt(static_cast<double>(mags[k])));
     cv::Mat edges;
     cv::Canny(dx, dy, edges, 0.4 * hi, hi, true);
     return edges;
@@ -202,17 +204,20 @@ bool is_convex(const std::vector<cv::Point2d>& q) {
     return true;
 }
 
-/// Fraction of points along a - b that lie within 1.5 px of an edge pixel (dist: distance transform).
-double side_support(const cv::Mat& dist, const cv::Point2d& a, const cv::Point2d& b) {
+/// Fraction of points along a - b that lie within 1.5 px of an edge pixel (near: the edge map dilated
+/// by a 3x3 square, i.e. every pixel within sqrt(2) of an edge pixel is set).
+double side_support(const cv::Mat& near, const cv::Point2d& a, const cv::Point2d& b) {
     const double len = std::hypot(b.x - a.x, b.y - a.y);
-    const int n = std::clamp(static_cast<int>(len / 2), 6, 24);
+    const int n = std::clamp(static_cast<int>(len / 3), 6, 16);
     int hit = 0, tot = 0;
     for (int k = 1; k < n; ++k) {
         const double t = static_cast<double>(k) / n;
-        const int x = static_cast<int>(std::lround(a.x + t * (b.x - a.x)));
-        const int y = static_cast<int>(std::lround(a.y + t * (b.y - a.y)));
+        // Round by truncation after the bounds test (std::lround is a libm call, and this runs ~10^5 times a frame).
+        const double fx = a.x + t * (b.x - a.x) + 0.5, fy = a.y + t * (b.y - a.y) + 0.5;
         ++tot;
-        if (x >= 0 && y >= 0 && x < dist.cols && y < dist.rows && dist.at<float>(y, x) <= 1.5f) ++hit;
+        if (fx < 0 || fy < 0) continue;
+        const int x = static_cast<int>(fx), y = static_cast<int>(fy);
+        if (x < near.cols && y < near.rows && near.at<uchar>(y, x)) ++hit;
     }
     return tot ? static_cast<double>(hit) / tot : 0.0;
 }
@@ -250,9 +255,8 @@ double score_quad(const cv::Mat& dist, const Box& box_s, double aspect, const st
 std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, double aspect, int keep) {
     std::vector<Scored> cands;
     const cv::Mat edges = auto_canny(search);
-    cv::Mat inv, dist;
-    cv::bitwise_not(edges, inv);
-    cv::distanceTransform(inv, dist, cv::DIST_L2, 3);
+    cv::Mat dist;  // edge pixels and their 8 neighbours
+    cv::dilate(edges, dist, cv::Mat());
     const int steps = 16;
     for (int i = 0; i <= steps; ++i)
         for (int j = 0; j <= steps; ++j) {
@@ -267,7 +271,9 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
     const double side = std::min(box_s.w, box_s.h);
     std::vector<cv::Vec4i> segs;
     const double min_len = std::max(4.0, 0.15 * side);
-    cv::HoughLinesP(edges, segs, 1, CV_PI / 180, std::max(6, static_cast<int>(min_len * 0.6)), min_len, 2);
+    // 2-degree angle steps: these lines only seed the outline (the sides are refined later), and the
+    // accumulator costs half of the 1-degree one.
+    cv::HoughLinesP(edges, segs, 1, CV_PI / 90, std::max(6, static_cast<int>(min_len * 0.6)), min_len, 2);
     if (segs.size() < 2) return;
     // Step 1: the dominant orientation and the strongest one at least 30 degrees from it.
     std::array<double, 180> hist{};
@@ -512,8 +518,10 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     if (opt.method == CornerMethod::Paper) return paper_corners(roi_img, org, opt, head);
 
     // Step 1: the initial quad on the ROI resampled so the box is about init_max_px (up for tiny pads).
+    // Downscales are by whole factors: cv::resize's INTER_AREA has a fast path for those, while a
+    // fractional area resize cost more than all the rest of this function together.
     const double maxside = std::max(box.w, box.h);
-    double s = std::min(1.0, opt.init_max_px / maxside);
+    double s = 1.0 / std::max(1.0, std::ceil(maxside / opt.init_max_px - 1e-9));
     if (maxside < 48) s = 2.0;
     cv::Mat search = roi_img;
     if (s != 1.0) {
@@ -534,7 +542,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
     // Large pads are refined at reduced resolution (at most refine_max_px across): the fit stays far
     // below a pixel of the full image, and the time stays flat with pad size.
-    const double r = std::min(1.0, opt.refine_max_px / maxside);
+    const double r = 1.0 / std::max(1.0, std::round(maxside / opt.refine_max_px));
     const Camera camr = r < 1.0 ? cam.scaled(r) : cam;
     const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
     auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
