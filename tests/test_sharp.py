@@ -175,3 +175,31 @@ def test_real_photo_grounds():
         assert point_error(res.observation, truth) < 0.8, k
         errs.append(_core.rotation_angle_deg(np.asarray(res.pose.R_pad_cam), np.asarray(truth["R_pad_cam"])))
     assert max(errs) < 2.0
+
+
+def test_outline_must_fit_the_box_and_points_the_pad():
+    """The two gates against wrong poses (a shadow's edge or a lone mislabelled quadrant on the hard suite
+    gave corner errors of 20-50 px before them): the outline's bounding box against the given box, and
+    the pose's reprojection RMS."""
+    cam = CAM.scaled(0.5)
+    pad = _core.pad_preset("paper")
+    R_pad_cam, pos = render.pose_from_attitude(4.0, 0.2, -0.1, 0.6, 0.05, -0.04)
+    img, truth = render.render_frame(cam, pad, R_pad_cam, pos, supersample=2, seed=21, noise_sigma=1.5)
+    x, y, w, h = truth["bbox"]
+    # Twice the pad's size around it: the pad is still inside the searched region, its outline fits the
+    # box with IoU ~0.25.
+    wide = _core.Box(x - 0.5 * w, y - 0.5 * h, 2 * w, 2 * h)
+    obs = _core.detect_corners_sharp(img, wide, cam, pad)
+    assert not obs.found and "box" in obs.reason
+    opt = _core.SharpOptions()
+    opt.min_box_iou = 0.0
+    opt.roi_scale = 1.0
+    obs = _core.detect_corners_sharp(img, wide, cam, pad, opt)
+    assert obs.found, obs.reason
+    assert point_error(obs, truth) < 0.6
+    pose = _core.estimate_pose_sharp(obs, cam, pad)
+    assert pose.ok and 0 < pose.reprojection_rms_px < 0.5
+    tight = _core.estimate_pose_sharp(obs, cam, pad, None, _core.PoseOptions(), 0.25 * pose.reprojection_rms_px)
+    assert not tight.ok and "reprojection" in tight.reason
+    with pytest.raises(ValueError):
+        _core.estimate_pose_sharp(obs, cam, pad, None, _core.PoseOptions(), 0.0)

@@ -5,7 +5,9 @@
 
 Frames are simulator renders (640x480, the rpi_v2 camera, heights 2-8 m for the paper pad, noise
 and blur) made once beforehand; each method gets the truth box, so this times corners + pose only
-(no detector). Prints the median and 90th percentile per call in ms, and how many frames each found.
+(no detector). Prints the median and 90th percentile per call in ms, how many frames each found, and the
+ratio of the medians (default / sharp). The two methods alternate frame by frame, so a load change on a
+shared machine falls on both.
 """
 from __future__ import annotations
 
@@ -54,28 +56,34 @@ def main(argv=None) -> int:
     }
     out = {"machine": platform.processor() or platform.machine(), "threads": args.threads, "pad": args.pad,
            "frames": args.frames, "repeats": args.repeats}
-    for name, fn in methods.items():
-        times, found, rot = [], 0, []
-        for img, truth in frames:
+    times = {name: [] for name in methods}
+    found = {name: 0 for name in methods}
+    rot = {name: [] for name in methods}
+    for img, truth in frames:
+        for name, fn in methods.items():
             r = fn(img, truth["bbox"])  # warm-up, and the accuracy of this frame
             if r.found:
-                found += 1
-                rot.append(_core.rotation_angle_deg(np.asarray(r.pose.R_pad_cam), np.asarray(truth["R_pad_cam"])))
-            for _ in range(args.repeats):
+                found[name] += 1
+                rot[name].append(_core.rotation_angle_deg(np.asarray(r.pose.R_pad_cam), np.asarray(truth["R_pad_cam"])))
+        for _ in range(args.repeats):
+            for name, fn in methods.items():
                 t0 = time.perf_counter()
                 fn(img, truth["bbox"])
-                times.append((time.perf_counter() - t0) * 1e3)
-        out[name] = {"median_ms": float(np.median(times)), "p90_ms": float(np.percentile(times, 90)),
-                     "found": found, "max_rotation_error_deg": float(max(rot)) if rot else None}
+                times[name].append((time.perf_counter() - t0) * 1e3)
+    for name in methods:
+        out[name] = {"median_ms": float(np.median(times[name])), "p90_ms": float(np.percentile(times[name], 90)),
+                     "found": found[name], "max_rotation_error_deg": float(max(rot[name])) if rot[name] else None}
+    out["ratio_default_over_sharp"] = out["default"]["median_ms"] / out["sharp"]["median_ms"]
     if args.json:
         print(json.dumps(out))
     else:
         print(f"{args.frames} frames x {args.repeats} calls, pad {args.pad}, {args.threads} thread(s), {out['machine']}")
         for name in methods:
             o = out[name]
-            rot = "-" if o["max_rotation_error_deg"] is None else f"{o['max_rotation_error_deg']:.3f}"
+            rs = "-" if o["max_rotation_error_deg"] is None else f"{o['max_rotation_error_deg']:.3f}"
             print(f"{name:8s} median {o['median_ms']:7.3f} ms  p90 {o['p90_ms']:7.3f} ms  found {o['found']}/{args.frames}"
-                  f"  max rotation error {rot} deg")
+                  f"  max rotation error {rs} deg")
+        print(f"ratio of medians, default / sharp: {out['ratio_default_over_sharp']:.2f}")
     return 0
 
 

@@ -23,7 +23,8 @@ void bind_sharp(py::module_& m) {
         .def_readwrite("subpixel", &SharpOptions::subpixel)
         .def_readwrite("edge_radius_px", &SharpOptions::edge_radius_px)
         .def_readwrite("min_contrast", &SharpOptions::min_contrast)
-        .def_readwrite("refine_iterations", &SharpOptions::refine_iterations);
+        .def_readwrite("refine_iterations", &SharpOptions::refine_iterations)
+        .def_readwrite("min_box_iou", &SharpOptions::min_box_iou);
 
     m.def("detect_corners_sharp", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
                                      const SharpOptions& opt) {
@@ -47,12 +48,13 @@ void bind_sharp(py::module_& m) {
     }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("light"), py::arg("options") = SharpOptions{},
        "Every convex quadrilateral region of one polarity (steps 1-3): a list of 4 x 2 corner arrays, pixels.");
     m.def("estimate_pose_sharp", [](const PadObservation& obs, const Camera& cam, const PadModel& pad,
-                                    const std::optional<Attitude>& att, const PoseOptions& opt) {
+                                    const std::optional<Attitude>& att, const PoseOptions& opt, double max_rms) {
         py::gil_scoped_release nogil;
-        return estimate_pose_sharp(obs, cam, pad, att, opt);
+        return estimate_pose_sharp(obs, cam, pad, att, opt, max_rms);
     }, py::arg("observation"), py::arg("camera"), py::arg("pad"), py::arg("attitude") = py::none(),
-       py::arg("options") = PoseOptions{},
-       "The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it).");
+       py::arg("options") = PoseOptions{}, py::arg("max_reprojection_px") = 2.0,
+       "The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it); "
+       "ok=False when the reprojection RMS exceeds max_reprojection_px.");
     m.def("label_components_4", [](const py::handle& mask) {
         const cv::Mat mm = mat_view(mask, "mask");
         if (mm.channels() != 1) throw std::invalid_argument("mask must be H x W uint8");

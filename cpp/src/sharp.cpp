@@ -767,6 +767,19 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
             obs.corners.push_back(cam.distort(apply_h(Hn, P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y)));
         }
     }
+    // Step 8: the outline must fit the box it was searched from.
+    if (opt.min_box_iou > 0) {
+        double x0 = obs.corners[0].x, x1 = x0, y0 = obs.corners[0].y, y1 = y0;
+        for (const auto& c : obs.corners)
+            x0 = std::min(x0, c.x), x1 = std::max(x1, c.x), y0 = std::min(y0, c.y), y1 = std::max(y1, c.y);
+        if (!(iou(Box{x0, y0, x1 - x0, y1 - y0}, box) >= opt.min_box_iou)) {
+            obs.reason = "the pad outline found does not fit the box";
+            obs.corners.clear();
+            obs.points.clear();
+            obs.point_ids.clear();
+            return obs;
+        }
+    }
     obs.found = true;
     obs.labelled = true;
     obs.label_margin = best.score;
@@ -806,8 +819,9 @@ std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const
 }
 
 PoseEstimate estimate_pose_sharp(const PadObservation& obs, const Camera& cam, const PadModel& pad,
-                                 const std::optional<Attitude>& attitude, PoseOptions opt) {
+                                 const std::optional<Attitude>& attitude, PoseOptions opt, double max_reprojection_px) {
     if (!obs.found) throw std::invalid_argument("sharp pose: the observation was not found");
+    if (!(max_reprojection_px > 0)) throw std::invalid_argument("sharp pose: max_reprojection_px must be positive");
     if (obs.points.size() != obs.point_ids.size()) throw std::invalid_argument("sharp pose: points and point_ids differ in length");
     const auto P = pad.points();
     std::vector<cv::Point3d> model;
@@ -818,7 +832,12 @@ PoseEstimate estimate_pose_sharp(const PadObservation& obs, const Camera& cam, c
     // The linear method (solve_pose_linear) is estimate_pose's only candidate with these methods;
     // Homography adds the Levenberg-Marquardt refinement on reprojection error.
     opt.method = opt.method == PoseMethod::Linear ? PoseMethod::Linear : PoseMethod::Homography;
-    return estimate_pose(obs.points, model, cam, attitude, opt);
+    PoseEstimate est = estimate_pose(obs.points, model, cam, attitude, opt);
+    if (est.ok && !(est.reprojection_rms_px <= max_reprojection_px)) {
+        est.ok = false;
+        est.reason = "the points do not fit the pad (reprojection error too large)";
+    }
+    return est;
 }
 
 }  // namespace padpose

@@ -42,6 +42,9 @@ struct SharpOptions {
     double edge_radius_px = 3.0;    ///< half length of the normal profiles, px
     double min_contrast = 15.0;     ///< grey step a profile needs to give an edge point
     int refine_iterations = 2;      ///< profile / line-fit rounds
+    double min_box_iou = 0.5;       ///< the found pad outline's bounding box must overlap the given box this much
+                                    ///< (IoU); a wrong segment (a shadow's edge, a lone quadrant mislabelled)
+                                    ///< predicts a pad of another size or place. 0 turns the check off
 };
 
 /// Labelled corners of the pad inside roi_from_box(box, opt.roi_scale) by the Sharp et al. pipeline.
@@ -60,9 +63,12 @@ std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const
 
 /// The pose from a sharp observation: the slides' linear SVD method, then the nonlinear refinement on
 /// reprojection error (estimate_pose, PoseMethod::Homography; PoseMethod::Linear skips the refinement).
-/// Throws std::invalid_argument if obs is not found.
+/// A pose whose reprojection RMS exceeds max_reprojection_px (pixels; the measured points do not fit
+/// one plane seen by this camera, e.g. a mislabelled segment) comes back with ok == false.
+/// Throws std::invalid_argument if obs is not found or max_reprojection_px is not positive.
 PoseEstimate estimate_pose_sharp(const PadObservation& obs, const Camera& cam, const PadModel& pad,
-                                 const std::optional<Attitude>& attitude = std::nullopt, PoseOptions opt = {});
+                                 const std::optional<Attitude>& attitude = std::nullopt, PoseOptions opt = {},
+                                 double max_reprojection_px = 2.0);
 
 namespace detail {
 /// Two-pass connected-component labelling, 4-connectivity, union-find. labels: CV_32S, 0 = background,
