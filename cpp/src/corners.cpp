@@ -107,12 +107,13 @@ cv::Mat auto_canny(const cv::Mat& img) {
     cv::Mat dx, dy;
     colour_gradient(img, dx, dy);
     // The 98th percentile of the gradient magnitude, found on squared magnitudes (same order, no sqrt).
+    // Every second pixel of every second row is plenty for a percentile.
     std::vector<int> mags;
-    mags.reserve(static_cast<size_t>(img.total()));
-    for (int y = 0; y < img.rows; ++y) {
+    mags.reserve(static_cast<size_t>(img.total() / 4 + 1));
+    for (int y = 0; y < img.rows; y += 2) {
         const short* px = dx.ptr<short>(y);
         const short* py = dy.ptr<short>(y);
-        for (int x = 0; x < img.cols; ++x) mags.push_back(px[x] * px[x] + py[x] * py[x]);
+        for (int x = 0; x < img.cols; x += 2) mags.push_back(px[x] * px[x] + py[x] * py[x]);
     }
     const size_t k = static_cast<size_t>(0.98 * static_cast<double>(mags.size()));
     std::nth_element(mags.begin(), mags.begin() + static_cast<long>(k), mags.end());
@@ -226,6 +227,7 @@ double side_support(const cv::Mat& near, const cv::Point2d& a, const cv::Point2d
 struct Scored {
     double score;
     std::vector<cv::Point2d> quad;
+    int gi = -1, gj = -1;  ///< grid position of a box-inscribed parallelogram (-1: from Hough lines)
 };
 
 /// Score of a candidate quad: edge support along its sides, fit of its box to the detector's, aspect.
@@ -257,16 +259,31 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
     const cv::Mat edges = auto_canny(search);
     cv::Mat dist;  // edge pixels and their 8 neighbours
     cv::dilate(edges, dist, cv::Mat());
+    // Parallelograms on a 16-step grid of the two corner positions, searched coarse to fine: every
+    // second grid point first, then the neighbours of the best few (a third of the full grid's cost).
     const int steps = 16;
-    for (int i = 0; i <= steps; ++i)
-        for (int j = 0; j <= steps; ++j) {
-            const double a = static_cast<double>(i) / steps, b = static_cast<double>(j) / steps;
-            const double x0 = box_s.x + 0.5, y0 = box_s.y + 0.5, x1 = box_s.x + box_s.w - 0.5, y1 = box_s.y + box_s.h - 0.5;
-            const double w = x1 - x0, h = y1 - y0;
-            std::vector<cv::Point2d> q{{x0 + a * w, y0}, {x1, y0 + b * h}, {x1 - a * w, y1}, {x0, y1 - b * h}};
-            if (!is_convex(q)) continue;
-            cands.push_back({score_quad(dist, box_s, aspect, q), q});
-        }
+    std::vector<signed char> seen((steps + 1) * (steps + 1), 0);
+    auto grid = [&](int i, int j) {
+        if (i < 0 || j < 0 || i > steps || j > steps || seen[static_cast<size_t>(i * (steps + 1) + j)]) return;
+        seen[static_cast<size_t>(i * (steps + 1) + j)] = 1;
+        const double a = static_cast<double>(i) / steps, b = static_cast<double>(j) / steps;
+        const double x0 = box_s.x + 0.5, y0 = box_s.y + 0.5, x1 = box_s.x + box_s.w - 0.5, y1 = box_s.y + box_s.h - 0.5;
+        const double w = x1 - x0, h = y1 - y0;
+        std::vector<cv::Point2d> q{{x0 + a * w, y0}, {x1, y0 + b * h}, {x1 - a * w, y1}, {x0, y1 - b * h}};
+        if (!is_convex(q)) return;
+        cands.push_back({score_quad(dist, box_s, aspect, q), q, i, j});
+    };
+    for (int i = 0; i <= steps; i += 2)
+        for (int j = 0; j <= steps; j += 2) grid(i, j);
+    {
+        std::vector<Scored> coarse = cands;
+        const size_t top = std::min<size_t>(4, coarse.size());
+        std::partial_sort(coarse.begin(), coarse.begin() + static_cast<long>(top), coarse.end(),
+                          [](const Scored& x, const Scored& y) { return x.score > y.score; });
+        for (size_t t = 0; t < top; ++t)
+            for (int di = -1; di <= 1; ++di)
+                for (int dj = -1; dj <= 1; ++dj) grid(coarse[t].gi + di, coarse[t].gj + dj);
+    }
     auto hough = [&]() {
     const double side = std::min(box_s.w, box_s.h);
     std::vector<cv::Vec4i> segs;
@@ -546,14 +563,17 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     const Camera camr = r < 1.0 ? cam.scaled(r) : cam;
     const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
     auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
+    // The patch is smoothed while still 8-bit (OpenCV's fixed-point path, several times cheaper than
+    // blurring floats), then converted once.
     cv::Mat f, small;
     if (r < 1.0) {
         cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
-        small.convertTo(f, CV_32F);
     } else {
-        img(frect).convertTo(f, CV_32F);
+        small = img(frect);
     }
-    cv::GaussianBlur(f, f, {0, 0}, 0.7);
+    cv::Mat smooth;
+    cv::GaussianBlur(small, smooth, {0, 0}, 0.7);
+    smooth.convertTo(f, CV_32F);
 
     // Each candidate outline, best first, is refined and labelled; the first that passes wins.
     auto attempt = [&](std::vector<cv::Point2d> q) -> PadObservation {
