@@ -99,10 +99,10 @@ def read_peer(path):
     return heads, [x for x in lines if x.get("mavpackettype") == "LANDING_TARGET"]
 
 
-def wait_link(link, timeout=8.0):
+def wait_link(link, timeout=8.0, need_mode=False):
     end = time.time() + timeout
     while time.time() < end:
-        if link.connected and link.counts["timesync"] >= 5 and len(link.attitude) > 5:
+        if link.connected and link.counts["timesync"] >= 5 and len(link.attitude) > 5 and (link.mode or not need_mode):
             return True
         time.sleep(0.05)
     return False
@@ -405,9 +405,11 @@ def test_flight_log_survives_a_power_cut(tmp_path):
 
 
 # ----------------------------------------------------------------------------- detector, activation, signing, methods
-def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None, link_timeout=8.0, **cfg):
-    """The descent against a fresh peer: frames written stamped, the loop run on them with truth boxes.
-    Returns (stats, records, LANDING_TARGETs the peer received, the peer's boot time, t0, link)."""
+def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None, link_timeout=8.0, late_s=0.0,
+        **cfg):
+    """The descent against a fresh peer: frames written stamped, the loop run on them with truth boxes
+    (starting late_s after frame 0's capture time). Returns (stats, records, LANDING_TARGETs the peer
+    received, the peer's boot time, t0, link)."""
     cam, pad, fr = frames
     port = free_port()
     t0 = time.time() + 2.0
@@ -416,9 +418,9 @@ def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None,
     peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, *peer_args)
     link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0, **(link_kwargs or {}))
     try:
-        up = wait_link(link, timeout=link_timeout)
+        up = wait_link(link, timeout=link_timeout, need_mode=cfg.get("activation.mode") == "autopilot_mode")
         if up:
-            while time.time() < t0 + 0.15:
+            while time.time() < t0 + 0.15 + late_s:
                 time.sleep(0.01)
             loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log", **cfg)
             stats = loop.run()
@@ -491,6 +493,18 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
 
 
 @needs_pymavlink
+def test_a_loop_behind_the_camera_sends_nothing(tmp_path, descent):
+    """Frames processed 0.8 s after their capture (the loop fell behind): each is estimated and logged, but
+    too old to send (gates.max_age_s 0.5 s): the filter would have to predict 0.8 s ahead."""
+    stats, recs, got, _, _, _ = fly(tmp_path, descent, "ardupilot", late_s=0.65)
+    assert stats is not None and len(recs) == N_FRAMES
+    assert stats.sent == 0 and got == []
+    old = [r for r in recs if r["gates"] and r["gates"][0].startswith("too old: ")]
+    assert len(old) == N_FRAMES - 1 and all(r.get("pose") for r in old)  # frame 0 only confirms the track
+    assert all(0.5 < float(r["gates"][0].split()[2]) < 1.5 for r in old)
+
+
+@needs_pymavlink
 def test_sharp_method_in_the_loop(tmp_path, descent):
     """--method sharp (Sharp, Shakernia & Sastry corners) through the whole loop, PX4 convention."""
     stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "px4", method="sharp")
@@ -538,22 +552,29 @@ def test_activation_near_the_landing_point(tmp_path, descent):
 @pytest.mark.parametrize("autopilot,mode", [("ardupilot", "LAND"), ("px4", "RTL")])
 @needs_pymavlink
 def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
-    """--activate autopilot_mode: the peer flies LOITER, then switches to LAND (ArduPilot copter
-    custom_mode 9) or RTL (PX4 AUTO=4 / RTL=5) at 1.25 s; nothing is sent before, targets after."""
-    stats, recs, got, boot0, t0, link = fly(tmp_path, descent, autopilot,
-                                            peer_args=("--autopilot", autopilot, "--mode", f"LOITER,1.25,{mode}"),
-                                            **{"activation.mode": "autopilot_mode"})
+    """--activate autopilot_mode: the peer flies LOITER, switches to LAND (ArduPilot copter custom_mode 9)
+    or RTL (PX4 AUTO=4 / RTL=5) at 1.25 s and back to LOITER at 2.05 s. Nothing is sent before or after,
+    targets between; each frame is judged by the mode announced before its capture."""
+    stats, recs, got, boot0, t0, link = fly(
+        tmp_path, descent, autopilot, peer_args=("--autopilot", autopilot, "--mode", f"LOITER,1.25,{mode},2.05,LOITER"),
+        **{"activation.mode": "autopilot_mode"})
     assert stats is not None
-    t_on = t0 + 1.25
+    # The mode is known from when its HEARTBEAT arrived; on this shared machine that can be tens of ms
+    # after the switch, so the frame just after each switch (50 ms) may go either way.
+    t_on, t_off = t0 + 1.25, t0 + 2.05
     before = [r for r in recs if r["t_capture"] < t_on]
-    after = [r for r in recs if r["t_capture"] > t_on]
-    assert len(before) == 13 and len(after) == 11
-    for r in before:
+    during = [r for r in recs if t_on + 0.1 < r["t_capture"] < t_off]
+    after = [r for r in recs if r["t_capture"] > t_off + 0.1]
+    assert (len(before), len(during), len(after)) == (13, 7, 2)
+    for r in before + after:
         assert not r["sent"] and r["gates"] == ["inactive (mode LOITER, starts in LAND or RTL)"], r
-    assert all(r["active"] for r in after) and all(r["sent"] for r in after[1:])
-    assert link.mode == mode
-    assert got and min(ref_time(m, autopilot, boot0) for m in got) > t_on
-    assert len(got) == stats.sent >= 8
+    active = [r for r in recs if r["active"]]
+    assert active[0]["activated"] == f"mode {mode}" and active[0]["index"] in (13, 14)
+    assert all(r["active"] for r in during) and all(r["sent"] for r in active[1:])  # confirmed on its 2nd frame
+    assert link.mode == "LOITER"
+    t_refs = [ref_time(m, autopilot, boot0) for m in got]
+    assert got and t_on < min(t_refs) and max(t_refs) < t_off + 0.3
+    assert len(got) == stats.sent == len(active) - 1 and 6 <= stats.sent <= 8
     check_targets(got, recs, autopilot, boot0, t0)
 
 

@@ -76,6 +76,8 @@ gates:
   max_tilt_deg: 45.0
   # vision and autopilot disagree on down by more than this: not believed, deg
   max_gravity_error_deg: 10.0
+  # a frame not yet sent this long after its capture (the loop fell behind the camera) sends nothing: the filter would predict too far, s
+  max_age_s: 0.5
 
 filter:
   # Kalman filter white acceleration 1-sigma, m/s^2

@@ -62,6 +62,7 @@ SCHEMA: dict[str, Key] = {
     "gates.min_pad_px": Key(16.0, "float", "shortest pad side in the image below this: too small to trust, px", min=0),
     "gates.max_tilt_deg": Key(45.0, "float", "autopilot roll or pitch beyond this: attitude not believed, deg", min=1, max=90),
     "gates.max_gravity_error_deg": Key(10.0, "float", "vision and autopilot disagree on down by more than this: not believed, deg", min=0.1, max=180),
+    "gates.max_age_s": Key(0.5, "float", "a frame not yet sent this long after its capture (the loop fell behind the camera) sends nothing: the filter would predict too far, s", min=0.01, max=10),
     "filter.accel_sigma": Key(2.0, "float", "Kalman filter white acceleration 1-sigma, m/s^2", min=1e-3),
     "filter.meas_sigma_floor": Key(0.02, "float", "lower bound on a measurement's 1-sigma per axis, m", min=0),
     "filter.gate_chi2": Key(16.266, "float", "innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)", min=0.1),

@@ -71,8 +71,18 @@ class FlightLog:
         self._buf: list[str] = []
         self._last_flush = time.monotonic()
         self.n_records = 0
+        self._writer = None
+        self.frame_write_errors = 0
         if save_frames in ("jpg", "png"):
             (self.folder / "frames").mkdir(exist_ok=True)
+            # Frames are encoded on a writer thread (the core releases the GIL), so a PNG (tens of ms at
+            # 640x480) does not hold up the flight loop; a full queue waits rather than lose frames.
+            import queue
+            import threading
+
+            self._queue: queue.Queue = queue.Queue(maxsize=64)
+            self._writer = threading.Thread(target=self._write_frames, name="padpose-log-frames", daemon=True)
+            self._writer.start()
         with open(self.folder / "meta.json", "w", encoding="utf-8") as f:
             json.dump(_clean(meta or {}), f, indent=1)
             f.flush()
@@ -104,13 +114,23 @@ class FlightLog:
         os.fsync(self._frames.fileno())
         self._last_flush = time.monotonic()
 
-    def _save_image(self, rec: dict, image) -> None:
+    def _write_frames(self) -> None:
         import padpose
 
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                padpose.imwrite(item[0], item[1], self.jpeg_quality)
+            except (ValueError, OSError):
+                self.frame_write_errors += 1
+
+    def _save_image(self, rec: dict, image) -> None:
         if self.save_frames in ("jpg", "png"):
             name = (f"frame{int(rec.get('index', self.n_records)):06d}_{float(rec.get('t_capture', 0.0)):.6f}"
                     f".{self.save_frames}")
-            padpose.imwrite(str(self.folder / "frames" / name), image, self.jpeg_quality)
+            self._queue.put((str(self.folder / "frames" / name), image))
             rec["frame_file"] = f"frames/{name}"
         else:
             from padpose import _core
@@ -124,6 +144,10 @@ class FlightLog:
     def close(self) -> None:
         if self._frames.closed:
             return
+        if self._writer is not None:
+            self._queue.put(None)
+            self._writer.join()
+            self._writer = None
         self.flush()
         self.event("stop", records=self.n_records)
         self._frames.close()

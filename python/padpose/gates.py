@@ -20,6 +20,7 @@ class GateOptions:
     min_pad_px: float = 16.0           #: shortest pad side in the image below this is too small to trust, px
     max_tilt_deg: float = 45.0         #: |roll| or |pitch| above this: the attitude stream is not believed, deg
     max_gravity_error_deg: float = 10.0  #: vision and autopilot disagree on "down" by more than this, deg
+    max_age_s: float = 0.5             #: a frame still unsent this long after its capture is too old to send, s
 
 
 def _pts(seq) -> np.ndarray:

@@ -399,6 +399,9 @@ class FlightLoop:
         # The instant the message describes: now, or the newest attitude sample if that is older, so that the
         # predicted target, the attitude and the vehicle position all belong to one time.
         t_send = time.time()
+        if t_send - tc > self.gates.max_age_s:
+            rec["gates"] = [f"too old: {t_send - tc:.2f} s since capture > {self.gates.max_age_s:g} s (the loop is behind the camera)"]
+            return rec
         t_att, _ = link.attitude.latest()
         t_ref = max(tc, min(t_send, t_att)) if t_att is not None else tc
         p_pred, _ = self.kf.predicted(t_ref)
