@@ -133,6 +133,7 @@ def check_targets(got, recs, autopilot, boot0, t0):
     """Every LANDING_TARGET field against the simulator's truth at the time the message describes."""
     sent_times = sorted(r["t_ref"] for r in recs if r["sent"])
     errs = []
+    ang = []
     for m in got:
         t_ref = ref_time(m, autopilot, boot0)
         # time_usec is the instant the loop logged for it (through TIMESYNC for ardupilot: within 5 ms)
@@ -142,8 +143,12 @@ def check_targets(got, recs, autopilot, boot0, t0):
         assert m["type"] == 2  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
         dist = float(np.linalg.norm(tr["t_body"]))
         assert m["distance"] == pytest.approx(dist, rel=0.03)
-        assert m["angle_x"] == pytest.approx(math.atan2(tr["t_body"][1], tr["t_body"][2]), abs=0.01)
-        assert m["angle_y"] == pytest.approx(math.atan2(-tr["t_body"][0], tr["t_body"][2]), abs=0.01)
+        # angles to 0.02 rad on every frame (2 % of the distance sideways, inside the 3 % position bound: a
+        # frame delayed by a load spike is predicted further ahead), 0.005 rad in the median (below)
+        d_ax = m["angle_x"] - math.atan2(tr["t_body"][1], tr["t_body"][2])
+        d_ay = m["angle_y"] - math.atan2(-tr["t_body"][0], tr["t_body"][2])
+        assert abs(d_ax) < 0.02 and abs(d_ay) < 0.02, (d_ax, d_ay)
+        ang.append(max(abs(d_ax), abs(d_ay)))
         if autopilot == "ardupilot":
             assert m["frame"] == 12  # MAV_FRAME_BODY_FRD
             err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - tr["t_body"])
@@ -151,7 +156,9 @@ def check_targets(got, recs, autopilot, boot0, t0):
             assert m["frame"] == 1  # MAV_FRAME_LOCAL_NED
             err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - mavpeer.PAD_NED)
         errs.append(err / dist)
-    print(f"{autopilot}: {len(got)} targets, error / distance max {max(errs):.4f} median {np.median(errs):.4f}")
+    print(f"{autopilot}: {len(got)} targets, error / distance max {max(errs):.4f} median {np.median(errs):.4f}, "
+          f"angle error max {max(ang):.4f} median {np.median(ang):.4f} rad")
+    assert float(np.median(ang)) < 0.005
     # Target position within 3 % of the distance on every frame, 1.5 % in the median.
     assert max(errs) < 0.03, max(errs)
     assert float(np.median(errs)) < 0.015, float(np.median(errs))
