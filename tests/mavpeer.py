@@ -5,13 +5,13 @@ simulated descent :func:`truth_state`, answers TIMESYNC on its own boot clock, a
 LANDING_TARGET it receives (with its fields and receive time) as a JSON line to --out.
 
     python tests/mavpeer.py --url udpin:127.0.0.1:PORT --t0 UNIX --out received.jsonl
-        [--duration S] [--bad-attitude A,B] [--mode LAND | --mode LOITER,1.2,LAND] [--autopilot px4]
+        [--duration S] [--bad-attitude A,B] [--mode LAND | --mode LOITER,1.2,LAND,2.0,LOITER] [--autopilot px4]
         [--signing-key HEX]
 
 --t0: the Unix time of trajectory time 0 (frame 0's capture time).
 --bad-attitude A,B: between trajectory times A and B the ATTITUDE stream carries NaN.
---mode M or M1,T,M2: the flight mode in the HEARTBEAT (M1 before trajectory time T, M2 after; a change
-  is announced at once). --autopilot: ardupilot (copter custom_mode numbers) or px4 (main/sub mode).
+--mode M0[,T1,M1[,T2,M2...]]: the flight mode in the HEARTBEAT (M0, then M1 from trajectory time T1 on,
+  ...; a change is announced at once). --autopilot: ardupilot (copter custom_mode numbers) or px4 (main/sub mode).
 --signing-key: the 32-byte key as 64 hex characters; outgoing messages are signed, unsigned or badly
   signed incoming ones are rejected. Each LANDING_TARGET line has ``signed``, ``link_id`` and ``raw``
   (the packet, hex) so a test can check the signature itself.
@@ -88,8 +88,15 @@ def main(argv=None) -> int:
         key = bytes.fromhex(a.signing_key.strip())
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
     bad = [float(x) for x in a.bad_attitude.split(",")] if a.bad_attitude else None
-    sched = a.mode.split(",")
-    mode_before, t_switch, mode_after = (sched[0], float(sched[1]), sched[2]) if len(sched) == 3 else (sched[0], 0.0, sched[0])
+    sched = a.mode.split(",")  # M0[,T1,M1[,T2,M2 ...]]
+    switches = [(float(sched[i]), sched[i + 1]) for i in range(1, len(sched) - 1, 2)]
+
+    def mode_at(tt):
+        m = sched[0]
+        for t_switch, m_next in switches:
+            if tt >= t_switch:
+                m = m_next
+        return m
     copter = {"LAND": 9, "RTL": 6, "LOITER": 5, "GUIDED": 4}
     px4 = {"LAND": (4, 6), "RTL": (4, 5), "LOITER": (4, 3), "MISSION": (4, 4), "POSCTL": (3, 0)}
 
@@ -112,7 +119,7 @@ def main(argv=None) -> int:
     while time.time() < end:
         now = time.time()
         boot_ms = int((now - boot0) * 1000)
-        mode = mode_before if now - a.t0 < t_switch else mode_after
+        mode = mode_at(now - a.t0)
         if now >= next_hb or mode != last_mode:
             heartbeat(mode)
             last_mode = mode
