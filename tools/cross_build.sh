@@ -120,22 +120,35 @@ umount_chroot() {
   local m
   for m in dev proc; do if mountpoint -q "$1/$m"; then umount -R "$1/$m" || umount -l "$1/$m"; fi; done
 }
+# A finished chroot (2-3 GB, ~100k files) is removed in the background: deleting it took minutes on a
+# busy machine. Leftovers of a run that was killed (DIR/*-<pid> of a pid no longer running) go the same way.
+discard() {
+  local d="$1"
+  [ -e "$d" ] || return 0
+  umount_chroot "$d" 2>/dev/null || true
+  if grep -q " $d/" /proc/mounts; then echo "cross_build.sh: left $d (still mounted)" >&2; return 0; fi
+  case "$d" in *.removing) ;; *) mv "$d" "$d.removing" && d="$d.removing" ;; esac
+  (ionice -c3 nice rm -rf "$d" >/dev/null 2>&1 &)
+}
 cleanup() {
   rc=$?
   set +e
   for ((i = ${#MOUNTED[@]} - 1; i >= 0; i--)); do
     mountpoint -q "${MOUNTED[$i]}" && { umount -R "${MOUNTED[$i]}" 2>/dev/null || umount -l "${MOUNTED[$i]}"; }
   done
-  for c in "${CHROOTS[@]}"; do
-    # never delete through a mount that is still there
-    if ! grep -q " $c/" /proc/mounts; then rm -rf "$c"; else echo "cross_build.sh: left $c (still mounted)" >&2; fi
-  done
+  for c in "${CHROOTS[@]}"; do discard "$c"; done
   if [ ${#SUMMARY[@]} -gt 0 ]; then echo; echo "summary:"; printf '  %s\n' "${SUMMARY[@]}"; fi
   echo "total $(( $(date +%s) - T_START )) s; logs in $LOGS"
   exit $rc
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
+
+for d in "$WORK"/*-[0-9]*; do
+  [ -d "$d" ] || continue
+  pid="${d##*-}"; pid="${pid%.removing}"
+  kill -0 "$pid" 2>/dev/null || discard "$d"
+done
 
 # The clean copy of the tree, once, as a tar stream file.
 STAGE="source"
@@ -299,8 +312,7 @@ EOF
   else cat "$LOGS/python-$ARCH.log"; bad "the $ARCH python module failed under qemu (log: $LOGS/python-$ARCH.log)"; py="python FAILED"
   fi
   t_py=$(( $(date +%s) - t0 ))
-  umount_chroot "$CH"
-  rm -rf "$CH"
+  discard "$CH"
   t_all=$(( $(date +%s) - t_arch ))
   SUMMARY+=("$ARCH: chroot $t_chroot s ($how), cross build $t_build s, selftest $t_self s (${result:-no result}), $py ($t_py s); $t_all s")
   echo "[$ARCH] done in $t_all s"
