@@ -21,8 +21,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("subpixel", &CornerOptions::subpixel)
         .def_readwrite("label", &CornerOptions::label)
         .def_readwrite("inner_points", &CornerOptions::inner_points)
-        .def_readwrite("init_max_px", &CornerOptions::init_max_px)
-        .def_readwrite("refine_max_px", &CornerOptions::refine_max_px)
+        .def_readwrite("work_max_px", &CornerOptions::work_max_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
 

@@ -534,18 +534,39 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     const cv::Point2d org(rect.x, rect.y);
     if (opt.method == CornerMethod::Paper) return paper_corners(roi_img, org, opt, head);
 
-    // Step 1: the initial quad on the ROI resampled so the box is about init_max_px (up for tiny pads).
-    // Downscales are by whole factors: cv::resize's INTER_AREA has a fast path for those, while a
-    // fractional area resize cost more than all the rest of this function together.
+    // The working patch: the ROI plus a margin (edge profiles reach radius + 2.5 px beyond the
+    // outline), shrunk for large pads by the smallest whole factor kf that brings the box
+    // to at most work_max_px. The sub-pixel fit stays far below a full-image pixel, and the time stays flat
+    // with pad size. Whole factors only: cv::resize's INTER_AREA has a fast path for them, while
+    // a fractional area resize cost more than everything else here together.
     const double maxside = std::max(box.w, box.h);
-    double s = 1.0 / std::max(1.0, std::ceil(maxside / opt.init_max_px - 1e-9));
-    if (maxside < 48) s = 2.0;
-    cv::Mat search = roi_img;
-    if (s != 1.0) {
-        cv::resize(roi_img, search, {}, s, s, s < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
+    const int kf = std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9)));
+    const double r = 1.0 / kf;
+    const int pad_px = 8;
+    const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
+    const Camera camr = kf > 1 ? cam.scaled(r) : cam;
+    const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
+    auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
+    cv::Mat small = img(frect);
+    if (kf > 1) cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
+
+    // Step 1: the initial quad, searched on the same patch (cropped to the ROI), or on the ROI
+    // upsampled 2x for small pads.
+    double s = r;
+    cv::Mat search;
+    cv::Point2d sorg;  // full-image position of the search image's origin: full = (p + 0.5) / s - 0.5 + sorg
+    if (maxside < 48) {
+        s = 2.0;
+        cv::resize(roi_img, search, {}, s, s, cv::INTER_LINEAR);
+        sorg = cv::Point2d(rect.x, rect.y);
+    } else {
+        const int ox = (rect.x - frect.x) / kf, oy = (rect.y - frect.y) / kf;
+        const cv::Rect srect = cv::Rect(ox, oy, (rect.width + kf - 1) / kf, (rect.height + kf - 1) / kf) & cv::Rect(0, 0, small.cols, small.rows);
+        search = small(srect);
+        sorg = cv::Point2d(frect.x + ox * kf, frect.y + oy * kf);
     }
     if (search.channels() == 1) cv::cvtColor(search, search, cv::COLOR_GRAY2BGR);
-    auto to_search = [&](double u, double v) { return cv::Point2d((u - org.x + 0.5) * s - 0.5, (v - org.y + 0.5) * s - 0.5); };
+    auto to_search = [&](double u, double v) { return cv::Point2d((u - sorg.x + 0.5) * s - 0.5, (v - sorg.y + 0.5) * s - 0.5); };
     const cv::Point2d b0 = to_search(box.x - 0.5, box.y - 0.5);
     const Box box_s{b0.x, b0.y, box.w * s, box.h * s};
     const double aspect = pad.width_m / pad.height_m;
@@ -554,31 +575,21 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
         head.reason = "no pad outline (too few straight edges in the region)";
         return head;
     }
-    // The refinement reads a few pixels beyond the ROI: edge profiles extend radius + 2.5 px.
-    const int pad_px = 8;
-    const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
-    // Large pads are refined at reduced resolution (at most refine_max_px across): the fit stays far
-    // below a pixel of the full image, and the time stays flat with pad size.
-    const double r = 1.0 / std::max(1.0, std::round(maxside / opt.refine_max_px));
-    const Camera camr = r < 1.0 ? cam.scaled(r) : cam;
-    const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
-    auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
-    // The patch is smoothed while still 8-bit (OpenCV's fixed-point path, several times cheaper than
-    // blurring floats), then converted once.
-    cv::Mat f, small;
-    if (r < 1.0) {
-        cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
+    // The refinement reads the patch as float. A full-resolution patch is smoothed first (while
+    // still 8-bit: OpenCV's fixed-point path); a shrunk one is already a kf x kf block mean.
+    cv::Mat f;
+    if (kf > 1) {
+        small.convertTo(f, CV_32F);
     } else {
-        small = img(frect);
+        cv::Mat smooth;
+        cv::GaussianBlur(small, smooth, {0, 0}, 0.7);
+        smooth.convertTo(f, CV_32F);
     }
-    cv::Mat smooth;
-    cv::GaussianBlur(small, smooth, {0, 0}, 0.7);
-    smooth.convertTo(f, CV_32F);
 
     // Each candidate outline, best first, is refined and labelled; the first that passes wins.
     auto attempt = [&](std::vector<cv::Point2d> q) -> PadObservation {
         PadObservation obs = head;
-        for (auto& p : q) p = cv::Point2d((p.x + 0.5) / s - 0.5 + org.x, (p.y + 0.5) / s - 0.5 + org.y);
+        for (auto& p : q) p = cv::Point2d((p.x + 0.5) / s - 0.5 + sorg.x, (p.y + 0.5) / s - 0.5 + sorg.y);
         q = order_clockwise(q);
         // Step 2: sub-pixel sides: edge points along each side's normal, straight lines fitted in
         // undistorted coordinates, corners at their intersections (repeated with a shrinking search).

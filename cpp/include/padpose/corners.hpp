@@ -24,8 +24,8 @@ struct CornerOptions {
     bool subpixel = true;          ///< refine the sides to sub-pixel (Lines method)
     bool label = true;             ///< order corners by the quadrant colours when the pad has them
     bool inner_points = true;      ///< also measure the centre and the four edge midpoints
-    double init_max_px = 100.0;    ///< the initial quad is searched on the ROI shrunk by the smallest whole factor that brings the box to at most this, px
-    double refine_max_px = 128.0;  ///< larger pads are refined on the image shrunk by the whole factor that brings the box nearest this, px
+    double work_max_px = 100.0;    ///< larger pads are searched and refined on the ROI shrunk by the smallest
+                                   ///< whole factor that brings the box to at most this size, px
     int refine_iterations = 2;     ///< edge search / line fit rounds
     double min_label_margin = 0.25;///< labelling is trusted when the best colour match beats the next by this (0-1)
 };

@@ -1,0 +1,371 @@
+"""Type stub of padpose._core, the C++ core (written by tools/make_stub.py from the built module)."""
+from __future__ import annotations
+
+from typing import Any, ClassVar, Sequence, overload
+
+import numpy
+import numpy.typing
+
+
+class Attitude:
+    """Vehicle attitude, radians: ZYX Euler of body FRD against local NED."""
+    def __init__(self, roll: float, pitch: float, yaw: float = ...) -> None: ...
+    pitch: float
+    roll: float
+    yaw: float
+
+
+class BoardOptions:
+    """Checkerboard: inner corners per row/column, square size (m)."""
+    def __init__(self, cols: int = ..., rows: int = ..., square_m: float = ..., subpix_window: int = ..., fast_check: bool = ...) -> None: ...
+    cols: int
+    fast_check: bool
+    rows: int
+    square_m: float
+    subpix_window: int
+
+
+class BoardView:
+    """Inner corners of one checkerboard view (found, reason, corners Nx2 px)."""
+    def __init__(self) -> None: ...
+    @property
+    def corners(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def found(self) -> bool: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def width(self) -> int: ...
+
+
+class Box:
+    """Axis-aligned box: x, y top-left, w, h, pixels."""
+    @overload
+    def __init__(self) -> None: ...
+    @overload
+    def __init__(self, x: float, y: float, w: float, h: float) -> None: ...
+    def __repr__(self) -> str: ...
+    def as_list(self) -> Sequence[float]: ...
+    h: float
+    w: float
+    x: float
+    y: float
+
+
+class CalibrationOptions:
+    """What calibrate_camera holds fixed, and when a view is flagged to retake."""
+    def __init__(self) -> None: ...
+    aspect_ratio: float
+    fix_aspect_ratio: bool
+    fix_k3: bool
+    fix_principal_point: bool
+    retake_factor: float
+    retake_px: float
+    zero_tangent: bool
+
+
+class CalibrationResult:
+    @property
+    def camera(self) -> Camera: ...
+    @property
+    def n_points(self) -> int: ...
+    @property
+    def n_views(self) -> int: ...
+    @property
+    def per_view_rms_px(self) -> list[float]: ...
+    @property
+    def retake(self) -> list[bool]: ...
+    @property
+    def rms_px(self) -> float: ...
+    @property
+    def rvecs(self) -> list[Sequence[float]]: ...
+    @property
+    def tvecs(self) -> list[Sequence[float]]: ...
+
+
+class Camera:
+    """Pinhole camera with OpenCV k1 k2 p1 p2 k3 distortion; pixels, origin at the top-left pixel's centre."""
+    @overload
+    def __init__(self) -> None: ...
+    @overload
+    def __init__(self, fx: float, fy: float, cx: float, cy: float, dist: Sequence[float], width: int, height: int) -> None: ...
+    @property
+    def K(self) -> numpy.typing.NDArray[Any]: ...
+    def __repr__(self) -> str: ...
+    cx: float
+    cy: float
+    dist: Sequence[float]
+    def distort(self, arg0: Sequence[float]) -> Sequence[float]:
+        """Normalised undistorted (x, y) to distorted pixel (u, v)."""
+    fx: float
+    fy: float
+    height: int
+    name: str
+    def project(self, arg0: Sequence[float]) -> Sequence[float]:
+        """Camera-frame point (m) to distorted pixel (u, v)."""
+    def scaled(self, s: float) -> Camera: ...
+    def undistort(self, arg0: Sequence[float]) -> Sequence[float]:
+        """Distorted pixel (u, v) to normalised undistorted (x, y)."""
+    def validate(self) -> None: ...
+    width: int
+
+
+class CornerMethod:
+    lines: ClassVar[CornerMethod]
+    paper: ClassVar[CornerMethod]
+    value: int
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+
+
+class CornerOptions:
+    def __init__(self) -> None: ...
+    hough_keep: int
+    inner_points: bool
+    label: bool
+    method: CornerMethod
+    min_label_margin: float
+    refine_iterations: int
+    roi_scale: float
+    subpixel: bool
+    work_max_px: float
+
+
+class PadModel:
+    """Landing pad: size (m) and quadrant colours TL, TR, BL, BR."""
+    def __init__(self, width_m: float, height_m: float, quadrants: list[str] = ..., name: str = ...) -> None: ...
+    def __repr__(self) -> str: ...
+    def corners(self) -> numpy.typing.NDArray[Any]:
+        """4 x 3 corners TL TR BR BL."""
+    def has_quadrants(self) -> bool: ...
+    height_m: float
+    name: str
+    def points(self) -> numpy.typing.NDArray[Any]:
+        """9 x 3 model points: TL TR BR BL centre midTop midRight midBottom midLeft."""
+    quadrants: list[str]
+    def validate(self) -> None: ...
+    width_m: float
+
+
+class PadObservation:
+    def __init__(self) -> None: ...
+    @property
+    def bbox(self) -> Box: ...
+    @property
+    def corners(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def edge_points(self) -> int: ...
+    @property
+    def edge_rms_px(self) -> float: ...
+    @property
+    def found(self) -> bool: ...
+    @property
+    def label_margin(self) -> float: ...
+    @property
+    def labelled(self) -> bool: ...
+    @property
+    def point_ids(self) -> list[int]: ...
+    @property
+    def points(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def roi(self) -> Box: ...
+
+
+class PoseEstimate:
+    def __init__(self) -> None: ...
+    @property
+    def R_cam_pad(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def R_pad_cam(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def attitude_used(self) -> bool: ...
+    @property
+    def gravity_error_deg(self) -> float: ...
+    @property
+    def n_points(self) -> int: ...
+    @property
+    def ok(self) -> bool: ...
+    @property
+    def pixel_sigma_px(self) -> float: ...
+    @property
+    def position_cov(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def position_m(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def reprojection_rms_px(self) -> float: ...
+    @property
+    def rpy_deg(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def solutions_tried(self) -> int: ...
+    @property
+    def t_cam_pad(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def t_cov(self) -> numpy.typing.NDArray[Any]: ...
+
+
+class PoseMethod:
+    ippe: ClassVar[PoseMethod]
+    homography: ClassVar[PoseMethod]
+    linear: ClassVar[PoseMethod]
+    value: int
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+
+
+class PoseOptions:
+    def __init__(self) -> None: ...
+    R_body_cam: numpy.typing.NDArray[Any]
+    attitude_sigma_deg: float
+    max_iterations: int
+    method: PoseMethod
+    pixel_sigma_floor: float
+    refine: bool
+
+
+class SharpOptions:
+    """Options of detect_corners_sharp (units on each member in sharp.hpp)."""
+    def __init__(self) -> None: ...
+    dark_pct: float
+    edge_radius_px: float
+    hist_tail: float
+    light_pct: float
+    max_side_dev_px: float
+    min_area_px: int
+    min_box_iou: float
+    min_contrast: float
+    refine_iterations: int
+    roi_scale: float
+    subpixel: bool
+
+
+class VideoReader:
+    """Frames from a V4L2 device ("/dev/video0", "0"), a GStreamer pipeline ending in appsink, or a video file. read() -> (image or None, capture time s, index), or None at the end."""
+    def __init__(self, source: str, width: int = ..., height: int = ..., fps: float = ...) -> None: ...
+    def backend(self) -> str: ...
+    def fps(self) -> float: ...
+    def frame_count(self) -> int: ...
+    def height(self) -> int: ...
+    def is_open(self) -> bool: ...
+    @property
+    def kind(self) -> str: ...
+    def read(self) -> object: ...
+    def release(self) -> None: ...
+    @property
+    def source(self) -> str: ...
+    def width(self) -> int: ...
+
+
+class VideoWriter:
+    """Writes BGR frames to a video file (MJPG in .avi by default)."""
+    def __init__(self, path: str, fps: float, width: int, height: int, fourcc: str = ...) -> None: ...
+    @property
+    def frames_written(self) -> int: ...
+    def is_open(self) -> bool: ...
+    def release(self) -> None: ...
+    def write(self, image: numpy.typing.ArrayLike) -> None: ...
+
+
+def board_points(board: BoardOptions) -> numpy.typing.NDArray[Any]: ...
+
+def calibrate_camera(views: list[BoardView], board: BoardOptions = ..., options: CalibrationOptions = ...) -> CalibrationResult:
+    """Calibrate from found views (cv::calibrateCamera); per-view RMS and views to retake."""
+
+def camera_preset(name: str) -> Camera: ...
+
+def camera_preset_names() -> list[str]: ...
+
+def colour_bgr(name: str) -> numpy.typing.NDArray[Any]: ...
+
+def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: CornerOptions = ...) -> PadObservation:
+    """Pad corners inside the box scaled by options.roi_scale. Bad input raises ValueError; no pad is found=False."""
+
+def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: SharpOptions = ...) -> PadObservation:
+    """Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation as detect_corners. Bad input raises ValueError; no pad is found=False."""
+
+def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ...) -> PoseEstimate:
+    """Camera pose from N >= 4 pixel points of pad model points (z = 0)."""
+
+def estimate_pose_sharp(observation: PadObservation, camera: Camera, pad: PadModel, attitude: Attitude | None = ..., options: PoseOptions = ..., max_reprojection_px: float = ...) -> PoseEstimate:
+    """The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it); ok=False when the reprojection RMS exceeds max_reprojection_px."""
+
+def euler_zyx(R: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]:
+    """(roll, pitch, yaw) radians of a rotation matrix."""
+
+def find_board_corners(image: numpy.typing.ArrayLike, board: BoardOptions = ...) -> BoardView:
+    """Checkerboard inner corners, refined to sub-pixel (OpenCV findChessboardCorners + cornerSubPix)."""
+
+def find_quads_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, light: bool, options: SharpOptions = ...) -> list:
+    """Every convex quadrilateral region of one polarity (steps 1-3): a list of 4 x 2 corner arrays, pixels."""
+
+def gaussian_blur(image: numpy.typing.ArrayLike, a: float, b: float = ...) -> numpy.typing.NDArray[Any]:
+    """gaussian_blur(image, sigma_px)"""
+
+def get_num_threads() -> int:
+    """OpenCV's current thread count."""
+
+def imdecode(data: bytes) -> numpy.typing.NDArray[Any]: ...
+
+def imencode(image: numpy.typing.ArrayLike, ext: str = ..., quality: int = ...) -> bytes: ...
+
+def imread(path: str) -> numpy.typing.NDArray[Any]:
+    """Read an image file as uint8 BGR (ValueError if unreadable)."""
+
+def imwrite(path: str, image: numpy.typing.ArrayLike, quality: int = ...) -> None: ...
+
+def iou(a: Box, b: Box) -> float: ...
+
+def label_components_4(mask: numpy.typing.ArrayLike) -> tuple:
+    """Two-pass 4-connected component labelling (union-find): (n, labels int32, 0 = background)."""
+
+def letterbox(image: numpy.typing.ArrayLike, width: int, height: int) -> tuple:
+    """YOLO letterbox: (image, scale, pad_x, pad_y)."""
+
+def load_camera(path: str) -> Camera:
+    """Read an OpenCV calibration YAML/XML."""
+
+def load_pad(path: str) -> PadModel: ...
+
+def motion_blur(image: numpy.typing.ArrayLike, a: float, b: float = ...) -> numpy.typing.NDArray[Any]:
+    """motion_blur(image, length_px, angle_deg)"""
+
+def order_clockwise(points: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
+
+def pad_cam_from_attitude(attitude: Attitude, psi: float, R_body_cam: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
+
+def pad_preset(name: str) -> PadModel: ...
+
+def pad_preset_names() -> list[str]: ...
+
+def resize(image: numpy.typing.ArrayLike, width: int, height: int) -> numpy.typing.NDArray[Any]: ...
+
+def roi_from_box(box: Box, scale: float, width: int, height: int) -> Box: ...
+
+def rotation_angle_deg(Ra: numpy.typing.ArrayLike, Rb: numpy.typing.ArrayLike) -> float: ...
+
+def rotation_zyx(yaw: float, pitch: float, roll: float) -> numpy.typing.NDArray[Any]:
+    """Rz(yaw) Ry(pitch) Rx(roll), radians."""
+
+def save_calibration(result: CalibrationResult, board: BoardOptions, options: CalibrationOptions, path: str) -> None:
+    """Write OpenCV calibration YAML (load_camera reads it)."""
+
+def save_camera(camera: Camera, path: str) -> None: ...
+
+def set_num_threads(n: int) -> None:
+    """Threads OpenCV may use inside the core (cv::setNumThreads): 1 = run on the calling thread only, 0 or less = OpenCV's default."""
+
+def solve_pose_linear(normalised_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike) -> PoseEstimate:
+    """The slides' linear SVD pose (normalised coordinates)."""
+
+def to_gray(image: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
+
+def version() -> str:
+    """Library version string."""
+
+def video_source_kind(source: str) -> str:
+    """"device", "gstreamer" or "file" for a source string."""
