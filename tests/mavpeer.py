@@ -115,6 +115,7 @@ def main(argv=None) -> int:
     out.flush()
     next_att = next_hb = 0.0
     last_mode = None
+    heard = False
     end = time.time() + a.duration
     while time.time() < end:
         now = time.time()
@@ -140,6 +141,9 @@ def main(argv=None) -> int:
                                               int(-d * 1000), 0, 0, 0, 0)
             next_att = now + 0.02
         msg = conn.recv_match(blocking=True, timeout=0.005)
+        if msg is not None and not heard:
+            heard = True
+            next_hb = 0.0  # first contact (a udpin peer only now knows where to send): announce the mode at once
         while msg is not None:
             t = msg.get_type()
             if t == "TIMESYNC" and msg.tc1 == 0:

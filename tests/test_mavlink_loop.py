@@ -573,8 +573,11 @@ def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
     during = [r for r in recs if t_on + 0.1 < r["t_capture"] < t_off]
     after = [r for r in recs if r["t_capture"] > t_off + 0.1]
     assert (len(before), len(during), len(after)) == (13, 7, 2)
+    t_first_mode = link._mode_changes[0][0]  # when the first HEARTBEAT arrived (a slow start can be after t0)
     for r in before + after:
-        assert not r["sent"] and r["gates"] == ["inactive (mode LOITER, starts in LAND or RTL)"], r
+        why = ("inactive (mode LOITER, starts in LAND or RTL)" if r["t_capture"] >= t_first_mode else
+               "inactive (no flight mode from the autopilot's HEARTBEAT yet)")
+        assert not r["sent"] and r["gates"] == [why], r
     active = [r for r in recs if r["active"]]
     assert active[0]["activated"] == f"mode {mode}" and active[0]["index"] in (13, 14)
     assert all(r["active"] for r in during) and all(r["sent"] for r in active[1:])  # confirmed on its 2nd frame
