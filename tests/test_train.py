@@ -144,6 +144,31 @@ def test_model_export_runs_in_onnxruntime_at_two_sizes(tmp_path):
 
 
 @needs_torch
+def test_full_resolution_stem_exports_stride_16(tmp_path):
+    """stem "s4" (a 4x4 stride-4 first conv on the full 640x512 letterbox): same grid as the
+    half-resolution model, stride 16 in the metadata, the 1/255 folded into the first conv."""
+    import torch
+
+    from padpose.detect import Detector
+    from padpose.train.model import PadNet, export_onnx
+
+    torch.manual_seed(1)
+    net = PadNet(stem="s4")
+    assert net.stride == 16
+    p = export_onnx(net, tmp_path / "m4.onnx", (640, 512))
+    x = torch.randint(0, 255, (1, 512, 640, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        ref = net.eval()(x.permute(0, 3, 1, 2).float() / 255)
+    det = Detector(p)
+    assert det.input_size == (640, 512) and det.metadata["stride"] == "16"
+    got = det.session.run(None, {"images": x.numpy()})[0]
+    assert got.shape == (1, 5, 32, 40)
+    assert np.abs(got - ref.numpy()).max() < 1e-3
+    with pytest.raises(ValueError, match="stem"):
+        PadNet(stem="s3")
+
+
+@needs_torch
 @pytest.mark.skipif(not FRAMES.is_dir(), reason=f"real labelled frames not found at {FRAMES}")
 def test_few_training_steps_on_real_frames_lower_the_loss(tmp_path):
     from padpose.detect import Detector
@@ -242,3 +267,20 @@ def test_pick_threshold_drops_the_weaker_false_positives():
     thr, f1 = pick_threshold(Fake(), imgs, truths)
     assert thr == pytest.approx(0.55) and f1 == pytest.approx(1.0)
     assert Fake.options.score_threshold == 0.3  # left as it was
+
+
+@needs_torch
+def test_time_limit_stops_training_and_anneals_the_schedule():
+    """TrainConfig.time_limit_s: training stops once the wall-clock budget is spent (here after a
+    few of the 400 planned steps), with the learning rate annealed to zero at the end."""
+    from padpose.train.loop import Item, TrainConfig, train
+
+    rng = np.random.default_rng(0)
+    items = [Item(rng.integers(0, 255, (64, 96, 3), dtype=np.uint8), np.array([[20, 20, 40, 44]], np.float32))
+             for _ in range(8)]
+    cfg = TrainConfig(input_size=(96, 64), epochs=40, batch=4, crop=None, min_steps_per_epoch=10, warmup_steps=1,
+                      time_limit_s=1.5)
+    net, hist = train(items, [], cfg, progress=False)
+    assert 1 <= hist["steps"] < 400
+    assert hist["train_seconds"] < 30
+    assert len(hist["train_loss"]) == len(hist["epoch"]) >= 1

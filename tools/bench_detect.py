@@ -4,7 +4,8 @@
     python tools/bench_detect.py [--model FILE] [--threads 1] [--frames 300] [--json]
 
 Frames are simulator renders when the simulator is available (else noise), decoded once beforehand;
-prints the median and 90th percentile of each stage and of the whole call.
+prints the median and 90th percentile of each stage and of the whole call, and the median CPU
+time of the call (process time: on a shared machine it leaves out the time spent waiting for a core).
 """
 from __future__ import annotations
 
@@ -47,18 +48,20 @@ def main(argv=None) -> int:
         frames = [rng.integers(0, 255, (480, 640, 3), dtype=np.uint8) for _ in range(8)]
     for f in frames * 3:  # warm up
         det.detect(f)
-    total, stages = [], {"letterbox": [], "infer": [], "decode": []}
+    total, cpu, stages = [], [], {"letterbox": [], "infer": [], "decode": []}
     for i in range(args.frames):
         f = frames[i % len(frames)]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         det.detect(f)
         total.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.process_time() - c0))
         for k in stages:
             stages[k].append(det.last_ms[k])
     res = {
         "model": str(det.path), "input": f"{det.input_size[0]}x{det.input_size[1]}", "frame": "640x480",
         "threads": args.threads, "frames": args.frames,
         "ms_median": round(float(np.median(total)), 3), "ms_p90": round(float(np.percentile(total, 90)), 3),
+        "cpu_ms_median": round(float(np.median(cpu)), 3),
         "stages_ms_median": {k: round(float(np.median(v)), 3) for k, v in stages.items()},
         "cpu": platform.processor() or platform.machine(), "onnxruntime": onnxruntime.__version__,
         "padpose": padpose.__version__,
@@ -68,7 +71,7 @@ def main(argv=None) -> int:
     else:
         s = res["stages_ms_median"]
         print(f"{res['model']}: {res['input']} input, {args.threads} thread(s), {args.frames} 640x480 frames: "
-              f"median {res['ms_median']} ms, p90 {res['ms_p90']} ms "
+              f"median {res['ms_median']} ms, p90 {res['ms_p90']} ms, CPU median {res['cpu_ms_median']} ms "
               f"(letterbox {s['letterbox']}, infer {s['infer']}, decode {s['decode']})")
     return 0
 

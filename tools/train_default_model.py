@@ -3,12 +3,14 @@
 
     python tools/train_default_model.py --out python/padpose/models/padpose_quadrant.onnx
 
-Steps: render training frames (half size, 320x240, cached as .npz so a retrain skips it),
-train the small PadNet on 192x160 crops of the 320x256 letterboxed canvas, pick the score
+Steps: render training frames (640x480, in cached .npz chunks of 800 so a retrain skips it),
+train the small PadNet on 192x160 crops of the 320x256 letterboxed canvas (``--stem s4``: 384x320
+crops of the full 640x512 canvas), for ``--epochs`` x ``--steps-per-epoch`` steps or until
+``--time-limit`` seconds (the cosine schedule follows whichever ends first), pick the score
 threshold on validation renders (the lowest that leaves no false positive on the pad-free ones),
 export ONNX, then evaluate on fresh 640x480 renders with seeds and ground photos it never saw
-(F1 at IoU 0.5 for pads >= 16 px, recall for 12-16 px, false positives per 1000 pad-free frames)
-and write the numbers to MODEL.metrics.json for the model card.
+(F1 at IoU 0.5 for pads >= 16 px, recall for 12-16 px, false positives per 1000 pad-free frames,
+test renders cached too) and write the numbers to MODEL.metrics.json for the model card.
 
 It also proves the training tools on the real helipad photos with --helipad OUT_DIR (train on
 one part, split by scene/video, Table 2 on the rest).
@@ -44,6 +46,24 @@ def _render_cached(path: Path, n: int, seed: int, split: str, spec):
     return frames, dt
 
 
+def render_chunk(cache: Path, split: str, n: int, seed: int, spec, full_size: bool):
+    """One cached chunk of renders (``cache/{split}_{full|half}_{n}_{seed}.npz``): frames as
+    ``_render_cached`` returns them. Chunks let two processes render in parallel."""
+    from padpose.train.renders import render_frames
+
+    path = cache / f"{split}_{'full' if full_size else 'half'}_{n}_{seed}.npz"
+    if path.is_file():
+        return _render_cached(path, n, seed, split, spec)
+    t0 = time.monotonic()
+    frames = render_frames(n, seed, split, spec, full_size=full_size, progress=True)
+    dt = time.monotonic() - t0
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, images=np.stack([f[0] for f in frames]),
+             boxes=np.array([f[1] if f[1] is not None else np.full(4, np.nan) for f in frames]),
+             corners=np.array([f[2] if f[2] is not None else np.full((4, 2), np.nan) for f in frames]), n=n, seed=seed)
+    return frames, dt
+
+
 def _items(frames, size):
     from padpose.train.loop import item_from_image
 
@@ -68,19 +88,25 @@ def pick_threshold(det, frames) -> float:
     return float(max(0.3, min(0.9, worst + 0.05)))
 
 
-def evaluate_renders(det, n_pad: int, n_free: int, seed: int) -> dict:
+def evaluate_renders(det, n_pad: int, n_free: int, seed: int, cache: Path | None = None) -> dict:
+    """Metrics on fresh 640x480 test renders (cached under ``cache`` when given)."""
     from padpose.train.evaluate import by_size, predict_boxes, table2
     from padpose.train.renders import RenderSpec, render_frames
 
-    frames = render_frames(n_pad, seed, "test", RenderSpec(pad_px=(10, 320), empty=0.0), full_size=True, progress=True)
-    free = render_frames(n_free, seed + 1, "test", RenderSpec(empty=1.0), full_size=False, progress=True)
+    if cache is not None:
+        frames, _ = render_chunk(cache, "test", n_pad, seed, RenderSpec(pad_px=(10, 320), empty=0.0), True)
+        free, _ = render_chunk(cache, "test", n_free, seed + 1, RenderSpec(empty=1.0), True)
+    else:
+        frames = render_frames(n_pad, seed, "test", RenderSpec(pad_px=(10, 320), empty=0.0), full_size=True,
+                               progress=True)
+        free = render_frames(n_free, seed + 1, "test", RenderSpec(empty=1.0), full_size=True, progress=True)
     preds = predict_boxes(det, [f[0] for f in frames])
     truths = [f[1][None] for f in frames]
     m = by_size(preds, truths, ranges=((16, 1e9), (12, 16), (10, 12)))
     pf = predict_boxes(det, [f[0] for f in free])
     nfp = int(sum(len(p) for p in pf))
     m["pad_free"] = {"frames": n_free, "fp": nfp, "fp_per_1000": 1000.0 * nfp / max(1, n_free),
-                     "note": "rendered at 320x240 (the network input size for a 640x480 frame)"}
+                     "note": "rendered at 640x480"}
     m["table2_all"] = [r.as_dict() for r in table2(preds, truths)]
     return m
 
@@ -110,7 +136,8 @@ def helipad_split(out_dir: Path) -> Path:
     return y
 
 
-def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int) -> dict:
+def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int, time_limit: float | None = None,
+                batch: int = 32, whole: bool = False) -> dict:
     """Train on the real helipad photos' training part, Table 2 on the part it never saw."""
     from padpose.detect import Detector
     from padpose.train.dataset import load_data_yaml, load_samples
@@ -122,7 +149,10 @@ def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int) -> dict:
     size = (320, 256)
     tr = [s for src in data["train"] for s in load_samples(src)]
     va = [s for src in data["val"] for s in load_samples(src)]
-    cfg = TrainConfig(input_size=size, epochs=epochs, min_steps_per_epoch=steps, seed=seed)
+    # whole: train on the whole 320x256 canvas instead of 192x160 crops (the videos' pads fill half
+    # the frame and touch its edge; a crop cuts them and teaches them as background)
+    cfg = TrainConfig(input_size=size, epochs=epochs, min_steps_per_epoch=steps, seed=seed, time_limit_s=time_limit,
+                      batch=batch, crop=None if whole else (192, 160))
     net, hist = train(items_from_samples(tr, size), items_from_samples(va, size), cfg)
     model = out_dir / "helipad.onnx"
     meta = {"data": "helipad-photos img_001-160 + helipad-frames 125848"}
@@ -134,10 +164,11 @@ def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int) -> dict:
     print(format_table2(rows, f"Table 2: {len(va)} held-out real images (helipad-photos img_161-229, "
                               "helipad-frames 125935)"))
     res = {"train_images": len(tr), "val_images": len(va), "train_seconds": hist["train_seconds"],
-           "steps": len(hist["step_loss"]), "score_threshold": det.options.score_threshold,
+           "steps": hist["steps"], "score_threshold": det.options.score_threshold,
            "table2": [r.as_dict() for r in rows],
            "command": f"python tools/train_default_model.py --helipad {out_dir} --epochs {epochs} "
-                      f"--steps-per-epoch {steps}"}
+                      f"--steps-per-epoch {steps} --batch {batch}" + (f" --time-limit {time_limit:g}" if time_limit else "")
+                      + (" --whole" if whole else "")}
     (out_dir / "table2.json").write_text(json.dumps(res, indent=1) + "\n")
     return res
 
@@ -146,19 +177,28 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="python/padpose/models/padpose_quadrant.onnx")
     ap.add_argument("--cache", default="out/renders", help="folder for the cached training renders")
-    ap.add_argument("--renders", type=int, default=1500)
+    ap.add_argument("--renders", type=int, default=1600)
     ap.add_argument("--val-renders", type=int, default=200)
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--steps-per-epoch", type=int, default=50)
     ap.add_argument("--eval-pad", type=int, default=300, help="fresh 640x480 test renders with a pad")
     ap.add_argument("--eval-free", type=int, default=1000, help="fresh pad-free test renders")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--stem", choices=("s2", "s4"), default="s2",
+                    help="s2: 320x256 input (default, the bundled model); s4: full-resolution 640x512 input with a "
+                         "stride-4 first conv (experimental: not trained to the end here, see the model card)")
+    ap.add_argument("--time-limit", type=float, default=None, metavar="S",
+                    help="wall-clock training budget in seconds (the learning-rate schedule follows it)")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    ap.add_argument("--batch", type=int, default=32, help="crops per step")
+    ap.add_argument("--whole", action="store_true", help="--helipad: train on whole canvases, not crops")
     ap.add_argument("--skip-train", action="store_true", help="only evaluate the model at --out")
     ap.add_argument("--helipad", default=None, metavar="OUT_DIR",
                     help="instead: train on the real helipad photos (scene split), Table 2 on the rest")
     args = ap.parse_args(argv)
     if args.helipad:
-        run_helipad(Path(args.helipad), args.epochs, args.steps_per_epoch, args.seed)
+        run_helipad(Path(args.helipad), args.epochs, args.steps_per_epoch, args.seed, args.time_limit, args.batch,
+                    args.whole)
         return 0
 
     import padpose
@@ -168,30 +208,43 @@ def main(argv=None) -> int:
     from padpose.train.renders import RenderSpec
 
     out = Path(args.out)
-    size = (320, 256)
+    full = args.stem == "s4"
+    size = (640, 512) if full else (320, 256)
+    crop = (384, 320) if full else (192, 160)
     cache = Path(args.cache)
     info: dict = {"padpose": padpose.__version__}
     if not args.skip_train:
-        tr, dt_tr = _render_cached(cache / f"train_{args.renders}_{args.seed}.npz", args.renders, 1000 + args.seed,
-                                   "train", RenderSpec())
-        va, dt_va = _render_cached(cache / f"val_{args.val_renders}_{args.seed}.npz", args.val_renders,
-                                   2000 + args.seed, "train", RenderSpec(empty=0.3))
+        # 640x480 renders (pads 9-480 px, 20 % pad-free), in chunks of 800; the half-resolution
+        # model sees them through the same letterbox as at run time.
+        spec = RenderSpec(pad_px=(9, 480), empty=0.2)
+        tr, dt_tr = [], 0.0
+        for k in range((args.renders + 799) // 800):
+            n = min(800, args.renders - 800 * k)
+            f, dt = render_chunk(cache, "train", n, 1000 + args.seed + 100 * k, spec, True)
+            tr += f
+            dt_tr += dt
+        va, dt_va = render_chunk(cache, "train", args.val_renders, 2000 + args.seed,
+                                 RenderSpec(pad_px=(9, 480), empty=0.3), True)
         info["render_seconds"] = round(dt_tr + dt_va, 1)
         # Renders already vary pose, size and sensor effects; augmentation adds rotation, zoom and colour.
         aug = AugmentOptions(rotate_deg=180, scale=(0.7, 1.4), shift=0.2, hflip=0.0, blur_p=0.15, motion_p=0.1,
                              noise=0.02)
-        cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=32, lr=4e-3, crop=(192, 160),
-                          min_steps_per_epoch=args.steps_per_epoch, seed=args.seed, augment=aug)
-        net, hist = train(_items(tr, size), _items(va, size), cfg, log=lambda s: print(s, file=sys.stderr))
+        cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=args.batch, lr=4e-3, crop=crop, stem=args.stem,
+                          min_steps_per_epoch=args.steps_per_epoch, seed=args.seed, augment=aug,
+                          time_limit_s=args.time_limit, threads=args.threads)
+        val_items = _items(va, size)
+        net, hist = train(_items(tr, size), val_items[:100], cfg, log=lambda s: print(s, file=sys.stderr))
+        del tr
         info["train_seconds"] = hist["train_seconds"]
-        save_outputs(net, hist, out, cfg, {"data": f"{args.renders} padpose.sim renders (train grounds)"})
+        info["train_steps"] = hist["steps"]
+        data = f"{args.renders} padpose.sim 640x480 renders (train grounds)"
+        save_outputs(net, hist, out, cfg, {"data": data})
         det = Detector(out, threads=1)
         thr = pick_threshold(det, va)
-        save_outputs(net, hist, out, cfg, {"score_threshold": f"{thr:.3f}",
-                                           "data": f"{args.renders} padpose.sim renders (train grounds)"})
+        save_outputs(net, hist, out, cfg, {"score_threshold": f"{thr:.3f}", "data": data})
         info["score_threshold"] = thr
     det = Detector(out, threads=1)
-    info["metrics"] = evaluate_renders(det, args.eval_pad, args.eval_free, 777000 + args.seed)
+    info["metrics"] = evaluate_renders(det, args.eval_pad, args.eval_free, 777000 + args.seed, cache)
     info["command"] = "python tools/train_default_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
     mpath = out.with_suffix(".metrics.json")
     if args.skip_train and mpath.is_file():

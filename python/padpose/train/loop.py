@@ -39,7 +39,10 @@ class TrainConfig:
     crop: tuple[int, int] | None = (192, 160)  # train on crops this size (w, h; multiples of 32), None: whole canvas
     threads: int = 1                 # torch CPU threads (1 is fastest on a shared 2-core machine)
     seed: int = 0
+    time_limit_s: float | None = None  # wall-clock budget: the schedule runs on max(step, time) progress
+    #                                    and training stops when either is used up
     widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64)
+    stem: str = "s2"                 # "s2": half-resolution input, stride 8; "s4": full resolution, stride 16
     augment: AugmentOptions = field(default_factory=AugmentOptions)
 
 
@@ -97,7 +100,7 @@ def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64) -> float:
         for i in range(0, len(items), batch):
             chunk = items[i:i + batch]
             imgs, boxes, _ = _batch_tensors(chunk)
-            loss, _ = detection_loss(net(imgs), boxes)
+            loss, _ = detection_loss(net(imgs), boxes, net.stride)
             tot += float(loss) * len(chunk)
             n += len(chunk)
     return tot / n
@@ -112,22 +115,33 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
     torch.set_num_threads(max(1, cfg.threads))
     g = torch.Generator().manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    net = PadNet(cfg.widths).to(memory_format=torch.channels_last)
+    net = PadNet(cfg.widths, cfg.stem).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(cfg.min_steps_per_epoch, int(math.ceil(len(train_items) / cfg.batch)))
     total = steps_per_epoch * cfg.epochs
+    t0 = time.monotonic()
+
+    def progress_fraction(step: int) -> float:
+        f = step / total
+        if cfg.time_limit_s:
+            f = max(f, (time.monotonic() - t0) / cfg.time_limit_s)
+        return min(1.0, f)
+
     sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)) * 0.5 * (1 + math.cos(math.pi * min(s, total) / total)))
+        opt, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)) * 0.5 * (1 + math.cos(math.pi * progress_fraction(s))))
     hist: dict = {"epoch": [], "train_loss": [], "val_loss": [], "step_loss": [], "config": _config_dict(cfg),
                   "parameters": count_parameters(net), "train_images": len(train_items), "val_images": len(val_items)}
-    t0 = time.monotonic()
     bar = Progress(total, "train") if progress else None
     order = rng.permutation(len(train_items))
     pos = 0
+    step = 0
     for ep in range(cfg.epochs):
         net.train()
         ep_loss = 0.0
+        done = 0
         for _ in range(steps_per_epoch):
+            if progress_fraction(step) >= 1.0:
+                break
             if pos + cfg.batch > len(order):
                 order = rng.permutation(len(train_items))
                 pos = 0
@@ -135,25 +149,31 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
             pos += cfg.batch
             imgs, boxes, corners = _batch_tensors([train_items[i] for i in idx])
             imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop)
-            loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes)
+            loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes, net.stride)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
             opt.step()
             sched.step()
+            step += 1
+            done += 1
             ep_loss += float(loss.detach())
             hist["step_loss"].append(float(loss.detach()))
             if bar:
                 bar.update(1, f"ep {ep + 1}/{cfg.epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
+        if done == 0:
+            break
         val = evaluate_loss(net, val_items)
         hist["epoch"].append(ep + 1)
-        hist["train_loss"].append(ep_loss / steps_per_epoch)
+        hist["train_loss"].append(ep_loss / done)
         hist["val_loss"].append(val)
         if log:
-            log(f"epoch {ep + 1}: train loss {ep_loss / steps_per_epoch:.4f}, val loss {val:.4f}")
+            log(f"epoch {ep + 1}: train loss {ep_loss / done:.4f}, val loss {val:.4f}, {step} steps, "
+                f"{time.monotonic() - t0:.0f} s")
     if bar:
         bar.close()
     hist["train_seconds"] = round(time.monotonic() - t0, 1)
+    hist["steps"] = step
     net.eval()
     return net, hist
 

@@ -25,14 +25,31 @@ def _cbr(ci: int, co: int, stride: int = 1) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(ci, co, 3, stride, 1, bias=False), nn.BatchNorm2d(co), nn.ReLU(inplace=True))
 
 
-class PadNet(nn.Module):
-    """Input: float N x 3 x H x W, BGR in 0..1, H and W multiples of 32. Output: N x 5 x H/8 x W/8."""
+STEMS = ("s2", "s4")
 
-    def __init__(self, widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64)):
+
+class PadNet(nn.Module):
+    """Input: float N x 3 x H x W, BGR in 0..1. Output: N x 5 x H/stride x W/stride.
+
+    stem "s2" (the first bundled model): a 3x3 stride-2 conv first, stride 8 overall, meant for a
+    half-resolution input (320x256 for a 640x480 frame). stem "s4": a 4x4 stride-4 conv
+    (a learned space-to-depth) first, stride 16 overall, meant for the full-resolution input
+    (640x512): the same grid and nearly the same cost as "s2" at half resolution, but the
+    first layer sees every pixel of the frame, which is what pads of 12-20 px need.
+    H and W: multiples of 4 * stride.
+    """
+
+    def __init__(self, widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64), stem: str = "s2"):
         super().__init__()
+        if stem not in STEMS:
+            raise ValueError(f"PadNet: stem must be one of {STEMS}, not {stem!r}")
         a, b, c, d, e = widths
         self.widths = tuple(widths)
-        self.s8 = nn.Sequential(_cbr(3, a, 2), _cbr(a, b, 2), _cbr(b, c, 2), _cbr(c, c))
+        self.stem = stem
+        self.stride = STRIDE if stem == "s2" else 2 * STRIDE
+        first = _cbr(3, a, 2) if stem == "s2" else nn.Sequential(
+            nn.Conv2d(3, a, 4, 4, 0, bias=False), nn.BatchNorm2d(a), nn.ReLU(inplace=True))
+        self.s8 = nn.Sequential(first, _cbr(a, b, 2), _cbr(b, c, 2), _cbr(c, c))
         self.s16 = nn.Sequential(_cbr(c, d, 2), _cbr(d, d))
         self.s32 = nn.Sequential(_cbr(d, e, 2), _cbr(e, e))
         self.lat16 = nn.Conv2d(d, c, 1)
@@ -54,14 +71,21 @@ class PadNet(nn.Module):
 
 
 class _UInt8Wrapper(nn.Module):
-    """The exported graph: uint8 N x H x W x 3 BGR (the core's letterbox output as it is) -> grid."""
+    """The exported graph: uint8 N x H x W x 3 BGR (the core's letterbox output as it is) -> grid.
+
+    The 1/255 input scaling is folded into the first convolution's weights (it has no bias; a
+    batch norm follows), which saves a full-resolution multiply in onnxruntime."""
 
     def __init__(self, net: PadNet):
         super().__init__()
-        self.net = net
+        import copy
+
+        self.net = copy.deepcopy(net).eval()
+        with torch.no_grad():
+            self.net.s8[0][0].weight.mul_(1.0 / 255.0)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x.permute(0, 3, 1, 2).float() * (1.0 / 255.0))
+        return self.net(x.permute(0, 3, 1, 2).float())
 
 
 def decode(grid: torch.Tensor, stride: int = STRIDE) -> torch.Tensor:
@@ -123,7 +147,8 @@ def build_targets(boxes: list[torch.Tensor], gh: int, gw: int, stride: int = STR
 
 
 def detection_loss(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = STRIDE) -> tuple[torch.Tensor, dict]:
-    """Objectness loss over all cells + (1 - GIoU) and log-size L1 on the positive cells."""
+    """Objectness loss over all cells + (1 - GIoU) and log-size L1 on the positive cells (stride: the
+    network's, ``PadNet.stride``)."""
     n, _, gh, gw = grid.shape
     bi, ys, xs, tb = build_targets(boxes, gh, gw, stride)
     obj_t = torch.zeros((n, gh, gw), device=grid.device)
@@ -168,8 +193,8 @@ def export_onnx(net: PadNet, path: str | Path, input_size: tuple[int, int], meta
                           input_names=["images"], output_names=["grid"], opset_version=13,
                           dynamic_axes={"images": {1: "height", 2: "width"}, "grid": {2: "gh", 3: "gw"}})
     model = onnx.load_from_string(buf.getvalue())
-    meta = {"padpose_layout": LAYOUT, "stride": str(STRIDE), "input_size": f"{w}x{h}", "classes": "pad",
-            "widths": ",".join(str(v) for v in net.widths)}
+    meta = {"padpose_layout": LAYOUT, "stride": str(net.stride), "input_size": f"{w}x{h}", "classes": "pad",
+            "widths": ",".join(str(v) for v in net.widths), "stem": net.stem}
     meta.update({k: str(v) for k, v in (metadata or {}).items()})
     del model.metadata_props[:]
     for k, v in meta.items():
