@@ -59,8 +59,8 @@ def test_full_pad_no_attitude_height_lateral_corners(full_results):
 
 
 @pytest.mark.xfail(strict=True, reason="the core misses these bounds on these 24 renders (seed 301, measured at "
-                   "4e50581): rotation error median 1.32 deg (bound 1 deg; 1.09 / 1.50 / 0.67 / 1.59 deg per yaw "
-                   "quadrant) and, for yaw 0..90 deg, height median 0.57 % (bound 0.5 %)")
+                   "89c278e): rotation error median 1.50 deg (bound 1 deg; 0.95 / 1.48 / 0.81 / 2.39 deg per yaw "
+                   "quadrant) and, for yaw 0..90 deg, height median 0.70 % (bound 0.5 %)")
 def test_full_pad_no_attitude_rotation_and_height_for_every_yaw(full_results):
     checks = _checks(R.check_full(full_results), _per_yaw_height_or_rotation)
     assert len(checks) == 1 + 4 + 4
@@ -77,16 +77,21 @@ def test_quarter_pad_with_attitude(quarter_results):
     assert not failed, failed
 
 
-@pytest.fixture(scope="module")
-def negatives(tmp_path_factory):
-    out = tmp_path_factory.mktemp("neg")
+def _eval_json(args, out, report):
     import contextlib
     import io
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        rc = main(["eval", "--suite", "negatives", "--n", "8", "--seed", "303", "--out", str(out), "--json"])
-    return rc, json.loads(buf.getvalue()), (out / "report_negatives.md").read_text()
+        rc = main(["eval", *args, "--out", str(out), "--json"])
+    return rc, json.loads(buf.getvalue()), (out / report).read_text()
+
+
+@pytest.fixture(scope="module")
+def negatives(tmp_path_factory):
+    # Procedural grounds (--no-photos), so the outcome does not depend on ../shared/data.
+    return _eval_json(["--suite", "negatives", "--n", "8", "--seed", "303", "--no-photos"],
+                      tmp_path_factory.mktemp("neg"), "report_negatives.md")
 
 
 def test_eval_cli_negatives_report(negatives):
@@ -98,10 +103,25 @@ def test_eval_cli_negatives_report(negatives):
     assert f"{neg['false_poses']} false poses" in report
 
 
-@pytest.mark.xfail(strict=True, reason="the core returns a pose for some random boxes on pad-free ground "
-                   "(1 of 8 here at 4e50581, was 3-4; `padpose eval --suite negatives`)")
 def test_no_pose_without_a_pad(negatives):
+    """8 pad-free procedural frames, a random box each: no pose (this was a strict xfail, 3-4 of 8, before
+    the core's outline checks; 0 of 8 at 89c278e)."""
     assert negatives[1]["negatives"]["false_poses"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="the default method returns a pose for some random boxes on real-photo "
+                   "ground: 2 of these 8 frames at 89c278e (31 of 100 with `padpose eval --suite negatives`); "
+                   "the sharp method: 0 of 8 (0 of 100)")
+def test_no_pose_without_a_pad_on_photo_grounds(camera):
+    grounds = R.Grounds()
+    if not grounds.photos:
+        pytest.skip("real ground photos not present under ../shared/data (see ../shared/data/README.md)")
+    assert R.run_negatives(8, camera, seed=303, grounds=grounds)["false_poses"] == 0
+
+
+def test_no_pose_without_a_pad_sharp(camera):
+    """The sharp method on the same 8 pad-free frames, real photos when present: no pose."""
+    assert R.run_negatives(8, camera, seed=303, method="sharp")["false_poses"] == 0
 
 
 def test_eval_cli_rejects_bad_n(capsys):
@@ -112,7 +132,8 @@ def test_eval_cli_rejects_bad_n(capsys):
 def test_sharp_method_on_the_full_suite(full_by_method):
     """`--method sharp` on the same 24 full-pad frames (2-30 m, no attitude, pads of 25-184 px). Measured:
     found 24/24, corner mean 0.17 px, height median 0.17 % (p95 1.9 %), lateral median 0.02 %, rotation
-    median 1.32 deg (the default method: 0.13 px, 0.26 % / 1.2 %, 0.02 %, 1.32 deg). Bounds: those with margin."""
+    median 1.32 deg (the default method at 89c278e: 0.12 px, 0.34 % / 1.1 %, 0.02 %, 1.50 deg). Bounds: those
+    with margin."""
     s = R.summarise(full_by_method["sharp"])
     assert s["n"] == 24
     assert s["found_rate"] >= 0.95
@@ -136,14 +157,8 @@ def test_sharp_method_on_the_quarter_pad_with_attitude(quarter_by_method):
 
 @pytest.fixture(scope="module")
 def tripod_sharp(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tripod")
-    import contextlib
-    import io
-
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = main(["eval", "--suite", "tripod", "--method", "sharp", "--out", str(out), "--json"])
-    return rc, json.loads(buf.getvalue()), (out / "report_tripod_sharp.md").read_text()
+    return _eval_json(["--suite", "tripod", "--method", "sharp"], tmp_path_factory.mktemp("tripod"),
+                      "report_tripod_sharp.md")
 
 
 def test_eval_cli_tripod_case_sharp_beats_the_slides(tripod_sharp):

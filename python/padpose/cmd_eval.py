@@ -44,6 +44,9 @@ def register(subparsers):
                         "kind; negatives: 100)")
     p.add_argument("--seed", type=int, default=None, help="suite seed (default: the suite's own)")
     p.add_argument("--out", default="out/eval", help="folder for the report and plots (default out/eval)")
+    p.add_argument("--no-photos", action="store_true",
+                   help="procedural grounds only (default: every other frame on a real photo from ../shared/data "
+                        "when present), so the numbers do not depend on that folder")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.set_defaults(func=run)
     return p
@@ -65,21 +68,21 @@ def _jsonable(x):
     return x
 
 
-def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="lines"):
+def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="lines", photos=True):
     """Runs one suite with one corner/pose method; returns (markdown text, results dict)."""
     from . import _core
     from .eval import report as R
     from .train.progress import Progress
 
     camera = _core.camera_preset("rpi_v2_640x480")
-    grounds = R.Grounds()
+    grounds = R.Grounds(photos=photos)
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}")
     md = [f"# padpose eval --suite {suite} --method {method}", "",
           f"Camera: the paper's Raspberry Pi v2.1 at 640x480 (rpi_v2_640x480). Boxes: the truth box with each edge "
           f"moved by up to 5 % (a detector's error). Grounds: procedural"
           f"{' and real photos from ../shared/data' if grounds.photos and suite != 'tripod' else ''}"
-          f"{' (../shared/data absent: no photos)' if not grounds.photos and suite != 'tripod' else ''}."]
+          f"{' (../shared/data absent: no photos)' if not grounds.photos and photos and suite != 'tripod' else ''}."]
     res: dict = {"suite": suite, "method": method}
     groups = []
     if suite == "paper":
@@ -99,7 +102,7 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
             bar.close()
         md += ["", "## Table 2 and 3: detection", ""]
         if det is not None:
-            rows, det_ms = R.run_table2(k, camera, det, seed=(seed or 11) + 2)
+            rows, det_ms = R.run_table2(k, camera, det, seed=(seed or 11) + 2, grounds=grounds)
             md.append(f"Detector: {det_note}; {k} fresh renders of the full-pad suite, one pad each.\n")
             md.append(R.md_table2(rows, det_ms))
             res["table2"] = [r.as_dict() for r in rows]
@@ -170,7 +173,7 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
     else:
         k = n or 100
         det, det_note = R.load_detector()
-        neg = R.run_negatives(k, camera, seed=seed or 90, detector=det, method=method)
+        neg = R.run_negatives(k, camera, seed=seed or 90, detector=det, method=method, grounds=grounds)
         md += ["", "## Negatives: frames with no pad", "",
                f"{neg['n']} frames of ground only, the corner stage given a random 20-160 px box: "
                f"{neg['false_poses']} false poses ({100 * neg['false_poses'] / max(1, neg['n']):.1f} %)."]
@@ -193,7 +196,7 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
     return "\n".join(md), _jsonable(res)
 
 
-def compare(methods, n=None, seed=None, out_dir=None, progress=True):
+def compare(methods, n=None, seed=None, out_dir=None, progress=True, photos=True):
     """The methods side by side on the same frames (``report.compare_methods``); (markdown, results)."""
     from . import _core
     from .eval import report as R
@@ -201,16 +204,17 @@ def compare(methods, n=None, seed=None, out_dir=None, progress=True):
 
     k = n or 100
     camera = _core.camera_preset("rpi_v2_640x480")
-    grounds = R.Grounds()
+    grounds = R.Grounds(photos=photos)
     bar = Progress(2 * k + 6 * max(1, k // 5) + len(R.SLIDES_TRIPOD), "eval compare") if progress else None
     sets, tri = R.compare_methods(methods, k, camera, grounds, seed, bar)
     if bar:
         bar.close()
-    cmd = f"padpose eval --compare {','.join(methods)} --n {k}" + (f" --seed {seed}" if seed else "")
+    cmd = (f"padpose eval --compare {','.join(methods)} --n {k}" + (f" --seed {seed}" if seed else "")
+           + ("" if photos else " --no-photos"))
     md = [f"# {cmd}", "",
           f"Each frame rendered once and given to every method with the same box (the truth box, each edge moved by up "
           f"to 5 %) and attitude. Camera rpi_v2_640x480. Grounds: procedural"
-          f"{' and real photos from ../shared/data' if grounds.photos else ' (../shared/data absent: no photos)'}. "
+          f"{' and real photos from ../shared/data' if grounds.photos else (' (../shared/data absent: no photos)' if photos else '')}. "
           "Height and lateral errors in % of the height; rotation = angle of R_est^T R_true.", "",
           R.md_compare(sets, tri, methods)]
     res = {"methods": list(methods), "n": k,
@@ -235,9 +239,10 @@ def run(args):
             raise UsageError(f"--compare needs two or more distinct methods of {', '.join(METHODS)}, got '{args.compare}'")
         if args.suite is not None:
             raise UsageError("--compare runs its own sets: leave out --suite")
-        text, res = compare(methods, args.n, args.seed, args.out)
+        text, res = compare(methods, args.n, args.seed, args.out, photos=not args.no_photos)
     else:
-        text, res = evaluate(args.suite or "paper", args.n, args.seed, args.out, method=args.method)
+        text, res = evaluate(args.suite or "paper", args.n, args.seed, args.out, method=args.method,
+                             photos=not args.no_photos)
     if args.json:
         print(json.dumps(res))
     else:

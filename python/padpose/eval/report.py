@@ -235,12 +235,12 @@ def hard_cases(n_per_kind, seed=70, camera=None):
     return kinds
 
 
-def run_negatives(n, camera, seed=90, detector=None, method="lines"):
+def run_negatives(n, camera, seed=90, detector=None, method="lines", grounds=None):
     """Frames with no pad: the corner stage is handed a random box (as a false detection would); a
     pose that comes back is a false positive. The detector, when present, is run on the same frames."""
     rng = np.random.default_rng(seed)
     pad = _core.pad_preset("paper")
-    grounds = Grounds()
+    grounds = grounds or Grounds()
     estimate = frame_estimator(method)
     fp, det_fp, reasons = 0, 0, {}
     for k in range(n):
@@ -273,14 +273,14 @@ def load_detector():
         return None, f"detector unavailable: {exc}"
 
 
-def run_table2(n, camera, detector, seed=80):
+def run_table2(n, camera, detector, seed=80, grounds=None):
     """Detection on fresh renders of the full suite's poses plus as many pad-free frames: Table 2 and
     the detector's time (Table 3)."""
     import time
 
     from ..train.evaluate import table2
 
-    grounds = Grounds()
+    grounds = grounds or Grounds()
     preds, truths, ms = [], [], []
     for c in full_suite(n, seed=seed, camera=camera):
         img, truth, *_ = render_case(c, camera, grounds(c.seed))
@@ -437,8 +437,8 @@ def md_compare(results, tripod, methods):
             lines.append(f"| {name} | {m} | {s['n']} | {100 * s['found_rate']:.1f} % | {s['corner_mean_px']:.3f} | "
                          f"{_pct(s['height_med'])} | {_pct(s['height_p95'])} | {_pct(s['lateral_med'])} | "
                          f"{s['rot_med_deg']:.3f} |")
-    lines.append(f"| in flight (the slides) | Sharp et al. | - | - | - | - | - | {100 * SLIDES_FLIGHT[0]:.0f} cm | "
-                 f"{SLIDES_FLIGHT[1]:.0f} |")
+    lines += ["", f"The slides in flight (Sharp et al., no per-frame truth): position error about "
+              f"{100 * SLIDES_FLIGHT[0]:.0f} cm, rotation error about {SLIDES_FLIGHT[1]:.0f} deg."]
     a, t = SLIDES_TRIPOD_ERR
     lines += ["", f"The slides' tripod poses (quarter pad at ~1.1 m, no attitude, {len(SLIDES_TRIPOD)} poses):", "",
               "| method | found | corner mean px | rotation err med deg | rotation err max deg | largest angle err deg "
