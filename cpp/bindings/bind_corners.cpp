@@ -22,6 +22,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("label", &CornerOptions::label)
         .def_readwrite("inner_points", &CornerOptions::inner_points)
         .def_readwrite("work_max_px", &CornerOptions::work_max_px)
+        .def_readwrite("max_edge_rms_px", &CornerOptions::max_edge_rms_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
 

@@ -515,8 +515,19 @@ std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts) {
     return q;
 }
 
+namespace detail {
+PadObservation detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                                 const CornerOptions& opt, int kf_force);
+}
+
 PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                               const CornerOptions& opt) {
+    return detail::detect_corners_at(img, box, cam, pad, opt, 0);
+}
+
+/// kf_force > 0: work at 1 / kf_force instead of the factor work_max_px gives (the retry below).
+PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                                         const CornerOptions& opt, int kf_force) {
     using namespace detail;
     check_image(img);
     cam.validate();
@@ -540,7 +551,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
     // with pad size. Whole factors only: cv::resize's INTER_AREA has a fast path for them, while
     // a fractional area resize cost more than everything else here together.
     const double maxside = std::max(box.w, box.h);
-    const int kf = std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9)));
+    const int kf = kf_force > 0 ? kf_force : std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9)));
     const double r = 1.0 / kf;
     const int pad_px = 8;
     const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
@@ -644,6 +655,18 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
         }
         obs.edge_points = edge_n;
         obs.edge_rms_px = edge_n ? std::sqrt(edge_ss / edge_n) * fmean : 0.0;
+        // A true outline's sides are straight to a small fraction of a working pixel; sides fitted
+        // through scattered edges (a wrong outline) are not. And the pad must lie inside the image:
+        // corners beyond the border are extrapolations, not measurements.
+        if (obs.edge_rms_px > opt.max_edge_rms_px * kf) {
+            obs.reason = "pad sides are not straight (edge RMS " + std::to_string(obs.edge_rms_px).substr(0, 4) + " px)";
+            return obs;
+        }
+        for (const auto& p : cpx)
+            if (p.x < -0.5 || p.y < -0.5 || p.x > img.cols - 0.5 || p.y > img.rows - 0.5) {
+                obs.reason = "pad not fully in the image";
+                return obs;
+            }
 
         // Step 3: order. A quadrant pad: the rotation whose quadrant colours best match the pad's.
         // A plain pad: by the image, the long side matching width_m first, from the top-left.
@@ -815,6 +838,9 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
         if (!pad.has_quadrants() || !opt.label || (res.points.size() == kNumPadPoints && res.label_margin >= 0.4)) break;
     }
     if (best.found) return best;
+    // A box much larger than the pad (a tracker's box grown for fast motion) leaves the pad only a
+    // few dozen working pixels at the shrink factor the box asks for: one retry at about half the factor.
+    if (kf_force == 0 && kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (kf + 1) / 2);
     head.reason = first_reason;
     return head;
 }

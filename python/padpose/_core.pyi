@@ -125,6 +125,7 @@ class CornerOptions:
     hough_keep: int
     inner_points: bool
     label: bool
+    max_edge_rms_px: float
     method: CornerMethod
     min_label_margin: float
     refine_iterations: int

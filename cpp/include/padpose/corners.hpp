@@ -28,6 +28,8 @@ struct CornerOptions {
                                    ///< whole factor that brings the box to at most this size, px
     int refine_iterations = 2;     ///< edge search / line fit rounds
     double min_label_margin = 0.25;///< labelling is trusted when the best colour match beats the next by this (0-1)
+    double max_edge_rms_px = 0.6;  ///< an outline whose edge points lie farther than this (working px, RMS) from its
+                                   ///< fitted sides is not the pad
 };
 
 /// What the corner stage saw. Points are distorted pixels in the full image.

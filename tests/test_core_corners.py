@@ -1,0 +1,54 @@
+"""Corner-stage cases the accuracy suites do not reach: a box much larger than the pad (a tracker's box
+grown for fast motion) and a pad running off the image edge."""
+import numpy as np
+import pytest
+
+import padpose as pp
+from padpose.sim.render import Ground, pad_truth, pose_from_attitude, render_frame
+
+
+@pytest.fixture(scope="module")
+def pad():
+    return pp.pad_preset("paper")
+
+
+# (height, x, y, yaw, pitch, roll, box growth, seed). The first case is one where the outline search at
+# the shrink factor the box asks for finds only quadrants: the corner stage must retry finer.
+LOOSE = [(2.805136589277515, 0.061094068655139, -0.1274306386824026, 2.2398534456793633, -0.03366512141950934,
+          -0.0011784968430366052, 1.6929443349302418, 29),
+         (2.4, 0.05, -0.03, 0.5, 0.03, -0.02, 1.55, 8), (3.5, 0.05, -0.03, 0.5, 0.03, -0.02, 1.8, 8),
+         (6.0, 0.05, -0.03, 0.5, 0.03, -0.02, 2.0, 8)]
+
+
+@pytest.mark.parametrize("height, x, y, yaw, pitch, roll, grow, seed", LOOSE)
+def test_loose_box_still_gives_the_true_outline(camera, pad, height, x, y, yaw, pitch, roll, grow, seed):
+    R, C = pose_from_attitude(height, x, y, yaw, pitch, roll)
+    img, truth = render_frame(camera, pad, R, C, ground=Ground("procedural", seed=seed), supersample=2, seed=seed,
+                              noise_sigma=1.0)
+    x, y, w, h = truth["bbox"]
+    cx, cy = x + w / 2, y + h / 2
+    W, H = w * grow, h * grow
+    box = pp.Box(max(0.0, cx - W / 2), max(0.0, cy - H / 2), min(W, camera.width - max(0.0, cx - W / 2)),
+                 min(H, camera.height - max(0.0, cy - H / 2)))
+    obs = pp.detect_corners(img, box, camera, pad, pp.CornerOptions())
+    assert obs.found, obs.reason
+    err = np.linalg.norm(np.asarray(obs.corners) - np.asarray(truth["corners_px"]), axis=1)
+    assert err.max() < 0.5, err
+
+
+def test_pad_off_the_image_edge_is_not_found(camera, pad):
+    # The pad's right third lies beyond the image: no corner there can be measured.
+    R, C = pose_from_attitude(4.0, -2.4, 0.0, 0.0)
+    img, truth = render_frame(camera, pad, R, C, ground=Ground("procedural", seed=9), supersample=2, seed=9)
+    tc = np.asarray(pad_truth(camera, pad, R, C)["corners_px"])
+    assert tc[:, 0].max() > camera.width + 20  # the setup: corners beyond the right edge
+    x0, y0 = tc.min(axis=0)
+    box = pp.Box(max(0.0, x0), max(0.0, y0), camera.width - max(0.0, x0) - 1, min(camera.height - 1, tc[:, 1].max()) - max(0.0, y0))
+    obs = pp.detect_corners(img, box, camera, pad, pp.CornerOptions())
+    if obs.found:  # whatever it reports must then be on the image and near the truth, never extrapolated
+        c = np.asarray(obs.corners)
+        assert (c[:, 0] <= camera.width - 0.5).all()
+        err = np.linalg.norm(c - tc, axis=1)
+        assert err.max() < 1.0, (err, obs.reason)
+    else:
+        assert obs.reason
