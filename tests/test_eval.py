@@ -103,17 +103,15 @@ def test_eval_cli_negatives_report(negatives):
     assert f"{neg['false_poses']} false poses" in report
 
 
-@pytest.mark.xfail(strict=True, reason="the default method returns a pose for some random boxes on pad-free "
-                   "procedural ground: 2 of these 8 frames at 67ee10a (0 of 8 at 89c278e, 3-4 before)")
 def test_no_pose_without_a_pad(negatives):
-    """8 pad-free procedural frames, a random box each: no pose."""
+    """8 pad-free procedural frames, a random box each: no pose. (The corner stage's straightness and
+    colour-uniformity checks and the pose's reprojection bound; `padpose eval --suite negatives --n 100
+    --seed 303`, photo and procedural grounds: 1 false pose in 100.)"""
     assert negatives[1]["negatives"]["false_poses"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="the default method returns a pose for some random boxes on real-photo "
-                   "ground: 3 of these 8 frames at 67ee10a (32 of 100 with `padpose eval --suite negatives`); "
-                   "the sharp method: 0 of 8 (0 of 100)")
 def test_no_pose_without_a_pad_on_photo_grounds(camera):
+    """The same on real-photo grounds (3 of these 8 frames gave a pose before the checks above)."""
     grounds = R.Grounds()
     if not grounds.photos:
         pytest.skip("real ground photos not present under ../shared/data (see ../shared/data/README.md)")

@@ -23,6 +23,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("inner_points", &CornerOptions::inner_points)
         .def_readwrite("work_max_px", &CornerOptions::work_max_px)
         .def_readwrite("max_edge_rms_px", &CornerOptions::max_edge_rms_px)
+        .def_readwrite("max_colour_spread", &CornerOptions::max_colour_spread)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
 
@@ -38,6 +39,7 @@ void bind_corners(py::module_& m) {
         .def_readonly("labelled", &PadObservation::labelled)
         .def_readonly("label_margin", &PadObservation::label_margin)
         .def_readonly("edge_rms_px", &PadObservation::edge_rms_px)
+        .def_readonly("colour_spread", &PadObservation::colour_spread)
         .def_readonly("edge_points", &PadObservation::edge_points)
         .def("__bool__", [](const PadObservation& o) { return o.found; });
 

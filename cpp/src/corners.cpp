@@ -659,7 +659,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         // through scattered edges (a wrong outline) are not. And the pad must lie inside the image:
         // corners beyond the border are extrapolations, not measurements.
         if (obs.edge_rms_px > opt.max_edge_rms_px * kf) {
-            obs.reason = "pad sides are not straight (edge RMS " + std::to_string(obs.edge_rms_px).substr(0, 4) + " px)";
+            obs.reason = "pad sides are not straight";
             return obs;
         }
         for (const auto& p : cpx)
@@ -677,6 +677,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                 std::vector<cv::Point2f>{cv::Point2f(cpx[0]), cv::Point2f(cpx[1]), cv::Point2f(cpx[2]), cv::Point2f(cpx[3])});
             const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
             std::array<cv::Vec3d, 4> col;
+            double within = 0;  // summed colour variance inside the quadrants
             const bool grey = img.channels() == 1;
             for (size_t i = 0; i < 4; ++i) {
                 std::vector<cv::Point2d> src, dst;
@@ -684,16 +685,32 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                     for (int b = -1; b <= 1; ++b) src.emplace_back(qc[i].x + 0.1 * a, qc[i].y + 0.1 * b);
                 cv::perspectiveTransform(src, dst, H);
                 cv::Vec3d acc(0, 0, 0);
+                double acc2 = 0;
                 int cnt = 0;
                 for (const auto& p : dst) {
                     float v[3] = {0, 0, 0};
                     const cv::Point2d pr = to_patch_scale(p);
                     if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
-                        acc += grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
+                        const cv::Vec3d c = grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
+                        acc += c;
+                        acc2 += c.dot(c);
                         ++cnt;
                     }
                 }
                 col[i] = cnt ? acc / cnt : cv::Vec3d(0, 0, 0);
+                within += cnt ? std::max(0.0, acc2 / cnt - col[i].dot(col[i])) : 0.0;
+            }
+            // Printed quadrants are uniform: the colour spread inside them is small against the contrast
+            // between them. Ground texture that happens to correlate with the pad's colours is not.
+            {
+                const cv::Vec3d m = 0.25 * (col[0] + col[1] + col[2] + col[3]);
+                double between = 0;
+                for (const auto& c : col) between += (c - m).dot(c - m);
+                obs.colour_spread = std::sqrt(within / std::max(between, 1e-9));
+                if (obs.colour_spread > opt.max_colour_spread) {
+                    obs.reason = "the outline's quadrants are not uniform colours";
+                    return obs;
+                }
             }
             // Pad order of quadrants around the corners: TL, TR, BR, BL -> quadrants[0], [1], [3], [2].
             std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),

@@ -1,6 +1,7 @@
 #include "padpose/pose.hpp"
 
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -375,6 +376,19 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         const double inf = std::numeric_limits<double>::infinity();
         pe.position_cov = cv::Matx33d(inf, 0, 0, 0, inf, 0, 0, 0, inf);
         pe.t_cov = pe.position_cov;
+    }
+    // A pose that does not explain its own points is not a measurement (wrong correspondences, an
+    // outline that is not the pad). The bound grows with the points' extent, for lens-model error.
+    double ext = 0;
+    for (size_t i = 0; i < px.size(); ++i)
+        for (size_t j = i + 1; j < px.size(); ++j) ext = std::max(ext, std::hypot(px[i].x - px[j].x, px[i].y - px[j].y));
+    const double bound = std::max(opt.max_reprojection_px, opt.max_reprojection_frac * ext);
+    if (!(pe.reprojection_rms_px <= bound)) {
+        pe.ok = false;
+        char buf[128];
+        std::snprintf(buf, sizeof buf, "the pose does not fit the points (reprojection RMS %.2f px > %.2f px)",
+                      pe.reprojection_rms_px, bound);
+        pe.reason = buf;
     }
     return pe;
 }

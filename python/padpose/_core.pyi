@@ -125,6 +125,7 @@ class CornerOptions:
     hough_keep: int
     inner_points: bool
     label: bool
+    max_colour_spread: float
     max_edge_rms_px: float
     method: CornerMethod
     min_label_margin: float
@@ -154,6 +155,8 @@ class PadObservation:
     def __init__(self) -> None: ...
     @property
     def bbox(self) -> Box: ...
+    @property
+    def colour_spread(self) -> float: ...
     @property
     def corners(self) -> numpy.typing.NDArray[Any]: ...
     @property
@@ -224,6 +227,8 @@ class PoseOptions:
     R_body_cam: numpy.typing.NDArray[Any]
     attitude_sigma_deg: float
     max_iterations: int
+    max_reprojection_frac: float
+    max_reprojection_px: float
     method: PoseMethod
     pixel_sigma_floor: float
     refine: bool

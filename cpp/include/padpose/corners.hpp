@@ -28,8 +28,10 @@ struct CornerOptions {
                                    ///< whole factor that brings the box to at most this size, px
     int refine_iterations = 2;     ///< edge search / line fit rounds
     double min_label_margin = 0.25;///< labelling is trusted when the best colour match beats the next by this (0-1)
-    double max_edge_rms_px = 0.6;  ///< an outline whose edge points lie farther than this (working px, RMS) from its
+    double max_edge_rms_px = 0.45;  ///< an outline whose edge points lie farther than this (working px, RMS) from its
                                    ///< fitted sides is not the pad
+    double max_colour_spread = 0.45;///< quadrant pads: colour spread inside the quadrants / contrast between them
+                                   ///< above which the outline is not the pad (PadObservation::colour_spread)
 };
 
 /// What the corner stage saw. Points are distorted pixels in the full image.
@@ -44,6 +46,7 @@ struct PadObservation {
     bool labelled = false;                 ///< order follows the pad's colours, not the image
     double label_margin = 0.0;             ///< colour-match margin of the chosen labelling (0-1)
     double edge_rms_px = 0.0;              ///< RMS distance of edge points to the fitted sides, px
+    double colour_spread = 0.0;            ///< quadrant pads: RMS colour spread inside the quadrants / between them
     int edge_points = 0;                   ///< edge points used in the fit
 };
 
