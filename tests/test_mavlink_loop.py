@@ -201,8 +201,9 @@ def test_landing_target_matches_truth(tmp_path, descent, autopilot):
 
 @needs_pymavlink
 def test_reconnect_after_peer_restart(tmp_path, descent):
-    """TCP link; the autopilot process is killed at 0.5 s and a new one started 0.1 s later: the loop
-    goes on, reopens the link, sends again, and the log has every frame."""
+    """TCP link; the autopilot process is killed at 0.5 s and a new one started 0.7 s later (past the
+    loop's 0.4 s link timeout, so some frames are surely processed with no autopilot): the loop goes on,
+    reopens the link, sends again, and the log has every frame."""
     cam, pad, frames = descent
     port = free_port(socket.SOCK_STREAM)
     t0 = time.time() + 2.0
@@ -218,7 +219,7 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
             time.sleep(0.01)
         peer.kill()
         peer.wait()
-        time.sleep(0.1)
+        time.sleep(0.7)
         holder["peer2"] = start_peer(f"tcpin:127.0.0.1:{port}", t0, out2)
 
     holder = {}
