@@ -231,7 +231,7 @@ struct Scored {
 };
 
 /// Score of a candidate quad: edge support along its sides, fit of its box to the detector's, aspect.
-double score_quad(const cv::Mat& dist, const Box& box_s, double aspect, const std::vector<cv::Point2d>& q) {
+double score_quad(const cv::Mat& near, const Box& box_s, double aspect, const std::vector<cv::Point2d>& q) {
     double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
     for (const auto& p : q) {
         x0 = std::min(x0, p.x); y0 = std::min(y0, p.y);
@@ -240,7 +240,7 @@ double score_quad(const cv::Mat& dist, const Box& box_s, double aspect, const st
     const double ov = iou(box_s, {x0, y0, x1 - x0, y1 - y0});
     double sup = 0, minsup = 1;
     for (int s = 0; s < 4; ++s) {
-        const double v = side_support(dist, q[static_cast<size_t>(s)], q[static_cast<size_t>((s + 1) % 4)]);
+        const double v = side_support(near, q[static_cast<size_t>(s)], q[static_cast<size_t>((s + 1) % 4)]);
         sup += 0.25 * v;
         minsup = std::min(minsup, v);
     }
@@ -257,8 +257,8 @@ double score_quad(const cv::Mat& dist, const Box& box_s, double aspect, const st
 std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, double aspect, int keep) {
     std::vector<Scored> cands;
     const cv::Mat edges = auto_canny(search);
-    cv::Mat dist;  // edge pixels and their 8 neighbours
-    cv::dilate(edges, dist, cv::Mat());
+    cv::Mat near;  // edge pixels and their 8 neighbours (what side_support reads)
+    cv::dilate(edges, near, cv::Mat());
     // Parallelograms on a 16-step grid of the two corner positions, searched coarse to fine: every
     // second grid point first, then the neighbours of the best few (a third of the full grid's cost).
     const int steps = 16;
@@ -271,7 +271,7 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
         const double w = x1 - x0, h = y1 - y0;
         std::vector<cv::Point2d> q{{x0 + a * w, y0}, {x1, y0 + b * h}, {x1 - a * w, y1}, {x0, y1 - b * h}};
         if (!is_convex(q)) return;
-        cands.push_back({score_quad(dist, box_s, aspect, q), q, i, j});
+        cands.push_back({score_quad(near, box_s, aspect, q), q, i, j});
     };
     for (int i = 0; i <= steps; i += 2)
         for (int j = 0; j <= steps; j += 2) grid(i, j);
@@ -326,7 +326,7 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
                     bool finite = true;
                     for (const auto& p : q) finite = finite && std::isfinite(p.x) && std::isfinite(p.y);
                     if (!finite || !is_convex(q)) continue;
-                    cands.push_back({score_quad(dist, box_s, aspect, q), q});
+                    cands.push_back({score_quad(near, box_s, aspect, q), q});
                 }
         }
     };
