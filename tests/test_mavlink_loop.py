@@ -298,6 +298,25 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     assert all(recs[i]["sent"] for i in ok_frames), [(i, recs[i]["gates"]) for i in ok_frames if not recs[i]["sent"]]
 
 
+def proxy_forwards(p_master: int, p_out: int, timeout: float) -> bool:
+    """True once a HEARTBEAT sent to MAVProxy's master port comes out of its output port."""
+    from pymavlink import mavutil
+
+    tx = mavutil.mavlink_connection(f"udpout:127.0.0.1:{p_master}", source_system=1, source_component=1)
+    rx = mavutil.mavlink_connection(f"udpin:127.0.0.1:{p_out}")
+    try:
+        end = time.time() + timeout
+        while time.time() < end:
+            tx.mav.heartbeat_send(2, 3, 0, 0, 0)  # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA
+            if rx.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2) is not None:
+                return True
+        return False
+    finally:
+        tx.close()
+        rx.close()
+
+
+@needs_pymavlink
 def test_through_mavproxy(tmp_path, descent):
     """The same descent with MAVProxy (PyPI) routing between the autopilot and the loop, headless."""
     import shutil
@@ -310,12 +329,17 @@ def test_through_mavproxy(tmp_path, descent):
     proxy = subprocess.Popen([sys.executable, exe, f"--master=udpin:127.0.0.1:{p_master}",
                               f"--out=udpout:127.0.0.1:{p_out}", "--daemon", "--non-interactive"],
                              cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.time() + 4.0
-    truth_file = write_frames(tmp_path / "frames", frames, t0)
-    peer_out = tmp_path / "peer.jsonl"
-    peer = start_peer(f"udpout:127.0.0.1:{p_master}", t0, peer_out)
-    link = MavLink(f"udpin:127.0.0.1:{p_out}", "ardupilot", link_timeout_s=2.0)
+    # MAVProxy takes seconds to start (more on a loaded machine): the descent's clock starts only once it
+    # forwards, or the first frames would be stale before the loop could see them.
+    peer = None
+    link = None
     try:
+        assert proxy_forwards(p_master, p_out, timeout=60.0), "MAVProxy never forwarded a HEARTBEAT"
+        t0 = time.time() + 2.0
+        truth_file = write_frames(tmp_path / "frames", frames, t0)
+        peer_out = tmp_path / "peer.jsonl"
+        peer = start_peer(f"udpout:127.0.0.1:{p_master}", t0, peer_out)
+        link = MavLink(f"udpin:127.0.0.1:{p_out}", "ardupilot", link_timeout_s=2.0)
         assert wait_link(link, timeout=12.0), "no autopilot traffic through MAVProxy"
         while time.time() < t0 + 0.15:
             time.sleep(0.01)
@@ -324,10 +348,12 @@ def test_through_mavproxy(tmp_path, descent):
         log.close()
         time.sleep(0.3)
     finally:
-        link.close()
+        if link is not None:
+            link.close()
         for p in (peer, proxy):
-            p.kill()
-            p.wait()
+            if p is not None:
+                p.kill()
+                p.wait()
     heads, got = read_peer(peer_out)
     recs = read_records(tmp_path / "log")
     assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 2, stats.reasons
