@@ -52,3 +52,32 @@ def test_pad_off_the_image_edge_is_not_found(camera, pad):
         assert err.max() < 1.0, (err, obs.reason)
     else:
         assert obs.reason
+
+
+def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
+    """JPEG (and the camera's YUV) carry colour at half resolution: on plain BGR the outer corners of the
+    red and blue quadrants (TL, TR) come out about 0.13 px off on JPEG-90 frames. Read on luma plus
+    quarter-weight colour differences (the default) they stay under 0.1 px, well below plain BGR."""
+    rng = np.random.default_rng(1)
+    plain = pp.CornerOptions()
+    plain.edge_chroma_weight = 1.0
+    errs = {"default": [], "plain": []}
+    for k in range(12):
+        R, C = pose_from_attitude(rng.uniform(14, 20), rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi),
+                                  *np.deg2rad(rng.uniform(-10, 10, 2)))
+        img, truth = render_frame(camera, pad, R, C, ground=Ground("procedural", seed=k), supersample=3, seed=k,
+                                  blur_sigma=0.5, jpeg_quality=90)
+        x, y, w, h = truth["bbox"]
+        box = pp.Box(x - 0.05 * w, y - 0.05 * h, 1.1 * w, 1.1 * h)
+        for name, opt in (("default", pp.CornerOptions()), ("plain", plain)):
+            obs = pp.detect_corners(img, box, camera, pad, opt)
+            assert obs.found and obs.labelled, obs.reason
+            e = np.linalg.norm(np.asarray(obs.corners) - np.asarray(truth["corners_px"]), axis=1)
+            errs[name].append(e[:2])  # TL (red), TR (blue)
+    d, p = float(np.mean(errs["default"])), float(np.mean(errs["plain"]))
+    print(f"TL/TR corner error, JPEG 90: luma-weighted {d:.3f} px, plain BGR {p:.3f} px")
+    assert d < 0.1 and d < 0.8 * p, (d, p)
+    bad = pp.CornerOptions()
+    bad.edge_chroma_weight = -1.0
+    with pytest.raises(ValueError, match="edge_chroma_weight"):
+        pp.detect_corners(img, box, camera, pad, bad)

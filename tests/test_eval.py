@@ -58,9 +58,9 @@ def test_full_pad_no_attitude_height_lateral_corners(full_results):
     assert not failed, failed
 
 
-@pytest.mark.xfail(strict=True, reason="the core misses these bounds on these 24 renders (seed 301, measured at "
-                   "89c278e and 67ee10a): rotation error median 1.50 deg (bound 1 deg; 0.95 / 1.48 / 0.81 / 2.39 deg per yaw "
-                   "quadrant) and, for yaw 0..90 deg, height median 0.70 % (bound 0.5 %)")
+@pytest.mark.xfail(strict=True, reason="the core misses the rotation bound on these 24 renders (seed 301): rotation "
+                   "error median 1.05 deg (bound 1 deg; 0.94 / 0.63 / 0.16 / 1.54 deg per yaw quadrant) since edges are read "
+                   "on luma (edge_chroma_weight 0.25; on plain BGR 1.50 deg); the per-yaw height medians now pass")
 def test_full_pad_no_attitude_rotation_and_height_for_every_yaw(full_results):
     checks = _checks(R.check_full(full_results), _per_yaw_height_or_rotation)
     assert len(checks) == 1 + 4 + 4

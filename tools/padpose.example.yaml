@@ -50,6 +50,10 @@ activation:
 detector:
   # ONNX detector model (null: the bundled one); truth:FILE takes boxes from a simulator truth file (tests)
   model: null
+  # boxes the detector scores at least this (or the model's own threshold, when lower) are candidates; the corner stage verifies each (uniform quadrant colours, straight sides, reprojection) and refuses pad-free ones (1.0: the model's threshold only)
+  min_score: 0.4
+  # candidate boxes a frame the corner stage tries at most, best score first, until one is a pad
+  candidates: 3
   # run the detector at least every N frames while the pad is held (0: only when lost)
   max_tracked: 0
 

@@ -24,6 +24,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("work_max_px", &CornerOptions::work_max_px)
         .def_readwrite("max_edge_rms_px", &CornerOptions::max_edge_rms_px)
         .def_readwrite("max_colour_spread", &CornerOptions::max_colour_spread)
+        .def_readwrite("edge_chroma_weight", &CornerOptions::edge_chroma_weight)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
 

@@ -533,6 +533,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     cam.validate();
     pad.validate();
     if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("corners: roi_scale must be >= 1");
+    if (!(opt.edge_chroma_weight >= 0.0 && opt.edge_chroma_weight <= 4.0))
+        throw std::invalid_argument("corners: edge_chroma_weight must be in [0, 4]");
     PadObservation head;
     head.bbox = box;
     head.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
@@ -596,6 +598,20 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         cv::GaussianBlur(small, smooth, {0, 0}, 0.7);
         smooth.convertTo(f, CV_32F);
     }
+    // Sub-pixel edges are read on luma plus down-weighted colour differences (fe); the labelling and the
+    // colour checks read the colours as they are (f). 4:2:0 colour (JPEG, the camera's YUV) is half
+    // resolution and shifted: on plain BGR the red and blue quadrants' outer corners came out 0.1 px off.
+    cv::Mat fe;  // a new buffer: cv::transform into a header of f would overwrite f
+    if (f.channels() != 3 || opt.edge_chroma_weight == 1.0) {
+        fe = f;
+    } else {
+        const float w = static_cast<float>(opt.edge_chroma_weight);
+        const float kb = 0.114f, kg = 0.587f, kr = 0.299f;  // BT.601 luma from B, G, R
+        const cv::Matx33f M(kb, kg, kr,                                 // Y
+                            w * (1 - kb), -w * kg, -w * kr,             // w (B - Y)
+                            -w * kb, -w * kg, w * (1 - kr));            // w (R - Y)
+        cv::transform(f, fe, M);
+    }
 
     // Each candidate outline, best first, is refined and labelled; the first that passes wins.
     auto attempt = [&](std::vector<cv::Point2d> q) -> PadObservation {
@@ -623,7 +639,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                 const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
                 const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
                 const int ns = std::clamp(static_cast<int>(len), 8, 60);
-                const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns);
+                const auto pts = edge_points(fe, forg, camr, a, b, margin, 1 - margin, radius, ns);
                 double rms = 0;
                 fitted[i] = fit_line(pts, &rms);
                 if (!fitted[i].ok || pts.size() < 4) {
@@ -810,7 +826,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                     const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                     const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                     const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                    const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 30));
+                    const auto e = edge_points(fe, forg, camr, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 30));
                     pts.insert(pts.end(), e.begin(), e.end());
                 }
                 return pts.size() >= 6 ? fit_line(pts) : Line{};

@@ -122,6 +122,7 @@ class CornerMethod:
 
 class CornerOptions:
     def __init__(self) -> None: ...
+    edge_chroma_weight: float
     hough_keep: int
     inner_points: bool
     label: bool

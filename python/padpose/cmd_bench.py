@@ -98,7 +98,7 @@ def sample_poses(per_bin, seed, camera, half_m):
 
 def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
     from . import _core
-    from .pipeline import estimate_frame
+    from .pipeline import estimate_frame, first_found
     from .sim.composite import pad_target, render_composite, tag_target
     from .sim.render import Ground, pad_truth, project_points
     from .train.progress import Progress
@@ -108,11 +108,12 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
     pad = _core.pad_preset("paper")
     detector, det_note = None, "no detector model: the full pipeline (detector every frame) is not timed"
     try:
-        from .detect import DEFAULT_MODEL, Detector
+        from .detect import CANDIDATE_SCORE, CANDIDATES, DEFAULT_MODEL, candidate_detector
 
         if DEFAULT_MODEL.is_file():
-            detector = Detector(threads=1)
-            det_note = f"detector {DEFAULT_MODEL.name}, onnxruntime 1 thread"
+            detector = candidate_detector(threads=1)
+            det_note = (f"detector {DEFAULT_MODEL.name}, onnxruntime 1 thread; its boxes scored >= {CANDIDATE_SCORE} "
+                        f"are candidates (best {CANDIDATES}) the corner stage verifies, as the flight loop does")
     except (ImportError, ValueError) as exc:
         det_note = f"detector unavailable ({exc})"
     tags = None
@@ -148,9 +149,7 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
         if detector is not None:
             def full():
                 dets = detector.detect(img)
-                if not dets:
-                    return None
-                return estimate_frame(img, dets[0].box, camera, pad)
+                return first_found([d.box for d in dets[:CANDIDATES]], lambda b: estimate_frame(img, b, camera, pad))[0]
             r2, cpu, wall = _timed(full, repeat)
             err2 = float(np.mean(np.linalg.norm(np.asarray(r2.observation.corners) - tc, axis=1))) \
                 if r2 is not None and r2.found else None

@@ -69,10 +69,11 @@ def _make_detector(force_truth):
     """(detector, note): the bundled ONNX model when it loads, else the truth-box stand-in."""
     if not force_truth:
         try:
-            from .detect import DEFAULT_MODEL, Detector
+            from .detect import CANDIDATE_SCORE, DEFAULT_MODEL, candidate_detector
 
             if DEFAULT_MODEL.is_file():
-                return Detector(), f"detector: {DEFAULT_MODEL.name}"
+                return candidate_detector(), (f"detector: {DEFAULT_MODEL.name}, boxes scored >= {CANDIDATE_SCORE} "
+                                              "verified by the corner stage")
         except (ImportError, ValueError) as exc:  # ModelError is a ValueError
             return TruthBoxDetector(), f"{NOTE_TRUTH_BOX} (detector unavailable: {exc})"
     return TruthBoxDetector(), NOTE_TRUTH_BOX
@@ -109,7 +110,8 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     """Runs the demo; returns the summary dict (rows = the per-second table)."""
     from . import _core
     from .filter import ConstantVelocityKF, FilterOptions
-    from .pipeline import estimate_frame
+    from .detect import CANDIDATES
+    from .pipeline import estimate_frame, first_found
     from .sim.render import Ground
     from .sim.trajectory import DescentOptions, FrameWriter, descent, render_descent
     from .tracker import Tracker
@@ -146,10 +148,9 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
         res = None
         if step.box is not None:
             att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
-            try:
-                res = estimate_frame(img, step.box, camera, pad, att, None, popt, detect_ms=step.ms)
-            except ValueError:  # a box that left the image
-                res = None
+            # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad
+            res, _ = first_found(step.candidates(CANDIDATES),
+                                 lambda b: estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=step.ms))
             if res is not None:
                 tracker.update(res)
             else:

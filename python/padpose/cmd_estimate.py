@@ -7,7 +7,8 @@ import sys
 
 from . import _core
 from .cli import UsageError
-from .pipeline import FrameResult, estimate_frame
+from .detect import CANDIDATES  # (padpose.detect imports onnxruntime only when a Detector is made)
+from .pipeline import FrameResult, estimate_frame, first_found
 from .resources import load_camera_arg, load_pad_arg
 
 EXAMPLE = """example:
@@ -50,7 +51,7 @@ def _detector(model):
     except ImportError as exc:
         return None, f"no detector ({exc})"
     try:
-        return detect.Detector(model) if model else detect.Detector(), ""
+        return detect.candidate_detector(model), ""  # its boxes are verified by the corner stage
     except (ValueError, OSError, ImportError, RuntimeError) as exc:
         return None, f"no detector ({exc})"
 
@@ -109,15 +110,16 @@ def _one(path, box, detector, why, camera, pad, attitude, copt, popt, sharp=Fals
         detect_ms = (time.perf_counter() - t0) * 1e3
         if not boxes:
             return FrameResult(False, "detector found no pad", ms={"detect": detect_ms})
-        b = boxes[0]
-        use = [b[0], b[1], b[2], b[3]]
+        # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad
+        use = [[b.x, b.y, b.w, b.h] for b in boxes[:CANDIDATES]]
     else:
-        use = box
-    try:
+        use = [box]
+
+    def one(b):
         if sharp:
             from .sharp import estimate_frame_sharp
 
-            return estimate_frame_sharp(img, use, camera, pad, attitude, pose_options=popt, detect_ms=detect_ms)
-        return estimate_frame(img, use, camera, pad, attitude, copt, popt, detect_ms=detect_ms)
-    except ValueError as exc:
-        return FrameResult(False, str(exc), bbox=use)
+            return estimate_frame_sharp(img, b, camera, pad, attitude, pose_options=popt, detect_ms=detect_ms)
+        return estimate_frame(img, b, camera, pad, attitude, copt, popt, detect_ms=detect_ms)
+
+    return first_found(use, one)[0]

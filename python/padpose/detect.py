@@ -158,6 +158,25 @@ def _logit(p: float) -> float:
     return math.log(p / (1 - p))
 
 
+#: The pipeline's candidate threshold: boxes scored at least this (or the model's own threshold, when
+#: lower) go to the corner stage, which verifies each -- four uniform quadrant colours, straight sides,
+#: a pose that reprojects -- and refuses pad-free ones. ``padpose detect`` alone keeps the model's threshold.
+CANDIDATE_SCORE = 0.4
+#: Candidate boxes per frame the pipeline tries at most, best score first.
+CANDIDATES = 3
+
+
+def candidate_detector(model: str | os.PathLike | None = None, min_score: float = CANDIDATE_SCORE,
+                       **options) -> Detector:
+    """The detector as the pipeline uses it: its score threshold lowered to ``min_score`` (never raised
+    above the model's own), because every box it returns is verified by the corner stage."""
+    det = Detector(model, **options)
+    if not 0.0 < float(min_score) <= 1.0:
+        raise ValueError(f"min_score must be in (0, 1], not {min_score!r}")
+    det.options.score_threshold = min(float(det.options.score_threshold), float(min_score))
+    return det
+
+
 class Detector:
     """An ONNX pad detector.
 

@@ -78,8 +78,9 @@ class NoDetector:
         return []
 
 
-def make_box_source(model: str | None):
-    """(box provider, description). ``truth:FILE`` -> TruthBoxes; otherwise the ONNX detector, or
+def make_box_source(model: str | None, min_score: float = 0.4):
+    """(box provider, description). ``truth:FILE`` -> TruthBoxes; otherwise the ONNX detector with its
+    threshold lowered to ``min_score`` (its boxes are candidates the corner stage verifies), or
     NoDetector with the reason when it cannot be loaded (the loop then reports "no detector")."""
     if model and model.startswith("truth:"):
         return TruthBoxes(model[len("truth:"):]), "truth boxes " + model[len("truth:"):]
@@ -88,7 +89,7 @@ def make_box_source(model: str | None):
     except ImportError as exc:
         return NoDetector(f"no detector: padpose.detect cannot be imported ({exc})"), "none"
     try:
-        det = detect.Detector(model) if model else detect.Detector()
+        det = detect.candidate_detector(model, min_score)
     except (ValueError, ImportError, OSError) as exc:
         return NoDetector(f"no detector: {exc}"), "none"
     return det, f"ONNX {getattr(det, 'path', model)}"
@@ -227,7 +228,7 @@ class FlightLoop:
         self.kf = ConstantVelocityKF(FilterOptions(**{k.split(".", 1)[1]: cfg[k] for k in cfg if k.startswith("filter.")}))
         self.activation = Activation(cfg)
         if box_source is None:
-            box_source, desc = make_box_source(cfg["detector.model"])
+            box_source, desc = make_box_source(cfg["detector.model"], cfg["detector.min_score"])
         else:
             desc = type(box_source).__name__
         self.box_desc = desc
@@ -250,7 +251,7 @@ class FlightLoop:
     # -------------------------------------------------------------- helpers
     def _box(self, frame):
         if isinstance(self.detector, NoDetector):
-            return None, {"source": "none", "reason": self.detector.reason}
+            return [], {"source": "none", "reason": self.detector.reason}
         if isinstance(self.detector, TruthBoxes):
             self.detector.set_frame(frame)
         if self.tracker is not None:
@@ -260,13 +261,14 @@ class FlightLoop:
             if b is not None:  # replay needs the exact box the flight used
                 info["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]
             info["detector_runs"] = int(self.tracker.stats.get("detector", 0) + self.tracker.stats.get("none", 0))
-            return b, info
+            return step.candidates(self.cfg["detector.candidates"]), info
         dets = self.detector.detect(frame.image)
         if not dets:
-            return None, {"source": "none"}
+            return [], {"source": "none"}
         b = dets[0].box
-        return b, {"source": "detector", "score": getattr(dets[0], "score", None),
-                   "box": [float(b.x), float(b.y), float(b.w), float(b.h)]}  # replay needs the exact box
+        return [d.box for d in dets[:self.cfg["detector.candidates"]]], {
+            "source": "detector", "score": getattr(dets[0], "score", None),
+            "box": [float(b.x), float(b.y), float(b.w), float(b.h)]}  # replay needs the exact box
 
     def _print(self, rec):
         every = self.cfg["print_every"]
@@ -297,6 +299,7 @@ class FlightLoop:
     # -------------------------------------------------------------- one frame
     def process(self, frame) -> dict:
         import padpose
+        from padpose.pipeline import first_found  # noqa: PLC0415 - needs the core, as _estimate
 
         cfg = self.cfg
         link = self.link
@@ -322,9 +325,9 @@ class FlightLoop:
         if link is not None:
             rec["link"] = {"connected": link.connected, "mode": link.mode, "offset_s": link.offset_s}
         # Step 1: a box.
-        box, info = self._box(frame)
+        boxes, info = self._box(frame)
         rec["box"] = info
-        if box is None:
+        if not boxes:
             rec["gates"] = [info.get("reason", "no box: the detector found nothing")]
             return rec
         # Step 2: attitude at capture time.
@@ -339,13 +342,22 @@ class FlightLoop:
         att_ok = att is not None and not att_reasons
         prior = padpose.Attitude(att.roll, att.pitch, att.yaw) if att_ok and cfg["attitude.use_for_pose"] else None
         # Step 3: corners and pose.
+        # The detector's boxes are candidates, best first: the first the corner stage accepts is the pad.
         t0 = time.perf_counter()
-        try:
-            fr = _estimate(frame.image, box, self.camera, self.pad, prior, self.pose_options, self.method)
-        except ValueError as exc:
-            rec["gates"] = [f"estimate failed: {exc}"]
-            return rec
+        fr, k = first_found(boxes, lambda b: _estimate(frame.image, b, self.camera, self.pad, prior,
+                                                        self.pose_options, self.method))
         rec["ms_estimate"] = round(1e3 * (time.perf_counter() - t0), 2)
+        if len(boxes) > 1:
+            b = boxes[k]
+            info["candidates_tried"] = len(boxes) if not fr.found else k + 1
+            info["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]  # the box replay must use
+            if k > 0 and info.get("score") is not None and self.tracker is not None and self.tracker.last:
+                info["score"] = float(self.tracker.last.detections[k].score)
+        if not fr.found and fr.reason.startswith("estimate failed"):
+            rec["gates"] = [fr.reason]
+            if self.tracker is not None:
+                self.tracker.update(fr)
+            return rec
         if self.tracker is not None:
             self.tracker.update(fr)
         obs = getattr(fr, "observation", None)

@@ -82,6 +82,30 @@ def run_stages(box, find_corners, solve_pose, detect_ms=0.0) -> FrameResult:
     return FrameResult(True, "", bbox, obs, pose, ms)
 
 
+def first_found(boxes, estimate) -> tuple[FrameResult | None, int]:
+    """The corner stage as the detector's verifier: ``estimate(box) -> FrameResult`` on each candidate box
+    in order (best score first) until one is found. Returns that result and its index; when none is found,
+    the first box's result and 0; ``(None, -1)`` for no boxes. A box the core rejects as bad input
+    (ValueError) is a not-found result with the message, and the next box is tried."""
+    first = None
+    for k, b in enumerate(boxes):
+        try:
+            res = estimate(b)
+        except ValueError as exc:
+            res = FrameResult(False, f"estimate failed: {exc}", None if b is None else [float(v) for v in _bbox(b)])
+        if res.found:
+            return res, k
+        if first is None:
+            first = res
+    return first, (0 if first is not None else -1)
+
+
+def _bbox(b):
+    if isinstance(b, _core.Box):
+        return [b.x, b.y, b.w, b.h]
+    return list(b)
+
+
 def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
                    detect_ms=0.0) -> FrameResult:
     """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or

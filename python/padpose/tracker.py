@@ -36,6 +36,13 @@ class TrackStep:
     detections: list = field(default_factory=list)
     ms: float = 0.0             # time spent here (the detector when it ran)
 
+    def candidates(self, n: int = 1) -> list:
+        """The boxes to try, in order: the held box, or the detector's best ``n`` (the corner stage then
+        verifies them one by one, ``padpose.pipeline.first_found``)."""
+        if self.source == DETECTOR and self.detections:
+            return [d.box for d in self.detections[:max(1, int(n))]]
+        return [] if self.box is None else [self.box]
+
     def to_json(self) -> dict:
         b = self.box
         return {"source": self.source, "score": self.score,

@@ -1,0 +1,83 @@
+"""The corner stage as the detector's verifier (`padpose.pipeline.first_found`): the detector's boxes are
+candidates, best first, and the first one the corner stage accepts is the pad. Frames are renders with
+known truth; the decoy boxes lie on pad-free ground."""
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+
+from padpose import _core
+from padpose.pipeline import estimate_frame, first_found
+from padpose.sim.render import Ground, pose_from_attitude, render_frame
+
+
+@pytest.fixture(scope="module")
+def scene():
+    cam = _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset("paper")
+    # 14 m up, the pad left of the image centre: the right half of the frame is pad-free ground
+    R, C = pose_from_attitude(14.0, 3.0, 0.5, math.radians(35), math.radians(4), math.radians(-3))
+    img, truth = render_frame(cam, pad, R, C, ground=Ground("procedural", seed=41), seed=41, blur_sigma=0.6,
+                              noise_sigma=2.0, jpeg_quality=90)
+    assert truth["visible"]
+    x, y, w, h = truth["bbox"]
+    assert x + w < 0.5 * cam.width  # the decoys below do not overlap the pad
+    return cam, pad, img, truth
+
+
+def _corner_err(res, truth):
+    return float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - np.asarray(truth["corners_px"]), axis=1)))
+
+
+def test_second_candidate_is_the_pad(scene):
+    cam, pad, img, truth = scene
+    decoys = [[400.0, 60.0, 90.0, 70.0], [450.0, 300.0, 120.0, 100.0]]
+    res, k = first_found(decoys + [truth["bbox"]], lambda b: estimate_frame(img, b, cam, pad))
+    assert k == 2 and res.found
+    assert _corner_err(res, truth) < 0.3
+    assert res.bbox == pytest.approx(truth["bbox"])
+    assert np.asarray(res.pose.position_m)[2] == pytest.approx(14.0, rel=0.02)
+
+
+def test_no_candidate_is_a_pad(scene):
+    cam, pad, img, truth = scene
+    calls = []
+
+    def est(b):
+        calls.append(b)
+        return estimate_frame(img, b, cam, pad)
+
+    res, k = first_found([[400.0, 60.0, 90.0, 70.0], [450.0, 300.0, 120.0, 100.0]], est)
+    assert len(calls) == 2  # every candidate was tried
+    assert k == 0 and not res.found and res.reason  # the first box's reason is reported
+    assert res.bbox == pytest.approx([400.0, 60.0, 90.0, 70.0])
+    assert first_found([], est) == (None, -1)
+
+
+def test_a_bad_box_does_not_stop_the_search(scene):
+    cam, pad, img, truth = scene
+    outside = [2000.0, 2000.0, 50.0, 50.0]  # wholly outside the 640x480 frame
+    with pytest.raises(ValueError):
+        estimate_frame(img, outside, cam, pad)
+    res, k = first_found([outside, truth["bbox"]], lambda b: estimate_frame(img, b, cam, pad))
+    assert k == 1 and res.found
+    res, k = first_found([outside], lambda b: estimate_frame(img, b, cam, pad))
+    assert k == 0 and not res.found and res.reason.startswith("estimate failed")
+    assert res.bbox == outside
+
+
+@pytest.mark.skipif(importlib.util.find_spec("onnxruntime") is None,
+                    reason="onnxruntime is not installed (pip install onnxruntime)")
+def test_candidate_detector_threshold():
+    from padpose.detect import CANDIDATE_SCORE, DEFAULT_MODEL, Detector, candidate_detector
+
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip(f"no bundled model at {DEFAULT_MODEL}")
+    own = Detector().options.score_threshold
+    assert own == pytest.approx(float(Detector().metadata["score_threshold"]))
+    assert candidate_detector().options.score_threshold == pytest.approx(min(own, CANDIDATE_SCORE))
+    assert candidate_detector(min_score=1.0).options.score_threshold == pytest.approx(own)  # never raised
+    for bad in (0.0, -0.2, 1.5):
+        with pytest.raises(ValueError, match="min_score"):
+            candidate_detector(min_score=bad)
