@@ -10,6 +10,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "padpose/image.hpp"
+#include "padpose/pose.hpp"
 
 namespace padpose {
 
@@ -854,8 +855,24 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     std::string first_reason;
     PadObservation best;
     double best_q = -1e18;
+    // A labelled outline must also be an image of the pad through this camera: one side on a ground edge
+    // or a quadrant line still passes the colour checks but fits no pose (the pose stage's own test).
+    const std::vector<cv::Point3d> model_all = pad.points();
+    auto fits_pose = [&](const PadObservation& o) {
+        std::vector<cv::Point3d> mdl;
+        for (int id : o.point_ids) mdl.push_back(model_all[static_cast<size_t>(id)]);
+        try {
+            return estimate_pose(o.points, mdl, cam, std::nullopt, PoseOptions{}).ok;
+        } catch (const std::invalid_argument&) {
+            return false;
+        }
+    };
     for (const auto& c : cands) {
         PadObservation res = attempt(c.quad);
+        if (res.found && res.labelled && !fits_pose(res)) {
+            res.found = false;
+            res.reason = "the outline fits no pose of the pad (a side on another edge)";
+        }
         if (!res.found) {
             if (first_reason.empty()) first_reason = res.reason;
             continue;
