@@ -57,11 +57,16 @@ def test_pad_off_the_image_edge_is_not_found(camera, pad):
 def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
     """JPEG (and the camera's YUV) carry colour at half resolution: on plain BGR the outer corners of the
     red and blue quadrants (TL, TR) come out about 0.13 px off on JPEG-90 frames. Read on luma plus
-    quarter-weight colour differences (the default) they stay under 0.1 px, well below plain BGR."""
+    down-weighted colour differences they come closer: under 0.1 px at weight 0.25, and the default (0.5,
+    which on textured real-photo grounds loses less to the ground's own luma texture) still gains 10 %."""
     rng = np.random.default_rng(1)
-    plain = pp.CornerOptions()
-    plain.edge_chroma_weight = 1.0
-    errs = {"default": [], "plain": []}
+    opts = {}
+    for name, w in (("default", None), ("plain", 1.0), ("quarter", 0.25)):
+        opts[name] = pp.CornerOptions()
+        if w is not None:
+            opts[name].edge_chroma_weight = w
+    assert pp.CornerOptions().edge_chroma_weight == 0.5
+    errs = {k: [] for k in opts}
     for k in range(12):
         R, C = pose_from_attitude(rng.uniform(14, 20), rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi),
                                   *np.deg2rad(rng.uniform(-10, 10, 2)))
@@ -69,14 +74,15 @@ def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
                                   blur_sigma=0.5, jpeg_quality=90)
         x, y, w, h = truth["bbox"]
         box = pp.Box(x - 0.05 * w, y - 0.05 * h, 1.1 * w, 1.1 * h)
-        for name, opt in (("default", pp.CornerOptions()), ("plain", plain)):
+        for name, opt in opts.items():
             obs = pp.detect_corners(img, box, camera, pad, opt)
             assert obs.found and obs.labelled, obs.reason
             e = np.linalg.norm(np.asarray(obs.corners) - np.asarray(truth["corners_px"]), axis=1)
             errs[name].append(e[:2])  # TL (red), TR (blue)
-    d, p = float(np.mean(errs["default"])), float(np.mean(errs["plain"]))
-    print(f"TL/TR corner error, JPEG 90: luma-weighted {d:.3f} px, plain BGR {p:.3f} px")
-    assert d < 0.1 and d < 0.8 * p, (d, p)
+    m = {k: float(np.mean(v)) for k, v in errs.items()}
+    print("TL/TR corner error, JPEG 90: " + ", ".join(f"{k} {v:.3f} px" for k, v in m.items()))
+    assert m["quarter"] < 0.1 and m["quarter"] < 0.7 * m["plain"], m
+    assert m["default"] < 0.9 * m["plain"], m
     bad = pp.CornerOptions()
     bad.edge_chroma_weight = -1.0
     with pytest.raises(ValueError, match="edge_chroma_weight"):

@@ -59,8 +59,9 @@ def test_full_pad_no_attitude_height_lateral_corners(full_results):
 
 
 @pytest.mark.xfail(strict=True, reason="the core misses the rotation bound on these 24 renders (seed 301): rotation "
-                   "error median 1.05 deg (bound 1 deg; 0.94 / 0.63 / 0.16 / 1.54 deg per yaw quadrant) since edges are read "
-                   "on luma (edge_chroma_weight 0.25; on plain BGR 1.50 deg); the per-yaw height medians now pass")
+                   "error median 1.47 deg (bound 1 deg; 1.00 / 1.34 / 0.52 / 1.66 deg per yaw quadrant; 1.50 on plain BGR "
+                   "edges, 1.05 at edge_chroma_weight 0.25, which loses on real-photo grounds); the per-yaw height "
+                   "medians pass since the edges are read on luma (0.26-0.49 %, bound 0.5 %)")
 def test_full_pad_no_attitude_rotation_and_height_for_every_yaw(full_results):
     checks = _checks(R.check_full(full_results), _per_yaw_height_or_rotation)
     assert len(checks) == 1 + 4 + 4

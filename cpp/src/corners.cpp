@@ -601,7 +601,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     }
     // Sub-pixel edges are read on luma plus down-weighted colour differences (fe); the labelling and the
     // colour checks read the colours as they are (f). 4:2:0 colour (JPEG, the camera's YUV) is half
-    // resolution and shifted: on plain BGR the red and blue quadrants' outer corners came out 0.1 px off.
+    // resolution and shifted: on plain BGR the red and blue quadrants' outer corners came out 0.13 px off
+    // on JPEG frames. A lower weight helps there more but loses to luma texture on real ground: 0.5.
     cv::Mat fe;  // a new buffer: cv::transform into a header of f would overwrite f
     if (f.channels() != 3 || opt.edge_chroma_weight == 1.0) {
         fe = f;

@@ -32,7 +32,7 @@ struct CornerOptions {
                                    ///< fitted sides is not the pad
     double max_colour_spread = 0.45;///< quadrant pads: colour spread inside the quadrants / contrast between them
                                    ///< above which the outline is not the pad (PadObservation::colour_spread)
-    double edge_chroma_weight = 0.25;///< sub-pixel edges are located on luma plus the colour differences (B-Y, R-Y)
+    double edge_chroma_weight = 0.5; ///< sub-pixel edges are located on luma plus the colour differences (B-Y, R-Y)
                                    ///< scaled by this: cameras and JPEG carry colour at half resolution (4:2:0),
                                    ///< which shifts a colour edge by up to half a pixel (1: plain BGR)
 };
