@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include <Eigen/Dense>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "padpose/image.hpp"
@@ -859,11 +860,34 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     // A labelled outline must also be an image of the pad through this camera: one side on a ground edge
     // or a quadrant line still passes the colour checks but fits no pose (the pose stage's own test).
     const std::vector<cv::Point3d> model_all = pad.points();
+    // With the inner points (6 or more) a plane homography is the cheaper test (the pose stage solves
+    // the pose again anyway); four points always fit a homography, so they get the pose's own test.
+    const PoseOptions popt;
     auto fits_pose = [&](const PadObservation& o) {
         std::vector<cv::Point3d> mdl;
         for (int id : o.point_ids) mdl.push_back(model_all[static_cast<size_t>(id)]);
+        if (o.points.size() >= 6) {
+            std::vector<cv::Point2d> src, dst;
+            for (size_t i = 0; i < mdl.size(); ++i) {
+                src.emplace_back(mdl[i].x, mdl[i].y);
+                dst.push_back(cam.undistort(o.points[i]));
+            }
+            const cv::Mat H = cv::findHomography(src, dst, 0);
+            if (H.empty()) return false;
+            std::vector<cv::Point2d> proj;
+            cv::perspectiveTransform(src, proj, H);
+            double ss = 0, ext = 0;
+            for (size_t i = 0; i < proj.size(); ++i) {
+                const cv::Point2d u = cam.distort(proj[i]) - o.points[i];
+                ss += u.dot(u);
+                for (size_t j = i + 1; j < proj.size(); ++j)
+                    ext = std::max(ext, std::hypot(o.points[i].x - o.points[j].x, o.points[i].y - o.points[j].y));
+            }
+            const double rms = std::sqrt(ss / static_cast<double>(proj.size()));
+            return rms <= std::max(popt.max_reprojection_px, popt.max_reprojection_frac * ext);
+        }
         try {
-            return estimate_pose(o.points, mdl, cam, std::nullopt, PoseOptions{}).ok;
+            return estimate_pose(o.points, mdl, cam, std::nullopt, popt).ok;
         } catch (const std::invalid_argument&) {
             return false;
         }
