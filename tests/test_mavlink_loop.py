@@ -250,7 +250,10 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     # gap may be processed after the new peer is up: then it is sent, rightly)
     dead = [r for r in recs if r.get("link") and not r["link"]["connected"]]
     assert dead and all(not r["sent"] for r in dead)
-    assert all(t0 + 0.45 <= r["t_capture"] for r in dead)
+    # the link is seen down only after the kill at t0 + 0.5 (a frame captured before it but processed after,
+    # when the loop lags under load, is rightly one of them)
+    assert all(t0 + 0.5 <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
+                                                          round(r["t_start"] - t0, 3)) for r in dead]
     # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
     boot2 = heads2[0]["peer_boot0"]
     sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + 0.6)

@@ -81,3 +81,53 @@ def test_candidate_detector_threshold():
     for bad in (0.0, -0.2, 1.5):
         with pytest.raises(ValueError, match="min_score"):
             candidate_detector(min_score=bad)
+
+
+def test_loop_falls_back_to_the_detector_on_the_same_frame(tmp_path):
+    """Frame 1's pad is 3 m away from where frame 0 held it: the held box misses it, and the loop runs the
+    detector on that same frame instead of losing it; the log names the fallback and the box used."""
+    import padpose
+    from padpose import config as config_mod
+    from padpose.detect import Detection
+    from padpose.flightlog import FlightLog, read_records
+    from padpose.loop import FlightLoop
+    from padpose.sources import FolderSource
+
+    cam = _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset("paper")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    truths = []
+    for i, x in enumerate((-3.0, 3.0)):
+        R, C = pose_from_attitude(12.0, x, 0.0, 0.3, 0.0, 0.0)
+        img, truth = render_frame(cam, pad, R, C, ground=Ground("procedural", seed=5), seed=i, blur_sigma=0.5,
+                                  noise_sigma=1.5)
+        padpose.imwrite(str(folder / f"frame{i:04d}_{1700000000.0 + 0.1 * i:.6f}.png"), img)
+        truths.append(truth)
+    b0, b1 = truths[0]["bbox"], truths[1]["bbox"]
+    assert b1[0] > b0[0] + b0[2] or b0[0] > b1[0] + b1[2]  # the boxes do not overlap
+
+    class TwoBoxes:  # the detector: frame 0's pad on its first call, frame 1's after
+        calls = 0
+
+        def detect(self, image):
+            b = truths[min(self.calls, 1)]["bbox"]
+            self.calls += 1
+            return [Detection(*b, 0.9)]
+
+    det = TwoBoxes()
+    cfg = config_mod.validate({"attitude.require": False, "print_every": 0})
+    log = FlightLog(tmp_path / "log", meta={"test": True})
+    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0), cam, pad, link=None, log=log, box_source=det)
+    loop.run()
+    log.close()
+    recs = read_records(tmp_path / "log")
+    assert len(recs) == 2 and det.calls == 2
+    assert recs[0]["box"]["source"] == "detector" and "fallback_from" not in recs[0]["box"]
+    assert recs[1]["box"]["source"] == "detector" and recs[1]["box"]["fallback_from"] == "tracked"
+    assert recs[1]["box"]["box"] == pytest.approx(b1)
+    assert loop.tracker.stats == {"tracked": 1, "detector": 2, "none": 0}
+    for r, truth in zip(recs, truths):
+        c = np.asarray(r["corners"])
+        assert float(np.mean(np.linalg.norm(c - np.asarray(truth["corners_px"]), axis=1))) < 0.3
+        assert r["pose"]["position_m"][2] == pytest.approx(12.0, rel=0.02)

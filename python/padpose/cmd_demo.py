@@ -138,6 +138,7 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     writer = FrameWriter(os.path.join(out_dir, "demo.avi"), fps, camera.width, camera.height) if video else None
     bar = Progress(len(states), "demo") if progress else None
     records = []
+    fallbacks = 0  # tracked frames whose held box lost the pad, given to the detector at once
     t_start = time.perf_counter()
     ground = Ground("procedural", seed=seed + 5)
     for (img, truth), st in zip(render_descent(states, camera, pad, ground=ground, supersample=supersample), states):
@@ -151,6 +152,12 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
             # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad
             res, _ = first_found(step.candidates(CANDIDATES),
                                  lambda b: estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=step.ms))
+            if step.source == "tracked" and (res is None or not res.found):
+                # the pad left the held box: the detector on this same frame
+                fallbacks += 1
+                step = tracker.detect_now(img)
+                res, _ = first_found(step.candidates(CANDIDATES),
+                                     lambda b: estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=step.ms))
             if res is not None:
                 tracker.update(res)
             else:
@@ -184,7 +191,7 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     wall = time.perf_counter() - t_start
     summary = summarise_demo(records, fps)
     summary.update({"note": note, "frames": len(records), "fps": fps, "seconds": seconds, "seed": seed,
-                    "wall_s": round(wall, 2), "tracker": dict(tracker.stats),
+                    "wall_s": round(wall, 2), "tracker": dict(tracker.stats), "fallbacks": fallbacks,
                     "video": None if writer is None else writer.path, "video_kind": None if writer is None else writer.kind})
     with open(os.path.join(out_dir, "frames.jsonl"), "w") as f:
         for r in records:
@@ -264,7 +271,8 @@ def format_table(summary) -> str:
                  f"{f['height_err_p95_pct']:.2f} %), horizontal median {f['horiz_err_med_pct']:.2f} % of height "
                  f"(p95 {f['horiz_err_p95_pct']:.2f} %)")
     tr = summary["tracker"]
-    lines.append(f"boxes: {tr.get('detector', 0)} detector, {tr.get('tracked', 0)} tracked, {tr.get('none', 0)} none; "
+    lines.append(f"boxes: {tr.get('detector', 0)} detector, {tr.get('tracked', 0)} tracked, {tr.get('none', 0)} none "
+                 f"({summary.get('fallbacks', 0)} tracked frames lost the pad and went to the detector at once); "
                  f"pipeline {summary['pipeline_ms_median']:.2f} ms median per found frame")
     return "\n".join(lines)
 

@@ -344,8 +344,22 @@ class FlightLoop:
         # Step 3: corners and pose.
         # The detector's boxes are candidates, best first: the first the corner stage accepts is the pad.
         t0 = time.perf_counter()
-        fr, k = first_found(boxes, lambda b: _estimate(frame.image, b, self.camera, self.pad, prior,
-                                                        self.pose_options, self.method))
+
+        def estimate(b):
+            return _estimate(frame.image, b, self.camera, self.pad, prior, self.pose_options, self.method)
+
+        fr, k = first_found(boxes, estimate)
+        if not fr.found and self.tracker is not None and info.get("source") == "tracked":
+            # The pad left the held box (fast motion): the detector on this same frame, not the next.
+            step = self.tracker.detect_now(frame.image)
+            again = step.candidates(cfg["detector.candidates"])
+            if again:
+                info = {**step.to_json(), "fallback_from": "tracked"}
+                rec["box"] = info
+                boxes = again
+                fr, k = first_found(boxes, estimate)
+                b = boxes[k]
+                info["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]  # the box replay must use
         rec["ms_estimate"] = round(1e3 * (time.perf_counter() - t0), 2)
         if len(boxes) > 1:
             b = boxes[k]

@@ -83,15 +83,23 @@ class Tracker:
         if self._held_box is not None and (self.max_tracked <= 0 or self._tracked_run < self.max_tracked):
             self._tracked_run += 1
             step = TrackStep(self._held_box, TRACKED)
+            self.stats[step.source] += 1
+            self.last = step
+            return step
+        return self.detect_now(image)
+
+    def detect_now(self, image: np.ndarray) -> TrackStep:
+        """Runs the detector on this frame whatever is held: ``box_for``'s fallback, and what a caller
+        does on the same frame when the held box did not give the pad (so a frame is not lost to a
+        pad that moved out of the held box)."""
+        t0 = time.perf_counter()
+        dets = self.detector.detect(image)
+        ms = 1e3 * (time.perf_counter() - t0)
+        self._tracked_run = 0
+        if dets:
+            step = TrackStep(dets[0].box, DETECTOR, dets[0].score, dets, ms)
         else:
-            t0 = time.perf_counter()
-            dets = self.detector.detect(image)
-            ms = 1e3 * (time.perf_counter() - t0)
-            self._tracked_run = 0
-            if dets:
-                step = TrackStep(dets[0].box, DETECTOR, dets[0].score, dets, ms)
-            else:
-                step = TrackStep(None, NONE, None, [], ms)
+            step = TrackStep(None, NONE, None, [], ms)
         self.stats[step.source] += 1
         self.last = step
         return step
