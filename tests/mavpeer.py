@@ -139,7 +139,8 @@ def main(argv=None) -> int:
             lon = HOME[1] + e / (111320.0 * math.cos(math.radians(HOME[0])))
             conn.mav.global_position_int_send(boot_ms, int(lat * 1e7), int(lon * 1e7), int(-d * 1000),
                                               int(-d * 1000), 0, 0, 0, 0)
-            next_att = now + 0.02
+            # a fixed 50 Hz schedule (now + 0.02 drifted to ~30 Hz under load); skip ahead after a long stall
+            next_att = max(next_att + 0.02, now - 0.1)
         msg = conn.recv_match(blocking=True, timeout=0.005)
         if msg is not None and not heard:
             heard = True

@@ -511,9 +511,12 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     assert [r["index"] for r in recs] == list(range(N_FAST))
     # The tracker's state per frame: the detector on the first frame, then the held ROI while the pad is held.
     sources = [r["box"]["source"] for r in recs]
+    # a held box that lost the pad sends the same frame to the detector: counted as tracked and as detector
+    fallbacks = sum(1 for r in recs if r["box"].get("fallback_from") == "tracked")
     assert sources[0] == "detector" and recs[0]["box"]["score"] > 0.5
-    assert sources.count("tracked") == summary["tracker"]["tracked"] >= N_FAST - 10, summary["tracker"]
-    assert sources.count("detector") == summary["tracker"]["detector"] >= 1
+    assert sources.count("tracked") + fallbacks == summary["tracker"]["tracked"] >= N_FAST - 10, summary["tracker"]
+    assert sources.count("detector") + sources.count("none") == summary["tracker"]["detector"] + \
+        summary["tracker"]["none"] >= 1
     for r, (_, truth, _) in zip(recs, frames):
         if r["box"]["source"] == "detector":  # the detector's box against the truth (2x: the upscale)
             tb = padpose.Box(*[2 * v + (0.5 if k < 2 else 0.0) for k, v in enumerate(truth["bbox"])])

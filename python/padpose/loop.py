@@ -353,9 +353,9 @@ class FlightLoop:
             # The pad left the held box (fast motion): the detector on this same frame, not the next.
             step = self.tracker.detect_now(frame.image)
             again = step.candidates(cfg["detector.candidates"])
+            info = {**step.to_json(), "fallback_from": "tracked", "box": info.get("box")}
+            rec["box"] = info
             if again:
-                info = {**step.to_json(), "fallback_from": "tracked"}
-                rec["box"] = info
                 boxes = again
                 fr, k = first_found(boxes, estimate)
                 b = boxes[k]
