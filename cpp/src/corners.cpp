@@ -876,15 +876,12 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             if (H.empty()) return false;
             std::vector<cv::Point2d> proj;
             cv::perspectiveTransform(src, proj, H);
-            double ss = 0, ext = 0;
+            double ss = 0;
             for (size_t i = 0; i < proj.size(); ++i) {
                 const cv::Point2d u = cam.distort(proj[i]) - o.points[i];
                 ss += u.dot(u);
-                for (size_t j = i + 1; j < proj.size(); ++j)
-                    ext = std::max(ext, std::hypot(o.points[i].x - o.points[j].x, o.points[i].y - o.points[j].y));
             }
-            const double rms = std::sqrt(ss / static_cast<double>(proj.size()));
-            return rms <= std::max(popt.max_reprojection_px, popt.max_reprojection_frac * ext);
+            return std::sqrt(ss / static_cast<double>(proj.size())) <= reprojection_bound_px(o.points, popt);
         }
         try {
             return estimate_pose(o.points, mdl, cam, std::nullopt, popt).ok;

@@ -233,6 +233,13 @@ PoseEstimate solve_pose_linear(const std::vector<cv::Point2d>& xn, const std::ve
     return pe;
 }
 
+double reprojection_bound_px(const std::vector<cv::Point2d>& px, const PoseOptions& opt) {
+    double ext = 0;
+    for (size_t i = 0; i < px.size(); ++i)
+        for (size_t j = i + 1; j < px.size(); ++j) ext = std::max(ext, std::hypot(px[i].x - px[j].x, px[i].y - px[j].y));
+    return std::max(opt.max_reprojection_px, opt.max_reprojection_frac * ext);
+}
+
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model, const Camera& cam,
                            const std::optional<Attitude>& attitude, const PoseOptions& opt) {
     check_inputs(px, model);
@@ -379,10 +386,7 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     }
     // A pose that does not explain its own points is not a measurement (wrong correspondences, an
     // outline that is not the pad). The bound grows with the points' extent, for lens-model error.
-    double ext = 0;
-    for (size_t i = 0; i < px.size(); ++i)
-        for (size_t j = i + 1; j < px.size(); ++j) ext = std::max(ext, std::hypot(px[i].x - px[j].x, px[i].y - px[j].y));
-    const double bound = std::max(opt.max_reprojection_px, opt.max_reprojection_frac * ext);
+    const double bound = reprojection_bound_px(px, opt);
     if (!(pe.reprojection_rms_px <= bound)) {
         pe.ok = false;
         char buf[128];

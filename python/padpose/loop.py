@@ -78,9 +78,9 @@ class NoDetector:
         return []
 
 
-def make_box_source(model: str | None, min_score: float = 0.4):
+def make_box_source(model: str | None, min_score: float | None = None):
     """(box provider, description). ``truth:FILE`` -> TruthBoxes; otherwise the ONNX detector with its
-    threshold lowered to ``min_score`` (its boxes are candidates the corner stage verifies), or
+    threshold lowered to ``min_score`` (default ``padpose.detect.CANDIDATE_SCORE``; its boxes are candidates the corner stage verifies), or
     NoDetector with the reason when it cannot be loaded (the loop then reports "no detector")."""
     if model and model.startswith("truth:"):
         return TruthBoxes(model[len("truth:"):]), "truth boxes " + model[len("truth:"):]
@@ -89,7 +89,7 @@ def make_box_source(model: str | None, min_score: float = 0.4):
     except ImportError as exc:
         return NoDetector(f"no detector: padpose.detect cannot be imported ({exc})"), "none"
     try:
-        det = detect.candidate_detector(model, min_score)
+        det = detect.candidate_detector(model, detect.CANDIDATE_SCORE if min_score is None else min_score)
     except (ValueError, ImportError, OSError) as exc:
         return NoDetector(f"no detector: {exc}"), "none"
     return det, f"ONNX {getattr(det, 'path', model)}"
@@ -358,13 +358,12 @@ class FlightLoop:
             if again:
                 boxes = again
                 fr, k = first_found(boxes, estimate)
-                b = boxes[k]
-                info["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]  # the box replay must use
         rec["ms_estimate"] = round(1e3 * (time.perf_counter() - t0), 2)
-        if len(boxes) > 1:
+        if len(boxes) > 1 or "fallback_from" in info:
             b = boxes[k]
-            info["candidates_tried"] = len(boxes) if not fr.found else k + 1
             info["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]  # the box replay must use
+        if len(boxes) > 1:
+            info["candidates_tried"] = len(boxes) if not fr.found else k + 1
             if k > 0 and info.get("score") is not None and self.tracker is not None and self.tracker.last:
                 info["score"] = float(self.tracker.last.detections[k].score)
         if not fr.found and fr.reason.startswith("estimate failed"):

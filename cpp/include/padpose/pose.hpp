@@ -73,6 +73,10 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::
                            const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,
                            const PoseOptions& opt = {});
 
+/// The RMS reprojection error (px) above which a pose does not explain its points and estimate_pose
+/// is not ok: max(opt.max_reprojection_px, opt.max_reprojection_frac * the points' extent).
+double reprojection_bound_px(const std::vector<cv::Point2d>& image_px, const PoseOptions& opt);
+
 /// Linear pose (Sharp, Shakernia & Sastry): stack the projection constraints of all points on the
 /// plane z = 0, take the SVD null vector, restore the scale (unit rotation columns) and the sign (pad
 /// in front of the camera), then the nearest rotation. Points in normalised undistorted coordinates.
