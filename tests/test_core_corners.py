@@ -54,18 +54,47 @@ def test_pad_off_the_image_edge_is_not_found(camera, pad):
         assert obs.reason
 
 
+def test_point_sigmas_follow_the_line_fits(camera, pad):
+    """PadObservation.point_sigma_px: one per point, from the spread of the two line fits that meet there.
+    A corner sits at the end of its sides (extrapolated), the centre in the middle of both inner lines; on
+    JPEG frames the red and blue corners (colour edges on the ground: 0.17 px off on these frames where the
+    white and black ones are 0.05 px off) get the larger sigmas, and the pose weighs the points by them."""
+    rng = np.random.default_rng(2)
+    sig, err = [], []
+    for k in range(12):
+        R, C = pose_from_attitude(rng.uniform(14, 20), rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi),
+                                  *np.deg2rad(rng.uniform(-10, 10, 2)))
+        img, truth = render_frame(camera, pad, R, C, ground=Ground("procedural", seed=50 + k), supersample=3, seed=k,
+                                  blur_sigma=0.5, noise_sigma=1.5, jpeg_quality=85)
+        x, y, w, h = truth["bbox"]
+        obs = pp.detect_corners(img, pp.Box(x - 0.05 * w, y - 0.05 * h, 1.1 * w, 1.1 * h), camera, pad)
+        assert obs.found and len(obs.points) == 9, obs.reason
+        s_ = np.asarray(obs.point_sigma_px)
+        assert s_.shape == (9,) and np.all(s_ > 0) and np.all(np.isfinite(s_))
+        sig.append(s_)
+        err.append(np.linalg.norm(np.asarray(obs.points) - np.asarray(truth["points_px"]), axis=1))
+    sig, err = np.mean(sig, 0), np.mean(err, 0)
+    print("point sigma px", np.round(sig, 3), "error px", np.round(err, 3))
+    assert sig[4] < sig[:4].min()  # the centre, against every corner
+    assert sig[:2].mean() > 1.2 * sig[2:4].mean()  # red/blue corners against white/black ones
+    assert err[:2].mean() > 1.2 * err[2:4].mean()  # ... as their errors are
+
+
 def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
-    """JPEG (and the camera's YUV) carry colour at half resolution: on plain BGR the outer corners of the
-    red and blue quadrants (TL, TR) come out about 0.13 px off on JPEG-90 frames. Read on luma plus
-    down-weighted colour differences they come closer: under 0.1 px at weight 0.25, and the default (0.5,
-    which on textured real-photo grounds loses less to the ground's own luma texture) still gains 10 %."""
+    """JPEG (and the camera's YUV) carry colour at half resolution: upsampled, a colour edge ramps over
+    about 4 px, and a plateau read 2-2.5 px from it moves the edge with its phase on the colour grid (up
+    to 0.18 px in 1-D). The outer corners of the red and blue quadrants (TL, TR: colour edges against the
+    ground) show it on JPEG-90 frames. The default reads the colour differences' plateaus 4.5 px out
+    (at most an eighth of the box) and weighs them by half against luma."""
     rng = np.random.default_rng(1)
     opts = {}
-    for name, w in (("default", None), ("plain", 1.0), ("quarter", 0.25)):
+    for name, w, reach in (("default", None, None), ("narrow", None, 2.5), ("plain", 1.0, None)):
         opts[name] = pp.CornerOptions()
         if w is not None:
             opts[name].edge_chroma_weight = w
-    assert pp.CornerOptions().edge_chroma_weight == 0.5
+        if reach is not None:
+            opts[name].edge_chroma_reach_px = reach
+    assert pp.CornerOptions().edge_chroma_weight == 0.5 and pp.CornerOptions().edge_chroma_reach_px == 4.5
     errs = {k: [] for k in opts}
     for k in range(12):
         R, C = pose_from_attitude(rng.uniform(14, 20), rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi),
@@ -81,9 +110,11 @@ def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
             errs[name].append(e[:2])  # TL (red), TR (blue)
     m = {k: float(np.mean(v)) for k, v in errs.items()}
     print("TL/TR corner error, JPEG 90: " + ", ".join(f"{k} {v:.3f} px" for k, v in m.items()))
-    assert m["quarter"] < 0.1 and m["quarter"] < 0.7 * m["plain"], m
-    assert m["default"] < 0.9 * m["plain"], m
-    bad = pp.CornerOptions()
-    bad.edge_chroma_weight = -1.0
-    with pytest.raises(ValueError, match="edge_chroma_weight"):
-        pp.detect_corners(img, box, camera, pad, bad)
+    assert m["default"] < 0.1, m
+    assert m["default"] < 0.85 * m["narrow"], m
+    assert m["default"] < 0.95 * m["plain"], m
+    for field, v in (("edge_chroma_weight", -1.0), ("edge_chroma_reach_px", 1.0), ("edge_chroma_reach_px", float("nan"))):
+        bad = pp.CornerOptions()
+        setattr(bad, field, v)
+        with pytest.raises(ValueError, match=field):
+            pp.detect_corners(img, box, camera, pad, bad)

@@ -58,11 +58,12 @@ def test_full_pad_no_attitude_height_lateral_corners(full_results):
     assert not failed, failed
 
 
-@pytest.mark.xfail(strict=True, reason="the core misses the rotation bound on these 24 renders (seed 301): rotation "
-                   "error median 1.47 deg (bound 1 deg; 1.00 / 1.34 / 0.52 / 1.66 deg per yaw quadrant; 1.50 on plain BGR "
-                   "edges, 1.05 at edge_chroma_weight 0.25, which loses on real-photo grounds); the per-yaw height "
-                   "medians pass since the edges are read on luma (0.26-0.49 %, bound 0.5 %)")
 def test_full_pad_no_attitude_rotation_and_height_for_every_yaw(full_results):
+    """Rotation median <= 1 deg overall and in every yaw quadrant, height median <= 0.5 % in every quadrant.
+    Measured: rotation 0.82 deg (0.80 / 0.82 / 0.40 / 0.91 per quadrant). It was 1.47 (1.00 / 1.34 / 0.52 /
+    1.66) before the colour plateaus moved out of the 4:2:0 ramp (1.04) and the pose weighed the points by
+    their line fits' spread (0.82). At this range the bound is near what the points allow: on seed 7 the
+    same code gives 0.93 overall but 2.08 in one quadrant of 10 frames (`tools/rotation_floor.py`)."""
     checks = _checks(R.check_full(full_results), _per_yaw_height_or_rotation)
     assert len(checks) == 1 + 4 + 4
     failed = [c for c in checks if not c[3]]

@@ -25,6 +25,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("max_edge_rms_px", &CornerOptions::max_edge_rms_px)
         .def_readwrite("max_colour_spread", &CornerOptions::max_colour_spread)
         .def_readwrite("edge_chroma_weight", &CornerOptions::edge_chroma_weight)
+        .def_readwrite("edge_chroma_reach_px", &CornerOptions::edge_chroma_reach_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
 
@@ -37,6 +38,7 @@ void bind_corners(py::module_& m) {
         .def_property_readonly("corners", [](const PadObservation& o) { return to_array(o.corners); }, "4 x 2 pixels, TL TR BR BL")
         .def_property_readonly("points", [](const PadObservation& o) { return to_array(o.points); }, "N x 2 pixels")
         .def_readonly("point_ids", &PadObservation::point_ids)
+        .def_readonly("point_sigma_px", &PadObservation::point_sigma_px)
         .def_readonly("labelled", &PadObservation::labelled)
         .def_readonly("label_margin", &PadObservation::label_margin)
         .def_readonly("edge_rms_px", &PadObservation::edge_rms_px)

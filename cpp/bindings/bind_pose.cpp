@@ -54,13 +54,16 @@ void bind_pose(py::module_& m) {
         .def("__bool__", [](const PoseEstimate& p) { return p.ok; });
 
     m.def("estimate_pose", [](const py::handle& px, const py::handle& model, const Camera& cam,
-                              std::optional<Attitude> att, const PoseOptions& opt) {
+                              std::optional<Attitude> att, const PoseOptions& opt, std::optional<std::vector<double>> sig) {
         const auto p = padpose::py_detail::points2_in(px, "image_points");
         const auto X = padpose::py_detail::points3_in(model, "model_points");
+        const std::vector<double> s = sig ? *sig : std::vector<double>{};
         py::gil_scoped_release nogil;
-        return estimate_pose(p, X, cam, att, opt);
+        return estimate_pose(p, X, cam, att, opt, s);
     }, py::arg("image_points"), py::arg("model_points"), py::arg("camera"), py::arg("attitude") = py::none(),
-       py::arg("options") = PoseOptions{}, "Camera pose from N >= 4 pixel points of pad model points (z = 0).");
+       py::arg("options") = PoseOptions{}, py::arg("point_sigma_px") = py::none(),
+       "Camera pose from N >= 4 pixel points of pad model points (z = 0); point_sigma_px (one per point, e.g. "
+       "PadObservation.point_sigma_px) weighs them by their relative noise.");
     m.def("solve_pose_linear", [](const py::handle& xn, const py::handle& model) {
         const auto p = padpose::py_detail::points2_in(xn, "normalised_points");
         const auto X = padpose::py_detail::points3_in(model, "model_points");

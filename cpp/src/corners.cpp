@@ -23,7 +23,22 @@ using Vec3 = Eigen::Vector3d;
 struct Line {
     Vec3 l{0, 0, 0};
     bool ok = false;
+    // The fit's spread, for the variance of its offset along the normal at a point p:
+    // var_off + var_ang * ((p - centre) . dir)^2 (normalised coordinates squared).
+    cv::Point2d centre, dir;
+    double var_off = 0, var_ang = 0;
+    double offset_var(const cv::Point2d& p) const {
+        const double s = (p - centre).dot(dir);
+        return var_off + var_ang * s * s;
+    }
 };
+
+/// Variance (mean of the two principal variances) of the intersection of a and b at p, from each
+/// line's offset variance there: an offset of one line moves the point along the other.
+double intersection_var(const Line& a, const Line& b, const cv::Point2d& p) {
+    const double sn = std::abs(a.dir.x * b.dir.y - a.dir.y * b.dir.x);
+    return (a.offset_var(p) + b.offset_var(p)) / (2.0 * std::max(sn * sn, 1e-6));
+}
 
 cv::Point2d intersect(const Line& a, const Line& b) {
     const Vec3 p = a.l.cross(b.l);
@@ -60,6 +75,18 @@ Line fit_line(const std::vector<cv::Point2d>& pts, double* rms = nullptr) {
         L.ok = true;
         std::vector<double> r(n);
         for (size_t i = 0; i < n; ++i) r[i] = std::abs(a * pts[i].x + b * pts[i].y + L.l.z());
+        // Spread of this round's weighted fit: residual variance, weight and moment along the line.
+        double wr2 = 0, ws2 = 0;
+        for (size_t i = 0; i < n; ++i) {
+            const double sl = (pts[i].x - mx) * b - (pts[i].y - my) * a;
+            wr2 += w[i] * r[i] * r[i];
+            ws2 += w[i] * sl * sl;
+        }
+        const double var = wr2 / std::max(sw - 2.0, 1.0);
+        L.centre = {mx, my};
+        L.dir = {b, -a};
+        L.var_off = var / sw;
+        L.var_ang = var / std::max(ws2, 1e-18);
         std::vector<double> rs = r;
         std::nth_element(rs.begin(), rs.begin() + static_cast<long>(n / 2), rs.end());
         const double mad = std::max(rs[n / 2] * 1.4826, 1e-12);
@@ -367,20 +394,47 @@ bool sample(const cv::Mat& f, double x, double y, float* out) {
 /// Edge points along the straight segment a-b (normalised coords) found by searching +-radius px
 /// along the image normal for the colour-gradient maximum, then locating the 50 % crossing between
 /// the colours on either side (unbiased for any symmetric blur). f: float image whose origin is `org`
-/// in the full image.
+/// in the full image: one channel, or luma and two colour differences. The colour differences' plateaus
+/// are read chroma_reach px from the peak (luma's at 2-2.5 px): 4:2:0 colour, upsampled, ramps over
+/// about 4 px, and a plateau read inside the ramp moves its edge with the edge's phase on the colour grid.
 std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
-                                     const cv::Point2d& b, double t0, double t1, double radius, int nsamples) {
+                                     const cv::Point2d& b, double t0, double t1, double radius, int nsamples,
+                                     double chroma_reach = 2.5) {
     std::vector<cv::Point2d> out;
     const int c = f.channels();
     const double step = 0.5;
     const int m = static_cast<int>(std::ceil(radius / step));  // search half-width, samples
-    const int guard = 5;                                        // 2.5 px beyond the search for the plateaus
+    const int gl = 5;                                           // luma: plateaus 2-2.5 px beyond the peak
+    const int gc = c == 3 ? std::max(gl, static_cast<int>(std::lround(chroma_reach / step))) : gl;
+    const int guard = std::max(gl, gc);                         // samples beyond the search for the plateaus
     const int total = 2 * (m + guard) + 1;
     std::vector<float> prof(static_cast<size_t>(total * c));
     std::vector<double> mag(static_cast<size_t>(total));
     std::vector<double> strengths;
     std::vector<cv::Point2d> cand;
     auto P = [&](int i, int ch) { return static_cast<double>(prof[static_cast<size_t>(i * c + ch)]); };
+    // The edge offset (samples from the peak, as a step of the same area under the normalised profile
+    // would give) read on channels [c0, c1) with plateaus g-1..g samples either side; and the squared
+    // contrast between the plateaus.
+    auto area_edge = [&](int best, int c0, int c1, int g, double* dd_out) {
+        double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+        for (int i = g - 1; i <= g; ++i)
+            for (int ch = c0; ch < c1; ++ch) {
+                lo[ch] += P(best - i, ch) / 2;
+                hi[ch] += P(best + i, ch) / 2;
+            }
+        double dd = 0;
+        for (int ch = c0; ch < c1; ++ch) dd += (hi[ch] - lo[ch]) * (hi[ch] - lo[ch]);
+        *dd_out = dd;
+        if (dd < 1e-6) return 0.0;
+        double area = 0;
+        for (int i = best - g; i <= best + g; ++i) {
+            double s = 0;
+            for (int ch = c0; ch < c1; ++ch) s += (P(i, ch) - lo[ch]) * (hi[ch] - lo[ch]);
+            area += (i == best - g || i == best + g ? 0.5 : 1.0) * s / dd;
+        }
+        return g - area;
+    };
     for (int k = 0; k < nsamples; ++k) {
         const double t = t0 + (t1 - t0) * (k + 0.5) / nsamples;
         const cv::Point2d xn = a + t * (b - a);
@@ -422,25 +476,14 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
             if (best < 0 || s > mag[static_cast<size_t>(best)]) best = i;
         }
         if (best <= guard + (m - mm) || best >= total - guard - 1 - (m - mm)) continue;
-        // Plateaus 2-2.5 px either side of the peak; the edge position is where a step with the same
-        // area under the normalised profile would be (exact for area-sampled edges, robust to blur).
-        double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-        for (int i = 4; i <= 5; ++i)
-            for (int ch = 0; ch < c; ++ch) {
-                lo[ch] += P(best - i, ch) / 2;
-                hi[ch] += P(best + i, ch) / 2;
-            }
-        double dd = 0;
-        for (int ch = 0; ch < c; ++ch) dd += (hi[ch] - lo[ch]) * (hi[ch] - lo[ch]);
+        // Luma and colour each give an edge; they are combined by their squared contrast (what one
+        // projection of all channels onto the contrast direction would weigh them by).
+        double ddl = 0, ddc = 0;
+        const double ol = area_edge(best, 0, 1, gl, &ddl);
+        const double oc = c == 3 ? area_edge(best, 1, 3, gc, &ddc) : 0.0;
+        const double dd = ddl + ddc;
         if (dd < 1e-6) continue;
-        auto level = [&](int i) {
-            double s = 0;
-            for (int ch = 0; ch < c; ++ch) s += (P(i, ch) - lo[ch]) * (hi[ch] - lo[ch]);
-            return s / dd;
-        };
-        double area = 0;
-        for (int i = best - 5; i <= best + 5; ++i) area += (i == best - 5 || i == best + 5 ? 0.5 : 1.0) * level(i) * step;
-        const double o = (best + 5 - m - guard) * step - area;
+        const double o = (best - m - guard + (ddl * ol + ddc * oc) / dd) * step;
         if (std::abs(o - (best - m - guard) * step) > 1.0) continue;
         cand.push_back(cam.undistort(p + o * nrm));
         strengths.push_back(dd);
@@ -537,6 +580,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("corners: roi_scale must be >= 1");
     if (!(opt.edge_chroma_weight >= 0.0 && opt.edge_chroma_weight <= 4.0))
         throw std::invalid_argument("corners: edge_chroma_weight must be in [0, 4]");
+    if (!(opt.edge_chroma_reach_px >= 2.5 && opt.edge_chroma_reach_px <= 8.0))
+        throw std::invalid_argument("corners: edge_chroma_reach_px must be in [2.5, 8]");
     PadObservation head;
     head.bbox = box;
     head.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
@@ -605,7 +650,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     // resolution and shifted: on plain BGR the red and blue quadrants' outer corners came out 0.13 px off
     // on JPEG frames. A lower weight helps there more but loses to luma texture on real ground: 0.5.
     cv::Mat fe;  // a new buffer: cv::transform into a header of f would overwrite f
-    if (f.channels() != 3 || opt.edge_chroma_weight == 1.0) {
+    if (f.channels() != 3) {
         fe = f;
     } else {
         const float w = static_cast<float>(opt.edge_chroma_weight);
@@ -615,6 +660,11 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                             -w * kb, -w * kg, w * (1 - kr));            // w (R - Y)
         cv::transform(f, fe, M);
     }
+
+    // At full resolution the colour differences ramp over about 4 px (4:2:0); a shrunk patch's colour is
+    // already a block mean over the colour grid, and its plateaus stay at luma's. On a small pad a plateau
+    // that far would reach across a quadrant: at most an eighth of the box.
+    const double chroma_reach = kf == 1 ? std::clamp(maxside / 8.0, 2.5, opt.edge_chroma_reach_px) : 2.5;
 
     // Each candidate outline, best first, is refined and labelled; the first that passes wins.
     auto attempt = [&](std::vector<cv::Point2d> q) -> PadObservation {
@@ -642,7 +692,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                 const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
                 const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
                 const int ns = std::clamp(static_cast<int>(len), 8, 60);
-                const auto pts = edge_points(fe, forg, camr, a, b, margin, 1 - margin, radius, ns);
+                const auto pts = edge_points(fe, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach);
                 double rms = 0;
                 fitted[i] = fit_line(pts, &rms);
                 if (!fitted[i].ok || pts.size() < 4) {
@@ -799,10 +849,13 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         obs.corners.clear();
         obs.points.clear();
         obs.point_ids.clear();
+        obs.point_sigma_px.clear();
         for (size_t j = 0; j < 4; ++j) {
             obs.corners.push_back(cam.distort(ocn[j]));
             obs.points.push_back(obs.corners.back());
             obs.point_ids.push_back(static_cast<int>(j));
+            const size_t o = static_cast<size_t>(order[j]);
+            obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4], sides[o], cn[o])) * fmean);
         }
 
         // Step 4: inner points (quadrant pad): the two lines between the quadrants, their crossing
@@ -829,7 +882,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                     const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                     const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                     const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                    const auto e = edge_points(fe, forg, camr, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 30));
+                    const auto e = edge_points(fe, forg, camr, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 30),
+                                               chroma_reach);
                     pts.insert(pts.end(), e.begin(), e.end());
                 }
                 return pts.size() >= 6 ? fit_line(pts) : Line{};
@@ -841,11 +895,15 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                                                        intersect(vert, osides[2]), intersect(horz, osides[3])};
                 bool good = true;
                 for (const auto& p : inner) good = good && std::isfinite(p.x) && std::isfinite(p.y);
-                if (good)
+                if (good) {
+                    const std::array<std::pair<const Line*, const Line*>, 5> meet{
+                        {{&vert, &horz}, {&vert, &osides[0]}, {&horz, &osides[1]}, {&vert, &osides[2]}, {&horz, &osides[3]}}};
                     for (size_t j = 0; j < 5; ++j) {
                         obs.points.push_back(cam.distort(inner[j]));
                         obs.point_ids.push_back(kCentre + static_cast<int>(j));
+                        obs.point_sigma_px.push_back(std::sqrt(intersection_var(*meet[j].first, *meet[j].second, inner[j])) * fmean);
                     }
+                }
             }
         }
         obs.found = true;
@@ -884,7 +942,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             return std::sqrt(ss / static_cast<double>(proj.size())) <= reprojection_bound_px(o.points, popt);
         }
         try {
-            return estimate_pose(o.points, mdl, cam, std::nullopt, popt).ok;
+            return estimate_pose(o.points, mdl, cam, std::nullopt, popt, o.point_sigma_px).ok;
         } catch (const std::invalid_argument&) {
             return false;
         }

@@ -56,6 +56,7 @@ struct Problem {
     const std::vector<cv::Point2d>* px;
     const std::vector<cv::Point3d>* model;
     const Camera* cam;
+    const std::vector<double>* rel = nullptr;  // per-point noise relative to sigma_px (mean square 1), or none
     bool use_prior = false;
     Vec3 g_meas_cam = Vec3::UnitZ();   // gravity (down) seen in the camera frame
     double sigma_px = 0.2;
@@ -76,8 +77,9 @@ struct Problem {
             } else {
                 u = cam->distort({Xc.x() / Xc.z(), Xc.y() / Xc.z()});
             }
-            r(2 * i) = (u.x - (*px)[i].x) / sigma_px;
-            r(2 * i + 1) = (u.y - (*px)[i].y) / sigma_px;
+            const double si = rel ? sigma_px * (*rel)[i] : sigma_px;
+            r(2 * i) = (u.x - (*px)[i].x) / si;
+            r(2 * i + 1) = (u.y - (*px)[i].y) / si;
         }
         if (use_prior) {
             const Vec3 g_pred = R * Vec3(0, 0, -1);
@@ -241,8 +243,28 @@ double reprojection_bound_px(const std::vector<cv::Point2d>& px, const PoseOptio
 }
 
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model, const Camera& cam,
-                           const std::optional<Attitude>& attitude, const PoseOptions& opt) {
+                           const std::optional<Attitude>& attitude, const PoseOptions& opt,
+                           const std::vector<double>& point_sigma_px) {
     check_inputs(px, model);
+    if (!point_sigma_px.empty() && point_sigma_px.size() != px.size())
+        throw std::invalid_argument("pose: point_sigma_px needs one value per point");
+    for (double v : point_sigma_px)
+        if (!(std::isfinite(v) && v > 0)) throw std::invalid_argument("pose: point_sigma_px must be positive and finite");
+    // Relative weights: each point's sigma, held within 3x of the median (a line fit's spread is itself
+    // noisy), scaled to a mean square of 1 so that sigma_px keeps its meaning.
+    std::vector<double> rel;
+    if (!point_sigma_px.empty()) {
+        std::vector<double> srt = point_sigma_px;
+        std::nth_element(srt.begin(), srt.begin() + static_cast<long>(srt.size() / 2), srt.end());
+        const double med = srt[srt.size() / 2];
+        double ms = 0;
+        for (double v : point_sigma_px) {
+            rel.push_back(std::clamp(v, med / 3, med * 3));
+            ms += rel.back() * rel.back();
+        }
+        ms = std::sqrt(ms / static_cast<double>(rel.size()));
+        for (double& v : rel) v /= ms;
+    }
     cam.validate();
     if (attitude && !(std::isfinite(attitude->roll) && std::isfinite(attitude->pitch) && std::isfinite(attitude->yaw)))
         throw std::invalid_argument("pose: attitude must be finite");
@@ -290,6 +312,7 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     }
 
     Problem prob{&px, &model, &cam};
+    if (!rel.empty()) prob.rel = &rel;
     prob.sigma_px = opt.pixel_sigma_floor;
     prob.sigma_att = opt.attitude_sigma_deg * kDeg;
     const bool refine = opt.refine && opt.method != PoseMethod::Linear;

@@ -142,3 +142,48 @@ TEST_CASE("pose/linear_exact_and_noisy") {
     REQUIRE(rotation_angle_deg(n.R_cam_pad, R) < 3.0);  // 0.2 px noise on a 120 px pad: about 1 deg typical
     REQUIRE(cv::norm(n.t_cam_pad - t) < 0.01 * cv::norm(t));
 }
+
+TEST_CASE("pose/point_weights") {
+    // One corner 0.7 px off (a noisy colour edge) among eight good points at 20 m: told that corner's
+    // sigma (3x the others'), the pose leans on the good points and the rotation and height errors shrink.
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    double rot_u = 0, rot_w = 0, h_u = 0, h_w = 0;
+    for (int k = 0; k < 8; ++k) {
+        cv::Matx33d R;
+        cv::Vec3d t;
+        testutil::pose_above(20.0, 0.5 * k - 2, 1.0, 0.7 * k, 0.05, -0.04, R, t);
+        auto px = project_all(cam, pad.points(), R, t, 0.02);
+        const double a = 0.9 * k;
+        px[0] += cv::Point2d(0.7 * std::cos(a), 0.7 * std::sin(a));
+        std::vector<double> sig(px.size(), 0.05);
+        sig[0] = 0.15;
+        const PoseEstimate u = estimate_pose(px, pad.points(), cam);
+        const PoseEstimate w = estimate_pose(px, pad.points(), cam, std::nullopt, {}, sig);
+        REQUIRE(u.ok && w.ok);
+        const cv::Matx33d Rpc = R.t();
+        const cv::Vec3d C = -(Rpc * t);
+        rot_u += rotation_angle_deg(u.R_pad_cam, Rpc) / 8;
+        rot_w += rotation_angle_deg(w.R_pad_cam, Rpc) / 8;
+        h_u += std::abs(u.position_m[2] - C[2]) / C[2] / 8;
+        h_w += std::abs(w.position_m[2] - C[2]) / C[2] / 8;
+    }
+    std::printf("one corner 0.7 px off at 20 m: rotation error %.2f deg unweighted, %.2f weighted; height %.3f %% / %.3f %%\n",
+                rot_u, rot_w, 100 * h_u, 100 * h_w);
+    REQUIRE(rot_w < 0.5 * rot_u);
+    REQUIRE(h_w < 0.7 * h_u);
+    // Equal sigmas are the unweighted pose.
+    cv::Matx33d R;
+    cv::Vec3d t;
+    testutil::pose_above(12.0, 1, 1, 0.3, 0.02, 0.03, R, t);
+    const auto px = project_all(cam, pad.points(), R, t, 0.1);
+    const PoseEstimate a = estimate_pose(px, pad.points(), cam);
+    const PoseEstimate b = estimate_pose(px, pad.points(), cam, std::nullopt, {}, std::vector<double>(px.size(), 0.3));
+    REQUIRE(rotation_angle_deg(a.R_pad_cam, b.R_pad_cam) < 1e-9);
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, std::vector<double>(3, 0.1)));
+    std::vector<double> neg(px.size(), 0.1);
+    neg[2] = -1;
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, neg));
+    neg[2] = NAN;
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, neg));
+}

@@ -122,6 +122,7 @@ class CornerMethod:
 
 class CornerOptions:
     def __init__(self) -> None: ...
+    edge_chroma_reach_px: float
     edge_chroma_weight: float
     hough_keep: int
     inner_points: bool
@@ -172,6 +173,8 @@ class PadObservation:
     def labelled(self) -> bool: ...
     @property
     def point_ids(self) -> list[int]: ...
+    @property
+    def point_sigma_px(self) -> list[float]: ...
     @property
     def points(self) -> numpy.typing.NDArray[Any]: ...
     @property
@@ -295,8 +298,8 @@ def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad:
 def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: SharpOptions = ...) -> PadObservation:
     """Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation as detect_corners. Bad input raises ValueError; no pad is found=False."""
 
-def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ...) -> PoseEstimate:
-    """Camera pose from N >= 4 pixel points of pad model points (z = 0)."""
+def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ..., point_sigma_px: Optional[list[float]] = ...) -> PoseEstimate:
+    """Camera pose from N >= 4 pixel points of pad model points (z = 0); point_sigma_px (one per point, e.g. PadObservation.point_sigma_px) weighs them by their relative noise."""
 
 def estimate_pose_sharp(observation: PadObservation, camera: Camera, pad: PadModel, attitude: Attitude | None = ..., options: PoseOptions = ..., max_reprojection_px: float = ...) -> PoseEstimate:
     """The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it); ok=False when the reprojection RMS exceeds max_reprojection_px."""

@@ -116,5 +116,6 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
     return run_stages(
         box,
         lambda b: _core.detect_corners(image, b, camera, pad, copt),
-        lambda obs: _core.estimate_pose(obs.points, model[list(obs.point_ids)], camera, attitude, popt),
+        lambda obs: _core.estimate_pose(obs.points, model[list(obs.point_ids)], camera, attitude, popt,
+                                        list(obs.point_sigma_px) or None),
         detect_ms)

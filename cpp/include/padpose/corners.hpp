@@ -34,7 +34,9 @@ struct CornerOptions {
                                    ///< above which the outline is not the pad (PadObservation::colour_spread)
     double edge_chroma_weight = 0.5; ///< sub-pixel edges are located on luma plus the colour differences (B-Y, R-Y)
                                    ///< scaled by this: cameras and JPEG carry colour at half resolution (4:2:0),
-                                   ///< which shifts a colour edge by up to half a pixel (1: plain BGR)
+                                   ///< which moves a colour edge by up to 0.2 px with its phase on the colour grid
+    double edge_chroma_reach_px = 4.5; ///< the colour differences' plateaus are read this far from an edge (luma's:
+                                   ///< 2.5 px) on full-resolution patches: upsampled 4:2:0 colour ramps over ~4 px
 };
 
 /// What the corner stage saw. Points are distorted pixels in the full image.
@@ -46,6 +48,8 @@ struct PadObservation {
     std::vector<cv::Point2d> corners;      ///< 4 corners: TL TR BR BL (pad order when labelled, else image order)
     std::vector<cv::Point2d> points;       ///< every measured point (corners first)
     std::vector<int> point_ids;            ///< PadPoint index of each entry of points
+    std::vector<double> point_sigma_px;    ///< each point's 1-sigma from its two line fits' spread, px (the
+                                           ///< pose's relative weights; correlated edge noise makes it low)
     bool labelled = false;                 ///< order follows the pad's colours, not the image
     double label_margin = 0.0;             ///< colour-match margin of the chosen labelling (0-1)
     double edge_rms_px = 0.0;              ///< RMS distance of edge points to the fitted sides, px

@@ -68,10 +68,11 @@ struct PoseEstimate {
 };
 
 /// Full pose: image points (distorted pixels) of model points (pad frame, z = 0).
-/// Needs at least 4 points. Throws std::invalid_argument on bad input.
+/// Needs at least 4 points. point_sigma_px (optional, one per point; PadObservation::point_sigma_px)
+/// weighs the points by their relative noise; empty: all alike. Throws std::invalid_argument on bad input.
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::vector<cv::Point3d>& model,
                            const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,
-                           const PoseOptions& opt = {});
+                           const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {});
 
 /// The RMS reprojection error (px) above which a pose does not explain its points and estimate_pose
 /// is not ok: max(opt.max_reprojection_px, opt.max_reprojection_frac * the points' extent).
