@@ -362,15 +362,18 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     const Mat3 R = sol.first;
     const Vec3 t = sol.second;
     // Step 4: report, with the covariance from the whitened Gauss-Newton Hessian.
-    double ss = 0;
+    double ss = 0, ssw = 0;  // plain and weighted (by the relative sigmas) squared residuals
     for (size_t i = 0; i < px.size(); ++i) {
         const cv::Point3d& X = model[i];
         const Vec3 Xc = R * Vec3(X.x, X.y, X.z) + t;
         const cv::Point2d u = cam.distort({Xc.x() / Xc.z(), Xc.y() / Xc.z()});
-        ss += (u.x - px[i].x) * (u.x - px[i].x) + (u.y - px[i].y) * (u.y - px[i].y);
+        const double e2 = (u.x - px[i].x) * (u.x - px[i].x) + (u.y - px[i].y) * (u.y - px[i].y);
+        ss += e2;
+        ssw += rel.empty() ? e2 : e2 / (rel[i] * rel[i]);
     }
     pe.ok = true;
     pe.reprojection_rms_px = std::sqrt(ss / static_cast<double>(px.size()));
+    const double fit_rms = std::sqrt(ssw / static_cast<double>(px.size()));
     pe.pixel_sigma_px = prob.sigma_px;
     pe.R_cam_pad = to_cv(R);
     pe.t_cam_pad = {t.x(), t.y(), t.z()};
@@ -409,12 +412,14 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     }
     // A pose that does not explain its own points is not a measurement (wrong correspondences, an
     // outline that is not the pad). The bound grows with the points' extent, for lens-model error.
+    // With point sigmas the test is on the weighted RMS: the weighted fit leaves the noisier points off by
+    // more, as it should.
     const double bound = reprojection_bound_px(px, opt);
-    if (!(pe.reprojection_rms_px <= bound)) {
+    if (!(fit_rms <= bound)) {
         pe.ok = false;
         char buf[128];
-        std::snprintf(buf, sizeof buf, "the pose does not fit the points (reprojection RMS %.2f px > %.2f px)",
-                      pe.reprojection_rms_px, bound);
+        std::snprintf(buf, sizeof buf, "the pose does not fit the points (%sreprojection RMS %.2f px > %.2f px)",
+                      rel.empty() ? "" : "weighted ", fit_rms, bound);
         pe.reason = buf;
     }
     return pe;

@@ -44,8 +44,8 @@ struct PoseOptions {
     double attitude_sigma_deg = 1.0;         ///< 1-sigma of the autopilot's roll/pitch, degrees
     double pixel_sigma_floor = 0.15;         ///< lower bound on the corner noise used for the covariance, px
     int max_iterations = 30;                 ///< LM iterations
-    double max_reprojection_px = 1.0;        ///< RMS reprojection error above max(this, max_reprojection_frac x
-    double max_reprojection_frac = 0.005;    ///< the points' extent) makes the pose not ok
+    double max_reprojection_px = 1.0;        ///< RMS reprojection error (weighted when point sigmas are given)
+    double max_reprojection_frac = 0.005;    ///< above max(this, this frac x the points' extent) makes the pose not ok
     cv::Matx33d R_body_cam{0, -1, 0, 1, 0, 0, 0, 0, 1};  ///< mount: camera-frame vectors to body FRD
 };
 
