@@ -101,6 +101,46 @@ Line fit_line(const std::vector<cv::Point2d>& pts, double* rms = nullptr) {
     return L;
 }
 
+/// Least-squares plane homography src -> dst (normalised DLT: each set moved to its centroid and
+/// scaled to a mean distance of sqrt 2, the smallest eigenvector of A^T A). False when degenerate.
+/// A tenth of cv::findHomography's cost on nine points, which also refines the result (not needed here).
+bool fit_homography(const std::vector<cv::Point2d>& src, const std::vector<cv::Point2d>& dst, Eigen::Matrix3d& H) {
+    const size_t n = src.size();
+    if (n < 4 || dst.size() != n) return false;
+    auto normaliser = [n](const std::vector<cv::Point2d>& p) {
+        double mx = 0, my = 0, d = 0;
+        for (const auto& q : p) {
+            mx += q.x;
+            my += q.y;
+        }
+        mx /= static_cast<double>(n);
+        my /= static_cast<double>(n);
+        for (const auto& q : p) d += std::hypot(q.x - mx, q.y - my);
+        const double sc = d > 0 ? std::sqrt(2.0) * static_cast<double>(n) / d : 1.0;
+        Eigen::Matrix3d T;
+        T << sc, 0, -sc * mx, 0, sc, -sc * my, 0, 0, 1;
+        return T;
+    };
+    const Eigen::Matrix3d Ts = normaliser(src), Td = normaliser(dst);
+    Eigen::Matrix<double, 9, 9> AtA = Eigen::Matrix<double, 9, 9>::Zero();
+    for (size_t i = 0; i < n; ++i) {
+        const Vec3 a = Ts * Vec3(src[i].x, src[i].y, 1.0), b = Td * Vec3(dst[i].x, dst[i].y, 1.0);
+        Eigen::Matrix<double, 9, 1> r1, r2;
+        r1 << a.x(), a.y(), 1, 0, 0, 0, -b.x() * a.x(), -b.x() * a.y(), -b.x();
+        r2 << 0, 0, 0, a.x(), a.y(), 1, -b.y() * a.x(), -b.y() * a.y(), -b.y();
+        AtA.noalias() += r1 * r1.transpose() + r2 * r2.transpose();
+    }
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 9, 9>> es(AtA);
+    if (es.info() != Eigen::Success) return false;
+    const Eigen::Matrix<double, 9, 1> h = es.eigenvectors().col(0);
+    Eigen::Matrix3d Hn;
+    Hn << h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), h(8);
+    H = Td.inverse() * Hn * Ts;
+    if (!H.allFinite() || std::abs(H(2, 2)) < 1e-300) return false;
+    H /= H(2, 2);
+    return H.allFinite();
+}
+
 /// Per-pixel colour gradient: for each pixel the Sobel response of the channel with the largest magnitude.
 void colour_gradient(const cv::Mat& img, cv::Mat& dx, cv::Mat& dy) {
     // Sobel on all channels at once, then per pixel the channel with the largest magnitude.
@@ -930,16 +970,16 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                 src.emplace_back(mdl[i].x, mdl[i].y);
                 dst.push_back(cam.undistort(o.points[i]));
             }
-            const cv::Mat H = cv::findHomography(src, dst, 0);
-            if (H.empty()) return false;
-            std::vector<cv::Point2d> proj;
-            cv::perspectiveTransform(src, proj, H);
+            Eigen::Matrix3d H;
+            if (!fit_homography(src, dst, H)) return false;
             double ss = 0;
-            for (size_t i = 0; i < proj.size(); ++i) {
-                const cv::Point2d u = cam.distort(proj[i]) - o.points[i];
+            for (size_t i = 0; i < src.size(); ++i) {
+                const Vec3 q = H * Vec3(src[i].x, src[i].y, 1.0);
+                if (!(std::abs(q.z()) > 1e-12)) return false;
+                const cv::Point2d u = cam.distort({q.x() / q.z(), q.y() / q.z()}) - o.points[i];
                 ss += u.dot(u);
             }
-            return std::sqrt(ss / static_cast<double>(proj.size())) <= reprojection_bound_px(o.points, popt);
+            return std::sqrt(ss / static_cast<double>(src.size())) <= reprojection_bound_px(o.points, popt);
         }
         try {
             return estimate_pose(o.points, mdl, cam, std::nullopt, popt, o.point_sigma_px).ok;
