@@ -51,7 +51,7 @@ def test_bench_runs_and_finds_the_pad_and_the_tag(capsys):
     s = json.loads(capsys.readouterr().out)
     assert s["frames"] == 6
     m = s["methods"]
-    assert m["tracked"]["found_rate"] >= 5 / 6
+    assert m["tracked"]["found_rate"] >= 5 / 6 and m["boxed"]["found_rate"] >= 5 / 6
     assert m["apriltag_d1"]["found_rate"] >= 5 / 6
     assert m["tracked"]["corner_err_mean_px"] < 0.5
     assert s["threads"] == "OpenCV threads 1"

@@ -191,6 +191,8 @@ def test_tracker_skips_the_detector_while_held_and_falls_back_when_lost():
     s2 = tr.box_for(frame)
     assert s2.source == TRACKED and fake.calls == 1
     assert (s2.box.x, s2.box.y, s2.box.w, s2.box.h) == pytest.approx((108, 90, 42, 30))
+    assert s1.prior is None and s2.prior == corners  # a held box comes with its outline, for the corner stage
+    assert s2.to_json()["prior"] == corners and "prior" not in s1.to_json()
     assert not tr.update_from(True, corners, 5.0)  # reprojection too large: lost
     assert tr.box_for(frame).source == DETECTOR and fake.calls == 2
     tr.update_from(False)

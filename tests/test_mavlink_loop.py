@@ -583,7 +583,11 @@ def test_activation_near_the_landing_point(tmp_path, descent):
     assert stats.inactive == 13
     first = after[0]
     assert first["activated"].endswith(f"within {within:g} m")
-    assert all(r["sent"] for r in after[1:])  # the new track confirms on its second frame
+    # The new track confirms on its second frame; after that every frame is sent. The one gate allowed is
+    # the staleness one (a frame processed more than 0.5 s after capture on a loaded machine), at most twice.
+    # CI once found an unsent frame here at f04917f; the old assert did not say why, this one does.
+    unsent = [(r["index"], r["gates"]) for r in after[1:] if not r["sent"]]
+    assert len(unsent) <= 2 and all(g and g[0].startswith("too old: ") for _, g in unsent), unsent
     assert got and min(ref_time(m, "ardupilot", boot0) for m in got) > t_on
     assert len(got) == stats.sent >= 9
     check_targets(got, recs, "ardupilot", boot0, t0)

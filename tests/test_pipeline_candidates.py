@@ -131,3 +131,58 @@ def test_loop_falls_back_to_the_detector_on_the_same_frame(tmp_path):
         c = np.asarray(r["corners"])
         assert float(np.mean(np.linalg.norm(c - np.asarray(truth["corners_px"]), axis=1))) < 0.3
         assert r["pose"]["position_m"][2] == pytest.approx(12.0, rel=0.02)
+
+
+def test_loop_refines_the_held_outline_first(tmp_path):
+    """Frames 1 and 2 move the pad 5 cm (about 2 px at 12 m): the loop hands the corner stage the held outline,
+    the log keeps it (``box.prior``, what replay uses), and the corners come from it with the outline search
+    skipped (``detect_corners(..., prior_corners=...)``: ``from_prior``)."""
+    import padpose
+    from padpose import config as config_mod
+    from padpose.detect import Detection
+    from padpose.flightlog import FlightLog, read_records
+    from padpose.loop import FlightLoop
+    from padpose.sources import FolderSource
+
+    cam = _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset("paper")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    truths, imgs = [], []
+    for i in range(3):
+        R, C = pose_from_attitude(12.0, -0.5 + 0.05 * i, 0.2, 0.3, 0.0, 0.0)
+        img, truth = render_frame(cam, pad, R, C, ground=Ground("procedural", seed=6), seed=i, blur_sigma=0.5,
+                                  noise_sigma=1.5)
+        padpose.imwrite(str(folder / f"frame{i:04d}_{1700000000.0 + 0.1 * i:.6f}.png"), img)
+        truths.append(truth)
+        imgs.append(img)
+
+    class FirstOnly:
+        calls = 0
+
+        def detect(self, image):
+            self.calls += 1
+            return [Detection(*truths[0]["bbox"], 0.9)]
+
+    det = FirstOnly()
+    cfg = config_mod.validate({"attitude.require": False, "print_every": 0})
+    log = FlightLog(tmp_path / "log", meta={"test": True})
+    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0), cam, pad, link=None, log=log, box_source=det)
+    loop.run()
+    log.close()
+    recs = read_records(tmp_path / "log")
+    assert len(recs) == 3 and det.calls == 1
+    assert recs[0]["box"]["source"] == "detector" and "prior" not in recs[0]["box"]
+    for k in (1, 2):
+        assert recs[k]["box"]["source"] == "tracked"
+        assert np.asarray(recs[k]["box"]["prior"]) == pytest.approx(np.asarray(recs[k - 1]["corners"]), abs=1e-3)
+    for r, truth in zip(recs, truths):
+        c = np.asarray(r["corners"])
+        assert float(np.mean(np.linalg.norm(c - np.asarray(truth["corners_px"]), axis=1))) < 0.3
+    # The same call the loop made on frame 2: the outline came from the prior.
+    b = recs[2]["box"]["box"]
+    obs = _core.detect_corners(imgs[2], _core.Box(*b), cam, pad, _core.CornerOptions(), recs[2]["box"]["prior"])
+    assert obs.found and obs.from_prior
+    assert not _core.detect_corners(imgs[2], _core.Box(*b), cam, pad).from_prior
+    with pytest.raises(ValueError, match="prior_corners"):
+        _core.detect_corners(imgs[2], _core.Box(*b), cam, pad, _core.CornerOptions(), [[1, 2], [3, 4], [5, 6]])

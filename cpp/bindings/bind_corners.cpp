@@ -44,15 +44,21 @@ void bind_corners(py::module_& m) {
         .def_readonly("edge_rms_px", &PadObservation::edge_rms_px)
         .def_readonly("colour_spread", &PadObservation::colour_spread)
         .def_readonly("edge_points", &PadObservation::edge_points)
+        .def_readonly("from_prior", &PadObservation::from_prior)
         .def("__bool__", [](const PadObservation& o) { return o.found; });
 
     m.def("detect_corners", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
-                               const CornerOptions& opt) {
+                               const CornerOptions& opt, const py::handle& prior) {
         const cv::Mat mm = mat_view(img);
+        const std::vector<cv::Point2d> pc =
+            prior.is_none() ? std::vector<cv::Point2d>{} : padpose::py_detail::points2_in(prior, "prior_corners");
         py::gil_scoped_release nogil;
-        return detect_corners(mm, box, cam, pad, opt);
+        return detect_corners(mm, box, cam, pad, opt, pc);
     }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = CornerOptions{},
-       "Pad corners inside the box scaled by options.roi_scale. Bad input raises ValueError; no pad is found=False.");
+       py::arg("prior_corners") = py::none(),
+       "Pad corners inside the box scaled by options.roi_scale. prior_corners (4 x 2, a tracked frame: the last "
+       "frame's corners) are refined first and skip the outline search when they give the pad. Bad input raises "
+       "ValueError; no pad is found=False.");
     m.def("order_clockwise", [](const py::handle& pts) {
         return to_array(order_clockwise(padpose::py_detail::points2_in(pts, "points")));
     }, py::arg("points"));

@@ -602,17 +602,22 @@ std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts) {
 
 namespace detail {
 PadObservation detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                                 const CornerOptions& opt, int kf_force);
+                                 const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior);
 }
 
 PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                              const CornerOptions& opt) {
-    return detail::detect_corners_at(img, box, cam, pad, opt, 0);
+                              const CornerOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
+    if (!prior_corners.empty()) {
+        if (prior_corners.size() != 4) throw std::invalid_argument("corners: prior_corners needs 4 points");
+        for (const auto& p : prior_corners)
+            if (!(std::isfinite(p.x) && std::isfinite(p.y))) throw std::invalid_argument("corners: prior_corners must be finite");
+    }
+    return detail::detect_corners_at(img, box, cam, pad, opt, 0, prior_corners);
 }
 
 /// kf_force > 0: work at 1 / kf_force instead of the factor work_max_px gives (the retry below).
 PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                                         const CornerOptions& opt, int kf_force) {
+                                         const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior) {
     using namespace detail;
     check_image(img);
     cam.validate();
@@ -670,11 +675,6 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     const cv::Point2d b0 = to_search(box.x - 0.5, box.y - 0.5);
     const Box box_s{b0.x, b0.y, box.w * s, box.h * s};
     const double aspect = pad.width_m / pad.height_m;
-    const auto cands = initial_quads(search, box_s, aspect, 4);
-    if (cands.empty()) {
-        head.reason = "no pad outline (too few straight edges in the region)";
-        return head;
-    }
     // The refinement reads the patch as float. A full-resolution patch is smoothed first (while
     // still 8-bit: OpenCV's fixed-point path); a shrunk one is already a kf x kf block mean.
     cv::Mat f;
@@ -987,6 +987,22 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             return false;
         }
     };
+    // Step 0 (a tracked frame): the last frame's outline, refined where it is now (the first round's search
+    // reaches 8 % of a side, at least 2.5 px). A full, labelled, well-fitted pad ends the search here; else
+    // the outline is searched for as on a detector's box.
+    if (!prior.empty()) {
+        std::vector<cv::Point2d> q;
+        for (const auto& p : prior) q.push_back(to_search(p.x, p.y));
+        PadObservation res = attempt(q);
+        res.from_prior = true;
+        if (res.found && res.labelled && res.points.size() == kNumPadPoints && fits_pose(res)) return res;
+        if (res.found && (!pad.has_quadrants() || !opt.label) && fits_pose(res)) return res;
+    }
+    const auto cands = initial_quads(search, box_s, aspect, 4);
+    if (cands.empty()) {
+        head.reason = "no pad outline (too few straight edges in the region)";
+        return head;
+    }
     for (const auto& c : cands) {
         PadObservation res = attempt(c.quad);
         if (res.found && res.labelled && !fits_pose(res)) {
@@ -1010,7 +1026,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     if (best.found) return best;
     // A box much larger than the pad (a tracker's box grown for fast motion) leaves the pad only a
     // few dozen working pixels at the shrink factor the box asks for: one retry at about half the factor.
-    if (kf_force == 0 && kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (kf + 1) / 2);
+    if (kf_force == 0 && kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (kf + 1) / 2, {});
     head.reason = first_reason;
     return head;
 }

@@ -73,3 +73,33 @@ TEST_CASE("corners/bad_input_throws") {
     const cv::Mat img(480, 640, CV_8UC3, cv::Scalar(0));
     REQUIRE_THROWS(detect_corners(img, {700, 0, 10, 10}, cam, pad));
 }
+
+TEST_CASE("corners/prior_outline") {
+    // A tracked frame: the last frame's corners, moved 1.5 px by the motion since and in any order, are
+    // refined to the same corners as the full search gives; a prior far off falls back to the search.
+    Camera cam = camera_preset("rpi_v2_640x480");
+    cam = cam.scaled(0.5);
+    const PadModel pad = pad_preset("paper");
+    cv::Matx33d R;
+    cv::Vec3d t;
+    testutil::pose_above(9.0, -0.4, 0.3, 0.6, 0.04, 0.03, R, t);
+    const cv::Mat img = testutil::render_pad(cam, pad, R, t, 4);
+    std::vector<cv::Point2d> truth;
+    for (const auto& p : pad.corners()) truth.push_back(cam.project(R * cv::Vec3d(p.x, p.y, p.z) + t));
+    const Box box = box_of(truth);
+    const PadObservation plain = detect_corners(img, box, cam, pad);
+    REQUIRE(plain.found && plain.points.size() == 9);
+    std::vector<cv::Point2d> moved;
+    for (size_t i = 0; i < 4; ++i) moved.push_back(truth[(i + 2) % 4] + cv::Point2d(1.5, -1.0));
+    const PadObservation tracked = detect_corners(img, box, cam, pad, {}, moved);
+    REQUIRE(tracked.found && tracked.labelled && tracked.points.size() == 9 && tracked.from_prior);
+    REQUIRE(!plain.from_prior);
+    REQUIRE(corner_error(tracked, truth) < 0.2);
+    for (size_t i = 0; i < 4; ++i) REQUIRE(std::hypot(tracked.corners[i].x - plain.corners[i].x, tracked.corners[i].y - plain.corners[i].y) < 0.05);
+    std::vector<cv::Point2d> far;
+    for (const auto& p : truth) far.push_back(p + cv::Point2d(25, 0));
+    const PadObservation fallback = detect_corners(img, box, cam, pad, {}, far);
+    REQUIRE(fallback.found && !fallback.from_prior && corner_error(fallback, truth) < 0.2);
+    REQUIRE_THROWS(detect_corners(img, box, cam, pad, {}, std::vector<cv::Point2d>(3, {10, 10})));
+    REQUIRE_THROWS(detect_corners(img, box, cam, pad, {}, std::vector<cv::Point2d>(4, {NAN, 10})));
+}

@@ -168,6 +168,8 @@ class PadObservation:
     @property
     def found(self) -> bool: ...
     @property
+    def from_prior(self) -> bool: ...
+    @property
     def label_margin(self) -> float: ...
     @property
     def labelled(self) -> bool: ...
@@ -292,8 +294,8 @@ def camera_preset_names() -> list[str]: ...
 
 def colour_bgr(name: str) -> numpy.typing.NDArray[Any]: ...
 
-def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: CornerOptions = ...) -> PadObservation:
-    """Pad corners inside the box scaled by options.roi_scale. Bad input raises ValueError; no pad is found=False."""
+def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: CornerOptions = ..., prior_corners: numpy.typing.ArrayLike = ...) -> PadObservation:
+    """Pad corners inside the box scaled by options.roi_scale. prior_corners (4 x 2, a tracked frame: the last frame's corners) are refined first and skip the outline search when they give the pad. Bad input raises ValueError; no pad is found=False."""
 
 def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: SharpOptions = ...) -> PadObservation:
     """Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation as detect_corners. Bad input raises ValueError; no pad is found=False."""

@@ -4,8 +4,9 @@ For each sampled pose (the full pad's size, 2-30 m, any yaw, tilt within 10 deg)
 rendered with the same ground, pose and camera effects: one with the paper's pad, one with a 36h11
 tag whose black square is as wide as the pad is tall (1.12 m). Timed per frame:
 
-- padpose tracked: corners + pose in a given box (the tracker's box; here the truth box jittered by
-  up to 5 % per edge, as a detector's);
+- padpose tracked: corners + pose in the tracker's box with the held outline (``prior_corners``): here
+  the truth box jittered by up to 5 % per edge and the true corners moved by up to 2 px, a frame's motion;
+- padpose in a box: the same box without the outline (a detector's box: the outline search runs);
 - padpose full: detector + corners + pose on every frame (only with a detector model);
 - AprilTag 3 at quad_decimate 2 and 1 (grey conversion included), one thread.
 
@@ -143,9 +144,11 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
         j = rng.uniform(-0.05, 0.05, 4)
         box = [x + j[0] * w, y + j[1] * hh, w * (1 + j[2] - j[0]), hh * (1 + j[3] - j[1])]
         row = {"height": h, "pad_px": truth["pad_px"]}
-        res, cpu, wall = _timed(lambda: estimate_frame(img, box, camera, pad), repeat)
-        err = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1))) if res.found else None
-        row["tracked"] = {"ms": cpu, "wall_ms": wall, "found": bool(res.found and err < 2.0), "corner_err_px": err}
+        held = (tc + rng.uniform(-2.0, 2.0, 2)).tolist()  # the last frame's outline, moved by this frame's motion
+        for name, prior in (("tracked", held), ("boxed", None)):
+            res, cpu, wall = _timed(lambda: estimate_frame(img, box, camera, pad, prior_corners=prior), repeat)
+            err = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1))) if res.found else None
+            row[name] = {"ms": cpu, "wall_ms": wall, "found": bool(res.found and err < 2.0), "corner_err_px": err}
         if detector is not None:
             def full():
                 dets = detector.detect(img)
@@ -179,7 +182,7 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
 
 
 def summarise_bench(rows, threads, det_note, at_note, repeat):
-    methods = [m for m in ("full", "tracked", "apriltag_d2", "apriltag_d1") if m in rows[0]]
+    methods = [m for m in ("full", "tracked", "boxed", "apriltag_d2", "apriltag_d1") if m in rows[0]]
     out = {"threads": threads, "detector": det_note, "apriltag": at_note, "frames": len(rows), "repeat": repeat,
            "methods": {}, "by_height": []}
     for m in methods:
@@ -207,7 +210,9 @@ def summarise_bench(rows, threads, det_note, at_note, repeat):
     return out
 
 
-NAMES = {"full": "padpose full (detector every frame)", "tracked": "padpose tracked (corners+pose in a box)",
+NAMES = {"full": "padpose full (detector every frame)",
+         "tracked": "padpose tracked (corners+pose from the held outline and box)",
+         "boxed": "padpose in a box (corners+pose, outline searched)",
          "apriltag_d2": "AprilTag 3, quad_decimate 2", "apriltag_d1": "AprilTag 3, quad_decimate 1"}
 
 
@@ -234,7 +239,7 @@ def format_bench(s) -> str:
         lines.append("")
         lines.append("AprilTag (decimate 2) median time / padpose median time: " + ", ".join(
             f"{NAMES[m].split(' (')[0]} {v:.1f}x" for m, v in s["ratio_apriltag_d2_over"].items() if m.startswith("full")
-            or m == "tracked"))
+            or m in ("tracked", "boxed")))
     return "\n".join(lines)
 
 

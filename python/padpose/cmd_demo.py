@@ -149,11 +149,13 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
         res = None
         if step.box is not None:
             att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
-            def estimate(b):
-                return estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=step.ms)  # called at once, in this iteration
+            def estimate(b, outline=None):
+                return estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=step.ms,  # called at once, in this iteration
+                                      prior_corners=outline)
 
-            # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad
-            res, _ = first_found(step.candidates(CANDIDATES), estimate)
+            # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad;
+            # a held box comes with its outline, refined first
+            res, _ = first_found(step.candidates(CANDIDATES), lambda b: estimate(b, step.prior))
             if step.source == "tracked" and (res is None or not res.found):
                 # the pad left the held box: the detector on this same frame
                 fallbacks += 1

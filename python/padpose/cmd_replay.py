@@ -57,7 +57,8 @@ def run(args) -> int:
         img = padpose.imread(str(folder / r["frame_file"]))
         a = r.get("attitude")
         att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg.get("attitude.use_for_pose", True) else None
-        fr = _estimate(img, padpose.Box(*box), cam, pad, att, opts, cfg.get("method", "lines"))
+        held = (r.get("box") or {}).get("prior")  # the tracked outline the flight refined first, if any
+        fr = _estimate(img, padpose.Box(*box), cam, pad, att, opts, cfg.get("method", "lines"), held)
         pose = fr.pose if getattr(fr, "pose", None) is not None and fr.pose.ok else None
         pos = np.asarray(pose.position_m) if pose is not None else np.full(3, np.nan)
         logged = (r.get("pose") or {}).get("position_m")

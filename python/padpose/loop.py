@@ -99,8 +99,9 @@ def make_box_source(model: str | None, min_score: float | None = None):
 METHODS = ("lines", "paper", "sharp")
 
 
-def _estimate(img, box, camera, pad, attitude, pose_options, method="lines"):
-    """Frame + box -> FrameResult by the chosen corner method (as ``padpose estimate --method``)."""
+def _estimate(img, box, camera, pad, attitude, pose_options, method="lines", prior_corners=None):
+    """Frame + box -> FrameResult by the chosen corner method (as ``padpose estimate --method``);
+    ``prior_corners``: a tracked frame's last outline (used by the lines method's corner stage)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
     if method == "sharp":
@@ -112,7 +113,8 @@ def _estimate(img, box, camera, pad, attitude, pose_options, method="lines"):
 
     copt = _core.CornerOptions()
     copt.method = getattr(_core.CornerMethod, method)
-    return estimate_frame(img, box, camera, pad, attitude=attitude, corner_options=copt, pose_options=pose_options)
+    return estimate_frame(img, box, camera, pad, attitude=attitude, corner_options=copt, pose_options=pose_options,
+                          prior_corners=prior_corners)
 
 
 # ----------------------------------------------------------------------------- activation
@@ -345,10 +347,12 @@ class FlightLoop:
         # The detector's boxes are candidates, best first: the first the corner stage accepts is the pad.
         t0 = time.perf_counter()
 
-        def estimate(b):
-            return _estimate(frame.image, b, self.camera, self.pad, prior, self.pose_options, self.method)
+        held = info.get("prior") if info.get("source") == "tracked" else None
 
-        fr, k = first_found(boxes, estimate)
+        def estimate(b, outline=None):
+            return _estimate(frame.image, b, self.camera, self.pad, prior, self.pose_options, self.method, outline)
+
+        fr, k = first_found(boxes, lambda b: estimate(b, held))
         if not fr.found and self.tracker is not None and info.get("source") == "tracked":
             # The pad left the held box (fast motion): the detector on this same frame, not the next.
             step = self.tracker.detect_now(frame.image)

@@ -107,15 +107,16 @@ def _bbox(b):
 
 
 def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
-                   detect_ms=0.0) -> FrameResult:
+                   detect_ms=0.0, prior_corners=None) -> FrameResult:
     """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or
-    ``_core.Attitude`` (radians). Bad input raises ValueError; "no pad here" is ``found=False``."""
+    ``_core.Attitude`` (radians). ``prior_corners``: a tracked frame's last outline (``TrackStep.prior``),
+    refined first. Bad input raises ValueError; "no pad here" is ``found=False``."""
     copt = corner_options or _core.CornerOptions()
     popt = pose_options or _core.PoseOptions()
     model = np.asarray(pad.points())
     return run_stages(
         box,
-        lambda b: _core.detect_corners(image, b, camera, pad, copt),
+        lambda b: _core.detect_corners(image, b, camera, pad, copt, prior_corners),
         lambda obs: _core.estimate_pose(obs.points, model[list(obs.point_ids)], camera, attitude, popt,
                                         list(obs.point_sigma_px) or None),
         detect_ms)

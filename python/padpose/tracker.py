@@ -2,7 +2,8 @@
 
 The pad is *held* when the last frame's corners were found and its pose reprojected within
 ``max_reprojection_px``; the next box is then the box of those corners (the corner stage grows it
-into its search ROI itself, paper 2.4). When the pad is lost (corners not found, a large
+into its search ROI itself, paper 2.4), and the corners are the corner stage's first guess (``step.prior``:
+refined where the pad is now, they skip the outline search). When the pad is lost (corners not found, a large
 reprojection error, or ``max_tracked`` frames in a row without the detector) the next frame goes
 to the detector again.
 
@@ -10,7 +11,7 @@ to the detector again.
     for frame in frames:
         step = tracker.box_for(frame)            # step.source: "tracked" | "detector" | "none"
         if step.box is not None:
-            result = estimate_frame(frame, step.box, camera, pad)
+            result = estimate_frame(frame, step.box, camera, pad, prior_corners=step.prior)
             tracker.update(result)               # or update_from(found, corners, reprojection_px)
 """
 from __future__ import annotations
@@ -35,6 +36,7 @@ class TrackStep:
     score: float | None = None  # detector score (None when tracked)
     detections: list = field(default_factory=list)
     ms: float = 0.0             # time spent here (the detector when it ran)
+    prior: list | None = None   # tracked: the held outline's 4 corners (refined first, ``detect_corners``)
 
     def candidates(self, n: int = 1) -> list:
         """The boxes to try, in order: the held box, or the detector's best ``n`` (the corner stage then
@@ -45,9 +47,12 @@ class TrackStep:
 
     def to_json(self) -> dict:
         b = self.box
-        return {"source": self.source, "score": self.score,
-                "box": None if b is None else [round(b.x, 2), round(b.y, 2), round(b.w, 2), round(b.h, 2)],
-                "ms": round(self.ms, 3)}
+        out = {"source": self.source, "score": self.score,
+               "box": None if b is None else [round(b.x, 2), round(b.y, 2), round(b.w, 2), round(b.h, 2)],
+               "ms": round(self.ms, 3)}
+        if self.prior is not None:
+            out["prior"] = [[float(u), float(v)] for u, v in self.prior]
+        return out
 
 
 class Tracker:
@@ -66,6 +71,7 @@ class Tracker:
         self.margin = float(margin)
         self.min_size_px = float(min_size_px)
         self._held_box = None
+        self._held_corners = None
         self._tracked_run = 0
         self.last: TrackStep | None = None
         self.stats = {TRACKED: 0, DETECTOR: 0, NONE: 0}
@@ -82,7 +88,7 @@ class Tracker:
         """The box to search this frame: the held ROI, or the detector's best box."""
         if self._held_box is not None and (self.max_tracked <= 0 or self._tracked_run < self.max_tracked):
             self._tracked_run += 1
-            step = TrackStep(self._held_box, TRACKED)
+            step = TrackStep(self._held_box, TRACKED, prior=self._held_corners)
             self.stats[step.source] += 1
             self.last = step
             return step
@@ -130,6 +136,7 @@ class Tracker:
             self._held_box = None
             return False
         self._held_box = padpose.Box(cx - w / 2, cy - h / 2, w, h)
+        self._held_corners = c[:4].tolist()
         return True
 
     def update(self, result) -> bool:

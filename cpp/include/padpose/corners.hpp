@@ -55,13 +55,17 @@ struct PadObservation {
     double edge_rms_px = 0.0;              ///< RMS distance of edge points to the fitted sides, px
     double colour_spread = 0.0;            ///< quadrant pads: RMS colour spread inside the quadrants / between them
     int edge_points = 0;                   ///< edge points used in the fit
+    bool from_prior = false;               ///< the outline came from the prior corners (the search was skipped)
 };
 
 /// Finds the pad's corners inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey.
 /// Throws std::invalid_argument for bad input (empty or wrong-typed image, box outside the image,
 /// invalid camera or pad); "no pad here" is found == false with a reason.
+/// prior_corners (a tracked frame: the last frame's four corners, any order): refined first, and when they
+/// give the whole labelled pad the outline search (Canny, Hough, candidates) is skipped; else it runs as
+/// without them. Four finite points or none, else std::invalid_argument.
 PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                              const CornerOptions& opt = {});
+                              const CornerOptions& opt = {}, const std::vector<cv::Point2d>& prior_corners = {});
 
 /// Orders four points clockwise in the image (v down) starting from the one nearest the image's top-left.
 std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts);
