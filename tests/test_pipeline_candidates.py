@@ -83,12 +83,12 @@ def test_candidate_detector_threshold():
             candidate_detector(min_score=bad)
 
 
-def test_loop_falls_back_to_the_detector_on_the_same_frame(tmp_path):
-    """Frame 1's pad is 3 m away from where frame 0 held it: the held box misses it, and the loop runs the
-    detector on that same frame instead of losing it; the log names the fallback and the box used."""
+def _fly_frames(tmp_path, poses, ground_seed, detector):
+    """Renders one 640x480 frame per (x, y) at 12 m (yaw 0.3) into a folder named by capture time, runs the
+    flight loop over it with ``detector`` as the box source (no link, attitude not required) and returns
+    (truths, images, loop, log records)."""
     import padpose
     from padpose import config as config_mod
-    from padpose.detect import Detection
     from padpose.flightlog import FlightLog, read_records
     from padpose.loop import FlightLoop
     from padpose.sources import FolderSource
@@ -97,31 +97,40 @@ def test_loop_falls_back_to_the_detector_on_the_same_frame(tmp_path):
     pad = _core.pad_preset("paper")
     folder = tmp_path / "frames"
     folder.mkdir()
-    truths = []
-    for i, x in enumerate((-3.0, 3.0)):
-        R, C = pose_from_attitude(12.0, x, 0.0, 0.3, 0.0, 0.0)
-        img, truth = render_frame(cam, pad, R, C, ground=Ground("procedural", seed=5), seed=i, blur_sigma=0.5,
+    truths, imgs = [], []
+    for i, (x, y) in enumerate(poses):
+        R, C = pose_from_attitude(12.0, x, y, 0.3, 0.0, 0.0)
+        img, truth = render_frame(cam, pad, R, C, ground=Ground("procedural", seed=ground_seed), seed=i, blur_sigma=0.5,
                                   noise_sigma=1.5)
         padpose.imwrite(str(folder / f"frame{i:04d}_{1700000000.0 + 0.1 * i:.6f}.png"), img)
         truths.append(truth)
-    b0, b1 = truths[0]["bbox"], truths[1]["bbox"]
-    assert b1[0] > b0[0] + b0[2] or b0[0] > b1[0] + b1[2]  # the boxes do not overlap
+        imgs.append(img)
+    detector.truths = truths
+    cfg = config_mod.validate({"attitude.require": False, "print_every": 0})
+    log = FlightLog(tmp_path / "log", meta={"test": True})
+    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0), cam, pad, link=None, log=log, box_source=detector)
+    loop.run()
+    log.close()
+    return truths, imgs, loop, read_records(tmp_path / "log")
+
+
+def test_loop_falls_back_to_the_detector_on_the_same_frame(tmp_path):
+    """Frame 1's pad is 3 m away from where frame 0 held it: the held box misses it, and the loop runs the
+    detector on that same frame instead of losing it; the log names the fallback and the box used."""
+    from padpose.detect import Detection
 
     class TwoBoxes:  # the detector: frame 0's pad on its first call, frame 1's after
         calls = 0
 
         def detect(self, image):
-            b = truths[min(self.calls, 1)]["bbox"]
+            b = self.truths[min(self.calls, 1)]["bbox"]
             self.calls += 1
             return [Detection(*b, 0.9)]
 
     det = TwoBoxes()
-    cfg = config_mod.validate({"attitude.require": False, "print_every": 0})
-    log = FlightLog(tmp_path / "log", meta={"test": True})
-    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0), cam, pad, link=None, log=log, box_source=det)
-    loop.run()
-    log.close()
-    recs = read_records(tmp_path / "log")
+    truths, _, loop, recs = _fly_frames(tmp_path, [(-3.0, 0.0), (3.0, 0.0)], 5, det)
+    b0, b1 = truths[0]["bbox"], truths[1]["bbox"]
+    assert b1[0] > b0[0] + b0[2] or b0[0] > b1[0] + b1[2]  # the boxes do not overlap
     assert len(recs) == 2 and det.calls == 2
     assert recs[0]["box"]["source"] == "detector" and "fallback_from" not in recs[0]["box"]
     assert recs[1]["box"]["source"] == "detector" and recs[1]["box"]["fallback_from"] == "tracked"
@@ -137,40 +146,19 @@ def test_loop_refines_the_held_outline_first(tmp_path):
     """Frames 1 and 2 move the pad 5 cm (about 2 px at 12 m): the loop hands the corner stage the held outline,
     the log keeps it (``box.prior``, what replay uses), and the corners come from it with the outline search
     skipped (``detect_corners(..., prior_corners=...)``: ``from_prior``)."""
-    import padpose
-    from padpose import config as config_mod
     from padpose.detect import Detection
-    from padpose.flightlog import FlightLog, read_records
-    from padpose.loop import FlightLoop
-    from padpose.sources import FolderSource
-
-    cam = _core.camera_preset("rpi_v2_640x480")
-    pad = _core.pad_preset("paper")
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    truths, imgs = [], []
-    for i in range(3):
-        R, C = pose_from_attitude(12.0, -0.5 + 0.05 * i, 0.2, 0.3, 0.0, 0.0)
-        img, truth = render_frame(cam, pad, R, C, ground=Ground("procedural", seed=6), seed=i, blur_sigma=0.5,
-                                  noise_sigma=1.5)
-        padpose.imwrite(str(folder / f"frame{i:04d}_{1700000000.0 + 0.1 * i:.6f}.png"), img)
-        truths.append(truth)
-        imgs.append(img)
 
     class FirstOnly:
         calls = 0
 
         def detect(self, image):
             self.calls += 1
-            return [Detection(*truths[0]["bbox"], 0.9)]
+            return [Detection(*self.truths[0]["bbox"], 0.9)]
 
     det = FirstOnly()
-    cfg = config_mod.validate({"attitude.require": False, "print_every": 0})
-    log = FlightLog(tmp_path / "log", meta={"test": True})
-    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0), cam, pad, link=None, log=log, box_source=det)
-    loop.run()
-    log.close()
-    recs = read_records(tmp_path / "log")
+    truths, imgs, loop, recs = _fly_frames(tmp_path, [(-0.5 + 0.05 * i, 0.2) for i in range(3)], 6, det)
+    cam = _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset("paper")
     assert len(recs) == 3 and det.calls == 1
     assert recs[0]["box"]["source"] == "detector" and "prior" not in recs[0]["box"]
     for k in (1, 2):

@@ -7,7 +7,6 @@
 #include <stdexcept>
 
 #include <Eigen/Dense>
-#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "padpose/image.hpp"
@@ -995,8 +994,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         for (const auto& p : prior) q.push_back(to_search(p.x, p.y));
         PadObservation res = attempt(q);
         res.from_prior = true;
-        if (res.found && res.labelled && res.points.size() == kNumPadPoints && fits_pose(res)) return res;
-        if (res.found && (!pad.has_quadrants() || !opt.label) && fits_pose(res)) return res;
+        const bool whole = !pad.has_quadrants() || !opt.label || (res.labelled && res.points.size() == kNumPadPoints);
+        if (res.found && whole && fits_pose(res)) return res;
     }
     const auto cands = initial_quads(search, box_s, aspect, 4);
     if (cands.empty()) {
