@@ -12,7 +12,7 @@ import pytest
 import padpose
 from padpose import _core
 from padpose.sim.composite import pad_target, render_composite
-from padpose.sim.render import Ground, pad_truth, pose_from_attitude, project_points, render_frame
+from padpose.sim.render import Ground, max_radius2, pad_truth, pose_from_attitude, project_points, render_frame
 from padpose.sim.trajectory import DescentOptions, descent, read_truth, write_descent
 
 BLACK = Ground("photo", photo=np.zeros((4, 4, 3), np.uint8))
@@ -95,6 +95,33 @@ def test_truth_corners_are_the_projection_of_the_model(plain_pad):
     assert br[0] > cam.cx and br[1] > cam.cy
     # Width in pixels ~ f * W / h (distortion is small near the centre).
     assert abs((tr[0] - tl[0]) - cam.fx * 1.42 / 10.0) < 0.5
+
+
+def test_a_pad_past_the_distortion_fold_has_no_pixels_and_no_truth_box(plain_pad):
+    # The paper's calibration peaks at r = 0.87; a pad centred at r = 1.2 (12 m off at 10 m, far
+    # outside the 52 deg wide view) would fold back to r ~ 0.1, near the image centre, and the
+    # training and test renders once labelled such frames with a box where no pad was drawn.
+    cam = _core.camera_preset("rpi_v2_640x480")
+    s_max = max_radius2(tuple(cam.dist))
+    assert 0.86 < math.sqrt(s_max) < 0.88
+    k1, k2, _, _, k3 = cam.dist
+    rd = lambda r: r * (1 + k1 * r ** 2 + k2 * r ** 4 + k3 * r ** 6)  # noqa: E731
+    assert rd(1.2) < 0.15  # the fold: far outside the view lands near the centre
+    R, C = pose_from_attitude(10.0, 0.0, 0.0, 0.0)
+    px = project_points(cam, R, C, np.array([[12.0, 0, 0], [0, 12.0, 0], [5.0, 0, 0], [0, 0, 0]]))
+    assert np.isnan(px[:2]).all()
+    assert np.isfinite(px[2:]).all() and abs(px[3, 0] - cam.cx) < 1e-9
+    for x, y in ((-11.76, 7.08), (12.0, 0.0), (0.0, -12.0)):
+        R, C = pose_from_attitude(10.0, x, y, 0.3)
+        truth = pad_truth(cam, plain_pad, R, C)
+        assert not truth["visible"] and truth["bbox"] is None
+        img, truth = render_frame(cam.scaled(0.25), plain_pad, R, C, ground=BLACK, supersample=1)
+        assert not truth["visible"] and img.max() == 0  # and nothing was drawn
+    # A pad seen whole near the image corner keeps its truth.
+    R, C = pose_from_attitude(5.0, 2.0, 1.2, math.radians(-50), math.radians(5), math.radians(3))
+    assert pad_truth(cam, plain_pad, R, C)["visible"]
+    # No fold without distortion.
+    assert max_radius2((0.0, 0.0, 0.0, 0.0, 0.0)) == math.inf
 
 
 def test_descent_goes_from_30_m_to_touchdown_and_its_truth_file_matches(tmp_path):

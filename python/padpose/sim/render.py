@@ -68,8 +68,24 @@ def rays_for(camera, ss):
     return _rays(camera.fx, camera.fy, camera.cx, camera.cy, tuple(camera.dist), camera.width, camera.height, ss)
 
 
+@functools.lru_cache(maxsize=16)
+def max_radius2(dist) -> float:
+    """The squared normalised radius where the radial distortion stops growing: the first positive
+    root of d(r (1 + k1 r^2 + k2 r^4 + k3 r^6))/dr = 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 (s = r^2);
+    inf where there is none.
+
+    Past it the polynomial folds back: the rpi_v2 calibration (k1 0.17, k2 -0.27, k3 -0.20) peaks
+    at r = 0.87, about the image corner, and sends a point at r = 1.2, far outside the view, to
+    r = 0.1, near the image centre. No real lens images such a point, so it has no pixel."""
+    k1, k2, _, _, k3 = (float(v) for v in dist)
+    roots = np.roots([7 * k3, 5 * k2, 3 * k1, 1.0]) if (k1 or k2 or k3) else []
+    s = [r.real for r in roots if abs(r.imag) < 1e-12 and r.real > 0]
+    return float(min(s)) if s else float("inf")
+
+
 def project_points(camera, R_pad_cam, position_m, pts_pad):
-    """Pad-frame points (N x 3) to distorted pixels (N x 2); NaN where behind the camera."""
+    """Pad-frame points (N x 3) to distorted pixels (N x 2); NaN where behind the camera or beyond
+    the radius where the distortion model folds back (``max_radius2``)."""
     R_cam_pad = np.asarray(R_pad_cam).T
     pc = (np.asarray(pts_pad, float) - np.asarray(position_m, float)) @ R_cam_pad.T
     z = pc[:, 2]
@@ -77,7 +93,8 @@ def project_points(camera, R_pad_cam, position_m, pts_pad):
         x, y = pc[:, 0] / z, pc[:, 1] / z
     u, v = _distort(camera, x, y)
     out = np.stack([u, v], axis=1)
-    out[z <= 0] = np.nan
+    with np.errstate(invalid="ignore"):
+        out[(z <= 0) | ~(x * x + y * y <= max_radius2(tuple(camera.dist)))] = np.nan
     return out
 
 
