@@ -251,6 +251,45 @@ def test_crops_hold_the_whole_pad():
     assert sides == pytest.approx(torch.linspace(10, 140, 16).tolist(), abs=1e-3)
 
 
+@needs_torch
+def test_cut_pads_are_ignored_not_taught_as_background():
+    """A pad the crop cuts is no target; its cells drop out of the background term, and so do
+    the cells whose own box already fits a target (YOLOv3's ignore rule)."""
+    import torch
+
+    from padpose.train.augment import AugmentOptions, augment_batch
+    from padpose.train.model import decode, detection_loss, ignore_mask
+
+    g = torch.Generator().manual_seed(3)
+    imgs = torch.full((2, 3, 160, 192), 0.5)
+    # image 0: a pad half outside the (uncropped) canvas; image 1: a whole pad
+    boxes = [torch.tensor([[150.0, 40.0, 230.0, 120.0]]), torch.tensor([[40.0, 40.0, 120.0, 120.0]])]
+    opt = AugmentOptions(rotate_deg=0, scale=(1, 1), shift=0, hflip=0, noise=0, blur_p=0, motion_p=0)
+    cut: list = []
+    _, out = augment_batch(imgs, boxes, [None, None], opt, g, None, ignore=cut)
+    assert len(out[0]) == 0 and len(out[1]) == 1  # 42 of 80 px visible: under 60 %, dropped
+    assert len(cut) == 2 and cut[0].tolist() == [[150.0, 40.0, 192.0, 120.0]] and len(cut[1]) == 0
+    # A grid scoring every cell 0.5 with boxes of 2 strides: cells inside the cut pad are ignored.
+    grid = torch.zeros((2, 5, 20, 24))
+    m = ignore_mask(grid, out, 8, cut, iou_ignore=1.0)
+    assert m[0].sum() == 10 * 5 and m[0, 5:15, 19:24].all() and not m[1].any()
+    # Without the ignore, the cut pad's 50 cells are background: the loss is higher by exactly their
+    # focal-weighted cross-entropy, 0.25 * ln 2 each, over the one image's positives.
+    full, _ = detection_loss(grid, out, 8)
+    kept, _ = detection_loss(grid, out, 8, ignore=cut)
+    npos = 3  # the whole pad: its centre cell and two neighbours
+    assert float(full - kept) == pytest.approx(50 * 0.25 * math.log(2) / npos, rel=1e-5)
+    # IoU ignore: make one non-positive cell predict the whole pad exactly; it leaves the background term.
+    g1 = torch.zeros((1, 5, 20, 24))
+    g1[0, 3:5] = math.log(80 / 8)  # every cell's box is 80 x 80 px
+    pred = decode(g1, 8)[0]
+    iou_cells = [(y, x) for y in range(20) for x in range(24)
+                 if abs(float(pred[y, x, 0]) - 40) < 9 and abs(float(pred[y, x, 1]) - 40) < 9]
+    m = ignore_mask(g1, [out[1]], 8, None, iou_ignore=0.6)
+    assert m.sum() >= len(iou_cells) >= 4 and all(bool(m[0, y, x]) for y, x in iou_cells)
+    assert not m[0, 0, 23] and not m[0, 19, 0]  # far cells stay background
+
+
 def test_pick_threshold_drops_the_weaker_false_positives():
     from padpose.detect import Detection, DetectorOptions
     from padpose.train.evaluate import pick_threshold

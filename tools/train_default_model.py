@@ -7,7 +7,7 @@ Steps: render training frames (640x480, in cached .npz chunks of 800 so a retrai
 train the small PadNet on 192x160 crops of the 320x256 letterboxed canvas (``--stem s4``: 384x320
 crops of the full 640x512 canvas), for ``--epochs`` x ``--steps-per-epoch`` steps or until
 ``--time-limit`` seconds (the cosine schedule follows whichever ends first), pick the score
-threshold on validation renders (the lowest that leaves no false positive on the pad-free ones),
+threshold on validation renders (just above the best score on 1000+ pad-free ones),
 export ONNX, then evaluate on fresh 640x480 renders with seeds and ground photos it never saw
 (F1 at IoU 0.5 for pads >= 16 px, recall for 12-16 px, false positives per 1000 pad-free frames,
 test renders cached too) and write the numbers to MODEL.metrics.json for the model card.
@@ -46,12 +46,18 @@ def _render_cached(path: Path, n: int, seed: int, split: str, spec):
     return frames, dt
 
 
+# Bumped whenever the renders or their truth change, so a stale cache is never reused. v2: truth
+# boxes no longer include pads past the distortion fold (``padpose.sim.render.max_radius2``);
+# about 6 % of v1's pad frames had a box where no pad was drawn.
+RENDER_VERSION = "v2"
+
+
 def render_chunk(cache: Path, split: str, n: int, seed: int, spec, full_size: bool):
-    """One cached chunk of renders (``cache/{split}_{full|half}_{n}_{seed}.npz``): frames as
-    ``_render_cached`` returns them. Chunks let two processes render in parallel."""
+    """One cached chunk of renders (``cache/{split}_{full|half}_{RENDER_VERSION}_{n}_{seed}.npz``):
+    frames as ``_render_cached`` returns them. Chunks let two processes render in parallel."""
     from padpose.train.renders import render_frames
 
-    path = cache / f"{split}_{'full' if full_size else 'half'}_{n}_{seed}.npz"
+    path = cache / f"{split}_{'full' if full_size else 'half'}_{RENDER_VERSION}_{n}_{seed}.npz"
     if path.is_file():
         return _render_cached(path, n, seed, split, spec)
     t0 = time.monotonic()
@@ -76,8 +82,9 @@ def _items(frames, size):
     return out
 
 
-def pick_threshold(det, frames) -> float:
-    """The lowest score threshold (>= 0.3) with no false positive on the pad-free frames."""
+def pick_threshold(det, frames, margin: float = 0.02) -> float:
+    """Just above the best score on any pad-free frame (a threshold >= 0.3 with no false positive
+    on them; with 1000 frames, about 1 in 1000 new pad-free frames is expected to pass it)."""
     det.options.score_threshold = 0.05
     worst = 0.0
     for img, box, _ in frames:
@@ -85,7 +92,7 @@ def pick_threshold(det, frames) -> float:
             d = det.detect(img)
             if d:
                 worst = max(worst, d[0].score)
-    return float(max(0.3, min(0.9, worst + 0.05)))
+    return float(max(0.3, min(0.95, worst + margin)))
 
 
 def evaluate_renders(det, n_pad: int, n_free: int, seed: int, cache: Path | None = None) -> dict:
@@ -177,8 +184,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="python/padpose/models/padpose_quadrant.onnx")
     ap.add_argument("--cache", default="out/renders", help="folder for the cached training renders")
-    ap.add_argument("--renders", type=int, default=1600)
+    ap.add_argument("--renders", type=int, default=3200)
     ap.add_argument("--val-renders", type=int, default=200)
+    ap.add_argument("--val-free", type=int, default=1000,
+                    help="pad-free validation renders (training grounds) the score threshold is set on")
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--steps-per-epoch", type=int, default=50)
     ap.add_argument("--eval-pad", type=int, default=300, help="fresh 640x480 test renders with a pad")
@@ -235,12 +244,17 @@ def main(argv=None) -> int:
         val_items = _items(va, size)
         net, hist = train(_items(tr, size), val_items[:100], cfg, log=lambda s: print(s, file=sys.stderr))
         del tr
+        val_items = None
         info["train_seconds"] = hist["train_seconds"]
         info["train_steps"] = hist["steps"]
         data = f"{args.renders} padpose.sim 640x480 renders (train grounds)"
         save_outputs(net, hist, out, cfg, {"data": data})
         det = Detector(out, threads=1)
-        thr = pick_threshold(det, va)
+        # pad-free frames on training grounds, new seeds: the threshold is set on these
+        vfree, dt_vf = render_chunk(cache, "train", args.val_free, 2500 + args.seed, RenderSpec(empty=1.0), True)
+        info["render_seconds"] = round(info["render_seconds"] + dt_vf, 1)
+        thr = pick_threshold(det, va + vfree)
+        info["threshold_frames"] = sum(1 for f in va + vfree if f[1] is None)
         save_outputs(net, hist, out, cfg, {"score_threshold": f"{thr:.3f}", "data": data})
         info["score_threshold"] = thr
     det = Detector(out, threads=1)

@@ -85,16 +85,23 @@ def warp_boxes(boxes: torch.Tensor, m: torch.Tensor, corners: torch.Tensor | Non
     return torch.stack([c[:, 0] - hx, c[:, 1] - hy, c[:, 0] + hx, c[:, 1] + hy], dim=1)
 
 
-def clip_boxes(boxes: torch.Tensor, w: int, h: int, min_size: float, min_visible: float = 0.6) -> torch.Tensor:
-    """Clips boxes to the image; drops those mostly outside it or smaller than min_size."""
+def clip_boxes(boxes: torch.Tensor, w: int, h: int, min_size: float, min_visible: float = 0.6,
+               dropped: list | None = None) -> torch.Tensor:
+    """Clips boxes to the image; drops those mostly outside it or smaller than min_size. The
+    dropped ones that still show in the image (clipped) are appended to ``dropped`` when given:
+    a pad cut by the crop edge is neither a target nor background."""
     if boxes.numel() == 0:
+        if dropped is not None:
+            dropped.append(boxes.reshape(0, 4))
         return boxes.reshape(0, 4)
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
     c = boxes.clone()
     c[:, 0::2] = c[:, 0::2].clamp(0, w)
     c[:, 1::2] = c[:, 1::2].clamp(0, h)
-    carea = (c[:, 2] - c[:, 0]) * (c[:, 3] - c[:, 1])
-    keep = (carea >= min_visible * area) & (c[:, 2] - c[:, 0] >= min_size) & (c[:, 3] - c[:, 1] >= min_size)
+    cw, ch = c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]
+    keep = (cw * ch >= min_visible * area) & (cw >= min_size) & (ch >= min_size)
+    if dropped is not None:
+        dropped.append(c[~keep & (cw > 0) & (ch > 0)])
     return c[keep]
 
 
@@ -156,10 +163,13 @@ def _crop_offsets(n: int, boxes: list[torch.Tensor], m: torch.Tensor, size: tupl
 
 def augment_batch(images: torch.Tensor, boxes: list[torch.Tensor], corners: list[torch.Tensor | None],
                   opt: AugmentOptions, g: torch.Generator,
-                  out_size: tuple[int, int] | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
+                  out_size: tuple[int, int] | None = None, ignore: list | None = None
+                  ) -> tuple[torch.Tensor, list[torch.Tensor]]:
     """Augments a batch, warping into out_size = (w, h) crops (default: the input size).
 
-    Returns the new images and each image's boxes (x1 y1 x2 y2, output pixels).
+    Returns the new images and each image's boxes (x1 y1 x2 y2, output pixels). ``ignore``, when
+    given, receives per image the (clipped) boxes of the pads the warp or crop cut or shrank out
+    of the targets, for the loss to leave alone (``detection_loss(..., ignore=)``).
     """
     n, _, h, w = images.shape
     cw, ch = out_size or (w, h)
@@ -169,7 +179,8 @@ def augment_batch(images: torch.Tensor, boxes: list[torch.Tensor], corners: list
         m[:, 0, 2] -= off[:, 0]
         m[:, 1, 2] -= off[:, 1]
     out = warp(images, m, (cw, ch))
-    new_boxes = [clip_boxes(warp_boxes(b, m[i], corners[i]), cw, ch, opt.min_size) for i, b in enumerate(boxes)]
+    new_boxes = [clip_boxes(warp_boxes(b, m[i], corners[i]), cw, ch, opt.min_size, dropped=ignore)
+                 for i, b in enumerate(boxes)]
 
     def u(lo: float, hi: float, shape=(n, 1, 1, 1)) -> torch.Tensor:
         return lo + torch.rand(shape, generator=g) * (hi - lo)

@@ -43,6 +43,8 @@ class TrainConfig:
     #                                    and training stops when either is used up
     widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64)
     stem: str = "s2"                 # "s2": half-resolution input, stride 8; "s4": full resolution, stride 16
+    ignore_cut: bool = True          # pads the crop cuts are left out of the background term, not taught as it
+    iou_ignore: float = 0.6          # non-positive cells predicting a target at this IoU are not background
     augment: AugmentOptions = field(default_factory=AugmentOptions)
 
 
@@ -148,8 +150,10 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
             idx = order[pos:pos + cfg.batch] if len(order) >= cfg.batch else rng.integers(0, len(order), cfg.batch)
             pos += cfg.batch
             imgs, boxes, corners = _batch_tensors([train_items[i] for i in idx])
-            imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop)
-            loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes, net.stride)
+            cut: list = []
+            imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop, ignore=cut)
+            loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes, net.stride,
+                                         ignore=cut if cfg.ignore_cut else None, iou_ignore=cfg.iou_ignore)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)

@@ -146,9 +146,39 @@ def build_targets(boxes: list[torch.Tensor], gh: int, gw: int, stride: int = STR
             torch.tensor(xs, dtype=torch.long, device=dev), torch.tensor(tb, dtype=torch.float32, device=dev).reshape(-1, 4))
 
 
-def detection_loss(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = STRIDE) -> tuple[torch.Tensor, dict]:
+def ignore_mask(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = STRIDE,
+                ignore: list[torch.Tensor] | None = None, iou_ignore: float = 0.6) -> torch.Tensor:
+    """N x gh x gw: True for the cells the objectness loss leaves alone when they are not positive.
+
+    Two kinds: cells whose centre lies in an ``ignore`` box (a pad the crop cut: neither a target
+    nor background), and cells whose own predicted box already overlaps a target at IoU
+    ``iou_ignore`` or more (YOLOv3's rule: a large pad's near-centre cells that predict it well
+    are not punished for it; NMS keeps one box)."""
+    n, _, gh, gw = grid.shape
+    mask = torch.zeros((n, gh, gw), dtype=torch.bool, device=grid.device)
+    cy = (torch.arange(gh, device=grid.device, dtype=torch.float32) + 0.5) * stride
+    cx = (torch.arange(gw, device=grid.device, dtype=torch.float32) + 0.5) * stride
+    for i, b in enumerate(ignore or []):
+        for x1, y1, x2, y2 in b.reshape(-1, 4).tolist():
+            inside_y = (cy >= y1) & (cy <= y2)
+            inside_x = (cx >= x1) & (cx <= x2)
+            mask[i] |= inside_y[:, None] & inside_x[None, :]
+    if iou_ignore < 1.0 and any(b.numel() for b in boxes):
+        with torch.no_grad():
+            pred = decode(grid.detach(), stride).reshape(n, -1, 4)
+            for i, b in enumerate(boxes):
+                for row in b.reshape(-1, 4):
+                    iou, _ = _giou(pred[i], row.expand_as(pred[i]))
+                    mask[i] |= (iou >= iou_ignore).reshape(gh, gw)
+    return mask
+
+
+def detection_loss(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = STRIDE,
+                   ignore: list[torch.Tensor] | None = None, iou_ignore: float = 1.0) -> tuple[torch.Tensor, dict]:
     """Objectness loss over all cells + (1 - GIoU) and log-size L1 on the positive cells (stride: the
-    network's, ``PadNet.stride``)."""
+    network's, ``PadNet.stride``). ``ignore`` (per image, boxes of pads cut by the crop) and
+    ``iou_ignore`` (below 1: YOLOv3's ignore threshold) take cells out of the background term
+    (``ignore_mask``)."""
     n, _, gh, gw = grid.shape
     bi, ys, xs, tb = build_targets(boxes, gh, gw, stride)
     obj_t = torch.zeros((n, gh, gw), device=grid.device)
@@ -159,6 +189,9 @@ def detection_loss(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = 
     # Positives: plain cross-entropy (scores near 1 for a clear pad, so one threshold works across
     # models); negatives: focal-weighted (RetinaNet's gamma 2), as almost every cell is background.
     weight = torch.where(obj_t > 0, torch.ones_like(p), p.detach() ** 2)
+    if ignore is not None or iou_ignore < 1.0:
+        weight = torch.where((obj_t == 0) & ignore_mask(grid, boxes, stride, ignore, iou_ignore),
+                             torch.zeros_like(weight), weight)
     npos = max(1, int(bi.numel()))
     l_obj = (weight * ce).sum() / npos
     if bi.numel():
