@@ -167,30 +167,10 @@ def check_targets(got, recs, autopilot, boot0, t0):
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 @needs_pymavlink
 def test_landing_target_matches_truth(tmp_path, descent, autopilot):
-    cam, pad, frames = descent
-    port = free_port()
-    t0 = time.time() + 2.0
-    truth_file = write_frames(tmp_path / "frames", frames, t0)
-    peer_out = tmp_path / "peer.jsonl"
-    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out)
-    link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0)
-    try:
-        assert wait_link(link), "the loop's link never came up against the peer"
-        while time.time() < t0 + 0.15:
-            time.sleep(0.01)
-        loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log")
-        stats = loop.run()
-        log.close()
-        time.sleep(0.3)
-    finally:
-        link.close()
-        peer.kill()
-        peer.wait()
-    heads, got = read_peer(peer_out)
-    boot0 = heads[0]["peer_boot0"]
+    stats, recs, got, boot0, t0, link = fly(tmp_path, descent, autopilot)
+    assert stats is not None, "the loop's link never came up against the peer"
     # TIMESYNC: our estimate of the peer's clock offset (its boot clock minus our Unix clock) within 5 ms.
     assert link.offset_s is not None and abs(link.offset_s - (-boot0)) < 0.005
-    recs = read_records(tmp_path / "log")
     assert len(recs) == N_FRAMES
     assert stats.sent == sum(1 for r in recs if r["sent"])
     # All but the frames a new track needs to confirm are sent (confirm = 2: frame 0 waits).
@@ -265,25 +245,12 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
 def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     """Frames 5 and 6 are corrupt files; between 1.2 s and 1.8 s the autopilot streams NaN attitude.
     Nothing is sent for those frames, every frame is logged with its reason, the others are sent."""
-    cam, pad, frames = descent
-    port = free_port()
-    t0 = time.time() + 2.0
-    truth_file = write_frames(tmp_path / "frames", frames, t0, corrupt=(5, 6))
-    peer_out = tmp_path / "peer.jsonl"
-    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, "--bad-attitude", "1.2,1.8")
-    link = MavLink(f"udpout:127.0.0.1:{port}", "ardupilot", link_timeout_s=2.0)
-    try:
-        assert wait_link(link)
-        while time.time() < t0 + 0.15:
-            time.sleep(0.01)
-        loop, log = make_loop(tmp_path, cam, pad, link, "ardupilot", truth_file, t0, tmp_path / "log")
-        stats = loop.run()
-        log.close()
-    finally:
-        link.close()
-        peer.kill()
-        peer.wait()
-    recs = {r["index"]: r for r in read_records(tmp_path / "log")}
+    kept: dict = {}
+    stats, recs, got, _, _, link = fly(tmp_path, descent, "ardupilot", ("--bad-attitude", "1.2,1.8"),
+                                       corrupt=(5, 6), keep=kept)
+    assert stats is not None, "the loop's link never came up against the peer"
+    loop = kept["loop"]
+    recs = {r["index"]: r for r in recs}
     assert sorted(recs) == list(range(N_FRAMES))
     assert stats.bad_frames == 2 and loop.source.stats.corrupt == 2
     for i in (5, 6):
@@ -295,7 +262,6 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
         assert not recs[i]["sent"], recs[i]
         assert "attitude" in recs[i]["gates"][0]
     assert link.counts["bad_attitude"] > 20  # 50 Hz for 0.6 s, all refused
-    _, got = read_peer(peer_out)
     assert len(got) == stats.sent
     ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9)]
     assert all(recs[i]["sent"] for i in ok_frames), [(i, recs[i]["gates"]) for i in ok_frames if not recs[i]["sent"]]
@@ -443,14 +409,15 @@ def test_flight_log_survives_a_power_cut(tmp_path):
 
 # ----------------------------------------------------------------------------- detector, activation, signing, methods
 def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None, link_timeout=8.0, late_s=0.0,
-        **cfg):
-    """The descent against a fresh peer: frames written stamped, the loop run on them with truth boxes
-    (starting late_s after frame 0's capture time). Returns (stats, records, LANDING_TARGETs the peer
-    received, the peer's boot time, t0, link)."""
+        corrupt=(), keep=None, **cfg):
+    """The descent against a fresh peer: frames written stamped (those in ``corrupt`` as broken files),
+    the loop run on them with truth boxes (starting late_s after frame 0's capture time). Returns
+    (stats, records, LANDING_TARGETs the peer received, the peer's boot time, t0, link); ``keep``, a
+    dict, also gets the loop."""
     cam, pad, fr = frames
     port = free_port()
     t0 = time.time() + 2.0
-    truth_file = write_frames(tmp_path / "frames", fr, t0)
+    truth_file = write_frames(tmp_path / "frames", fr, t0, corrupt=corrupt)
     peer_out = tmp_path / "peer.jsonl"
     peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, *peer_args)
     link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0, **(link_kwargs or {}))
@@ -460,6 +427,8 @@ def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None,
             while time.time() < t0 + 0.15 + late_s:
                 time.sleep(0.01)
             loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log", **cfg)
+            if keep is not None:
+                keep["loop"] = loop
             stats = loop.run()
             log.close()
             time.sleep(0.3)

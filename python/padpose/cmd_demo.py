@@ -111,7 +111,7 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     from . import _core
     from .filter import ConstantVelocityKF, FilterOptions
     from .detect import CANDIDATES
-    from .pipeline import estimate_frame, first_found
+    from .pipeline import estimate_frame, first_found_or_redetect
     from .sim.render import Ground
     from .sim.trajectory import DescentOptions, FrameWriter, descent, render_descent
     from .tracker import Tracker
@@ -149,18 +149,23 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
         res = None
         if step.box is not None:
             att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
+            steps = [step]  # this frame's box steps: the tracker's, then the detector's if it ran again
+
             def estimate(b, outline=None):
-                return estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=step.ms,  # called at once, in this iteration
+                return estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=steps[-1].ms,  # called at once
                                       prior_corners=outline)
 
             # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad;
-            # a held box comes with its outline, refined first
-            res, _ = first_found(step.candidates(CANDIDATES), lambda b: estimate(b, step.prior))
-            if step.source == "tracked" and (res is None or not res.found):
-                # the pad left the held box: the detector on this same frame
-                fallbacks += 1
-                step = tracker.detect_now(img)
-                res, _ = first_found(step.candidates(CANDIDATES), estimate)
+            # a held box comes with its outline, refined first, and when it lost the pad the detector
+            # runs on this same frame
+            def redetect():
+                steps.append(tracker.detect_now(img))
+                return steps[-1].candidates(CANDIDATES)
+
+            res, _, _, again = first_found_or_redetect(step.candidates(CANDIDATES), estimate, step.prior,
+                                                       redetect if step.source == "tracked" else None)
+            fallbacks += int(again)
+            step = steps[-1]
             if res is not None:
                 tracker.update(res)
             else:

@@ -301,7 +301,7 @@ class FlightLoop:
     # -------------------------------------------------------------- one frame
     def process(self, frame) -> dict:
         import padpose
-        from padpose.pipeline import first_found  # noqa: PLC0415 - needs the core, as _estimate
+        from padpose.pipeline import first_found_or_redetect  # noqa: PLC0415 - needs the core, as _estimate
 
         cfg = self.cfg
         link = self.link
@@ -352,16 +352,16 @@ class FlightLoop:
         def estimate(b, outline=None):
             return _estimate(frame.image, b, self.camera, self.pad, prior, self.pose_options, self.method, outline)
 
-        fr, k = first_found(boxes, lambda b: estimate(b, held))
-        if not fr.found and self.tracker is not None and info.get("source") == "tracked":
+        def redetect():
             # The pad left the held box (fast motion): the detector on this same frame, not the next.
+            nonlocal info
             step = self.tracker.detect_now(frame.image)
-            again = step.candidates(cfg["detector.candidates"])
             info = {**step.to_json(), "fallback_from": "tracked", "box": info.get("box")}
             rec["box"] = info
-            if again:
-                boxes = again
-                fr, k = first_found(boxes, estimate)
+            return step.candidates(cfg["detector.candidates"])
+
+        tracked = self.tracker is not None and info.get("source") == "tracked"
+        fr, k, boxes, _ = first_found_or_redetect(boxes, estimate, held, redetect if tracked else None)
         rec["ms_estimate"] = round(1e3 * (time.perf_counter() - t0), 2)
         if len(boxes) > 1 or "fallback_from" in info:
             b = boxes[k]

@@ -100,6 +100,23 @@ def first_found(boxes, estimate) -> tuple[FrameResult | None, int]:
     return first, (0 if first is not None else -1)
 
 
+def first_found_or_redetect(boxes, estimate, held=None, redetect=None):
+    """``first_found`` for one frame of a tracked flight: the boxes are tried with ``estimate(box,
+    held)`` (a tracked box comes with its held outline, refined first); when none gives the pad and
+    ``redetect`` is given (the boxes were the tracker's held box), ``redetect() -> boxes`` runs the
+    detector on this same frame and its boxes are tried without the outline, so a frame is not lost
+    to a pad that moved out of the held box. Returns (result, index, the boxes that index is into,
+    whether the detector was run again)."""
+    res, k = first_found(boxes, lambda b: estimate(b, held))
+    if redetect is None or (res is not None and res.found):
+        return res, k, boxes, False
+    again = redetect()
+    if again:
+        boxes = again
+        res, k = first_found(boxes, estimate)
+    return res, k, boxes, True
+
+
 def _bbox(b):
     if isinstance(b, _core.Box):
         return [b.x, b.y, b.w, b.h]
