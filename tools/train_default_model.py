@@ -144,7 +144,7 @@ def helipad_split(out_dir: Path) -> Path:
 
 
 def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int, time_limit: float | None = None,
-                batch: int = 32, whole: bool = False) -> dict:
+                batch: int = 32, whole: bool = False, iou_ignore: float = 0.6, ignore_cut: bool = True) -> dict:
     """Train on the real helipad photos' training part, Table 2 on the part it never saw."""
     from padpose.detect import Detector
     from padpose.train.dataset import load_data_yaml, load_samples
@@ -159,7 +159,7 @@ def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int, time_limit: f
     # whole: train on the whole 320x256 canvas instead of 192x160 crops (the videos' pads fill half
     # the frame and touch its edge; a crop cuts them and teaches them as background)
     cfg = TrainConfig(input_size=size, epochs=epochs, min_steps_per_epoch=steps, seed=seed, time_limit_s=time_limit,
-                      batch=batch, crop=None if whole else (192, 160))
+                      batch=batch, crop=None if whole else (192, 160), iou_ignore=iou_ignore, ignore_cut=ignore_cut)
     net, hist = train(items_from_samples(tr, size), items_from_samples(va, size), cfg)
     model = out_dir / "helipad.onnx"
     meta = {"data": "helipad-photos img_001-160 + helipad-frames 125848"}
@@ -175,7 +175,9 @@ def run_helipad(out_dir: Path, epochs: int, steps: int, seed: int, time_limit: f
            "table2": [r.as_dict() for r in rows],
            "command": f"python tools/train_default_model.py --helipad {out_dir} --epochs {epochs} "
                       f"--steps-per-epoch {steps} --batch {batch}" + (f" --time-limit {time_limit:g}" if time_limit else "")
-                      + (" --whole" if whole else "")}
+                      + (f" --seed {seed}" if seed else "")
+                      + (" --whole" if whole else "") + (f" --iou-ignore {iou_ignore:g}" if iou_ignore != 0.6 else "")
+                      + ("" if ignore_cut else " --no-ignore-cut")}
     (out_dir / "table2.json").write_text(json.dumps(res, indent=1) + "\n")
     return res
 
@@ -201,13 +203,17 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--batch", type=int, default=32, help="crops per step")
     ap.add_argument("--whole", action="store_true", help="--helipad: train on whole canvases, not crops")
+    ap.add_argument("--iou-ignore", type=float, default=0.6,
+                    help="cells whose box fits a pad at this IoU are not background (1: off)")
+    ap.add_argument("--no-ignore-cut", action="store_true",
+                    help="teach pads the crop cuts as background (the old loss)")
     ap.add_argument("--skip-train", action="store_true", help="only evaluate the model at --out")
     ap.add_argument("--helipad", default=None, metavar="OUT_DIR",
                     help="instead: train on the real helipad photos (scene split), Table 2 on the rest")
     args = ap.parse_args(argv)
     if args.helipad:
         run_helipad(Path(args.helipad), args.epochs, args.steps_per_epoch, args.seed, args.time_limit, args.batch,
-                    args.whole)
+                    args.whole, args.iou_ignore, not args.no_ignore_cut)
         return 0
 
     import padpose
@@ -240,7 +246,8 @@ def main(argv=None) -> int:
                              noise=0.02)
         cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=args.batch, lr=4e-3, crop=crop, stem=args.stem,
                           min_steps_per_epoch=args.steps_per_epoch, seed=args.seed, augment=aug,
-                          time_limit_s=args.time_limit, threads=args.threads)
+                          time_limit_s=args.time_limit, threads=args.threads, iou_ignore=args.iou_ignore,
+                          ignore_cut=not args.no_ignore_cut)
         val_items = _items(va, size)
         net, hist = train(_items(tr, size), val_items[:100], cfg, log=lambda s: print(s, file=sys.stderr))
         del tr

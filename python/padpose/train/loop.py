@@ -93,7 +93,8 @@ def _batch_tensors(items: list[Item]):
     return imgs, boxes, corners
 
 
-def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64) -> float:
+def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64, iou_ignore: float = 1.0) -> float:
+    """Mean loss on whole canvases (no augmentation), with the training's IoU ignore rule."""
     if not items:
         return float("nan")
     net.eval()
@@ -102,7 +103,7 @@ def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64) -> float:
         for i in range(0, len(items), batch):
             chunk = items[i:i + batch]
             imgs, boxes, _ = _batch_tensors(chunk)
-            loss, _ = detection_loss(net(imgs), boxes, net.stride)
+            loss, _ = detection_loss(net(imgs), boxes, net.stride, iou_ignore=iou_ignore)
             tot += float(loss) * len(chunk)
             n += len(chunk)
     return tot / n
@@ -167,7 +168,7 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
                 bar.update(1, f"ep {ep + 1}/{cfg.epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
         if done == 0:
             break
-        val = evaluate_loss(net, val_items)
+        val = evaluate_loss(net, val_items, iou_ignore=cfg.iou_ignore)
         hist["epoch"].append(ep + 1)
         hist["train_loss"].append(ep_loss / done)
         hist["val_loss"].append(val)
