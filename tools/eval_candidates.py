@@ -4,7 +4,7 @@ threshold) against the model's boxes scored >= MIN_SCORE verified by the corner 
 `padpose.detect.CANDIDATES` boxes tried in turn, `padpose.pipeline.first_found`), as the flight loop,
 `padpose demo`, `padpose bench` and `padpose estimate` use it.
 
-    PYTHONPATH=build/python .venv/bin/python tools/eval_candidates.py [--min-score 0.868,0.6,0.4,0.3]
+    PYTHONPATH=build/python .venv/bin/python tools/eval_candidates.py [--min-score 0.946,0.6,0.4,0.3]
         [--cache out/renders] [--pad 300] [--free 1000] [--json]
 
 Frames: the 300 pad renders (640x480, pads 10-320 px, test grounds, seed 777000) and 1000 pad-free renders
@@ -29,8 +29,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 epilog="Example: tools/eval_candidates.py --min-score 0.868,0.4 --free 200")
-    ap.add_argument("--min-score", default="0.868,0.6,0.4,0.3", help="candidate thresholds, comma separated")
+                                 epilog="Example: tools/eval_candidates.py --min-score 0.946,0.4 --free 200")
+    ap.add_argument("--min-score", default="0.946,0.6,0.4,0.3", help="candidate thresholds, comma separated")
     ap.add_argument("--cache", default=str(ROOT / "out" / "renders"), help="render cache of train_default_model.py")
     ap.add_argument("--pad", type=int, default=300, help="pad renders (default 300)")
     ap.add_argument("--free", type=int, default=1000, help="pad-free renders (default 1000)")
