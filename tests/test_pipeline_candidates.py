@@ -67,6 +67,50 @@ def test_a_bad_box_does_not_stop_the_search(scene):
     assert res.bbox == outside
 
 
+def test_a_refused_box_gets_a_second_look_grown(monkeypatch):
+    """The bench frame the full pipeline once missed: 30 m, a 25 x 28 px pad, the detector's box (score 1.0,
+    within a pixel of the truth; its numbers here, so the test needs no model). The corner stage refuses
+    that box and takes it grown 1.15x: the pad is found, with the corners on the truth."""
+    from padpose import pipeline
+    from padpose.sim.composite import pad_target, render_composite
+    from padpose.sim.render import pad_truth
+
+    cam = _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset("paper")
+    R = np.array([[-0.2850784706046974, -0.9556624474435019, -0.0737533195455125],
+                  [-0.949801842748745, 0.2919978245717758, -0.11231086303843606],
+                  [0.12886708310804043, 0.038033629745873807, -0.9909322468764347]])
+    C = np.array([0.9873756149791619, -0.3230764787758522, 29.970643098414335])
+    s = 83138097
+    img = render_composite(cam, R, C, pad_target(pad, seed=s), ground=Ground("procedural", seed=s % 1000),
+                           supersample=3, seed=s, noise_sigma=1.5, blur_sigma=0.6, jpeg_quality=90)
+    truth = pad_truth(cam, pad, R, C)
+    box = [244.3366105238335, 217.29098472574978, 25.33085383546947, 28.206809536987947]
+    first = estimate_frame(img, box, cam, pad, second_look=None)
+    assert not first.found and first.reason == "pad edges not found around the outline"
+    res = estimate_frame(img, box, cam, pad)
+    assert res.found and res.second_look
+    assert _corner_err(res, truth) < 0.5  # 0.22 px: a 25 px pad at 30 m, JPEG 90
+    g = pipeline.grown_box(box, pipeline.SECOND_LOOK, 640, 480)
+    assert res.bbox == pytest.approx([g.x, g.y, g.w, g.h])
+    assert g.w == pytest.approx(1.15 * box[2]) and g.x + g.w / 2 == pytest.approx(box[0] + box[2] / 2)
+    # the same box in, the same result out (replay)
+    again = estimate_frame(img, box, cam, pad)
+    assert np.allclose(again.pose.position_m, res.pose.position_m, atol=0)
+    # clipped to the image
+    e = pipeline.grown_box([600.0, 450.0, 40.0, 30.0], 1.5, 640, 480)
+    assert e.x + e.w == pytest.approx(640.0) and e.y + e.h == pytest.approx(480.0)
+    # no second look for a box under 16 px, nor for a tracked box (held outline): one corner run each
+    calls = []
+    real = pipeline.run_stages
+    monkeypatch.setattr(pipeline, "run_stages", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert not estimate_frame(img, [100.0, 100.0, 13.0, 12.0], cam, pad).found and len(calls) == 1
+    held = np.asarray(truth["corners_px"]) + [40.0, 0.0]
+    assert not estimate_frame(img, [284.0, 217.0, 25.0, 28.0], cam, pad, prior_corners=held.tolist()).found
+    assert len(calls) == 2
+    assert not estimate_frame(img, [100.0, 100.0, 30.0, 30.0], cam, pad).found and len(calls) == 4
+
+
 @pytest.mark.skipif(importlib.util.find_spec("onnxruntime") is None,
                     reason="onnxruntime is not installed (pip install onnxruntime)")
 def test_candidate_detector_threshold():
