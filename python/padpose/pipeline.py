@@ -166,7 +166,10 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
             or max(res.bbox[2], res.bbox[3]) < SECOND_LOOK_MIN_PX:
         return res
     h, w = np.asarray(image).shape[:2]
-    again = stages(grown_box(box, float(second_look), w, h), detect_ms)
+    try:
+        again = stages(grown_box(box, float(second_look), w, h), detect_ms)
+    except ValueError:  # the grown box is not one the core takes: the first answer stands
+        return res
     again.ms["corners"] = again.ms.get("corners", 0.0) + res.ms.get("corners", 0.0)
     again.ms["pose"] = again.ms.get("pose", 0.0) + res.ms.get("pose", 0.0)
     if not again.found:
