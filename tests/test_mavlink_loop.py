@@ -181,10 +181,21 @@ def test_landing_target_matches_truth(tmp_path, descent, autopilot):
 
 @needs_pymavlink
 def test_reconnect_after_peer_restart(tmp_path, descent):
-    """TCP link; the autopilot process is killed at 0.5 s and a new one started 0.7 s later (past the
+    """TCP link; the autopilot process is killed at 1.0 s and a new one started 0.7 s later (past the
     loop's 0.4 s link timeout, so some frames are surely processed with no autopilot): the loop goes on,
     reopens the link, sends again, and the log has every frame."""
+    from padpose.sim import render
+
     cam, pad, frames = descent
+    # 4.8 s of the descent (48 frames at 10 fps, the 24 of the fixture and 24 more): the new peer's process
+    # takes up to a second to start, and 2.4 s left it too few frames (CI once saw 1 target before the
+    # kill at 0.5 s, and once none after the restart)
+    for i in range(len(frames), 2 * N_FRAMES):
+        tr = mavpeer.truth_frame(i / FPS)
+        img, truth = render.render_frame(cam, pad, tr["R_pad_cam"], tr["position_m"], supersample=1, seed=100 + i,
+                                         blur_sigma=0.5, noise_sigma=1.5)
+        frames = frames + [(img, truth, tr)]
+    kill = 1.0
     port = free_port(socket.SOCK_STREAM)
     t0 = time.time() + 2.0
     truth_file = write_frames(tmp_path / "frames", frames, t0)
@@ -195,7 +206,7 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     import threading
 
     def chaos():
-        while time.time() < t0 + 0.5:
+        while time.time() < t0 + kill:
             time.sleep(0.01)
         peer.kill()
         peer.wait()
@@ -221,7 +232,7 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
                 p.kill()
                 p.wait()
     recs = read_records(tmp_path / "log")
-    assert [r["index"] for r in recs] == list(range(N_FRAMES))  # every frame logged, in order
+    assert [r["index"] for r in recs] == list(range(len(frames)))  # every frame logged, in order
     assert link.counts["reconnects"] >= 1
     _, got1 = read_peer(out1)
     heads2, got2 = read_peer(out2)
@@ -230,13 +241,13 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     # gap may be processed after the new peer is up: then it is sent, rightly)
     dead = [r for r in recs if r.get("link") and not r["link"]["connected"]]
     assert dead and all(not r["sent"] for r in dead)
-    # the link is seen down only after the kill at t0 + 0.5 (a frame captured before it but processed after,
+    # the link is seen down only after the kill at t0 + kill (a frame captured before it but processed after,
     # when the loop lags under load, is rightly one of them)
-    assert all(t0 + 0.5 <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
+    assert all(t0 + kill <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
                                                           round(r["t_start"] - t0, 3)) for r in dead]
     # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
     boot2 = heads2[0]["peer_boot0"]
-    sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + 0.6)
+    sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + kill + 0.1)
     for m in got2:
         assert min(abs(ref_time(m, "ardupilot", boot2) - t) for t in sent2) < 0.005
 
