@@ -583,25 +583,34 @@ def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
         tmp_path, descent, autopilot, peer_args=("--autopilot", autopilot, "--mode", f"LOITER,1.25,{mode},2.05,LOITER"),
         **{"activation.mode": "autopilot_mode"})
     assert stats is not None
-    # The mode is known from when its HEARTBEAT arrived; on this shared machine that can be tens of ms
-    # after the switch, so the frame just after each switch (50 ms) may go either way.
+    assert len(recs) == N_FRAMES
+    # The loop knows a mode from when its HEARTBEAT arrived (the peer sends it at once on a switch). On a
+    # loaded machine that has been 150 ms after the switch (CI at 1e35458: frame 22, 2.2 s, was still
+    # LAND), so the frames are judged against the arrival times the link recorded, and the lag is bounded.
+    changes = list(link._mode_changes)
+    assert [m for _, m in changes] == ["LOITER", mode, "LOITER"], changes
+    (t_first_mode, _), (t_on_rx, _), (t_off_rx, _) = changes  # a slow start can put the first after t0
     t_on, t_off = t0 + 1.25, t0 + 2.05
-    before = [r for r in recs if r["t_capture"] < t_on]
-    during = [r for r in recs if t_on + 0.1 < r["t_capture"] < t_off]
-    after = [r for r in recs if r["t_capture"] > t_off + 0.1]
-    assert (len(before), len(during), len(after)) == (13, 7, 2)
-    t_first_mode = link._mode_changes[0][0]  # when the first HEARTBEAT arrived (a slow start can be after t0)
+    assert t_on <= t_on_rx < t_on + 0.5 and t_off <= t_off_rx < t_off + 0.5, (t_on_rx - t_on, t_off_rx - t_off)
+    before = [r for r in recs if r["t_capture"] < t_on_rx]
+    during = [r for r in recs if t_on_rx <= r["t_capture"] < t_off_rx]
+    after = [r for r in recs if r["t_capture"] >= t_off_rx]
+    assert len(before) >= 13 and len(during) >= 4 and len(after) >= 2, (len(before), len(during), len(after))
     for r in before + after:
         why = ("inactive (mode LOITER, starts in LAND or RTL)" if r["t_capture"] >= t_first_mode else
                "inactive (no flight mode from the autopilot's HEARTBEAT yet)")
         assert not r["sent"] and r["gates"] == [why], r
-    active = [r for r in recs if r["active"]]
-    assert active[0]["activated"] == f"mode {mode}" and active[0]["index"] in (13, 14)
-    assert all(r["active"] for r in during) and all(r["sent"] for r in active[1:])  # confirmed on its 2nd frame
+    assert all(r["active"] for r in during) and not any(r["active"] for r in before + after)
+    assert during[0]["activated"] == f"mode {mode}" and not during[0]["sent"]  # a new track: confirmed on its 2nd
+    # After that every frame is sent, but for the staleness gate (processed more than 0.5 s after capture on
+    # a loaded machine), at most twice.
+    unsent = [(r["index"], r["gates"]) for r in during[1:] if not r["sent"]]
+    assert len(unsent) <= 2 and all(g and g[0].startswith("too old: ") for _, g in unsent), unsent
     assert link.mode == "LOITER"
-    t_refs = [ref_time(m, autopilot, boot0) for m in got]
-    assert got and t_on < min(t_refs) and max(t_refs) < t_off + 0.3
-    assert len(got) == stats.sent == len(active) - 1 and 6 <= stats.sent <= 8
+    t_refs = [ref_time(m, autopilot, boot0) for m in got]  # a target is predicted to its send time
+    assert got and t_on_rx - 0.02 < min(t_refs) and max(t_refs) < t_off_rx + 0.5, (min(t_refs) - t_on_rx,
+                                                                                  max(t_refs) - t_off_rx)
+    assert len(got) == stats.sent == len(during) - 1 - len(unsent)
     check_targets(got, recs, autopilot, boot0, t0)
 
 
