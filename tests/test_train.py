@@ -308,6 +308,28 @@ def test_pick_threshold_drops_the_weaker_false_positives():
     assert Fake.options.score_threshold == 0.3  # left as it was
 
 
+def test_threshold_above_pad_free_sits_just_above_the_best_false_score():
+    """The bundled model's rule: the best score on pad-free images + 0.02, within [0.3, 0.95]."""
+    from padpose.detect import Detection, DetectorOptions
+    from padpose.train.evaluate import threshold_above_pad_free
+
+    class Fake:
+        options = DetectorOptions(score_threshold=0.9)
+
+        def __init__(self, scores):
+            self.scores = iter(scores)
+
+        def detect(self, img):
+            out = [Detection(1, 1, 5, 5, s) for s in next(self.scores)]
+            return [d for d in out if d.score >= self.options.score_threshold]
+
+    imgs = [np.zeros((20, 20, 3), np.uint8)] * 3
+    assert threshold_above_pad_free(Fake([[0.2, 0.61], [], [0.4]]), imgs) == (pytest.approx(0.63), 0.61)
+    assert threshold_above_pad_free(Fake([[], [0.04], []]), imgs) == (0.3, 0.0)  # below the 0.05 floor it scores
+    assert threshold_above_pad_free(Fake([[0.99], [], []]), imgs) == (0.95, 0.99)  # capped
+    assert Fake.options.score_threshold == 0.9
+
+
 @needs_torch
 def test_time_limit_stops_training_and_anneals_the_schedule():
     """TrainConfig.time_limit_s: training stops once the wall-clock budget is spent (here after a

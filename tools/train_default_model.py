@@ -26,24 +26,16 @@ from pathlib import Path
 import numpy as np
 
 
-def _render_cached(path: Path, n: int, seed: int, split: str, spec):
-    from padpose.train.renders import render_frames
-
-    if path.is_file():
-        z = np.load(path, allow_pickle=False)
-        if int(z["n"]) == n and int(z["seed"]) == seed:
-            images, boxes, corners = z["images"], z["boxes"], z["corners"]  # read each array once
-            return [(images[i], None if np.isnan(boxes[i, 0]) else boxes[i], None if np.isnan(boxes[i, 0])
-                     else corners[i]) for i in range(n)], 0.0
-    t0 = time.monotonic()
-    frames = render_frames(n, seed, split, spec, progress=True)
-    dt = time.monotonic() - t0
-    images = np.stack([f[0] for f in frames])
-    boxes = np.array([f[1] if f[1] is not None else np.full(4, np.nan) for f in frames])
-    corners = np.array([f[2] if f[2] is not None else np.full((4, 2), np.nan) for f in frames])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, images=images, boxes=boxes, corners=corners, n=n, seed=seed)
-    return frames, dt
+def _load_chunk(path: Path, n: int, seed: int):
+    """The frames of a cached chunk written by ``render_chunk``, or None when it is missing or stale."""
+    if not path.is_file():
+        return None
+    z = np.load(path, allow_pickle=False)
+    if int(z["n"]) != n or int(z["seed"]) != seed:
+        return None
+    images, boxes, corners = z["images"], z["boxes"], z["corners"]  # read each array once
+    return [(images[i], None if np.isnan(boxes[i, 0]) else boxes[i], None if np.isnan(boxes[i, 0])
+             else corners[i]) for i in range(n)]
 
 
 # Bumped whenever the renders or their truth change, so a stale cache is never reused. v2: truth
@@ -54,12 +46,14 @@ RENDER_VERSION = "v2"
 
 def render_chunk(cache: Path, split: str, n: int, seed: int, spec, full_size: bool):
     """One cached chunk of renders (``cache/{split}_{full|half}_{RENDER_VERSION}_{n}_{seed}.npz``):
-    frames as ``_render_cached`` returns them. Chunks let two processes render in parallel."""
+    ([(image, box or None, corners or None), ...], seconds spent rendering: 0 from the cache). The
+    only writer of the cache; chunks let two processes render in parallel."""
     from padpose.train.renders import render_frames
 
     path = cache / f"{split}_{'full' if full_size else 'half'}_{RENDER_VERSION}_{n}_{seed}.npz"
-    if path.is_file():
-        return _render_cached(path, n, seed, split, spec)
+    frames = _load_chunk(path, n, seed)
+    if frames is not None:
+        return frames, 0.0
     t0 = time.monotonic()
     frames = render_frames(n, seed, split, spec, full_size=full_size, progress=True)
     dt = time.monotonic() - t0
@@ -80,19 +74,6 @@ def _items(frames, size):
         else:
             out.append(item_from_image(img, box[None], size, corners[None], f"r{k}"))
     return out
-
-
-def pick_threshold(det, frames, margin: float = 0.02) -> float:
-    """Just above the best score on any pad-free frame (a threshold >= 0.3 with no false positive
-    on them; with 1000 frames, about 1 in 1000 new pad-free frames is expected to pass it)."""
-    det.options.score_threshold = 0.05
-    worst = 0.0
-    for img, box, _ in frames:
-        if box is None:
-            d = det.detect(img)
-            if d:
-                worst = max(worst, d[0].score)
-    return float(max(0.3, min(0.95, worst + margin)))
 
 
 def evaluate_renders(det, n_pad: int, n_free: int, seed: int, cache: Path | None = None) -> dict:
@@ -219,6 +200,7 @@ def main(argv=None) -> int:
     import padpose
     from padpose.detect import Detector
     from padpose.train.augment import AugmentOptions
+    from padpose.train.evaluate import threshold_above_pad_free
     from padpose.train.loop import TrainConfig, save_outputs, train
     from padpose.train.renders import RenderSpec
 
@@ -250,8 +232,7 @@ def main(argv=None) -> int:
                           ignore_cut=not args.no_ignore_cut)
         val_items = _items(va, size)
         net, hist = train(_items(tr, size), val_items[:100], cfg, log=lambda s: print(s, file=sys.stderr))
-        del tr
-        val_items = None
+        del tr, val_items
         info["train_seconds"] = hist["train_seconds"]
         info["train_steps"] = hist["steps"]
         data = f"{args.renders} padpose.sim 640x480 renders (train grounds)"
@@ -260,7 +241,7 @@ def main(argv=None) -> int:
         # pad-free frames on training grounds, new seeds: the threshold is set on these
         vfree, dt_vf = render_chunk(cache, "train", args.val_free, 2500 + args.seed, RenderSpec(empty=1.0), True)
         info["render_seconds"] = round(info["render_seconds"] + dt_vf, 1)
-        thr = pick_threshold(det, va + vfree)
+        thr, _ = threshold_above_pad_free(det, [f[0] for f in va + vfree if f[1] is None])
         info["threshold_frames"] = sum(1 for f in va + vfree if f[1] is None)
         save_outputs(net, hist, out, cfg, {"score_threshold": f"{thr:.3f}", "data": data})
         info["score_threshold"] = thr

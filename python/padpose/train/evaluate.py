@@ -136,11 +136,9 @@ def by_size(predictions, truths, ranges=((16, 1e9), (12, 16), (0, 12)), threshol
     return out
 
 
-def pick_threshold(detector, images, truths, iou: float = 0.5, grid=None) -> tuple[float, float]:
-    """The score threshold with the best F1 at ``iou`` on these (training) images: (threshold, F1).
-
-    Pick it on the training images, never on the images you report Table 2 for.
-    """
+def _scored(detector, images) -> list[np.ndarray]:
+    """Every box the detector gives at score 0.05 or more, per image: K x 5 [x, y, w, h, score] (its own
+    threshold is left as it was)."""
     import padpose
 
     old = detector.options.score_threshold
@@ -152,9 +150,31 @@ def pick_threshold(detector, images, truths, iou: float = 0.5, grid=None) -> tup
             scored.append(np.array([[d.x, d.y, d.w, d.h, d.score] for d in detector.detect(img)], float).reshape(-1, 5))
     finally:
         detector.options.score_threshold = old
+    return scored
+
+
+def pick_threshold(detector, images, truths, iou: float = 0.5, grid=None) -> tuple[float, float]:
+    """The score threshold with the best F1 at ``iou`` on these (training) images: (threshold, F1).
+
+    Pick it on the training images, never on the images you report Table 2 for. (The bundled model's
+    rule, set against a false-positive rate, is ``threshold_above_pad_free``.)
+    """
+    scored = _scored(detector, images)
     best = (0.3, -1.0)
     for t in grid if grid is not None else np.round(np.arange(0.3, 0.951, 0.05), 2):
         f1 = table2([p[p[:, 4] >= t, :4] for p in scored], truths, (iou,))[0].f1
         if f1 > best[1] + 1e-9:
             best = (float(t), float(f1))
     return best
+
+
+def threshold_above_pad_free(detector, images, margin: float = 0.02, floor: float = 0.3,
+                             cap: float = 0.95) -> tuple[float, float]:
+    """The score threshold just above the best score the detector gives on any of these pad-free images
+    (+ ``margin``, kept within [floor, cap]): (threshold, that best score; 0 when it found nothing).
+
+    The bundled model's rule (``tools/train_default_model.py``), for a false-positive target: set on
+    1000 pad-free images, about 1 in 1000 new ones is expected to pass it.
+    """
+    worst = max((float(p[:, 4].max()) for p in _scored(detector, images) if len(p)), default=0.0)
+    return float(max(floor, min(cap, worst + margin))), worst
