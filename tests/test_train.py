@@ -288,6 +288,12 @@ def test_cut_pads_are_ignored_not_taught_as_background():
     m = ignore_mask(g1, [out[1]], 8, None, iou_ignore=0.6)
     assert m.sum() >= len(iou_cells) >= 4 and all(bool(m[0, y, x]) for y, x in iou_cells)
     assert not m[0, 0, 23] and not m[0, 19, 0]  # far cells stay background
+    # Several pads (and several cut pads) in one image: the mask is the union of each one's.
+    two = torch.tensor([[40.0, 40.0, 120.0, 120.0], [100.0, 60.0, 180.0, 140.0]])
+    cuts = torch.tensor([[0.0, 0.0, 30.0, 20.0], [150.0, 0.0, 192.0, 30.0]])
+    m2 = ignore_mask(g1, [two], 8, [cuts], iou_ignore=0.6)
+    each = [ignore_mask(g1, [two[k:k + 1]], 8, [cuts[k:k + 1]], iou_ignore=0.6) for k in range(2)]
+    assert torch.equal(m2, each[0] | each[1]) and m2.sum() > max(int(e.sum()) for e in each)
 
 
 def test_pick_threshold_drops_the_weaker_false_positives():

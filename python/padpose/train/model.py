@@ -100,16 +100,16 @@ def decode(grid: torch.Tensor, stride: int = STRIDE) -> torch.Tensor:
 
 
 def _giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """IoU and generalised IoU of matching rows of two K x 4 xyxy tensors."""
-    iw = (torch.minimum(a[:, 2], b[:, 2]) - torch.maximum(a[:, 0], b[:, 0])).clamp(min=0)
-    ih = (torch.minimum(a[:, 3], b[:, 3]) - torch.maximum(a[:, 1], b[:, 1])).clamp(min=0)
+    """IoU and generalised IoU of two ... x 4 xyxy tensors (matching rows, or any shapes that broadcast)."""
+    iw = (torch.minimum(a[..., 2], b[..., 2]) - torch.maximum(a[..., 0], b[..., 0])).clamp(min=0)
+    ih = (torch.minimum(a[..., 3], b[..., 3]) - torch.maximum(a[..., 1], b[..., 1])).clamp(min=0)
     inter = iw * ih
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    area_a = (a[..., 2] - a[..., 0]) * (a[..., 3] - a[..., 1])
+    area_b = (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])
     union = area_a + area_b - inter + 1e-9
     iou = inter / union
-    cw = torch.maximum(a[:, 2], b[:, 2]) - torch.minimum(a[:, 0], b[:, 0])
-    ch = torch.maximum(a[:, 3], b[:, 3]) - torch.minimum(a[:, 1], b[:, 1])
+    cw = torch.maximum(a[..., 2], b[..., 2]) - torch.minimum(a[..., 0], b[..., 0])
+    ch = torch.maximum(a[..., 3], b[..., 3]) - torch.minimum(a[..., 1], b[..., 1])
     hull = cw * ch + 1e-9
     return iou, iou - (hull - union) / hull
 
@@ -158,18 +158,20 @@ def ignore_mask(grid: torch.Tensor, boxes: list[torch.Tensor], stride: int = STR
     mask = torch.zeros((n, gh, gw), dtype=torch.bool, device=grid.device)
     cy = (torch.arange(gh, device=grid.device, dtype=torch.float32) + 0.5) * stride
     cx = (torch.arange(gw, device=grid.device, dtype=torch.float32) + 0.5) * stride
-    for i, b in enumerate(ignore or []):
-        for x1, y1, x2, y2 in b.reshape(-1, 4).tolist():
-            inside_y = (cy >= y1) & (cy <= y2)
-            inside_x = (cx >= x1) & (cx <= x2)
-            mask[i] |= inside_y[:, None] & inside_x[None, :]
+    for i, b in enumerate(ignore or []):  # a cell centre inside any of the image's ignore boxes (gh x gw x K)
+        b = b.reshape(-1, 4).to(cy)
+        if len(b):
+            inside_y = (cy[:, None] >= b[:, 1]) & (cy[:, None] <= b[:, 3])
+            inside_x = (cx[:, None] >= b[:, 0]) & (cx[:, None] <= b[:, 2])
+            mask[i] |= (inside_y[:, None, :] & inside_x[None, :, :]).any(dim=2)
     if iou_ignore < 1.0 and any(b.numel() for b in boxes):
         with torch.no_grad():
             pred = decode(grid.detach(), stride).reshape(n, -1, 4)
-            for i, b in enumerate(boxes):
-                for row in b.reshape(-1, 4):
-                    iou, _ = _giou(pred[i], row.expand_as(pred[i]))
-                    mask[i] |= (iou >= iou_ignore).reshape(gh, gw)
+            for i, b in enumerate(boxes):  # every cell's box against every target of the image (cells x K)
+                b = b.reshape(-1, 4).to(pred)
+                if len(b):
+                    iou, _ = _giou(pred[i][:, None, :], b[None, :, :])
+                    mask[i] |= (iou >= iou_ignore).any(dim=1).reshape(gh, gw)
     return mask
 
 
