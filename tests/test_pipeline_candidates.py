@@ -91,14 +91,14 @@ def test_a_refused_box_gets_a_second_look_grown(monkeypatch):
     res = estimate_frame(img, box, cam, pad)
     assert res.found and res.second_look
     assert _corner_err(res, truth) < 0.5  # 0.22 px: a 25 px pad at 30 m, JPEG 90
-    g = pipeline.grown_box(box, pipeline.SECOND_LOOK, 640, 480)
+    g = _core.roi_from_box(_core.Box(*box), pipeline.SECOND_LOOK, 640, 480)
     assert res.bbox == pytest.approx([g.x, g.y, g.w, g.h])
     assert g.w == pytest.approx(1.15 * box[2]) and g.x + g.w / 2 == pytest.approx(box[0] + box[2] / 2)
     # the same box in, the same result out (replay)
     again = estimate_frame(img, box, cam, pad)
     assert np.allclose(again.pose.position_m, res.pose.position_m, atol=0)
     # clipped to the image
-    e = pipeline.grown_box([600.0, 450.0, 40.0, 30.0], 1.5, 640, 480)
+    e = _core.roi_from_box(_core.Box(600.0, 450.0, 40.0, 30.0), 1.5, 640, 480)
     assert e.x + e.w == pytest.approx(640.0) and e.y + e.h == pytest.approx(480.0)
     # no second look for a box under 16 px, nor for a tracked box (held outline): one corner run each
     calls = []

@@ -128,15 +128,6 @@ SECOND_LOOK = 1.15  # a box the corner stage refuses is tried once more, grown t
 SECOND_LOOK_MIN_PX = 16.0  # when its longer side is at least this (the flight loop sends nothing smaller)
 
 
-def grown_box(box, factor: float, width: int, height: int):
-    """``box`` scaled by ``factor`` about its centre and clipped to the ``width`` x ``height`` image."""
-    b = _box(box)
-    cx, cy = b.x + b.w / 2, b.y + b.h / 2
-    x0, y0 = max(0.0, cx - factor * b.w / 2), max(0.0, cy - factor * b.h / 2)
-    x1, y1 = min(float(width), cx + factor * b.w / 2), min(float(height), cy + factor * b.h / 2)
-    return _core.Box(x0, y0, max(1.0, x1 - x0), max(1.0, y1 - y0))
-
-
 def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
                    detect_ms=0.0, prior_corners=None, second_look: float | None = SECOND_LOOK) -> FrameResult:
     """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or
@@ -144,10 +135,11 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
     refined first. Bad input raises ValueError; "no pad here" is ``found=False``.
 
     ``second_look``: when a box without a prior, ``SECOND_LOOK_MIN_PX`` or more on its longer side, gives
-    no pad, the same frame is tried once more with the box grown by this factor (None: not). At 20-30 px
-    the corner stage depends on its exact ROI: on the detector's test renders it refused 10 right boxes
-    of pads >= 16 px, and took 5 of them at 1.15x. The second result passes the same checks; its
-    ``bbox`` is the grown box, and the same box in gives the same result out (replay). Smaller boxes get
+    no pad, the same frame is tried once more with the box grown by this factor about its centre and
+    clipped to the image (``_core.roi_from_box``; None or <= 1: not). At 20-30 px the corner stage
+    depends on its exact ROI: on the detector's test renders it refused 10 right boxes of pads >= 16 px,
+    and took 5 of them at 1.15x. The second result passes the same checks; its ``bbox`` is the grown
+    box, and the same box in gives the same result out (replay). Smaller boxes get
     no second look: on 1000 pad-free test renders the one false pose it gave came from a 13 x 12 px box."""
     copt = corner_options or _core.CornerOptions()
     popt = pose_options or _core.PoseOptions()
@@ -162,12 +154,12 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
             ms)
 
     res = stages(box, detect_ms)
-    if res.found or prior_corners is not None or not second_look or second_look == 1.0 \
+    if res.found or prior_corners is not None or not second_look or second_look <= 1.0 \
             or max(res.bbox[2], res.bbox[3]) < SECOND_LOOK_MIN_PX:
         return res
     h, w = np.asarray(image).shape[:2]
-    try:
-        again = stages(grown_box(box, float(second_look), w, h), detect_ms)
+    try:  # the box grown about its centre and clipped to the image, as the core grows its corner ROI
+        again = stages(_core.roi_from_box(_box(box), float(second_look), w, h), detect_ms)
     except ValueError:  # the grown box is not one the core takes: the first answer stands
         return res
     again.ms["corners"] = again.ms.get("corners", 0.0) + res.ms.get("corners", 0.0)
