@@ -34,6 +34,10 @@ mavlink:
   target_system: 1
   # file with the MAVLink 2 signing key: 64 hex characters, 32 raw bytes, or a passphrase (SHA-256, as MAVProxy's `signing setup`); null: unsigned
   signing_key: null
+  # ask the autopilot for the messages the loop needs (MAV_CMD_SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM) on every link-up and restart, and warn when one stays below what the loop needs
+  request_streams: true
+  # ATTITUDE rate to ask for, Hz (the loop needs at least 50: attitude is interpolated at each frame's capture time)
+  attitude_hz: 100.0
   # nothing from the autopilot for this long: the link is lost and reopened, s
   link_timeout_s: 3.0
 

@@ -90,13 +90,39 @@ def open_link(cfg, log=None):
             raise UsageError(str(exc)) from exc
 
     def on_event(what, **kw):
-        print(f"padpose run: MAVLink {what} {kw if kw else ''}".rstrip(), file=sys.stderr)
         if log is not None:
             log.event("mavlink " + what, **kw)
+        if what in _LOG_ONLY:
+            return
+        print(f"padpose run: MAVLink {event_text(what, kw)}", file=sys.stderr)
 
     return MavLink(url, cfg["mavlink.autopilot"], source_system=cfg["mavlink.source_system"],
                    source_component=cfg["mavlink.source_component"], target_system=cfg["mavlink.target_system"],
-                   signing_key=key, link_timeout_s=cfg["mavlink.link_timeout_s"], on_event=on_event)
+                   signing_key=key, link_timeout_s=cfg["mavlink.link_timeout_s"], on_event=on_event,
+                   request_streams=cfg["mavlink.request_streams"], attitude_hz=cfg["mavlink.attitude_hz"],
+                   required_streams=required_streams(cfg))
+
+
+def required_streams(cfg) -> tuple[str, ...]:
+    """The autopilot messages this configuration cannot fly without (warned about when they stay low)."""
+    need = ["ATTITUDE"] if cfg["attitude.require"] or cfg["attitude.use_for_pose"] else []
+    if cfg["mavlink.autopilot"] == "px4":
+        need.append("LOCAL_POSITION_NED")
+    if cfg["activation.mode"] in ("gps", "gps_or_mode"):
+        need.append("GLOBAL_POSITION_INT")
+    return tuple(need)
+
+
+_LOG_ONLY = {"stream rates", "connect failed"}  # in the flight log's events only: periodic or repeated
+
+
+def event_text(what: str, kw: dict) -> str:
+    """One readable line for a link event: its own text when it has one, else ``key value`` pairs."""
+    if "text" in kw:
+        return f"{what}: {kw['text']}"
+    if not kw:
+        return what
+    return what + " (" + ", ".join(f"{k} {v}" for k, v in kw.items()) + ")"
 
 
 def run(args) -> int:

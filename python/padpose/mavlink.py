@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .streams import StreamKeeper, default_needs, warning_text
+
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere: MAVLink 2 (signing, extensions)
 
 
@@ -67,6 +69,31 @@ def rotation_zyx(yaw: float, pitch: float, roll: float) -> np.ndarray:
     return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
                      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
                      [-sp, cp * sr, cp * cr]])
+
+
+MAX_LOCAL_M = 1e6        # a local position or velocity component beyond this is not one a vehicle has, m
+MAX_BODY_RATE = 35.0     # rad/s (2000 deg/s, a gyro's full scale): an attitude change faster than this is not real
+
+
+def attitude_sample_ok(rpy, prev=None, t: float | None = None) -> bool:
+    """Whether an ATTITUDE sample (roll, pitch, yaw radians) can be believed: finite; roll and yaw within
+    one turn either way (autopilots send [-pi, pi] or [0, 2 pi)), pitch within +-pi/2; and, against the
+    previous sample received (``prev`` = (t, roll, pitch, yaw)), no change faster than ``MAX_BODY_RATE``.
+    A value that is not a valid angle is refused, never wrapped into one."""
+    roll, pitch, yaw = (float(x) for x in rpy)
+    if not all(math.isfinite(x) for x in (roll, pitch, yaw)):
+        return False
+    if abs(roll) > 2 * math.pi + 1e-6 or abs(yaw) > 2 * math.pi + 1e-6 or abs(pitch) > 0.5 * math.pi + 1e-6:
+        return False
+    if prev is not None and t is not None:
+        dt = t - prev[0]
+        p = prev[1:]
+        if dt > 0 and all(math.isfinite(x) and abs(x) <= 2 * math.pi + 1e-6 for x in p):
+            for a, b in zip((roll, pitch, yaw), p):
+                d = abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+                if d > MAX_BODY_RATE * dt + 0.05:
+                    return False
+    return True
 
 
 class History:
@@ -202,7 +229,8 @@ class MavLink:
     def __init__(self, url: str, autopilot: str = "ardupilot", source_system: int = 1,
                  source_component: int = 191, target_system: int = 1, baud: int = 921600,
                  signing_key: bytes | None = None, link_timeout_s: float = 3.0,
-                 history_s: float = 3.0, on_event=None):
+                 history_s: float = 3.0, on_event=None, request_streams: bool = True,
+                 attitude_hz: float = 100.0, required_streams: tuple[str, ...] | None = None):
         if autopilot not in ("ardupilot", "px4"):
             raise ValueError(f"autopilot must be ardupilot or px4, not {autopilot!r}")
         self.mavutil = _mavutil()
@@ -228,7 +256,14 @@ class MavLink:
         self._mode_lock = threading.Lock()
         self.armed = False
         self.connected = False
-        self.counts = {"received": 0, "bad_attitude": 0, "reconnects": 0, "sent_targets": 0, "timesync": 0}
+        self.counts = {"received": 0, "bad_attitude": 0, "bad_position": 0, "reconnects": 0, "sent_targets": 0,
+                       "timesync": 0, "stream_requests": 0}
+        # What the loop asks the autopilot to stream, and the rates that really arrive (padpose.streams).
+        if required_streams is None:
+            required_streams = ("ATTITUDE", "LOCAL_POSITION_NED") if autopilot == "px4" else ("ATTITUDE",)
+        self.streams = StreamKeeper(default_needs(attitude_hz, tuple(required_streams)), enabled=request_streams)
+        self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE received
+        self._next_rates_event = 0.0
         self._last_boot_ms = -1
         self._last_rx = 0.0
         self._timesync_now = True
@@ -300,6 +335,8 @@ class MavLink:
                     self._timesync_now = False
                     self._send_timesync_request()
                     next_ts = now + (0.1 if len(self._ts_samples) < 8 else 1.0)
+                if self.connected:
+                    self._keep_streams(now)
                 msg = self._conn.recv_match(blocking=True, timeout=0.05)
             except Exception as exc:  # noqa: BLE001
                 self._mark_lost(f"{type(exc).__name__}: {exc}")
@@ -335,7 +372,10 @@ class MavLink:
             if self.counts["received"] > 1:
                 self.counts["reconnects"] += 1
             self._timesync_now = True
+            self.streams.restart("link up")
+            self._next_rates_event = time.monotonic() + 3.0
             self._event("link up", reconnects=self.counts["reconnects"])
+        self.streams.on_message(mtype)
         if mtype == "HEARTBEAT":
             if msg.type in (self.mav.MAV_TYPE_GCS, self.mav.MAV_TYPE_ONBOARD_CONTROLLER):
                 return
@@ -352,18 +392,35 @@ class MavLink:
             self.armed = bool(msg.base_mode & self.mav.MAV_MODE_FLAG_SAFETY_ARMED)
         elif mtype == "TIMESYNC":
             self._handle_timesync(msg, t_rx)
+        elif mtype == "COMMAND_ACK":
+            self.streams.on_ack(msg.command, msg.result)
+        elif mtype == "SYSTEM_TIME":
+            self._check_reboot(msg.time_boot_ms)
         elif mtype == "ATTITUDE":
             self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw))
         elif mtype == "ATTITUDE_QUATERNION":
-            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(msg.q1, msg.q2, msg.q3, msg.q4))
+            q = (msg.q1, msg.q2, msg.q3, msg.q4)
+            n = math.sqrt(sum(x * x for x in q)) if all(math.isfinite(x) for x in q) else float("nan")
+            if not abs(n - 1.0) < 0.01:  # not a rotation: never turned into angles
+                self.counts["bad_attitude"] += 1
+                return
+            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(*q))
         elif mtype == "LOCAL_POSITION_NED":
+            self._check_reboot(msg.time_boot_ms)
             t = self._local_time(msg.time_boot_ms, t_rx)
             v = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if all(math.isfinite(x) for x in v):
+            if all(math.isfinite(x) and abs(x) < MAX_LOCAL_M for x in v):
                 self.local_pos.add(t, v)
+            else:
+                self.counts["bad_position"] += 1
         elif mtype == "GLOBAL_POSITION_INT":
+            self._check_reboot(msg.time_boot_ms)
             t = self._local_time(msg.time_boot_ms, t_rx)
-            self.global_pos.add(t, (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3))
+            lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+            if -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0:
+                self.global_pos.add(t, (lat, lon, msg.alt * 1e-3, msg.relative_alt * 1e-3))
+            else:
+                self.counts["bad_position"] += 1
         elif mtype == "DISTANCE_SENSOR":
             if msg.min_distance <= msg.current_distance <= msg.max_distance:
                 self.distance.add(self._local_time(msg.time_boot_ms, t_rx), (msg.current_distance * 0.01,))
@@ -376,6 +433,8 @@ class MavLink:
             self.offset_s = None
             self._ts_samples.clear()
             self._timesync_now = True
+            self._last_att_raw = None
+            self.streams.restart("autopilot restarted")
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
 
@@ -386,10 +445,12 @@ class MavLink:
 
     def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
         self._check_reboot(boot_ms)
-        if not all(math.isfinite(x) for x in rpy):
+        t = self._local_time(boot_ms, t_rx)
+        prev, self._last_att_raw = self._last_att_raw, (t, *rpy)
+        if not attitude_sample_ok(rpy, prev, t):
             self.counts["bad_attitude"] += 1
             return
-        self.attitude.add(self._local_time(boot_ms, t_rx), rpy)
+        self.attitude.add(t, rpy)
         with self._new_attitude:
             self._new_attitude.notify_all()
 
@@ -408,9 +469,12 @@ class MavLink:
         offset = msg.tc1 * 1e-9 - 0.5 * (msg.ts1 + now_ns) * 1e-9
         self.counts["timesync"] += 1
         if self.offset_s is not None and abs(offset - self.offset_s) > 0.5:
+            # The autopilot's clock jumped: it restarted (its boot clock began again) or was reset.
             self._event("timesync offset jumped", offset_s=offset)
             self._ts_samples.clear()
             self.offset_s = None
+            self._last_att_raw = None
+            self.streams.restart("autopilot clock jumped")
         if self.offset_s is None:
             # Samples stamped on the receive clock before now would sit on a different clock: drop them.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
@@ -429,6 +493,34 @@ class MavLink:
     def _send_timesync_request(self) -> None:
         with self._send_lock:
             self._conn.mav.timesync_send(0, int(time.time() * 1e9))
+
+    def _keep_streams(self, now: float) -> None:
+        """Sends the stream requests that are due, warns once about a needed stream that stays low, and
+        logs the measured rates 3 s after each link-up and every 30 s."""
+        for act in self.streams.due():
+            with self._send_lock:
+                if act[0] == "interval":
+                    need = act[1]
+                    self._conn.mav.command_long_send(self.target_system, 1, self.mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                                     0, need.msg_id, int(round(1e6 / need.ask_hz)), 0, 0, 0, 0, 0)
+                else:
+                    _, group, hz = act
+                    self._conn.mav.request_data_stream_send(self.target_system, 1, group, int(round(hz)), 1)
+            self.counts["stream_requests"] += 1
+        warn, recovered = self.streams.new_warnings()
+        for need, hz in warn:
+            self._event("stream low", message=need.name, hz=round(hz, 1), need_hz=need.need_hz,
+                        text=warning_text(need, hz))
+        for need, hz in recovered:
+            self._event("stream recovered", message=need.name, hz=round(hz, 1), need_hz=need.need_hz,
+                        text=f"{need.name} now arrives at {hz:.0f} Hz (the loop needs {need.need_hz:g} Hz)")
+        if now >= self._next_rates_event:
+            self._next_rates_event = now + 30.0
+            self._event("stream rates", **self.streams.summary())
+
+    def stream_rates(self) -> dict[str, float]:
+        """Messages per second received over the last second, for each message the loop asks for."""
+        return self.streams.rates()
 
     def send_landing_target(self, fields: dict) -> bool:
         """Sends one LANDING_TARGET (fields from :func:`landing_target_fields`); False with no link."""

@@ -1,0 +1,134 @@
+"""Stream requests and measured rates (padpose.streams), and the attitude check on arrival
+(padpose.mavlink.attitude_sample_ok): a fake clock, no sockets."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from padpose.mavlink import attitude_sample_ok
+from padpose.streams import MAV_CMD_SET_MESSAGE_INTERVAL, StreamKeeper, default_needs
+
+
+class Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def feed(keeper, clock, name, hz, seconds):
+    n = int(round(hz * seconds))
+    for _ in range(n):
+        clock.t += 1.0 / hz
+        keeper.on_message(name)
+
+
+def test_link_up_asks_for_every_stream_at_once_with_its_interval():
+    clock = Clock()
+    k = StreamKeeper(default_needs(100.0), clock=clock)
+    assert k.due() == []  # no link yet
+    k.restart("link up")
+    acts = k.due()
+    asked = {a[1].name: a[1] for a in acts if a[0] == "interval"}
+    assert set(asked) == {"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "DISTANCE_SENSOR", "SYSTEM_TIME"}
+    assert asked["ATTITUDE"].msg_id == 30 and asked["ATTITUDE"].ask_hz == 100.0
+    assert int(round(1e6 / asked["ATTITUDE"].ask_hz)) == 10000  # the interval in microseconds
+    assert asked["LOCAL_POSITION_NED"].ask_hz >= 10 and asked["GLOBAL_POSITION_INT"].ask_hz >= 10
+    assert k.due() == []  # nothing more until the retry time
+
+
+def test_low_streams_are_asked_again_with_back_off_and_warned_once():
+    clock = Clock()
+    k = StreamKeeper(default_needs(100.0, required=("ATTITUDE",)), clock=clock)
+    k.restart("link up")
+    k.due()
+    k.on_ack(MAV_CMD_SET_MESSAGE_INTERVAL, 0)
+    times = []
+    for _ in range(200):  # 20 s with nothing arriving
+        clock.t += 0.1
+        acts = k.due()
+        if acts:
+            times.append(round(clock.t - 100.0, 1))
+            # only the streams with a rate to meet are asked again
+            assert {a[1].name for a in acts} == {"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"}
+    gaps = [b - a for a, b in zip([0.0] + times, times)]
+    assert gaps[:4] == pytest.approx([0.5, 1.0, 2.0, 4.0], abs=0.11)
+    assert max(gaps) <= 8.0 + 0.11
+    warn, ok = k.new_warnings()
+    assert [w[0].name for w in warn] == ["ATTITUDE"] and warn[0][1] == 0.0  # required only, once
+    assert k.new_warnings() == ([], [])
+    feed(k, clock, "ATTITUDE", 100, 1.5)
+    warn, ok = k.new_warnings()
+    assert warn == [] and [o[0].name for o in ok] == ["ATTITUDE"]
+
+
+def test_rates_and_time_to_reach_them():
+    clock = Clock()
+    k = StreamKeeper(default_needs(100.0), clock=clock)
+    k.restart("link up")
+    k.due()
+    clock.t += 0.3
+    feed(k, clock, "ATTITUDE", 100, 2.0)
+    assert k.rates()["ATTITUDE"] == pytest.approx(100, abs=1)
+    assert k.summary()["reached_s"]["ATTITUDE"] == pytest.approx(0.3 + 0.9 * 50 / 100, abs=0.02)
+    clock.t += 1.5  # the stream stops (an autopilot restart)
+    assert k.rates()["ATTITUDE"] == 0.0
+    k.restart("autopilot restarted")
+    assert len([a for a in k.due() if a[0] == "interval"]) == 5
+    assert k.history[0]["reason"] == "link up"
+
+
+def test_request_data_stream_where_the_command_is_refused_or_unanswered():
+    for refuse in (True, False):
+        clock = Clock()
+        k = StreamKeeper(default_needs(100.0), clock=clock)
+        k.restart("link up")
+        k.due()
+        if refuse:
+            k.on_ack(MAV_CMD_SET_MESSAGE_INTERVAL, 3)  # MAV_RESULT_UNSUPPORTED
+        else:
+            clock.t += 1.05
+        groups = {a[1]: a[2] for a in k.due() if a[0] == "data_stream"}
+        assert groups[10] == 50 and groups[6] == 20 and 12 in groups  # EXTRA1 (ATTITUDE), POSITION, EXTRA3
+        clock.t += 5
+        assert not [a for a in k.due() if a[0] == "data_stream"]  # once per link-up
+
+
+def test_accepted_command_needs_no_fallback_and_met_rates_no_retry():
+    clock = Clock()
+    k = StreamKeeper(default_needs(100.0), clock=clock)
+    k.restart("link up")
+    k.due()
+    k.on_ack(MAV_CMD_SET_MESSAGE_INTERVAL, 0)
+    for _ in range(40):
+        for name, hz in (("ATTITUDE", 100), ("LOCAL_POSITION_NED", 20), ("GLOBAL_POSITION_INT", 20)):
+            for _ in range(hz // 10):
+                k.on_message(name)
+        clock.t += 0.1
+        assert k.due() == []
+    assert k.new_warnings() == ([], [])
+
+
+def test_attitude_sample_check():
+    ok = attitude_sample_ok
+    assert ok((0.1, -0.2, 3.0))
+    assert ok((0.1, -0.2, 6.0))               # yaw in [0, 2 pi)
+    assert not ok((0.1, -0.2, 1e30))          # huge but finite: refused, never wrapped
+    assert not ok((0.1, -0.2, 1e20))
+    assert not ok((float("nan"), 0.0, 0.0))
+    assert not ok((0.0, 0.0, float("inf")))
+    assert not ok((0.0, 1.7, 0.0))            # pitch beyond +-90 deg
+    assert not ok((7.0, 0.0, 0.0))
+    prev = (10.0, 0.0, 0.0, 3.1)
+    assert ok((0.05, 0.0, -3.1), prev, 10.01)  # across +-pi: 0.08 rad in 10 ms
+    assert not ok((0.0, 0.0, 1.0), prev, 10.01)  # 2.1 rad of yaw in 10 ms
+    assert ok((0.0, 0.0, 1.0), prev, 11.0)       # the same change over a second
+    assert not ok((0.6, 0.0, 3.1), prev, 10.01)  # 34 deg of roll in 10 ms
+    assert ok((math.radians(3), 0.0, 3.1), prev, 10.01)
+
+
+def test_unknown_required_stream_is_an_error():
+    with pytest.raises(ValueError, match="unknown stream"):
+        default_needs(100.0, required=("ATTITUDE", "NO_SUCH"))
