@@ -11,6 +11,7 @@ void bind_calibrate(py::module_& m);
 void bind_video(py::module_& m);
 void bind_sharp(py::module_& m);
 void bind_threads(py::module_& m);
+void bind_plane(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
@@ -23,4 +24,5 @@ PYBIND11_MODULE(_core, m) {
     bind_video(m);
     bind_sharp(m);
     bind_threads(m);
+    bind_plane(m);
 }

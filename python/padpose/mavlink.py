@@ -293,6 +293,13 @@ class MavLink:
         elif url.startswith("/dev/"):
             kwargs["baud"] = self.baud
         conn = self.mavutil.mavlink_connection(url, **kwargs)
+        if hasattr(conn, "handle_eof"):
+            # A TCP peer that closes: an exception here (the link is lost and reopened), not pymavlink's
+            # "EOF on TCP socket" printed on every read until the link times out.
+            def closed(*_):
+                raise ConnectionError("the autopilot closed the TCP connection")
+            conn.handle_eof = closed
+            conn.handle_disconnect = closed
         if self.signing_key is not None:
             conn.setup_signing(self.signing_key, sign_outgoing=True)
         self._conn = conn

@@ -1,0 +1,184 @@
+"""The simulator's fast render, for real-time sequences (the closed loop against ArduPilot, ``padpose sitl``).
+
+The ground with the pad on it is one plane, so a frame is one ray-plane intersection and a texture read per
+sample (``_core.PlaneRenderer``, C++). The plane is held as a clipmap: textures of 512 x 512 texels
+centred on the pad, from 0.5 mm to 128 mm a texel, each twice the last; every sample reads the two levels
+whose texel sizes bracket its footprint (trilinear mipmapping), so the pad's edges are filtered alike from
+0.5 m to 60 m of height, and the ground far from the pad comes from the coarse levels.
+
+Everything in the texture is linear light (reflectance x illumination, 1.0 = white at exposure 1); the
+pad's edges are area-sampled exactly in every level (its sides lie on texel rows and columns of the pad
+frame). The frame then goes through the camera's sensor chain (:func:`PlaneCamera.capture`).
+
+Truth is the same as every other render's: ``padpose.sim.render.pad_truth`` (analytic projections).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _core
+from .render import Ground, apply_camera_effects, pad_truth
+
+TEXELS = 512      # texels a side of each level (3 MB of float32: the levels stay in cache)
+FINEST_M = 0.0005 # the finest level's texel, m (a sample's footprint at 0.5 m of height)
+N_LEVELS = 9      # up to 128 mm a texel, 65 m across
+LOD_BIAS = -1.5   # read levels about 2.8x finer than a sample's footprint (see PlaneCamera)
+
+
+def srgb_to_linear(levels) -> np.ndarray:
+    """sRGB-encoded values (0-255) to linear light in [0, 1] (IEC 61966-2-1)."""
+    v = np.clip(np.asarray(levels, np.float32) / 255.0, 0.0, 1.0)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(lin) -> np.ndarray:
+    """Linear light in [0, 1] to sRGB-encoded values (0-255, float)."""
+    v = np.clip(np.asarray(lin, np.float32), 0.0, 1.0)
+    return 255.0 * np.where(v <= 0.0031308, 12.92 * v, 1.055 * v ** (1 / 2.4) - 0.055)
+
+
+def _coverage(centres, half_texel, a, b):
+    """Fraction of each texel [c - h, c + h] inside [a, b]."""
+    return np.clip((np.minimum(centres + half_texel, b) - np.maximum(centres - half_texel, a)) / (2 * half_texel), 0, 1)
+
+
+class PlaneScene:
+    """The pad on its ground, as clipmap levels of linear-light textures (finest first).
+
+    ``ground``: a :class:`padpose.sim.render.Ground` (procedural or a photo at ``metres_per_texel``);
+    ``colour_jitter``: a random change of each printed colour (BGR levels, seeded), as in the other renders;
+    ``draw_pad``: False renders the bare ground (pad-free frames)."""
+
+    def __init__(self, pad, ground: Ground | None = None, *, seed: int = 0, colour_jitter: float = 12.0,
+                 texels: int = TEXELS, finest_m: float = FINEST_M, n_levels: int = N_LEVELS, draw_pad: bool = True):
+        self.pad = pad
+        self.ground = ground or Ground("procedural", seed=seed)
+        rng = np.random.default_rng(seed)
+        self.colours = None
+        if pad.has_quadrants():
+            refs = np.array([np.asarray(_core.colour_bgr(c)) for c in pad.quadrants], float)
+            refs = np.clip(refs + rng.uniform(-colour_jitter, colour_jitter, refs.shape), 0, 255)
+            self.colours = srgb_to_linear(refs)  # TL TR BL BR, linear
+        self.draw_pad = draw_pad
+        self.texels = int(texels)
+        images = [self._level_image(finest_m * 2 ** k) for k in range(n_levels)]
+        self.levels = [_core.PlaneTexture(img, float(x0), float(y0), float(m)) for img, x0, y0, m in images]
+        self.mean_ground = images[-1][0].reshape(-1, 3).mean(0)  # beyond the coarsest level
+
+    # ------------------------------------------------------------------ texture levels
+    def _ground_linear(self, m: float, x0: float, y0: float) -> np.ndarray:
+        n = self.texels
+        g = self.ground
+        if g.kind == "procedural":
+            # The same fractal noise as Ground.colour: each octave's 64 x 64 grid resampled onto the level.
+            t = np.zeros((n, n, 3), np.float32)
+            for cell, amp, grid in g._grids:  # noqa: SLF001 - the ground's own octaves
+                A = np.array([[m / cell, 0.0, x0 / cell], [0.0, -m / cell, y0 / cell]])
+                t += amp * _core.resample_affine(np.ascontiguousarray(grid, np.float32), A, n, n, _core.Border.wrap)
+            t = np.clip(t / 1.03, 0, 1)
+            p = g._palette.astype(np.float32)  # noqa: SLF001
+            c = p[0] * (1 - t[..., :1]) + p[1] * t[..., :1]
+            c = c * (1 - 0.5 * t[..., 1:2]) + p[2] * 0.5 * t[..., 1:2]
+            c = c * (0.75 + 0.5 * t[..., 2:3])
+            return srgb_to_linear(c)
+        # A photo, mirror-tiled at its ground scale; shrunk first (area) where a texel spans several of its pixels.
+        photo = np.asarray(g.photo)
+        scale = g.metres_per_texel
+        f = m / scale
+        if f > 1.5:
+            h, w = photo.shape[:2]
+            photo = _core.resize(np.ascontiguousarray(photo, np.uint8), max(2, int(round(w / f))), max(2, int(round(h / f))))
+            scale = scale * w / photo.shape[1]
+        lin = srgb_to_linear(photo)
+        # Photo rows run toward +Y in Ground.colour (row = Y / scale): the same orientation here.
+        A = np.array([[m / scale, 0.0, x0 / scale], [0.0, -m / scale, y0 / scale]])
+        return _core.resample_affine(np.ascontiguousarray(lin), A, n, n, _core.Border.reflect)
+
+    def _level_image(self, m: float):
+        n = self.texels
+        x0 = -(n - 1) / 2 * m  # the pad's centre at the texture's centre
+        y0 = (n - 1) / 2 * m
+        img = self._ground_linear(m, x0, y0)
+        if self.draw_pad:
+            W, H = self.pad.width_m / 2, self.pad.height_m / 2
+            xs = x0 + np.arange(n) * m
+            ys = y0 - np.arange(n) * m
+            # Exact area coverage of each quadrant (the pad's sides lie along the texture's axes).
+            cx = {"L": _coverage(xs, m / 2, -W, 0.0), "R": _coverage(xs, m / 2, 0.0, W)}
+            cy = {"T": _coverage(ys, m / 2, 0.0, H), "B": _coverage(ys, m / 2, -H, 0.0)}
+            jx = np.nonzero(cx["L"] + cx["R"])[0]
+            iy = np.nonzero(cy["T"] + cy["B"])[0]
+            if len(jx) and len(iy):
+                sl = (slice(iy[0], iy[-1] + 1), slice(jx[0], jx[-1] + 1))
+                patch = img[sl]
+                cover = np.zeros(patch.shape[:2], np.float32)
+                paint = np.zeros(patch.shape, np.float32)
+                quads = (("T", "L"), ("T", "R"), ("B", "L"), ("B", "R"))  # TL TR BL BR
+                for k, (row, col) in enumerate(quads):
+                    w = np.outer(cy[row][sl[0]], cx[col][sl[1]]).astype(np.float32)
+                    colour = self.colours[k] if self.colours is not None else srgb_to_linear([235, 235, 235])
+                    paint += w[..., None] * colour
+                    cover += w
+                img[sl] = patch * (1 - cover[..., None]) + paint
+        return np.ascontiguousarray(img, np.float32), x0, y0, m
+
+
+@dataclass
+class CaptureEffects:
+    """What the camera adds to a frame (the sensor chain's settings for one capture)."""
+
+    blur_sigma_px: float = 0.5
+    noise_sigma: float = 1.5
+    jpeg_quality: int | None = None
+    exposure: float = 1.0
+    motion_blur_px: float = 0.0
+    motion_angle_deg: float = 0.0
+
+
+class PlaneCamera:
+    """A camera over a :class:`PlaneScene`: ``capture(R_pad_cam, position_m, seed)`` gives the frame
+    (uint8 BGR, the camera's size) and its truth (``padpose.sim.render.pad_truth``)."""
+
+    def __init__(self, camera, scene: PlaneScene, supersample: int = 1, lod_bias: float = LOD_BIAS):
+        """``supersample`` 1 and ``lod_bias`` -1.5 (levels 2.8x finer than the footprint): on 12 views at
+        3-25 m (procedural ground, blur 0.5 px after an sRGB texture) the corner stage is 0.062 px from the
+        truth (0.030 px at supersample 2, 0.027 px for ``render_composite``'s 3 x 3 supersampling) at a
+        third of the time of supersample 2 (19 against 70 ms of CPU a 640 x 480 frame)."""
+        self.camera = camera
+        self.scene = scene
+        self.renderer = _core.PlaneRenderer(camera, supersample)
+        self.renderer.lod_bias = float(lod_bias)
+
+    def radiance(self, R_pad_cam, position_m) -> np.ndarray:
+        """The scene in linear light (H x W x 3 float32) before the sensor."""
+        outside = [float(v) for v in self.scene.mean_ground]
+        return self.renderer.render(self.scene.levels, np.asarray(R_pad_cam, float), [float(v) for v in position_m],
+                                    outside)
+
+    def capture(self, R_pad_cam, position_m, seed: int = 0, effects: CaptureEffects | None = None):
+        fx = effects or CaptureEffects()
+        lin = self.radiance(R_pad_cam, position_m)
+        img = apply_camera_effects(linear_to_srgb(lin), self.camera, np.random.default_rng(seed), exposure=fx.exposure,
+                                   blur_sigma=fx.blur_sigma_px, motion_blur_px=fx.motion_blur_px,
+                                   motion_angle_deg=fx.motion_angle_deg, noise_sigma=fx.noise_sigma,
+                                   jpeg_quality=fx.jpeg_quality)
+        return img, pad_truth(self.camera, self.scene.pad, np.asarray(R_pad_cam, float), np.asarray(position_m, float))
+
+
+def motion_blur_for(camera, R0, C0, R1, C1, dt: float, exposure_s: float) -> tuple[float, float]:
+    """(length px, angle deg) of the blur of the pad centre's image moving from pose 0 to pose 1 in dt,
+    over an exposure of exposure_s."""
+    from .render import project_points
+
+    p0 = project_points(camera, R0, C0, np.zeros((1, 3)))[0]
+    p1 = project_points(camera, R1, C1, np.zeros((1, 3)))[0]
+    if dt <= 0 or not (np.isfinite(p0).all() and np.isfinite(p1).all()):
+        return 0.0, 0.0
+    d = (p1 - p0) / dt * exposure_s
+    return float(math.hypot(*d)), float(math.degrees(math.atan2(d[1], d[0])))
+
+
+__all__ = ["PlaneScene", "PlaneCamera", "CaptureEffects", "srgb_to_linear", "linear_to_srgb", "motion_blur_for"]

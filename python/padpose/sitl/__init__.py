@@ -1,0 +1,1 @@
+"""Closed-loop landings against a real ArduPilot (SITL): ``padpose sitl``."""

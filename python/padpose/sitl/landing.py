@@ -1,0 +1,278 @@
+"""One closed-loop landing against ArduPilot SITL.
+
+:func:`fly` starts SITL from a clean state (``--wipe``) with the plan's parameters, takes off in GUIDED,
+flies to the start point (``start_offset_m`` from where GPS says the pad is), and for the ``padpose``
+baseline starts the camera (:class:`padpose.sitl.camera.SimCamera`, rendered from SITL's true state) and
+**padpose's own flight loop** (``padpose.loop.FlightLoop``, the one ``padpose run`` flies: detector,
+tracker, corners, pose with the autopilot's ATTITUDE as prior, filter, gates) on SITL's companion port.
+Once targets have flowed for ``targets_before_land_s`` (ArduPilot's estimator needs about 2 s) it switches to
+LAND and waits for the vehicle to land and disarm. The touchdown error is the horizontal distance from
+the vehicle's true position at disarm (SIM_STATE) to the pad's true centre.
+
+The boot and the climb run sped up (``boot_speedup``, SITL's ``SIM_SPEEDUP``); a landing with the camera
+runs at 1x from the start point on, so the loop's clock (the wall clock, mapped to the autopilot's by
+TIMESYNC) is the simulator's.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import statistics
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .autopilot import GroundStation, Sitl, SitlError, SitlOptions, free_instance, ne_offset_m, offset_latlon
+from .scenarios import LandingPlan
+
+MSG_SIM_STATE, MSG_GLOBAL_POSITION_INT, MSG_SYS_STATUS, MSG_SYSTEM_TIME = 108, 33, 1, 2
+
+
+@dataclass
+class FlyOptions:
+    boot_speedup: float = 10.0          # SIM_SPEEDUP while booting and climbing (and the whole landing without a camera)
+    baseline_speedup: float = 10.0      # SIM_SPEEDUP of the LAND itself for the baselines that need no camera
+    fps: float = 20.0                   # the camera's frame rate
+    latency_s: float = 0.04             # capture to delivery of a frame
+    targets_before_land_s: float = 3.0  # targets sent for this long before LAND
+    wait_targets_s: float = 20.0        # at most this long waiting for them
+    land_timeout_s: float = 150.0       # sim seconds from LAND to disarm before the landing counts as failed
+    connect_timeout_s: float = 30.0
+    ground_seed: int | None = None      # the procedural ground's seed (default: the landing's seed)
+    save_frames: str = "none"           # the flight log's frames: none, jpg, png or video
+    keep_sitl_dir: bool = False
+
+
+class _Recorder:
+    """The flight loop's log: forwards to a FlightLog and keeps every record for the landing's report."""
+
+    def __init__(self, log):
+        self.log = log
+        self.records: list[dict] = []
+        self.events: list[dict] = []
+
+    def record(self, rec, image=None):
+        self.records.append(rec)
+        if self.log is not None:
+            self.log.record(rec, image)
+
+    def event(self, what, **kw):
+        self.events.append({"t": time.time(), "event": what, **kw})
+        if self.log is not None:
+            self.log.event(what, **kw)
+
+    def close(self):
+        if self.log is not None:
+            self.log.close()
+
+
+def _wait_hover(gcs: GroundStation, lat: float, lon: float, alt_rel: float, home_alt: float, timeout_s: float) -> bool:
+    """Until the vehicle (its EKF, as a GCS sees it) is within 0.3 m of the point and nearly still."""
+    def there():
+        g = gcs.gpi
+        if g is None:
+            return False
+        ne = ne_offset_m(lat, lon, g.lat * 1e-7, g.lon * 1e-7)
+        speed = math.sqrt(g.vx ** 2 + g.vy ** 2 + g.vz ** 2) * 0.01
+        return float(np.hypot(*ne)) < 0.3 and abs(g.relative_alt * 1e-3 - alt_rel) < 0.5 and speed < 0.25
+    return gcs.wait(there, timeout_s, poll_s=0.1)
+
+
+def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOptions | None = None,
+        progress=None) -> dict:
+    """Flies one landing; returns its report (also written to ``out_dir/landing_<index>.json`` by the
+    campaign). A landing that cannot be flown (SITL dies, refuses, times out) has ``failed`` set and no
+    touchdown; it never raises for that."""
+    opts = opts or FlyOptions()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda *_: None)
+    home_lat, home_lon, home_alt, _ = plan.home
+    pad_lat, pad_lon = plan.pad_lat, plan.pad_lon
+    start_lat, start_lon = offset_latlon(home_lat, home_lon, *plan.start_ne_m)
+    report: dict = {
+        "index": index, "scenario": plan.scenario.name, "baseline": plan.baseline, "seed": plan.seed,
+        "pad": {"lat": pad_lat, "lon": pad_lon, "alt_m": home_alt, "yaw_deg": plan.pad_yaw_deg,
+                "ned_from_home_m": [float(plan.pad_ne_m[0]), float(plan.pad_ne_m[1]), 0.0],
+                "preset": plan.scenario.pad},
+        "gps_error_ne_m": [float(v) for v in plan.gps_error_ne_m],
+        "start_ne_from_home_m": [float(v) for v in plan.start_ne_m],
+        "start_alt_m": plan.scenario.start_alt_m, "params": plan.params, "failed": None,
+    }
+    tmp = Path(tempfile.mkdtemp(prefix="padpose-sitl-"))
+    inst = free_instance(int(plan.seed) % 50)
+    sitl = Sitl(SitlOptions(binary=Path(binary), workdir=tmp, home=plan.home, speedup=opts.boot_speedup,
+                            instance=inst, params=plan.params))
+    gcs = GroundStation(sitl.gcs_port, tlog=out_dir / f"landing_{index}.tlog", sitl=sitl)
+    vision = None
+    t_wall0 = time.time()
+    try:
+        sitl.start()
+        say("boot")
+        gcs.connect(opts.connect_timeout_s)
+        # AC_PrecLand reads PLND_TYPE, and the rangefinder its type, when they start: both set and stored,
+        # then a restart (SITL's README), for every baseline alike.
+        for k, v in plan.params.items():
+            if k.startswith(("PLND_", "RNGFND")):
+                gcs.set_param(k, v)
+        say("reboot")
+        gcs.reboot(opts.connect_timeout_s)
+        for mid, hz in ((MSG_SIM_STATE, 50), (MSG_GLOBAL_POSITION_INT, 10), (MSG_SYS_STATUS, 2), (MSG_SYSTEM_TIME, 5)):
+            gcs.request_interval(mid, hz)
+        gcs.arm(timeout_s=120.0 / max(1.0, opts.boot_speedup) + 60.0)
+        say("take-off")
+        alt = plan.scenario.start_alt_m
+        gcs.takeoff(alt)
+        if not gcs.wait(lambda: gcs.gpi is not None and gcs.gpi.relative_alt * 1e-3 > alt - 1.0, 120.0):
+            raise SitlError(f"the take-off to {alt:g} m did not finish")
+        say("to the start point")
+        gcs.goto(start_lat, start_lon, alt)
+        if not _wait_hover(gcs, start_lat, start_lon, alt, home_alt, 120.0):
+            raise SitlError("the vehicle did not settle at the start point")
+        if plan.baseline == "padpose":
+            gcs.set_param("SIM_SPEEDUP", 1.0)
+            time.sleep(0.5)
+            say("camera on")
+            vision = _Vision(plan, gcs, sitl.companion_port, out_dir, index, opts)
+            vision.start()
+            t_first = vision.wait_first_target(opts.wait_targets_s)
+            if t_first is None:
+                report["warning"] = f"no target sent in {opts.wait_targets_s:g} s before LAND"
+            else:
+                gcs.wait(lambda: time.time() >= t_first + opts.targets_before_land_s, opts.targets_before_land_s + 1)
+        elif opts.baseline_speedup != opts.boot_speedup:
+            gcs.set_param("SIM_SPEEDUP", opts.baseline_speedup)
+        say("LAND")
+        t_land = time.time()
+        boot_land = gcs.boot_ms
+        gcs.set_mode("LAND")
+        speed = 1.0 if plan.baseline == "padpose" else opts.baseline_speedup
+        if not gcs.wait(lambda: not gcs.armed, opts.land_timeout_s / speed, poll_s=0.1):
+            raise SitlError(f"no touchdown (still armed) {opts.land_timeout_s:g} s after LAND")
+        t_down = time.time()
+        boot_down = gcs.boot_ms
+        s = gcs.truth_at(t_down) or gcs.latest_truth()
+        ne = ne_offset_m(pad_lat, pad_lon, s.lat, s.lon)
+        report["touchdown"] = {"lat": s.lat, "lon": s.lon, "alt_m": s.alt, "ne_from_pad_m": [float(ne[0]), float(ne[1])],
+                               "error_m": float(np.hypot(*ne))}
+        report["landing_time_s"] = (boot_down - boot_land) * 1e-3 if boot_land and boot_down else (t_down - t_land) * speed
+        texts = [t for _, _, t in gcs.statustexts]
+        report["precland_status"] = [t for t in texts if t.startswith("PrecLand")]
+    except SitlError as exc:
+        report["failed"] = str(exc)
+    except Exception as exc:  # noqa: BLE001 - one landing must never end the campaign
+        report["failed"] = f"internal error: {type(exc).__name__}: {exc}"
+    finally:
+        if vision is not None:
+            report["vision"] = vision.stop()
+        gcs.close()
+        sitl.stop()
+        report["wall_s"] = round(time.time() - t_wall0, 1)
+        if opts.keep_sitl_dir:
+            report["sitl_dir"] = str(tmp)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return report
+
+
+class _Vision:
+    """The camera and padpose's flight loop, on a thread of their own."""
+
+    def __init__(self, plan: LandingPlan, gcs: GroundStation, port: int, out_dir: Path, index: int, opts: FlyOptions):
+        import padpose
+        from padpose import config as config_mod
+        from padpose.cmd_run import open_link
+        from padpose.flightlog import FlightLog
+        from padpose.loop import FlightLoop
+        from padpose.sim.plane import PlaneCamera, PlaneScene
+        from padpose.sim.render import Ground
+
+        from .camera import PadSite, SimCamera
+
+        self.plan = plan
+        self.gcs = gcs
+        self.site = PadSite(plan.pad_lat, plan.pad_lon, plan.home[2], plan.pad_yaw_deg)
+        self.camera = padpose.camera_preset("rpi_v2_640x480")
+        self.pad = padpose.pad_preset(plan.scenario.pad)
+        seed = plan.seed if opts.ground_seed is None else opts.ground_seed
+        scene = PlaneScene(self.pad, Ground("procedural", seed=seed), seed=seed)
+        self.source = SimCamera(gcs, self.site, PlaneCamera(self.camera, scene), fps=opts.fps,
+                                latency_s=opts.latency_s, seed=plan.seed)
+        self.cfg = config_mod.validate({
+            "mavlink.url": f"tcp:127.0.0.1:{port}", "mavlink.autopilot": "ardupilot",
+            "camera": "rpi_v2_640x480", "pad": plan.scenario.pad,
+            "activation.mode": "gps_or_mode", "activation.land_at": [plan.pad_lat, plan.pad_lon],
+            "activation.within_m": 15.0, "print_every": 0, "log.save_frames": opts.save_frames})
+        folder = out_dir / f"landing_{index}_log"
+        if folder.exists():
+            shutil.rmtree(folder)
+        self.rec = _Recorder(FlightLog(folder, meta={"config": self.cfg, "plan": {"scenario": plan.scenario.name,
+                                                                                  "seed": plan.seed}},
+                                       save_frames=opts.save_frames))
+        self.link = open_link(self.cfg, self.rec)
+        self.loop = FlightLoop(self.cfg, self.source, self.camera, self.pad, link=self.link, log=self.rec)
+        self.thread = threading.Thread(target=self._run, name="padpose-sitl-vision", daemon=True)
+        self.error = None
+
+    def _run(self):
+        try:
+            self.loop.run()
+        except Exception as exc:  # noqa: BLE001
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    def start(self):
+        self.thread.start()
+
+    def wait_first_target(self, timeout_s: float) -> float | None:
+        end = time.time() + timeout_s
+        while time.time() < end:
+            for r in self.rec.records:
+                if r.get("sent"):
+                    return float(r.get("t_send", time.time()))
+            if self.error:
+                raise SitlError(f"the flight loop stopped: {self.error}")
+            time.sleep(0.05)
+        return None
+
+    def stop(self) -> dict:
+        self.source.stop()
+        self.thread.join(timeout=10)
+        self.link.close()
+        rates = self.link.streams.summary()
+        self.rec.close()
+        return self.summary(rates)
+
+    def summary(self, rates) -> dict:
+        recs = self.rec.records
+        truth = self.source.truth
+        sent = [r for r in recs if r.get("sent")]
+        lat = [r["t_send"] - r["t_capture"] for r in sent if "t_send" in r]
+        heights = [truth[r["index"]]["height_m"] for r in sent if r["index"] in truth]
+        # Position error of each accepted pose against the truth at its capture: the pad in the camera frame.
+        perr = []
+        for r in recs:
+            p = r.get("pose")
+            tr = truth.get(r["index"])
+            if p and tr and p.get("t_cam_pad"):
+                e = np.asarray(p["t_cam_pad"]) - np.asarray(tr["t_cam_pad"])
+                perr.append(float(np.linalg.norm(e[:2]) / max(tr["height_m"], 1e-3)))
+        stats = self.loop.stats
+        return {
+            "frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
+            "reasons": stats.reasons, "loop_error": self.error,
+            "last_target_height_m": min(heights) if heights else None,
+            "latency_ms": {"median": round(1e3 * statistics.median(lat), 1), "p95": round(1e3 * float(np.percentile(lat, 95)), 1)}
+            if lat else None,
+            "lateral_error_pct_of_height": {"median": round(100 * statistics.median(perr), 3),
+                                            "p95": round(100 * float(np.percentile(perr, 95)), 3)} if perr else None,
+            "render_ms_median": round(statistics.median(self.source.render_ms), 1) if self.source.render_ms else None,
+            "fps": round(stats.frames / max(1e-3, (recs[-1]["t_capture"] - recs[0]["t_capture"])), 1) if len(recs) > 1 else None,
+            "streams": rates, "tracker": dict(self.loop.tracker.stats) if self.loop.tracker is not None else None,
+        }
+
+
+__all__ = ["FlyOptions", "fly"]

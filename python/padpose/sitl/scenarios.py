@@ -1,0 +1,151 @@
+"""The closed-loop scenarios and baselines of ``padpose sitl``.
+
+Each landing (seeded): the pad lies 12 m from SITL's home at a random bearing and yaw; the vehicle takes
+off, flies to a point ``start_offset_m`` from where GPS says the pad is, and switches to LAND with precision
+landing on. What differs:
+
+* ``calm``: the full pad (1.42 x 1.12 m), LAND from 20 m, no wind, no GPS error.
+* ``gps-offset``: the same with the GPS off by 2-3 m (SITL's ``SIM_GPS1_GLTCH_*``, from boot), so GPS
+  alone lands metres away.
+* ``wind``: 5 m/s of wind with turbulence (``SIM_WIND_*``).
+* ``high``: LAND from 30 m.
+* ``quarter-pad``: the paper's 0.355 x 0.28 m pad, LAND from 10 m.
+* ``short``: the full pad, LAND from 10 m (the CI test's landing).
+
+Baselines, run on the same seeds: ``padpose`` (the camera and padpose's flight loop send LANDING_TARGET),
+``perfect`` (SITL's own simulated precision-landing sensor, ``PLND_TYPE 4``, fed from the true state: the
+floor padpose is measured against) and ``none`` (precision landing off: GPS alone). The baselines need no
+camera, so they can run sped up.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+BASELINES = ("padpose", "perfect", "none")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    pad: str = "paper"               # pad preset
+    start_alt_m: float = 20.0        # height the LAND starts from
+    start_offset_m: float = 3.0      # horizontal distance from the pad (in the GPS sense) at LAND
+    gps_offset_m: tuple = (0.0, 0.0)  # range of the GPS error's size (random bearing)
+    wind_m_s: float = 0.0
+    wind_turbulence: float = 0.0
+    pad_distance_m: float = 12.0     # the pad's distance from home
+    description: str = ""
+
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
+    Scenario("calm", description="full pad, LAND from 20 m, no wind, true GPS"),
+    Scenario("gps-offset", gps_offset_m=(2.0, 3.0), description="GPS off by 2-3 m"),
+    Scenario("wind", wind_m_s=5.0, wind_turbulence=1.0, description="5 m/s wind with turbulence"),
+    Scenario("high", start_alt_m=30.0, description="LAND from 30 m"),
+    Scenario("quarter-pad", pad="paper_quarter", start_alt_m=10.0, description="0.355 x 0.28 m pad from 10 m"),
+    Scenario("short", start_alt_m=10.0, description="full pad, LAND from 10 m"),
+)}
+
+
+def parse_scenarios(text: str) -> list[Scenario]:
+    """Comma-separated scenario names; ValueError naming an unknown one."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ValueError("no scenario given")
+    bad = [n for n in names if n not in SCENARIOS]
+    if bad:
+        raise ValueError(f"unknown scenario {', '.join(bad)}: known {', '.join(SCENARIOS)}")
+    return [SCENARIOS[n] for n in names]
+
+
+def parse_baselines(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in BASELINES]
+    if bad or not names:
+        raise ValueError(f"unknown baseline {', '.join(bad) or '(none)'}: known {', '.join(BASELINES)}")
+    return names
+
+
+@dataclass
+class LandingPlan:
+    """One seeded landing: where the pad and the start point are, and SITL's parameters."""
+
+    scenario: Scenario
+    baseline: str
+    seed: int
+    home: tuple                      # lat, lon, alt, yaw (SITL --home)
+    pad_lat: float                   # the pad's true centre, degrees
+    pad_lon: float
+    pad_ne_m: np.ndarray             # the same from home, north-east m
+    pad_yaw_deg: float
+    gps_error_ne_m: np.ndarray       # GPS reading minus truth, north-east m
+    start_ne_m: np.ndarray           # where the vehicle is sent (in the GPS sense) before LAND, from home
+    wind_dir_deg: float
+    params: dict = field(default_factory=dict)
+
+
+HOME = (-35.363261, 149.165230, 584.0, 0.0)  # ArduPilot's default SITL home (CMAC)
+
+
+def float32_exact_degrees(deg: float) -> float:
+    """The nearest angle d (a whole number of 1e-7 degrees) that survives SITL's float arithmetic exactly:
+    its perfect sensor takes the target as float parameters (SIM_PLD_LAT/LON) and computes
+    ``int32(lat * 1e7f)`` in float, whose spacing here is 32e-7 degrees of latitude (0.36 m) and 128e-7
+    of longitude (1.2 m). At such a d the sensor's target is the pad's centre to the millimetre."""
+    x0 = int(round(deg * 1e7))
+    for d in range(20000):
+        for c in (x0 + d, x0 - d):
+            if int(np.float32(np.float32(c / 1e7) * np.float32(1e7))) == c:
+                return c / 1e7
+    raise ValueError(f"no float32-exact angle near {deg}")
+
+
+def plan(scenario: Scenario, baseline: str, seed: int, plnd_lag_s: float = 0.05) -> LandingPlan:
+    """The landing for (scenario, seed); the same pad, start and errors for every baseline."""
+    from .autopilot import EARTH_M_PER_DEG
+
+    from .autopilot import ne_offset_m, offset_latlon
+
+    rng = np.random.default_rng([seed, 7919])
+    bearing = rng.uniform(0, 2 * math.pi)
+    pad_ne = scenario.pad_distance_m * np.array([math.cos(bearing), math.sin(bearing)])
+    pad_lat, pad_lon = (float32_exact_degrees(v) for v in offset_latlon(HOME[0], HOME[1], *pad_ne))
+    pad_ne = ne_offset_m(HOME[0], HOME[1], pad_lat, pad_lon)
+    pad_yaw = float(rng.uniform(0, 360))
+    g = rng.uniform(*scenario.gps_offset_m) if scenario.gps_offset_m[1] > 0 else 0.0
+    gb = rng.uniform(0, 2 * math.pi)
+    gps_err = g * np.array([math.cos(gb), math.sin(gb)])
+    sb = rng.uniform(0, 2 * math.pi)
+    start = pad_ne + scenario.start_offset_m * np.array([math.cos(sb), math.sin(sb)])
+    wind_dir = float(rng.uniform(0, 360))
+    params: dict[str, float] = {
+        # Land gently and surely: the defaults of ArduCopter, written out so a reader sees them.
+        "LAND_SPEED": 50, "LAND_ALT_LOW": 1000,
+        # A downward rangefinder (SITL's analog one, 0-40 m), as ArduPilot's precision-landing setup asks
+        # for: AC_PrecLand takes its height above the target from it (without one, SITL's own perfect
+        # sensor never became healthy here). The same vehicle for every baseline.
+        "RNGFND1_TYPE": 1, "RNGFND1_PIN": 0, "RNGFND1_SCALING": 12.12, "RNGFND1_MAX": 40.0, "SIM_SONAR_SCALE": 12,
+    }
+    if baseline in ("padpose", "perfect"):
+        params.update({"PLND_ENABLED": 1, "PLND_TYPE": 1 if baseline == "padpose" else 4, "PLND_EST_TYPE": 1})
+        if baseline == "padpose":
+            params["PLND_LAG"] = plnd_lag_s
+        else:  # SITL's simulated sensor, looking at the pad's true position
+            params.update({"SIM_PLD_ENABLE": 1, "SIM_PLD_LAT": pad_lat, "SIM_PLD_LON": pad_lon, "SIM_PLD_HEIGHT": 0,
+                           "SIM_PLD_ALT_LMT": 60, "SIM_PLD_DIST_LMT": 30})
+    else:
+        params["PLND_ENABLED"] = 0
+    if g > 0:
+        lat0 = HOME[0]
+        params["SIM_GPS1_GLTCH_X"] = gps_err[0] / EARTH_M_PER_DEG
+        params["SIM_GPS1_GLTCH_Y"] = gps_err[1] / (EARTH_M_PER_DEG * math.cos(math.radians(lat0)))
+    if scenario.wind_m_s > 0:
+        params.update({"SIM_WIND_SPD": scenario.wind_m_s, "SIM_WIND_DIR": wind_dir,
+                       "SIM_WIND_TURB": scenario.wind_turbulence})
+    return LandingPlan(scenario, baseline, seed, HOME, pad_lat, pad_lon, pad_ne, pad_yaw, gps_err, start, wind_dir, params)
+
+
+__all__ = ["Scenario", "SCENARIOS", "BASELINES", "LandingPlan", "plan", "parse_scenarios", "parse_baselines", "HOME"]
