@@ -132,3 +132,51 @@ def test_attitude_sample_check():
 def test_unknown_required_stream_is_an_error():
     with pytest.raises(ValueError, match="unknown stream"):
         default_needs(100.0, required=("ATTITUDE", "NO_SUCH"))
+
+
+# ----------------------------------------------------------------------------- ClockSync (TIMESYNC)
+def _trips(cs, t0, seconds, offset_fn, rate_hz=2.0, seed=0):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    jumps = 0
+    for k in range(int(seconds * rate_hz)):
+        t = t0 + k / rate_hz
+        rtt = 0.001 + rng.exponential(0.004)            # loopback or a serial link: a few ms, sometimes more
+        asym = rng.uniform(-0.5, 0.5) * (rtt - 0.001)   # the delay's asymmetry grows with the trip
+        jumps += cs.add(t, rtt, offset_fn(t) + asym)
+    return jumps
+
+
+def test_clock_sync_constant_offset():
+    from padpose.clocksync import ClockSync
+
+    cs = ClockSync()
+    assert cs.offset_at(0.0) is None
+    assert _trips(cs, 1000.0, 20, lambda t: -123.456) == 0
+    assert abs(cs.offset_at(1020.0) - (-123.456)) < 0.001
+    assert abs(cs.drift) < 1e-3
+
+
+def test_clock_sync_follows_a_drifting_clock():
+    """A simulator running at 95 % of real time: the offset falls 50 ms a second. The mapping must stay
+    within a few ms, including half a second after the last round trip."""
+    from padpose.clocksync import ClockSync
+
+    cs = ClockSync()
+    off = lambda t: -500.0 - 0.05 * (t - 1000.0)  # noqa: E731
+    assert _trips(cs, 1000.0, 30, off) == 0
+    t_last = 1000.0 + 29.5
+    for dt in (0.0, 0.5):
+        assert abs(cs.offset_at(t_last + dt) - off(t_last + dt)) < 0.004
+    assert abs(cs.drift - (-0.05)) < 0.005
+
+
+def test_clock_sync_restart_is_a_jump():
+    from padpose.clocksync import ClockSync
+
+    cs = ClockSync()
+    _trips(cs, 1000.0, 10, lambda t: -500.0)
+    assert cs.add(1011.0, 0.002, -1011.0 + 0.5) is True  # the autopilot's boot clock began again
+    assert abs(cs.offset_at(1011.0) - (-1010.5)) < 1e-9
+    assert len(cs.samples) == 1

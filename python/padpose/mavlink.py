@@ -7,9 +7,9 @@ answers and sends TIMESYNC, sends a HEARTBEAT as an onboard computer once a seco
 connection when the link goes quiet (``link_timeout_s``) or fails.
 
 Clocks: the loop's clock is the Unix wall clock of this computer (frames are stamped on it).
-Autopilot messages carry ``time_boot_ms``; with a TIMESYNC estimate ``offset`` (autopilot boot
-time minus local Unix time, seconds) they are placed on the local clock exactly; before the first
-estimate the receive time stands in. Attitude and position at a frame's capture time are
+Autopilot messages carry ``time_boot_ms``; TIMESYNC round trips (twice a second) give the offset of
+the autopilot's boot clock from the local one and its drift (:class:`padpose.clocksync.ClockSync`),
+so they are placed on the local clock exactly; before the first round trip the receive time stands in. Attitude and position at a frame's capture time are
 interpolated between the two samples around it (yaw unwrapped), never just "the latest".
 
 LANDING_TARGET (:func:`landing_target_fields`):
@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .clocksync import ClockSync
 from .streams import StreamKeeper, default_needs, warning_text
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere: MAVLink 2 (signing, extensions)
@@ -249,7 +250,7 @@ class MavLink:
         self.local_pos = History(n)      # x y z vx vy vz (NED, m, m/s)
         self.global_pos = History(n)     # lat lon (deg) alt relative_alt (m)
         self.distance = History(n)       # metres
-        self.offset_s: float | None = None  # autopilot boot clock - local Unix clock
+        self.clock = ClockSync()          # autopilot boot clock against the local Unix clock (TIMESYNC)
         self.rtt_s: float | None = None
         self.mode = ""
         self._mode_changes: deque = deque(maxlen=64)  # (local time of the HEARTBEAT, new mode name)
@@ -267,7 +268,6 @@ class MavLink:
         self._last_boot_ms = -1
         self._last_rx = 0.0
         self._timesync_now = True
-        self._ts_samples: deque = deque(maxlen=16)
         self._conn = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -341,7 +341,7 @@ class MavLink:
                 if now >= next_ts or self._timesync_now:
                     self._timesync_now = False
                     self._send_timesync_request()
-                    next_ts = now + (0.1 if len(self._ts_samples) < 8 else 1.0)
+                    next_ts = now + (0.1 if len(self.clock.samples) < 8 else 0.5)
                 if self.connected:
                     self._keep_streams(now)
                 msg = self._conn.recv_match(blocking=True, timeout=0.05)
@@ -437,18 +437,23 @@ class MavLink:
             # The autopilot restarted: its clock began again, the histories and the offset are void.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
-            self.offset_s = None
-            self._ts_samples.clear()
+            self.clock.clear()
             self._timesync_now = True
             self._last_att_raw = None
             self.streams.restart("autopilot restarted")
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
 
+    @property
+    def offset_s(self) -> float | None:
+        """Autopilot boot time - local Unix time, now (None before the first TIMESYNC round trip)."""
+        return self.clock.offset_at(time.time())
+
     def _local_time(self, boot_ms: int, t_rx: float) -> float:
-        if self.offset_s is None:
+        off = self.clock.offset_at(t_rx)
+        if off is None:
             return t_rx
-        return boot_ms * 1e-3 - self.offset_s
+        return boot_ms * 1e-3 - off
 
     def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
         self._check_reboot(boot_ms)
@@ -473,22 +478,20 @@ class MavLink:
         rtt = (now_ns - msg.ts1) * 1e-9
         if not (0 <= rtt < 1.0):
             return
-        offset = msg.tc1 * 1e-9 - 0.5 * (msg.ts1 + now_ns) * 1e-9
+        t_mid = 0.5 * (msg.ts1 + now_ns) * 1e-9
+        offset = msg.tc1 * 1e-9 - t_mid
         self.counts["timesync"] += 1
-        if self.offset_s is not None and abs(offset - self.offset_s) > 0.5:
+        first = not self.clock.synced
+        if self.clock.add(t_mid, rtt, offset):
             # The autopilot's clock jumped: it restarted (its boot clock began again) or was reset.
             self._event("timesync offset jumped", offset_s=offset)
-            self._ts_samples.clear()
-            self.offset_s = None
             self._last_att_raw = None
             self.streams.restart("autopilot clock jumped")
-        if self.offset_s is None:
-            # Samples stamped on the receive clock before now would sit on a different clock: drop them.
+            first = True
+        if first:
+            # Samples stamped on the receive clock, or on the clock before the jump, sit on another clock.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
-        # NTP's rule: of the recent round trips, the shortest has the least asymmetric delay; use its offset.
-        self._ts_samples.append((rtt, offset))
-        self.offset_s = min(self._ts_samples)[1]
         self.rtt_s = rtt
 
     # ------------------------------------------------------------------ send
@@ -545,9 +548,10 @@ class MavLink:
     # ------------------------------------------------------------------ queries
     def to_autopilot_us(self, t_local: float) -> int | None:
         """A local Unix time as the autopilot's boot time in microseconds (None before TIMESYNC)."""
-        if self.offset_s is None:
+        off = self.clock.offset_at(t_local)
+        if off is None:
             return None
-        return max(0, int(round((t_local + self.offset_s) * 1e6)))
+        return max(0, int(round((t_local + off) * 1e6)))
 
     def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None:
         """Attitude interpolated at local time t; waits up to wait_s for a sample after t."""

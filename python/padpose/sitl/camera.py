@@ -57,8 +57,11 @@ class PadSite:
 
 
 class SimCamera(FrameSource):
-    """Frames at ``fps`` rendered from the ground station's truth (see the module docstring). ``stop()``
-    (from another thread) ends the iteration."""
+    """Frames at ``fps`` rendered from the ground station's truth (see the module docstring).
+
+    The camera runs on a thread of its own, as a real camera does: it captures at its rate whether or not
+    the flight loop keeps up, and the loop gets the newest frame each time it asks (a frame it was too
+    slow for is dropped and counted in ``stats.missing``). ``stop()`` (from any thread) ends both."""
 
     kind = "sitl"
 
@@ -80,44 +83,83 @@ class SimCamera(FrameSource):
         self.truth: dict[int, dict] = {}
         self.render_ms: list[float] = []
         self._stop = threading.Event()
+        self._cond = threading.Condition()
+        self._ready: tuple | None = None  # (deliver_at, Frame): the newest frame, not yet taken
+        self._thread: threading.Thread | None = None
+        self.error: str | None = None
 
     def stop(self) -> None:
         self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
 
-    def _frames(self):
+    def close(self) -> None:
+        self.stop()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def _capture(self, s: TruthSample, index: int) -> Frame:
+        t0 = time.perf_counter()
+        R, C = self.site.camera_pose(s, self.mount)
+        fx = self.effects
+        prev = self.gcs.truth_at(s.t - 0.02)
+        if prev is not None and self.exposure_s > 0:
+            R0, C0 = self.site.camera_pose(prev, self.mount)
+            length, angle = motion_blur_for(self.cam.camera, R0, C0, R, C, s.t - prev.t, self.exposure_s)
+            fx = CaptureEffects(fx.blur_sigma_px, fx.noise_sigma, fx.jpeg_quality, fx.exposure,
+                                length if length >= 1 else 0.0, angle)
+        img, truth = self.cam.capture(R, C, seed=self.seed * 100003 + index, effects=fx)
+        self.render_ms.append((time.perf_counter() - t0) * 1e3)
+        self.truth[index] = {"t_capture": s.t, "height_m": float(C[2]), "position_m": [float(v) for v in C],
+                             "visible": bool(truth["visible"]), "pad_px": float(truth["pad_px"]),
+                             "t_cam_pad": truth["t_cam_pad"], "bbox": truth["bbox"]}
+        return Frame(img, s.t, index, "")
+
+    def _run(self) -> None:
         period = 1.0 / self.fps
         next_t = time.time()
         index = 0
         last_t = None
-        while not self._stop.is_set():
-            now = time.time()
-            if now < next_t:
-                self._stop.wait(next_t - now)
-                continue
-            next_t = max(next_t + period, now - period)  # a fixed rate; after a stall, no burst
-            s = self.gcs.latest_truth()
-            if s is None or s.t == last_t or time.time() - s.t > 0.2:
-                continue  # no new true state yet (SITL not streaming): no frame
-            last_t = s.t
-            t0 = time.perf_counter()
-            R, C = self.site.camera_pose(s, self.mount)
-            fx = self.effects
-            prev = self.gcs.truth_at(s.t - 0.02)
-            if prev is not None and self.exposure_s > 0:
-                R0, C0 = self.site.camera_pose(prev, self.mount)
-                length, angle = motion_blur_for(self.cam.camera, R0, C0, R, C, s.t - prev.t, self.exposure_s)
-                fx = CaptureEffects(fx.blur_sigma_px, fx.noise_sigma, fx.jpeg_quality, fx.exposure,
-                                    length if length >= 1 else 0.0, angle)
-            img, truth = self.cam.capture(R, C, seed=self.seed * 100003 + index, effects=fx)
-            self.render_ms.append((time.perf_counter() - t0) * 1e3)
-            self.truth[index] = {"t_capture": s.t, "height_m": float(C[2]), "position_m": [float(v) for v in C],
-                                 "visible": bool(truth["visible"]), "pad_px": float(truth["pad_px"]),
-                                 "t_cam_pad": truth["t_cam_pad"], "bbox": truth["bbox"]}
-            wait = s.t + self.latency_s - time.time()
+        try:
+            while not self._stop.is_set():
+                now = time.time()
+                if now < next_t:
+                    self._stop.wait(next_t - now)
+                    continue
+                next_t = max(next_t + period, now - period)  # a fixed rate; after a stall, no burst
+                s = self.gcs.latest_truth()
+                if s is None or s.t == last_t or time.time() - s.t > 0.2:
+                    continue  # no new true state (SITL not streaming): no frame
+                last_t = s.t
+                frame = self._capture(s, index)
+                index += 1
+                with self._cond:
+                    if self._ready is not None:
+                        self.stats.missing += 1  # the loop did not take the previous one in time
+                    self._ready = (s.t + self.latency_s, frame)
+                    self._cond.notify_all()
+        except Exception as exc:  # noqa: BLE001 - reported by the landing; the loop sees the source end
+            self.error = f"{type(exc).__name__}: {exc}"
+            self.stop()
+
+    def _frames(self):
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="padpose-sitl-camera", daemon=True)
+            self._thread.start()
+        while True:
+            with self._cond:
+                while self._ready is None and not self._stop.is_set():
+                    self._cond.wait(0.5)
+                if self._ready is None:
+                    return
+                deliver_at, frame = self._ready
+                self._ready = None
+            wait = deliver_at - time.time()
             if wait > 0:
                 self._stop.wait(wait)
-            yield Frame(img, s.t, index, "")
-            index += 1
+            if self._stop.is_set():
+                return
+            yield frame
 
 
 __all__ = ["PadSite", "SimCamera"]

@@ -239,7 +239,7 @@ class _Vision:
         return None
 
     def stop(self) -> dict:
-        self.source.stop()
+        self.source.close()
         self.thread.join(timeout=10)
         self.link.close()
         rates = self.link.streams.summary()
@@ -263,7 +263,8 @@ class _Vision:
         stats = self.loop.stats
         return {
             "frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
-            "reasons": stats.reasons, "loop_error": self.error,
+            "reasons": stats.reasons, "loop_error": self.error, "camera_error": self.source.error,
+            "frames_dropped": self.source.stats.missing,
             "last_target_height_m": min(heights) if heights else None,
             "latency_ms": {"median": round(1e3 * statistics.median(lat), 1), "p95": round(1e3 * float(np.percentile(lat, 95)), 1)}
             if lat else None,
