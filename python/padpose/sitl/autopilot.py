@@ -195,8 +195,10 @@ class GroundStation:
                 raise SitlError(f"SITL exited (code {self.sitl.proc.returncode}) before it took a connection; "
                                 f"see {self.sitl.opts.workdir / 'sitl.log'}")
             try:
+                # A plain connect first: pymavlink prints each refused attempt.
+                socket.create_connection(("127.0.0.1", self.port), timeout=1.0).close()
                 self.conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{self.port}", source_system=255,
-                                                       source_component=190, autoreconnect=False)
+                                                       source_component=190, autoreconnect=False, retries=0)
                 break
             except OSError as exc:
                 last_err = exc

@@ -44,21 +44,26 @@ class FlyOptions:
     connect_timeout_s: float = 30.0
     ground_seed: int | None = None      # the procedural ground's seed (default: the landing's seed)
     save_frames: str = "none"           # the flight log's frames: none, jpg, png or video
+    video: bool = False                 # write landing_<i>_annotated.avi (the camera's frames, annotated)
     keep_sitl_dir: bool = False
 
 
 class _Recorder:
-    """The flight loop's log: forwards to a FlightLog and keeps every record for the landing's report."""
+    """The flight loop's log: forwards to a FlightLog, keeps every record for the landing's report, and
+    optionally hands each frame with its record to an annotated video (on a thread of its own)."""
 
-    def __init__(self, log):
+    def __init__(self, log, video=None):
         self.log = log
         self.records: list[dict] = []
         self.events: list[dict] = []
+        self.video = video
 
     def record(self, rec, image=None):
         self.records.append(rec)
         if self.log is not None:
             self.log.record(rec, image)
+        if self.video is not None and image is not None:
+            self.video.put(rec, image)
 
     def event(self, what, **kw):
         self.events.append({"t": time.time(), "event": what, **kw})
@@ -68,6 +73,58 @@ class _Recorder:
     def close(self):
         if self.log is not None:
             self.log.close()
+        if self.video is not None:
+            self.video.close()
+
+
+class _AnnotatedVideo:
+    """Frames with the loop's box, corners and decision and the true height drawn on them, as MJPG."""
+
+    def __init__(self, path: Path, fps: float, truth: dict):
+        import queue
+
+        self.path = path
+        self.truth = truth
+        self.fps = fps
+        self.q: queue.Queue = queue.Queue(maxsize=64)
+        self.writer = None
+        self.thread = threading.Thread(target=self._run, name="padpose-sitl-video", daemon=True)
+        self.thread.start()
+
+    def put(self, rec, image):
+        try:
+            self.q.put_nowait((rec, image))
+        except Exception:  # noqa: BLE001 - a full queue drops a video frame, never a flight-loop frame
+            pass
+
+    def _run(self):
+        from ..eval import plot
+        from ..sim.trajectory import FrameWriter
+
+        while True:
+            item = self.q.get()
+            if item is None:
+                break
+            rec, img = item
+            out = np.array(img, copy=True)
+            if self.writer is None:
+                self.writer = FrameWriter(self.path, self.fps, out.shape[1], out.shape[0])
+            b = (rec.get("box") or {}).get("box")
+            if b:
+                plot.box(out, b, (0, 255, 255) if (rec.get("box") or {}).get("source") == "detector" else (255, 160, 0))
+            if rec.get("corners"):
+                plot.polyline(out, np.asarray(rec["corners"]), (0, 255, 0), thickness=1, closed=True)
+            tr = self.truth.get(rec["index"], {})
+            what = "SENT" if rec.get("sent") else ((rec.get("gates") or ["-"])[0][:40].upper())
+            plot.text(out, f"TRUE H {tr.get('height_m', float('nan')):5.2f} M", 6, 6, (255, 255, 255), bg=(0, 0, 0))
+            plot.text(out, what, 6, 18, (0, 255, 0) if rec.get("sent") else (0, 0, 255), bg=(0, 0, 0))
+            self.writer.write(out)
+
+    def close(self):
+        self.q.put(None)
+        self.thread.join(timeout=30)
+        if self.writer is not None:
+            self.writer.close()
 
 
 def _wait_hover(gcs: GroundStation, lat: float, lon: float, alt_rel: float, home_alt: float, timeout_s: float) -> bool:
@@ -80,6 +137,22 @@ def _wait_hover(gcs: GroundStation, lat: float, lon: float, alt_rel: float, home
         speed = math.sqrt(g.vx ** 2 + g.vy ** 2 + g.vz ** 2) * 0.01
         return float(np.hypot(*ne)) < 0.3 and abs(g.relative_alt * 1e-3 - alt_rel) < 0.5 and speed < 0.25
     return gcs.wait(there, timeout_s, poll_s=0.1)
+
+
+def _track(gcs: GroundStation, plan: LandingPlan, t_land: float, t_down: float, speed: float, hz: float = 5.0) -> list:
+    """The vehicle's true path from 2 s before LAND to touchdown (local times) at ``hz`` of sim time: rows
+    of (sim seconds from LAND, north and east of the pad m, height above the pad m)."""
+    with gcs._truth_lock:  # noqa: SLF001 - the ground station's own history
+        samples = [s for s in gcs.truth if t_land - 2.0 / speed <= s.t <= t_down]
+    out, last = [], -1e9
+    for s in samples:
+        sim_t = (s.t - t_land) * speed
+        if sim_t - last < 1.0 / hz:
+            continue
+        last = sim_t
+        ne = ne_offset_m(plan.pad_lat, plan.pad_lon, s.lat, s.lon)
+        out.append([round(sim_t, 3), round(float(ne[0]), 4), round(float(ne[1]), 4), round(s.alt - plan.home[2], 3)])
+    return out
 
 
 def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOptions | None = None,
@@ -109,6 +182,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
                             instance=inst, params=plan.params))
     gcs = GroundStation(sitl.gcs_port, tlog=out_dir / f"landing_{index}.tlog", sitl=sitl)
     vision = None
+    t_land = None
     t_wall0 = time.time()
     try:
         sitl.start()
@@ -155,6 +229,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
             raise SitlError(f"no touchdown (still armed) {opts.land_timeout_s:g} s after LAND")
         t_down = time.time()
         boot_down = gcs.boot_ms
+        report["track"] = _track(gcs, plan, t_land, t_down, speed)
         s = gcs.truth_at(t_down) or gcs.latest_truth()
         ne = ne_offset_m(pad_lat, pad_lon, s.lat, s.lon)
         report["touchdown"] = {"lat": s.lat, "lon": s.lon, "alt_m": s.alt, "ne_from_pad_m": [float(ne[0]), float(ne[1])],
@@ -168,10 +243,13 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         report["failed"] = f"internal error: {type(exc).__name__}: {exc}"
     finally:
         if vision is not None:
-            report["vision"] = vision.stop()
+            report["vision"] = vision.stop(t_land)
         gcs.close()
         sitl.stop()
         report["wall_s"] = round(time.time() - t_wall0, 1)
+        if report["failed"] and (tmp / "sitl.log").exists():  # what SITL printed, kept beside the report
+            shutil.copy(tmp / "sitl.log", out_dir / f"landing_{index}_sitl.log")
+            report["failed"] = report["failed"].replace(str(tmp / "sitl.log"), str(out_dir / f"landing_{index}_sitl.log"))
         if opts.keep_sitl_dir:
             report["sitl_dir"] = str(tmp)
         else:
@@ -210,9 +288,11 @@ class _Vision:
         folder = out_dir / f"landing_{index}_log"
         if folder.exists():
             shutil.rmtree(folder)
+        video = _AnnotatedVideo(out_dir / f"landing_{index}_annotated.avi", opts.fps, self.source.truth) \
+            if opts.video else None
         self.rec = _Recorder(FlightLog(folder, meta={"config": self.cfg, "plan": {"scenario": plan.scenario.name,
                                                                                   "seed": plan.seed}},
-                                       save_frames=opts.save_frames))
+                                       save_frames=opts.save_frames), video)
         self.link = open_link(self.cfg, self.rec)
         self.loop = FlightLoop(self.cfg, self.source, self.camera, self.pad, link=self.link, log=self.rec)
         self.thread = threading.Thread(target=self._run, name="padpose-sitl-vision", daemon=True)
@@ -238,18 +318,30 @@ class _Vision:
             time.sleep(0.05)
         return None
 
-    def stop(self) -> dict:
+    def stop(self, t_land: float | None) -> dict:
         self.source.close()
         self.thread.join(timeout=10)
         self.link.close()
         rates = self.link.streams.summary()
         self.rec.close()
-        return self.summary(rates)
+        return self.summary(rates, t_land)
 
-    def summary(self, rates) -> dict:
+    def target_error(self, rec) -> float | None:
+        """How far the target sent in ``rec`` (body FRD, the instant it describes) is from the truth then, m."""
+        s = self.gcs.truth_at(rec["t_ref"])
+        if s is None:
+            return None
+        R, C = self.site.camera_pose(s)
+        body = self.loop.mount @ (-np.asarray(R).T @ np.asarray(C))
+        sent = np.array([rec["sent"]["x"], rec["sent"]["y"], rec["sent"]["z"]])
+        return float(np.linalg.norm(sent - body))
+
+    def summary(self, rates, t_land: float | None) -> dict:
         recs = self.rec.records
         truth = self.source.truth
         sent = [r for r in recs if r.get("sent")]
+        terr = [(r["t_ref"], self.target_error(r)) for r in sent if "t_ref" in r]
+        terr = [(t, e) for t, e in terr if e is not None]
         lat = [r["t_send"] - r["t_capture"] for r in sent if "t_send" in r]
         heights = [truth[r["index"]]["height_m"] for r in sent if r["index"] in truth]
         # Position error of each accepted pose against the truth at its capture: the pad in the camera frame.
@@ -273,6 +365,10 @@ class _Vision:
             "render_ms_median": round(statistics.median(self.source.render_ms), 1) if self.source.render_ms else None,
             "fps": round(stats.frames / max(1e-3, (recs[-1]["t_capture"] - recs[0]["t_capture"])), 1) if len(recs) > 1 else None,
             "streams": rates, "tracker": dict(self.loop.tracker.stats) if self.loop.tracker is not None else None,
+            "target_error_m": {"median": round(statistics.median([e for _, e in terr]), 4),
+                               "p95": round(float(np.percentile([e for _, e in terr], 95)), 4)} if terr else None,
+            # (seconds from LAND, error m) of every target sent, for the plots
+            "target_error": [[round(t - (t_land or recs[0]["t_capture"]), 3), round(e, 4)] for t, e in terr],
         }
 
 

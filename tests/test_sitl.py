@@ -1,0 +1,233 @@
+"""Closed-loop landings against the real ArduPilot SITL in ../shared/sitl (padpose.sitl, ``padpose sitl``).
+
+The landing test starts the real arducopter binary, flies padpose's own flight loop on its companion port
+with ArduPilot's default stream rates, and asserts the touchdown, that ArduPilot accepted the targets, and
+that padpose's stream requests raised ATTITUDE within 2 s. It skips, saying why, where the binary or
+pymavlink is absent. The geometry and bad-input tests need no SITL.
+"""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import padpose
+from padpose.sitl.autopilot import SitlError, find_sitl, ne_offset_m, offset_latlon
+from padpose.sitl.camera import PadSite
+from padpose.sitl.scenarios import SCENARIOS, float32_exact_degrees, parse_scenarios, plan
+
+HERE = Path(__file__).resolve().parent
+
+
+def _sitl_or_skip():
+    try:
+        import pymavlink  # noqa: F401
+    except ImportError:
+        pytest.skip("pymavlink is not installed (pip install pymavlink)")
+    try:
+        return find_sitl()
+    except SitlError as exc:
+        pytest.skip(f"no ArduPilot SITL binary: {exc} (../shared/sitl/arducopter is absent outside this workplace)")
+
+
+def _cli(*args, timeout=120):
+    env = dict(os.environ)
+    return subprocess.run([sys.executable, "-m", "padpose", *args], capture_output=True, text=True, timeout=timeout,
+                          env=env)
+
+
+# ----------------------------------------------------------------------------- geometry, no SITL
+def test_pad_site_pose_matches_the_render_convention():
+    """A vehicle 2 m north and 1 m east of a pad whose +y edge faces east (yaw 90 deg; +x, 90 deg clockwise
+    from +y, then faces south), 8 m above it, level, heading east. In the pad frame the camera is at
+    x = -2, y = +1, z = 8, looking straight down with the image top toward the pad's +y; the pad's centre is
+    2 m right and 1 m down the image from the camera: t_cam_pad = (2, 1, 8)."""
+    from padpose.sitl.autopilot import TruthSample
+    from padpose.sim.render import pad_truth
+
+    site = PadSite(-35.0, 149.0, 100.0, yaw_deg=90.0)
+    lat, lon = offset_latlon(-35.0, 149.0, 2.0, 1.0)
+    s = TruthSample(0.0, lat, lon, 108.0, 0.0, 0.0, math.radians(90.0), 0, 0, 0)
+    R, C = site.camera_pose(s)
+    assert np.allclose(C, [-2.0, 1.0, 8.0], atol=1e-3)
+    assert np.allclose(R, [[1, 0, 0], [0, -1, 0], [0, 0, -1]], atol=1e-9)
+    truth = pad_truth(padpose.camera_preset("rpi_v2_640x480"), padpose.pad_preset("paper"), R, C)
+    assert np.allclose(truth["t_cam_pad"], [2.0, 1.0, 8.0], atol=1e-3)
+
+
+def test_float32_exact_degrees_survive_sitls_float_arithmetic():
+    for v in (-35.3631706, 149.1651611, 47.397742, 8.545594, -122.0123456):
+        d = float32_exact_degrees(v)
+        assert abs(d - v) < 2e-5                       # within 2 m of the asked-for point
+        assert int(np.float32(np.float32(d) * np.float32(1e7))) == round(d * 1e7)
+    assert np.allclose(ne_offset_m(*offset_latlon(-35.0, 149.0, 12.0, -5.0), -35.0, 149.0) * -1, [12.0, -5.0],
+                       atol=1e-6)
+
+
+def test_scenarios_plan_the_same_pad_for_every_baseline():
+    a, b, c = (plan(SCENARIOS["gps-offset"], base, 4) for base in ("padpose", "perfect", "none"))
+    assert a.pad_lat == b.pad_lat == c.pad_lat and np.allclose(a.start_ne_m, c.start_ne_m)
+    assert 2.0 <= float(np.hypot(*a.gps_error_ne_m)) <= 3.0
+    assert a.params["PLND_TYPE"] == 1 and b.params["PLND_TYPE"] == 4 and c.params["PLND_ENABLED"] == 0
+    assert abs(float(np.hypot(*(a.start_ne_m - a.pad_ne_m))) - 3.0) < 1e-9
+    with pytest.raises(ValueError, match="unknown scenario nope"):
+        parse_scenarios("calm,nope")
+
+
+def test_plane_render_corners_are_where_the_truth_says():
+    """The closed loop's renderer (sim.plane) against the analytic truth: with the texture averaged in
+    encoded values (what the corner stage's equal-area locator assumes), the corners are found within a
+    tenth of a pixel on 10 views at 3-25 m; in linear light, as a camera forms them, further (the tone
+    curve's asymmetric edge: issue 14)."""
+    from padpose import _core
+    from padpose.pipeline import estimate_frame
+    from padpose.sim.plane import PlaneCamera, PlaneScene, linear_to_srgb
+    from padpose.sim.render import Ground, apply_camera_effects, pad_truth, pose_from_attitude
+
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    pad = padpose.pad_preset("paper")
+    scene = PlaneScene(pad, Ground("procedural", seed=5), seed=2, colour_jitter=0.0)
+    pc = PlaneCamera(cam, scene)
+    enc = [_core.PlaneTexture(np.ascontiguousarray(linear_to_srgb(_lv_image(scene, k)) / 255.0, np.float32),
+                              lv.x0_m, lv.y0_m, lv.metres_per_texel) for k, lv in enumerate(scene.levels)]
+    rng = np.random.default_rng(11)
+    errs = []
+    for _ in range(10):
+        h = rng.uniform(3, 25)
+        R, C = pose_from_attitude(h, rng.uniform(-.2, .2) * h, rng.uniform(-.15, .15) * h, rng.uniform(-3, 3),
+                                  rng.uniform(-.2, .2), rng.uniform(-.2, .2))
+        img = apply_camera_effects(pc.renderer.render(enc, R, list(C)) * 255.0, cam, rng, blur_sigma=0.5)
+        tr = pad_truth(cam, pad, R, C)
+        assert tr["visible"]
+        r = estimate_frame(img, tr["bbox"], cam, pad)
+        assert r.found, r.reason
+        errs.append(np.linalg.norm(np.asarray(r.observation.corners) - np.asarray(tr["corners_px"]), axis=1).mean())
+    assert np.mean(errs) < 0.1, errs
+
+
+def _lv_image(scene, k):
+    # The level's linear image, rebuilt from the scene's own recipe (PlaneTexture keeps only a copy in C++).
+    m = scene.levels[k].metres_per_texel
+    img, _, _, _ = scene._level_image(m)  # noqa: SLF001
+    return img
+
+
+# ----------------------------------------------------------------------------- bad input, CLI
+def test_cli_bad_sitl_and_scenario_are_one_line_and_exit_2(tmp_path):
+    r = _cli("sitl", "--sitl", str(tmp_path / "missing"), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "not found" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    f = tmp_path / "notexec"
+    f.write_text("#!/bin/sh\n")
+    r = _cli("sitl", "--sitl", str(f), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "not executable" in r.stderr
+    r = _cli("sitl", "--scenario", "calm,moon", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "unknown scenario moon" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_a_sitl_that_never_sends_a_heartbeat(tmp_path):
+    """A binary that takes the connection and never says anything: one line and exit 2, quickly."""
+    _sitl_or_skip()  # needs pymavlink
+    fake = tmp_path / "fake_sitl"
+    fake.write_text("#!" + sys.executable + "\n"
+                    "import socket, sys, time\n"
+                    "i = int(sys.argv[sys.argv.index('-I') + 1])\n"
+                    "s = socket.socket(); s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)\n"
+                    "s.bind(('127.0.0.1', 5760 + 10 * i)); s.listen(4)\n"
+                    "conns = []\n"
+                    "while True:\n"
+                    "    c, _ = s.accept(); conns.append(c)\n")
+    fake.chmod(0o755)
+    (tmp_path / "copter.parm").write_text("")
+    t0 = time.time()
+    r = _cli("sitl", "--sitl", str(fake), "--connect-timeout", "3", "--out", str(tmp_path / "o"), timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "sent no HEARTBEAT" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert time.time() - t0 < 30
+
+
+# ----------------------------------------------------------------------------- the real SITL
+def _tlog_touchdown(path: Path, pad_lat: float, pad_lon: float) -> float:
+    """The touchdown error recomputed from the tlog alone: the last SIM_STATE before the first disarmed
+    HEARTBEAT that follows an armed one."""
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(path))
+    armed_seen = False
+    last = None
+    while True:
+        m = mlog.recv_match(type=["SIM_STATE", "HEARTBEAT"])
+        if m is None:
+            break
+        if m.get_type() == "SIM_STATE":
+            last = m
+        elif m.get_srcComponent() == 1:
+            armed = bool(m.base_mode & 128)
+            if armed:
+                armed_seen = True
+            elif armed_seen and last is not None:
+                break
+    mlog.close()
+    ne = ne_offset_m(pad_lat, pad_lon, last.lat_int * 1e-7, last.lon_int * 1e-7)
+    return float(np.hypot(*ne))
+
+
+def test_closed_loop_landing_on_the_pad(tmp_path):
+    """The full pad from 10 m, 3 m off in the GPS sense: the real ArduPilot lands on it with padpose's
+    targets; default stream rates on the companion port."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["short"], "padpose", 3)
+    t0 = time.time()
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "landing_time_s", "precland_status", "wall_s")})
+    print({k: v for k, v in r["vision"].items() if k != "target_error"})
+    assert r["failed"] is None
+    assert r["touchdown"]["error_m"] <= 0.3
+    # ArduPilot took the targets: its precision-landing estimator initialised on them.
+    assert "PrecLand: Init Complete" in r["precland_status"]
+    v = r["vision"]
+    assert v["sent"] > 100 and v["loop_error"] is None and v["camera_error"] is None
+    # padpose asked for its streams: ATTITUDE at its rate within 2 s of link-up, with the port's defaults.
+    assert v["streams"]["reached_s"]["ATTITUDE"] <= 2.0
+    assert v["target_error_m"]["median"] < 0.1
+    # The tlog holds the truth: the touchdown recomputed from it is the report's.
+    assert abs(_tlog_touchdown(tmp_path / "landing_0.tlog", p.pad_lat, p.pad_lon) - r["touchdown"]["error_m"]) < 0.02
+    assert (tmp_path / "landing_0_log" / "frames.jsonl").exists()
+    assert time.time() - t0 < 180
+
+
+def test_a_sitl_that_dies_fails_that_landing_and_the_campaign_goes_on(tmp_path):
+    binary = _sitl_or_skip()
+    from padpose.sitl import campaign
+    from padpose.sitl.landing import FlyOptions
+
+    def killer():
+        # The first landing's SITL, once it is flying: its command line names its own folder.
+        end = time.time() + 60
+        while time.time() < end:
+            out = subprocess.run(["pgrep", "-f", "padpose-sitl-"], capture_output=True, text=True).stdout.split()
+            if out:
+                time.sleep(3.0)
+                subprocess.run(["kill", "-9", out[0]])
+                return
+            time.sleep(0.1)
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    summary = campaign.run([SCENARIOS["short"]], ["none"], 2, 5, tmp_path, binary, FlyOptions(), video=False,
+                           stream=sys.stdout)
+    th.join()
+    first, second = summary["landings"]
+    assert first["failed"] and "SITL exited" in first["failed"] or "did not" in (first["failed"] or "")
+    assert second["failed"] is None and second["touchdown"]["error_m"] > 1.0  # GPS alone: metres off
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "summary.md").exists()
+    res = summary["results"]["short"]["none"]
+    assert res["landings"] == 2 and res["failed"] == 1
