@@ -10,6 +10,7 @@ void bind_pose(py::module_& m);
 void bind_calibrate(py::module_& m);
 void bind_video(py::module_& m);
 void bind_sharp(py::module_& m);
+void bind_sensor(py::module_& m);
 void bind_threads(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
@@ -22,5 +23,6 @@ PYBIND11_MODULE(_core, m) {
     bind_calibrate(m);
     bind_video(m);
     bind_sharp(m);
+    bind_sensor(m);
     bind_threads(m);
 }

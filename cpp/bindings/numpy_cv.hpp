@@ -35,6 +35,24 @@ inline cv::Mat mat_view(const py::handle& obj, const char* what = "image") {
                    static_cast<size_t>(a.strides(0)));
 }
 
+/// Wraps a float32 HxWx3 C-contiguous numpy array as a CV_32FC3 cv::Mat without copying (the array must
+/// outlive the Mat). Throws std::invalid_argument (-> ValueError) on anything else.
+inline cv::Mat mat_view_f32c3(const py::handle& obj, const char* what) {
+    if (!py::isinstance<py::array>(obj))
+        throw std::invalid_argument(std::string(what) + " must be a numpy array, got " +
+                                    std::string(py::str(py::type::of(obj).attr("__name__"))));
+    auto a = py::reinterpret_borrow<py::array>(obj);
+    if (a.dtype().kind() != 'f' || a.dtype().char_() != 'f')
+        throw std::invalid_argument(std::string(what) + " must be float32, got " + std::string(py::str(a.dtype())));
+    if (a.ndim() != 3 || a.shape(2) != 3)
+        throw std::invalid_argument(std::string(what) + " must be H x W x 3");
+    if (!(a.flags() & py::array::c_style))
+        throw std::invalid_argument(std::string(what) + " must be C-contiguous (use numpy.ascontiguousarray)");
+    if (a.shape(0) == 0 || a.shape(1) == 0) throw std::invalid_argument(std::string(what) + " is empty");
+    return cv::Mat(static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1)), CV_32FC3, const_cast<void*>(a.data()),
+                   static_cast<size_t>(a.strides(0)));
+}
+
 /// Copies an 8-bit cv::Mat into a new numpy array (HxW or HxWx3).
 inline py::array_t<std::uint8_t> to_array(const cv::Mat& m) {
     if (m.depth() != CV_8U) throw std::invalid_argument("internal: only 8-bit images convert to numpy");

@@ -98,10 +98,9 @@ cv::Mat gaussian_blur(const cv::Mat& img, double sigma_px) {
     return out;
 }
 
-cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg) {
-    check_image(img);
-    if (!std::isfinite(length_px) || !std::isfinite(angle_deg)) throw std::invalid_argument("motion blur must be finite");
-    if (length_px < 1.0) return img.clone();
+cv::Mat motion_kernel(double length_px, double angle_deg) {
+    if (!std::isfinite(length_px) || !std::isfinite(angle_deg) || length_px < 0 || length_px > 1000)
+        throw std::invalid_argument("motion blur: length must be finite and in [0, 1000] px, angle finite");
     const int k = 2 * static_cast<int>(std::ceil(length_px / 2)) + 1;
     cv::Mat kernel = cv::Mat::zeros(k, k, CV_32F);
     const double a = angle_deg * CV_PI / 180.0, c = (k - 1) / 2.0;
@@ -119,6 +118,14 @@ cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg) {
             }
     }
     kernel /= cv::sum(kernel)[0];
+    return kernel;
+}
+
+cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg) {
+    check_image(img);
+    if (!std::isfinite(length_px) || !std::isfinite(angle_deg)) throw std::invalid_argument("motion blur must be finite");
+    if (length_px < 1.0) return img.clone();
+    const cv::Mat kernel = motion_kernel(length_px, angle_deg);
     cv::Mat out;
     cv::filter2D(img, out, -1, kernel, {-1, -1}, 0, cv::BORDER_REFLECT);
     return out;

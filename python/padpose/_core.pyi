@@ -240,6 +240,26 @@ class PoseOptions:
     refine: bool
 
 
+class SensorModel:
+    """Optics, sensor and ISP of one camera (defaults: Raspberry Pi camera v2 at 640x480)."""
+    def __init__(self) -> None: ...
+    bayer: str
+    blur_sigma_px: float
+    chroma: str
+    demosaic: str
+    exposure: float
+    full_well_e: float
+    jpeg_quality: int
+    motion_angle_deg: float
+    motion_blur_px: float
+    raw_bits: int
+    read_noise_e: float
+    tone: str
+    def validate(self) -> None: ...
+    vignette: float
+    white_balance: Sequence[float]
+
+
 class SharpOptions:
     """Options of detect_corners_sharp (units on each member in sharp.hpp)."""
     def __init__(self) -> None: ...
@@ -254,6 +274,19 @@ class SharpOptions:
     refine_iterations: int
     roi_scale: float
     subpixel: bool
+
+
+class ToneCurve:
+    """A camera's tone curve: linear light [0, 1] <-> encoded level [0, 1]."""
+    def __init__(self, text: str = ...) -> None:
+        """From 'srgb', 'gamma:G' or 'linear'."""
+    def __repr__(self) -> str: ...
+    def decode(self, encoded: float) -> float: ...
+    def encode(self, linear: float) -> float: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def table(self) -> list[float]: ...
 
 
 class VideoReader:
@@ -308,6 +341,9 @@ def estimate_pose_sharp(observation: PadObservation, camera: Camera, pad: PadMod
 
 def euler_zyx(R: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]:
     """(roll, pitch, yaw) radians of a rotation matrix."""
+
+def expose(radiance: numpy.typing.ArrayLike, model: SensorModel, seed: int = ...) -> numpy.typing.NDArray[Any]:
+    """The camera's frame of a scene: radiance (float32 H x W x 3, linear BGR) -> uint8 BGR through the PSF, motion blur, CFA, noise, demosaic, white balance, tone curve, YUV 4:2:0 and JPEG, in that order."""
 
 def find_board_corners(image: numpy.typing.ArrayLike, board: BoardOptions = ...) -> BoardView:
     """Checkerboard inner corners, refined to sub-pixel (OpenCV findChessboardCorners + cornerSubPix)."""
@@ -375,6 +411,9 @@ def solve_pose_linear(normalised_points: numpy.typing.ArrayLike, model_points: n
     """The slides' linear SVD pose (normalised coordinates)."""
 
 def to_gray(image: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
+
+def tone_table(encoded: list[float]) -> ToneCurve:
+    """A table tone curve: encoded levels (0-1) at evenly spaced linear values 0 .. 1, strictly increasing."""
 
 def version() -> str:
     """Library version string."""

@@ -29,8 +29,12 @@ Letterbox letterbox(const cv::Mat& img, int width, int height);
 cv::Mat resize(const cv::Mat& img, int width, int height);
 /// Gaussian blur with standard deviation sigma_px (no-op for sigma <= 0).
 cv::Mat gaussian_blur(const cv::Mat& img, double sigma_px);
-/// Linear motion blur along angle_deg over length_px.
+/// Linear motion blur along angle_deg over length_px (none below 1 px).
 cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg);
+/// The normalised CV_32F kernel of a straight streak of length_px (any length >= 0; 0: a single tap) at
+/// angle_deg from +u toward +v, each point of the segment splatted bilinearly. Throws for a length outside
+/// [0, 1000] or a non-finite value.
+cv::Mat motion_kernel(double length_px, double angle_deg);
 cv::Mat to_gray(const cv::Mat& img);
 
 }  // namespace padpose
