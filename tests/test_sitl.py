@@ -88,8 +88,9 @@ def test_plane_render_corners_are_where_the_truth_says():
     curve's asymmetric edge: issue 14)."""
     from padpose import _core
     from padpose.pipeline import estimate_frame
-    from padpose.sim.plane import PlaneCamera, PlaneScene, linear_to_srgb
+    from padpose.sim.plane import PlaneCamera, PlaneScene
     from padpose.sim.render import Ground, apply_camera_effects, pad_truth, pose_from_attitude
+    from padpose.sim.sensor import linear_to_srgb
 
     cam = padpose.camera_preset("rpi_v2_640x480")
     pad = padpose.pad_preset("paper")

@@ -8,36 +8,24 @@ whose texel sizes bracket its footprint (trilinear mipmapping), so the pad's edg
 
 Everything in the texture is linear light (reflectance x illumination, 1.0 = white at exposure 1); the
 pad's edges are area-sampled exactly in every level (its sides lie on texel rows and columns of the pad
-frame). The frame then goes through the camera's sensor chain (:func:`PlaneCamera.capture`).
+frame). The frame then goes through the camera's sensor chain (``padpose.sim.sensor``).
 
 Truth is the same as every other render's: ``padpose.sim.render.pad_truth`` (analytic projections).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from .. import _core
-from .render import Ground, apply_camera_effects, pad_truth
+from .render import Ground, pad_truth
+from .sensor import SensorModel, expose, srgb_to_linear
 
 TEXELS = 512      # texels a side of each level (3 MB of float32: the levels stay in cache)
 FINEST_M = 0.0005 # the finest level's texel, m (a sample's footprint at 0.5 m of height)
 N_LEVELS = 9      # up to 128 mm a texel, 65 m across
 LOD_BIAS = -1.5   # read levels about 2.8x finer than a sample's footprint (see PlaneCamera)
-
-
-def srgb_to_linear(levels) -> np.ndarray:
-    """sRGB-encoded values (0-255) to linear light in [0, 1] (IEC 61966-2-1)."""
-    v = np.clip(np.asarray(levels, np.float32) / 255.0, 0.0, 1.0)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-
-def linear_to_srgb(lin) -> np.ndarray:
-    """Linear light in [0, 1] to sRGB-encoded values (0-255, float)."""
-    v = np.clip(np.asarray(lin, np.float32), 0.0, 1.0)
-    return 255.0 * np.where(v <= 0.0031308, 12.92 * v, 1.055 * v ** (1 / 2.4) - 0.055)
 
 
 def _coverage(centres, half_texel, a, b):
@@ -126,27 +114,16 @@ class PlaneScene:
         return np.ascontiguousarray(img, np.float32), x0, y0, m
 
 
-@dataclass
-class CaptureEffects:
-    """What the camera adds to a frame (the sensor chain's settings for one capture)."""
-
-    blur_sigma_px: float = 0.5
-    noise_sigma: float = 1.5
-    jpeg_quality: int | None = None
-    exposure: float = 1.0
-    motion_blur_px: float = 0.0
-    motion_angle_deg: float = 0.0
-
-
 class PlaneCamera:
     """A camera over a :class:`PlaneScene`: ``capture(R_pad_cam, position_m, seed)`` gives the frame
     (uint8 BGR, the camera's size) and its truth (``padpose.sim.render.pad_truth``)."""
 
     def __init__(self, camera, scene: PlaneScene, supersample: int = 1, lod_bias: float = LOD_BIAS):
         """``supersample`` 1 and ``lod_bias`` -1.5 (levels 2.8x finer than the footprint): on 12 views at
-        3-25 m (procedural ground, blur 0.5 px after an sRGB texture) the corner stage is 0.062 px from the
-        truth (0.030 px at supersample 2, 0.027 px for ``render_composite``'s 3 x 3 supersampling) at a
-        third of the time of supersample 2 (19 against 70 ms of CPU a 640 x 480 frame)."""
+        3-25 m (procedural ground, a texture averaged in encoded levels and a 0.5 px blur after it, the
+        geometry alone) the corner stage is 0.064 px from the truth, against 0.032 px at supersample 2 and
+        0.027 px for ``render_composite``'s 3 x 3 supersampling, in a third of supersample 2's time (16 against
+        56 ms of CPU a 640 x 480 frame; tests/test_sitl.py asserts below 0.1 px)."""
         self.camera = camera
         self.scene = scene
         self.renderer = _core.PlaneRenderer(camera, supersample)
@@ -158,13 +135,10 @@ class PlaneCamera:
         return self.renderer.render(self.scene.levels, np.asarray(R_pad_cam, float), [float(v) for v in position_m],
                                     outside)
 
-    def capture(self, R_pad_cam, position_m, seed: int = 0, effects: CaptureEffects | None = None):
-        fx = effects or CaptureEffects()
-        lin = self.radiance(R_pad_cam, position_m)
-        img = apply_camera_effects(linear_to_srgb(lin), self.camera, np.random.default_rng(seed), exposure=fx.exposure,
-                                   blur_sigma=fx.blur_sigma_px, motion_blur_px=fx.motion_blur_px,
-                                   motion_angle_deg=fx.motion_angle_deg, noise_sigma=fx.noise_sigma,
-                                   jpeg_quality=fx.jpeg_quality)
+    def capture(self, R_pad_cam, position_m, seed: int = 0, sensor: SensorModel | None = None):
+        """The frame through the camera's sensor chain (``padpose.sim.sensor.expose``: PSF, motion blur,
+        CFA, noise, demosaic, tone curve, 4:2:0 in the order a camera applies them) and its truth."""
+        img = expose(self.radiance(R_pad_cam, position_m), sensor or SensorModel(), seed)
         return img, pad_truth(self.camera, self.scene.pad, np.asarray(R_pad_cam, float), np.asarray(position_m, float))
 
 
@@ -181,4 +155,4 @@ def motion_blur_for(camera, R0, C0, R1, C1, dt: float, exposure_s: float) -> tup
     return float(math.hypot(*d)), float(math.degrees(math.atan2(d[1], d[0])))
 
 
-__all__ = ["PlaneScene", "PlaneCamera", "CaptureEffects", "srgb_to_linear", "linear_to_srgb", "motion_blur_for"]
+__all__ = ["PlaneScene", "PlaneCamera", "motion_blur_for"]

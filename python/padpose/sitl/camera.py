@@ -3,7 +3,8 @@
 :class:`SimCamera` is a frame source (``padpose.sources.FrameSource``) like the Pi camera: the flight loop
 iterates it and gets frames stamped at capture. Each frame shows the pad as SITL's *true* state (SIM_STATE,
 not the EKF's estimate) had it at the capture instant, through the camera model of ``padpose.sim.plane``
-(the pad on its ground as one textured plane, then the sensor), with motion blur from the vehicle's motion
+(the pad on its ground as one textured plane, then ``padpose.sim.sensor``: the Pi camera v2's optics, Bayer
+filter, noise, demosaic, tone curve and 4:2:0 in the order physics applies them), with motion blur from the vehicle's motion
 during the exposure, and it is delivered no sooner than ``latency_s`` after capture (a camera's
 capture-to-delivery time), or later when the render takes longer. What each frame showed is kept in
 :attr:`SimCamera.truth`, for the landing's report.
@@ -17,7 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sim.plane import CaptureEffects, PlaneCamera, motion_blur_for
+from dataclasses import replace
+
+from ..sim.plane import PlaneCamera, motion_blur_for
+from ..sim.sensor import SensorModel
 from ..sim.render import DEFAULT_MOUNT, pose_from_attitude
 from ..sources import Frame, FrameSource
 from .autopilot import GroundStation, TruthSample, ne_offset_m
@@ -66,7 +70,7 @@ class SimCamera(FrameSource):
     kind = "sitl"
 
     def __init__(self, gcs: GroundStation, site: PadSite, plane_camera: PlaneCamera, *, fps: float = 20.0,
-                 latency_s: float = 0.04, exposure_s: float = 1 / 250, effects: CaptureEffects | None = None,
+                 latency_s: float = 0.04, exposure_s: float = 1 / 250, sensor: SensorModel | None = None,
                  mount=DEFAULT_MOUNT, seed: int = 0, on_bad_frame=None):
         super().__init__(on_bad_frame)
         if not fps > 0:
@@ -77,7 +81,7 @@ class SimCamera(FrameSource):
         self.fps = float(fps)
         self.latency_s = float(latency_s)
         self.exposure_s = float(exposure_s)
-        self.effects = effects or CaptureEffects()
+        self.sensor = sensor or SensorModel()
         self.mount = np.asarray(mount, float)
         self.seed = int(seed)
         self.truth: dict[int, dict] = {}
@@ -101,14 +105,13 @@ class SimCamera(FrameSource):
     def _capture(self, s: TruthSample, index: int) -> Frame:
         t0 = time.perf_counter()
         R, C = self.site.camera_pose(s, self.mount)
-        fx = self.effects
+        model = self.sensor
         prev = self.gcs.truth_at(s.t - 0.02)
         if prev is not None and self.exposure_s > 0:
             R0, C0 = self.site.camera_pose(prev, self.mount)
             length, angle = motion_blur_for(self.cam.camera, R0, C0, R, C, s.t - prev.t, self.exposure_s)
-            fx = CaptureEffects(fx.blur_sigma_px, fx.noise_sigma, fx.jpeg_quality, fx.exposure,
-                                length if length >= 1 else 0.0, angle)
-        img, truth = self.cam.capture(R, C, seed=self.seed * 100003 + index, effects=fx)
+            model = replace(model, motion_blur_px=length, motion_angle_deg=angle)
+        img, truth = self.cam.capture(R, C, seed=self.seed * 100003 + index, sensor=model)
         self.render_ms.append((time.perf_counter() - t0) * 1e3)
         self.truth[index] = {"t_capture": s.t, "height_m": float(C[2]), "position_m": [float(v) for v in C],
                              "visible": bool(truth["visible"]), "pad_px": float(truth["pad_px"]),
