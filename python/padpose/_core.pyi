@@ -40,6 +40,15 @@ class BoardView:
     def width(self) -> int: ...
 
 
+class Border:
+    wrap: ClassVar[Border]
+    reflect: ClassVar[Border]
+    constant: ClassVar[Border]
+    value: int
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+
+
 class Box:
     """Axis-aligned box: x, y top-left, w, h, pixels."""
     @overload
@@ -183,6 +192,31 @@ class PadObservation:
     def reason(self) -> str: ...
     @property
     def roi(self) -> Box: ...
+
+
+class PlaneRenderer:
+    """Renders a textured plane through a camera (the simulator's fast path)."""
+    def __init__(self, camera: Camera, supersample: int = ...) -> None: ...
+    lod_bias: float
+    def render(self, levels: list[PlaneTexture], R_pad_cam: numpy.typing.ArrayLike, position_m: Sequence[float], outside: Sequence[float] = ...) -> numpy.ndarray:
+        """H x W x 3 float32 (linear light): the plane seen from position_m (pad frame) with R_pad_cam; levels: float32 textures of the plane, finest first (trilinear mipmapping over them)."""
+    @property
+    def supersample(self) -> int: ...
+
+
+class PlaneTexture:
+    """A texture on the pad plane: texel (i, j) centred at X = x0_m + j * metres_per_texel, Y = y0_m - i * metres_per_texel. The image (float32 linear BGR or uint8) is copied."""
+    def __init__(self, image: numpy.ndarray, x0_m: float, y0_m: float, metres_per_texel: float) -> None: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def metres_per_texel(self) -> float: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def x0_m(self) -> float: ...
+    @property
+    def y0_m(self) -> float: ...
 
 
 class PoseEstimate:
@@ -389,6 +423,9 @@ def pad_cam_from_attitude(attitude: Attitude, psi: float, R_body_cam: numpy.typi
 def pad_preset(name: str) -> PadModel: ...
 
 def pad_preset_names() -> list[str]: ...
+
+def resample_affine(src: numpy.ndarray, A: numpy.typing.ArrayLike, width: int, height: int, border: Border = ...) -> numpy.ndarray:
+    """dst(v, u) = src(A @ (u, v, 1)), bilinear: A (2x3) maps destination pixels to source pixels."""
 
 def resize(image: numpy.typing.ArrayLike, width: int, height: int) -> numpy.typing.NDArray[Any]: ...
 
