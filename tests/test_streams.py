@@ -180,3 +180,17 @@ def test_clock_sync_restart_is_a_jump():
     assert cs.add(1011.0, 0.002, -1011.0 + 0.5) is True  # the autopilot's boot clock began again
     assert abs(cs.offset_at(1011.0) - (-1010.5)) < 1e-9
     assert len(cs.samples) == 1
+
+
+def test_history_out_of_order_sample_into_a_full_history():
+    """A sample older than the newest, arriving when the history is full, is inserted (the oldest goes),
+    never an IndexError in the link's receive thread."""
+    from padpose.mavlink import History
+
+    h = History(maxlen=100)
+    for k in range(100):
+        h.add(float(k), (float(k),))
+    h.add(50.5, (50.5,))
+    assert len(h) == 100 and list(h.t)[:2] == [1.0, 2.0] and abs(h.at(50.5)[0] - 50.5) < 1e-12
+    h.add(0.5, (0.5,))  # older than all kept: dropped
+    assert len(h) <= 100 and h.t[0] >= 1.0

@@ -118,7 +118,13 @@ class History:
                 if t == self.t[-1]:
                     self.v[-1] = v
                     return
-                # out of order: insert in place (rare; small deque)
+                # out of order: insert in place (rare; small deque). A full deque drops its oldest first
+                # (deque.insert raises on a full deque).
+                if len(self.t) == self.t.maxlen:
+                    self.t.popleft()
+                    self.v.popleft()
+                    if not self.t or t < self.t[0]:
+                        return  # older than everything kept
                 i = bisect.bisect(list(self.t), t)
                 self.t.insert(i, t)
                 self.v.insert(i, v)
@@ -357,7 +363,12 @@ class MavLink:
                         self._stop.wait(backoff)
                         backoff = min(0.25, backoff * 2)
                 continue
-            self._handle(msg)
+            try:
+                self._handle(msg)
+            except Exception as exc:  # noqa: BLE001 - one message must never stop the link's thread
+                self.counts["handler_errors"] = self.counts.get("handler_errors", 0) + 1
+                if self.counts["handler_errors"] <= 3:
+                    self._event("message not handled", message=msg.get_type(), reason=f"{type(exc).__name__}: {exc}")
 
     def close(self) -> None:
         self._stop.set()
