@@ -2,7 +2,8 @@
 
 It streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT (50 Hz) of the
 simulated descent :func:`truth_state`, answers TIMESYNC on its own boot clock, and writes every
-LANDING_TARGET it receives (with its fields and receive time) as a JSON line to --out.
+LANDING_TARGET it receives (with its fields and receive time) as a JSON line to --out, and every packet of
+a message its dialect does not know (TARGET_RELATIVE, of the development dialect) as its raw bytes.
 
     python tests/mavpeer.py --url udpin:127.0.0.1:PORT --t0 UNIX --out received.jsonl
         [--duration S] [--bad-attitude A,B] [--mode LAND | --mode LOITER,1.2,LAND,2.0,LOITER] [--autopilot px4]
@@ -157,6 +158,11 @@ def main(argv=None) -> int:
                 d["link_id"] = getattr(msg, "_link_id", None)
                 d["raw"] = bytes(msg.get_msgbuf()).hex()
                 out.write(json.dumps(d) + "\n")
+                out.flush()
+            elif t.startswith("UNKNOWN_"):
+                # A message this dialect does not know (TARGET_RELATIVE): the packet, for the test to decode.
+                out.write(json.dumps({"mavpackettype": "UNKNOWN", "t_rx": time.time(),
+                                      "raw": bytes(msg.get_msgbuf()).hex()}) + "\n")
                 out.flush()
             msg = conn.recv_match(blocking=False)
     out.close()

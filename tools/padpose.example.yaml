@@ -38,6 +38,8 @@ mavlink:
   request_streams: true
   # ATTITUDE rate to ask for, Hz (the loop needs at least 50: attitude is interpolated at each frame's capture time)
   attitude_hz: 100.0
+  # also send TARGET_RELATIVE (MAVLink development dialect, id 511) for PX4's Vision Target Estimator: the pad in the camera frame at capture, pos_std from the pose covariance, the camera's attitude at capture (q_sensor)
+  target_relative: false
   # nothing from the autopilot for this long: the link is lost and reopened, s
   link_timeout_s: 3.0
 

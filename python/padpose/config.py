@@ -47,6 +47,7 @@ SCHEMA: dict[str, Key] = {
     "mavlink.signing_key": Key(None, "str?", "file with the MAVLink 2 signing key: 64 hex characters, 32 raw bytes, or a passphrase (SHA-256, as MAVProxy's `signing setup`); null: unsigned"),
     "mavlink.request_streams": Key(True, "bool", "ask the autopilot for the messages the loop needs (MAV_CMD_SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM) on every link-up and restart, and warn when one stays below what the loop needs"),
     "mavlink.attitude_hz": Key(100.0, "float", "ATTITUDE rate to ask for, Hz (the loop needs at least 50: attitude is interpolated at each frame's capture time)", min=1, max=400),
+    "mavlink.target_relative": Key(False, "bool", "also send TARGET_RELATIVE (MAVLink development dialect, id 511) for PX4's Vision Target Estimator: the pad in the camera frame at capture, pos_std from the pose covariance, the camera's attitude at capture (q_sensor)"),
     "mavlink.link_timeout_s": Key(3.0, "float", "nothing from the autopilot for this long: the link is lost and reopened, s", min=0.2, max=60),
     "activation.mode": Key("always", "choice", "when to look for the pad: always, gps (within activation.within_m of activation.land_at; latched), autopilot_mode (while in one of activation.modes) or gps_or_mode", choices=("always", "gps", "autopilot_mode", "gps_or_mode")),
     "activation.land_at": Key(None, "latlon?", "landing point [lat, lon] in degrees for activation.mode gps"),

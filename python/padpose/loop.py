@@ -419,6 +419,9 @@ class FlightLoop:
         if not self.kf.confirmed:
             rec["gates"] = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
             return rec
+        if cfg["mavlink.target_relative"] and link is not None and R_nb is not None:
+            # PX4's Vision Target Estimator takes the measurement itself, at its capture time.
+            self._send_target_relative(rec, tc, pose, R_nb)
         # Step 5: predict to the send time; the message describes the target at that time.
         if link is None:
             rec["gates"] = ["no MAVLink link (nothing to send to)"]
@@ -460,6 +463,18 @@ class FlightLoop:
         else:
             rec["gates"] = ["link down: LANDING_TARGET not sent"]
         return rec
+
+    def _send_target_relative(self, rec, tc, pose, R_nb) -> None:
+        from .mavlink import target_relative_fields
+
+        corners = np.asarray(rec.get("corners") or [], float).reshape(-1, 2)
+        r_px = float(np.mean(np.linalg.norm(corners - corners.mean(0), axis=1))) if len(corners) >= 4 else 0.0
+        # The pad's yaw in the image is fixed to about (corner noise) / (corner radius) radians; three times
+        # that covers the rotation error of 90 % of the frames in tests/test_target_relative.py (once: 70 %).
+        yaw_std = 3.0 * max(float(pose.pixel_sigma_px), 0.1) / r_px if r_px > 0 else math.pi
+        fields = target_relative_fields(tc, pose.t_cam_pad, pose.t_cov, pose.R_cam_pad, R_nb @ self.mount, yaw_std)
+        if self.link.send_target_relative(fields):
+            rec["sent_target_relative"] = fields
 
     def run(self, max_frames: int | None = None) -> LoopStats:
         if isinstance(self.detector, NoDetector):

@@ -539,6 +539,19 @@ class MavLink:
             self._next_rates_event = now + 30.0
             self._event("stream rates", **self.streams.summary())
 
+    def send_target_relative(self, fields: dict) -> bool:
+        """Sends one TARGET_RELATIVE (fields from :func:`target_relative_fields`); False with no link."""
+        with self._send_lock:
+            if self._conn is None or not self.connected:
+                return False
+            try:
+                self._conn.mav.send(target_relative_class(self.mav)(**fields))
+            except Exception as exc:  # noqa: BLE001
+                self._event("send failed", reason=str(exc))
+                return False
+        self.counts["sent_target_relative"] = self.counts.get("sent_target_relative", 0) + 1
+        return True
+
     def stream_rates(self) -> dict[str, float]:
         """Messages per second received over the last second, for each message the loop asks for."""
         return self.streams.rates()
@@ -623,3 +636,100 @@ def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_local: floa
     p = np.asarray(target_local_ned, dtype=float).reshape(3)
     return dict(time_usec=int(t_local * 1e6), frame=mav.MAV_FRAME_LOCAL_NED, x=float(p[0]), y=float(p[1]),
                 z=float(p[2]), **common)
+
+
+# ----------------------------------------------------------------------------- TARGET_RELATIVE (PX4's VTE)
+# The development dialect's TARGET_RELATIVE (id 511): the pad's position relative to the sensor, its
+# uncertainty and the sensor's attitude, for PX4's Vision Target Estimator. pymavlink's bundled development
+# dialect predates it, so the message is built here from its definition (fields in wire order: uint64
+# timestamp, float x y z, float pos_std[3], float yaw_std, float q_target[4], float q_sensor[4], uint8 id,
+# frame, type; CRC_EXTRA 28, 71 bytes). tests/test_target_relative.py decodes it with a dialect that
+# pymavlink's own generator (mavgen) builds from the XML definition.
+TARGET_RELATIVE_ID = 511
+TARGET_RELATIVE_CRC_EXTRA = 28
+TARGET_OBS_FRAME_LOCAL_NED, TARGET_OBS_FRAME_BODY_FRD, TARGET_OBS_FRAME_LOCAL_OFFSET_NED, TARGET_OBS_FRAME_OTHER = 0, 1, 2, 3
+POS_STD_FLOOR_M = 0.001  # a reported position sigma is never below 1 mm
+
+_TR_CLASSES: dict = {}
+
+
+def target_relative_class(mavlink_module):
+    """The TARGET_RELATIVE message class for a pymavlink dialect module (built once per module)."""
+    cls = _TR_CLASSES.get(id(mavlink_module))
+    if cls is not None:
+        return cls
+    import struct
+
+    base = mavlink_module.MAVLink_message
+
+    class MAVLink_target_relative_message(base):  # noqa: N801 - pymavlink's naming
+        id = TARGET_RELATIVE_ID
+        msgname = "TARGET_RELATIVE"
+        fieldnames = ["timestamp", "id", "frame", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "type"]
+        ordered_fieldnames = ["timestamp", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "id", "frame", "type"]
+        fieldtypes = ["uint64_t", "uint8_t", "uint8_t", "float", "float", "float", "float", "float", "float", "float", "uint8_t"]
+        fielddisplays_by_name: dict = {}
+        fieldenums_by_name = {"frame": "TARGET_OBS_FRAME", "type": "LANDING_TARGET_TYPE"}
+        fieldunits_by_name = {"timestamp": "us", "x": "m", "y": "m", "z": "m", "pos_std": "m", "yaw_std": "rad"}
+        native_format = bytearray(b"<QfffffffBBB")
+        orders = [0, 8, 9, 1, 2, 3, 4, 5, 6, 7, 10]
+        lengths = [1, 1, 1, 1, 3, 1, 4, 4, 1, 1, 1]
+        array_lengths = [0, 0, 0, 0, 3, 0, 4, 4, 0, 0, 0]
+        crc_extra = TARGET_RELATIVE_CRC_EXTRA
+        unpacker = struct.Struct("<Qfff3ff4f4fBBB")
+        instance_field = None
+        instance_offset = -1
+
+        def __init__(self, timestamp, id, frame, x, y, z, pos_std, yaw_std, q_target, q_sensor, type):  # noqa: A002
+            base.__init__(self, TARGET_RELATIVE_ID, "TARGET_RELATIVE")
+            self._fieldnames = self.fieldnames
+            self._instance_field = None
+            self._instance_offset = -1
+            self.timestamp, self.id, self.frame, self.type = int(timestamp), int(id), int(frame), int(type)
+            self.x, self.y, self.z = float(x), float(y), float(z)
+            self.pos_std = [float(v) for v in pos_std]
+            self.yaw_std = float(yaw_std)
+            self.q_target = [float(v) for v in q_target]
+            self.q_sensor = [float(v) for v in q_sensor]
+
+        def pack(self, mav, force_mavlink1=False):
+            return self._pack(mav, self.crc_extra, self.unpacker.pack(
+                self.timestamp, self.x, self.y, self.z, *self.pos_std, self.yaw_std, *self.q_target, *self.q_sensor,
+                self.id, self.frame, self.type), force_mavlink1=force_mavlink1)
+
+    _TR_CLASSES[id(mavlink_module)] = MAVLink_target_relative_message
+    return MAVLink_target_relative_message
+
+
+def quaternion_of(R) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z; w >= 0) of a rotation matrix."""
+    R = np.asarray(R, float)
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = math.copysign(x, R[2, 1] - R[1, 2])
+    y = math.copysign(y, R[0, 2] - R[2, 0])
+    z = math.copysign(z, R[1, 0] - R[0, 1])
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def target_relative_fields(t_capture_local: float, t_cam_pad, t_cov, R_cam_pad, R_ned_cam, yaw_std_rad: float,
+                           target_id: int = 0) -> dict:
+    """TARGET_RELATIVE for one measurement, in the camera's frame (TARGET_OBS_FRAME_OTHER):
+
+    x, y, z: the pad's centre in the camera frame at capture (m); pos_std: the pose's 1-sigma per axis
+    (sqrt of the diagonal of its covariance, at least ``POS_STD_FLOOR_M``: tools/covariance_check.py measures
+    that this sigma is not under-reported); q_target: the pad frame to the camera frame; q_sensor: the
+    camera frame to the vehicle-carried NED frame at capture (the autopilot's attitude then and the mount),
+    so PX4 rotates the measurement with the attitude the image was taken at, not the one at reception;
+    timestamp: the capture time on this computer's Unix clock, microseconds (PX4 maps it with its
+    TIMESYNC estimate)."""
+    t = np.asarray(t_cam_pad, float).reshape(3)
+    sd = np.sqrt(np.clip(np.diag(np.asarray(t_cov, float).reshape(3, 3)), 0, None))
+    sd = np.maximum(sd, POS_STD_FLOOR_M)
+    return dict(timestamp=int(round(t_capture_local * 1e6)), id=int(target_id), frame=TARGET_OBS_FRAME_OTHER,
+                x=float(t[0]), y=float(t[1]), z=float(t[2]), pos_std=[float(v) for v in sd],
+                yaw_std=float(max(yaw_std_rad, 1e-3)), q_target=list(quaternion_of(R_cam_pad)),
+                q_sensor=list(quaternion_of(R_ned_cam)), type=2)  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
