@@ -232,3 +232,47 @@ def test_a_sitl_that_dies_fails_that_landing_and_the_campaign_goes_on(tmp_path):
     assert (tmp_path / "summary.json").exists() and (tmp_path / "summary.md").exists()
     res = summary["results"]["short"]["none"]
     assert res["landings"] == 2 and res["failed"] == 1
+
+
+def test_stream_requests_after_link_up_and_after_an_autopilot_restart(tmp_path):
+    """SITL's companion port at ArduPilot's default stream rates (nothing but HEARTBEAT): padpose's link asks
+    for its streams and gets ATTITUDE at >= 50 Hz and positions at >= 10 Hz within 2 s of link-up, and again
+    within 2 s of the restarted autopilot's first HEARTBEAT (rates over the last half second of what padpose
+    receives; the restarted SITL itself streams nothing for about 1.4 s after its first HEARTBEAT)."""
+    binary = _sitl_or_skip()
+    from padpose.mavlink import MavLink
+    from padpose.sitl.autopilot import GroundStation, Sitl, SitlOptions, free_instance
+
+    def rates_reached(link, since, names=("ATTITUDE", "GLOBAL_POSITION_INT"), need=(50.0, 10.0), timeout=6.0):
+        """Seconds after `since` at which every stream's rate over the last half second met its need."""
+        end = time.time() + timeout
+        while time.time() < end:
+            r = link.stream_rates(0.5)
+            if all(r[n] >= k for n, k in zip(names, need)):
+                return time.time() - since
+            time.sleep(0.02)
+        return None
+
+    with Sitl(SitlOptions(binary=binary, workdir=tmp_path / "sitl", instance=free_instance(70))) as sitl:
+        gcs = GroundStation(sitl.gcs_port, sitl=sitl)
+        gcs.connect(30)
+        time.sleep(3.0)  # let it boot: the first link-up should not be SITL's own start-up
+        events = []
+        link = MavLink(f"tcp:127.0.0.1:{sitl.companion_port}", "ardupilot", link_timeout_s=1.0,
+                       on_event=lambda what, **kw: events.append((time.time(), what)))
+        try:
+            t0 = time.time()
+            assert gcs.wait(lambda: link.connected, 5.0)
+            first = rates_reached(link, t0)
+            assert first is not None and first <= 2.0, (first, link.stream_rates())
+            # The autopilot restarts (its TCP ports close and reopen); the link comes up again by itself.
+            gcs.reboot(30)
+            t_hb = time.time()  # the restarted SITL's first HEARTBEAT has reached the ground station
+            again = rates_reached(link, t_hb, timeout=8.0)
+            print(f"streams at rate {first:.2f} s after link-up, {again} s after the restarted autopilot's first HEARTBEAT;"
+                  f" events {[w for _, w in events]}")
+            assert again is not None and again <= 2.0, (again, link.stream_rates(), events)
+            assert any(w == "link up" for t, w in events if t >= t_hb - 5.0)
+        finally:
+            link.close()
+            gcs.close()

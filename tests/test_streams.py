@@ -54,7 +54,8 @@ def test_low_streams_are_asked_again_with_back_off_and_warned_once():
             # only the streams with a rate to meet are asked again
             assert {a[1].name for a in acts} == {"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"}
     gaps = [b - a for a, b in zip([0.0] + times, times)]
-    assert gaps[:4] == pytest.approx([0.5, 1.0, 2.0, 4.0], abs=0.11)
+    # every 0.5 s for the first 3 s of the link-up, then backing off
+    assert gaps[:9] == pytest.approx([0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 1.0, 2.0, 4.0], abs=0.11)
     assert max(gaps) <= 8.0 + 0.11
     warn, ok = k.new_warnings()
     assert [w[0].name for w in warn] == ["ATTITUDE"] and warn[0][1] == 0.0  # required only, once

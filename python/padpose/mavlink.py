@@ -552,9 +552,9 @@ class MavLink:
         self.counts["sent_target_relative"] = self.counts.get("sent_target_relative", 0) + 1
         return True
 
-    def stream_rates(self) -> dict[str, float]:
-        """Messages per second received over the last second, for each message the loop asks for."""
-        return self.streams.rates()
+    def stream_rates(self, window_s: float = 1.0) -> dict[str, float]:
+        """Messages per second received over the last ``window_s`` seconds, for each message the loop asks for."""
+        return self.streams.rates(window_s)
 
     def send_landing_target(self, fields: dict) -> bool:
         """Sends one LANDING_TARGET (fields from :func:`landing_target_fields`); False with no link."""

@@ -63,7 +63,9 @@ def default_needs(attitude_hz: float = 100.0, required: tuple[str, ...] = ("ATTI
 
 LOW_FRACTION = 0.9   # a measured rate below this fraction of the need is "low" (timing jitter aside)
 WINDOW_S = 1.0       # rates are counted over the last second
-RETRY_S = 0.5        # a stream still below its rate this long after a request is asked for again (then 1, 2, 4, 8 s)
+RETRY_S = 0.5        # a stream still below its rate this long after a request is asked for again, ...
+RETRY_FAST_S = 3.0   # ... every RETRY_S for the first 3 s of a link-up (an autopilot that has just booted ignores
+                     # the first requests for about a second), then after 1, 2, 4, 8 s
 MAX_RETRY_S = 8.0    # the longest wait between repeated requests while a needed stream stays low
 FALLBACK_S = 1.0     # no ACK of SET_MESSAGE_INTERVAL this long after asking: REQUEST_DATA_STREAM too
 WARN_S = 3.0         # a needed stream still low this long after link-up is warned about (once a link-up)
@@ -142,7 +144,7 @@ class StreamKeeper:
             out += [("interval", n) for n in todo]
             if todo:
                 e.requests += 1
-                if not first:
+                if not first and now - e.t0 >= RETRY_FAST_S:
                     e.retry_s = min(MAX_RETRY_S, e.retry_s * 2)
             e.next_request = now + e.retry_s
         # The older protocol where the command is refused or never answered, while a required stream is low.
@@ -157,18 +159,18 @@ class StreamKeeper:
 
     # ------------------------------------------------------------------ measures
     @staticmethod
-    def _rate(q: deque, now: float) -> float:
+    def _rate(q: deque, now: float, window_s: float = WINDOW_S) -> float:
         n = 0
         for t in reversed(q):
-            if t <= now - WINDOW_S:
+            if t <= now - window_s:
                 break
             n += 1
-        return n / WINDOW_S
+        return n / window_s
 
-    def rates(self) -> dict[str, float]:
-        """Messages per second over the last second, for every message asked for."""
+    def rates(self, window_s: float = WINDOW_S) -> dict[str, float]:
+        """Messages per second over the last ``window_s`` seconds, for every message asked for."""
         now = self.clock()
-        return {name: self._rate(q, now) for name, q in self._seen.items()}
+        return {name: self._rate(q, now, window_s) for name, q in self._seen.items()}
 
     def low(self, now: float | None = None, required_only: bool = False) -> list[StreamNeed]:
         """Streams with a rate to meet measured below ``LOW_FRACTION`` of it."""
