@@ -298,6 +298,8 @@ class MavLink:
             url, kwargs["baud"] = dev, int(baud)
         elif url.startswith("/dev/"):
             kwargs["baud"] = self.baud
+        elif url.startswith("tcp:"):
+            kwargs["retries"] = 0  # one try a call (this thread retries with back-off); pymavlink prints each retry
         conn = self.mavutil.mavlink_connection(url, **kwargs)
         if hasattr(conn, "handle_eof"):
             # A TCP peer that closes: an exception here (the link is lost and reopened), not pymavlink's
