@@ -276,3 +276,38 @@ def test_stream_requests_after_link_up_and_after_an_autopilot_restart(tmp_path):
         finally:
             link.close()
             gcs.close()
+
+
+def test_touchdown_point_in_the_pad_frame():
+    from padpose.sitl.scenarios import pad_frame_to_ne
+
+    # Pad +y faces east (yaw 90): +x faces south. 0.45 m right and 0.35 m below the centre: 0.45 m south, 0.35 m west.
+    assert np.allclose(pad_frame_to_ne((0.45, -0.35), 90.0), [-0.45, -0.35])
+    assert np.allclose(pad_frame_to_ne((0.0, 1.0), 0.0), [1.0, 0.0])
+    for seed in range(20):
+        p = plan(SCENARIOS["offset"], "perfect", seed)
+        ne = ne_offset_m(p.pad_lat, p.pad_lon, p.touchdown_lat, p.touchdown_lon)
+        # the pad file's touchdown_m names exactly the point SITL's own sensor aims at, on the pad, >= 0.3 m out
+        assert np.allclose(ne, pad_frame_to_ne(p.touchdown_xy, p.pad_yaw_deg), atol=1e-4)
+        assert p.params["SIM_PLD_LAT"] == p.touchdown_lat and p.params["SIM_PLD_LON"] == p.touchdown_lon
+        assert 0.3 <= float(np.hypot(*p.touchdown_xy)) and abs(p.touchdown_xy[0]) <= 0.6 and abs(p.touchdown_xy[1]) <= 0.5
+    pad = padpose.pad_preset("paper")
+    pad.touchdown_m = [0.45, -0.35]
+    assert list(pad.touchdown_m) == [0.45, -0.35]
+    with pytest.raises(ValueError, match="touchdown_m"):
+        pad.touchdown_m = [100.0, 0.0]
+        pad.validate()
+
+
+def test_closed_loop_landing_on_a_touchdown_point_off_the_centre(tmp_path):
+    """The pad file's touchdown_m: the vehicle lands on that point, not on the pad's centre."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["offset"], "padpose", 3)
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "landing_time_s", "wall_s")})
+    assert r["failed"] is None
+    assert r["touchdown"]["error_m"] <= 0.3                     # from the touchdown point
+    # and so not on the centre (the touchdown point is at least 0.3 m from it)
+    assert float(np.hypot(*r["touchdown"]["ne_from_pad_m"])) > float(np.hypot(*p.touchdown_xy)) - 0.2

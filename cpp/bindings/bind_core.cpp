@@ -73,6 +73,9 @@ void bind_core(py::module_& m) {
         .def_readwrite("height_m", &PadModel::height_m)
         .def_readwrite("quadrants", &PadModel::quadrants)
         .def_readwrite("name", &PadModel::name)
+        .def_property("touchdown_m", [](const PadModel& p) { return std::array<double, 2>{p.touchdown_m.x, p.touchdown_m.y}; },
+                      [](PadModel& p, const std::array<double, 2>& v) { p.touchdown_m = {v[0], v[1]}; },
+                      "where to land in the pad frame (x, y), m (default the centre)")
         .def("validate", &PadModel::validate)
         .def("has_quadrants", &PadModel::has_quadrants)
         .def("points", [](const PadModel& p) { return to_array(p.points()); }, "9 x 3 model points: TL TR BR BL centre midTop midRight midBottom midLeft.")

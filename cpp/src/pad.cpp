@@ -54,6 +54,10 @@ void PadModel::validate() const {
     if (!quadrants.empty() && quadrants.size() != 4)
         throw std::invalid_argument("pad: quadrants needs exactly four colours (TL, TR, BL, BR)");
     for (const auto& q : quadrants) colour_bgr(q);
+    const double reach = 5.0 * std::max(width_m, height_m);
+    if (!std::isfinite(touchdown_m.x) || !std::isfinite(touchdown_m.y) || std::abs(touchdown_m.x) > reach ||
+        std::abs(touchdown_m.y) > reach)
+        throw std::invalid_argument("pad: touchdown_m must be finite and within 5 pad widths of the centre");
 }
 
 std::vector<cv::Point3d> PadModel::corners() const {
@@ -104,9 +108,18 @@ PadModel load_pad(const std::string& path) {
                 std::transform(c.begin(), c.end(), c.begin(), [](unsigned char ch) { return std::tolower(ch); });
                 if (!c.empty()) p.quadrants.push_back(c);
             }
+        } else if (key == "touchdown_m") {
+            if (val.size() < 2 || val.front() != '[' || val.back() != ']')
+                throw std::invalid_argument("pad file '" + path + "': touchdown_m must be a list like [0.3, -0.2]");
+            std::stringstream ss(val.substr(1, val.size() - 2));
+            std::string item;
+            std::vector<double> xy;
+            while (std::getline(ss, item, ',')) xy.push_back(parse_number(path, key, trim(item)));
+            if (xy.size() != 2) throw std::invalid_argument("pad file '" + path + "': touchdown_m needs two numbers [x, y]");
+            p.touchdown_m = {xy[0], xy[1]};
         } else {
             throw std::invalid_argument("pad file '" + path + "': unknown key '" + key +
-                                        "' (known: width_m, height_m, quadrants, name)");
+                                        "' (known: width_m, height_m, quadrants, name, touchdown_m)");
         }
     }
     if (!have_w || !have_h) throw std::invalid_argument("pad file '" + path + "': width_m and height_m are required");

@@ -158,6 +158,7 @@ class PadModel:
     def points(self) -> numpy.typing.NDArray[Any]:
         """9 x 3 model points: TL TR BR BL centre midTop midRight midBottom midLeft."""
     quadrants: list[str]
+    touchdown_m: Sequence[float]
     def validate(self) -> None: ...
     width_m: float
 

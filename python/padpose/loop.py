@@ -390,8 +390,8 @@ class FlightLoop:
         if reasons:
             rec["gates"] = reasons
             return rec
-        # Step 4: into the filter's frame (level, NED axes).
-        t_cam = np.asarray(pose.t_cam_pad, float).reshape(3)
+        # Step 4: the point to land on (the pad's centre, or its touchdown_m) into the filter's frame (level, NED axes).
+        t_cam = self._touchdown_in_camera(pose)
         t_body = self.mount @ t_cam
         M = self.mount.copy()
         R_nb = None
@@ -464,6 +464,14 @@ class FlightLoop:
             rec["gates"] = ["link down: LANDING_TARGET not sent"]
         return rec
 
+    def _touchdown_in_camera(self, pose) -> np.ndarray:
+        """Where to land in the camera frame: the pad's centre moved by its ``touchdown_m`` (pad frame)."""
+        tx, ty = self.pad.touchdown_m
+        t = np.asarray(pose.t_cam_pad, float).reshape(3)
+        if tx or ty:
+            t = t + np.asarray(pose.R_cam_pad, float) @ np.array([tx, ty, 0.0])
+        return t
+
     def _send_target_relative(self, rec, tc, pose, R_nb) -> None:
         from .mavlink import target_relative_fields
 
@@ -472,7 +480,8 @@ class FlightLoop:
         # The pad's yaw in the image is fixed to about (corner noise) / (corner radius) radians; three times
         # that covers the rotation error of 90 % of the frames in tests/test_target_relative.py (once: 70 %).
         yaw_std = 3.0 * max(float(pose.pixel_sigma_px), 0.1) / r_px if r_px > 0 else math.pi
-        fields = target_relative_fields(tc, pose.t_cam_pad, pose.t_cov, pose.R_cam_pad, R_nb @ self.mount, yaw_std)
+        fields = target_relative_fields(tc, self._touchdown_in_camera(pose), pose.t_cov, pose.R_cam_pad,
+                                        R_nb @ self.mount, yaw_std)
         if self.link.send_target_relative(fields):
             rec["sent_target_relative"] = fields
 

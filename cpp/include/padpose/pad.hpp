@@ -24,6 +24,9 @@ struct PadModel {
     /// empty for a plain rectangle, whose corners are then ordered by the image (as the paper does).
     std::vector<std::string> quadrants{"red", "blue", "white", "black"};
     std::string name = "paper";
+    /// Where the vehicle should land, in the pad frame (x, y), metres: the centre by default; a pad may
+    /// name another point (a charging contact, a spot clear of a mast). Within 5 widths of the centre.
+    cv::Point2d touchdown_m{0.0, 0.0};
 
     /// Throws std::invalid_argument on a non-finite or non-positive size or an unknown colour.
     void validate() const;
@@ -34,7 +37,8 @@ struct PadModel {
     std::vector<cv::Point3d> corners() const;
 };
 
-/// Reads a pad YAML file: width_m, height_m, optional quadrants: [c_TL, c_TR, c_BL, c_BR], optional name.
+/// Reads a pad YAML file: width_m, height_m, optional quadrants: [c_TL, c_TR, c_BL, c_BR], optional name,
+/// optional touchdown_m: [x, y] (the point to land on, pad frame, m).
 PadModel load_pad(const std::string& path);
 /// "paper" (1.42 x 1.12 m, red blue white black) and "paper_quarter" (0.355 x 0.28 m, the indoor pad).
 PadModel pad_preset(const std::string& name);

@@ -170,6 +170,8 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
     report: dict = {
         "index": index, "scenario": plan.scenario.name, "baseline": plan.baseline, "seed": plan.seed,
         "pad": {"lat": pad_lat, "lon": pad_lon, "alt_m": home_alt, "yaw_deg": plan.pad_yaw_deg,
+                "touchdown_m": list(plan.touchdown_xy), "touchdown_lat": plan.touchdown_lat,
+                "touchdown_lon": plan.touchdown_lon,
                 "ned_from_home_m": [float(plan.pad_ne_m[0]), float(plan.pad_ne_m[1]), 0.0],
                 "preset": plan.scenario.pad},
         "gps_error_ne_m": [float(v) for v in plan.gps_error_ne_m],
@@ -232,8 +234,9 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         report["track"] = _track(gcs, plan, t_land, t_down, speed)
         s = gcs.truth_at(t_down) or gcs.latest_truth()
         ne = ne_offset_m(pad_lat, pad_lon, s.lat, s.lon)
+        miss = ne_offset_m(plan.touchdown_lat, plan.touchdown_lon, s.lat, s.lon)  # from the point to land on
         report["touchdown"] = {"lat": s.lat, "lon": s.lon, "alt_m": s.alt, "ne_from_pad_m": [float(ne[0]), float(ne[1])],
-                               "error_m": float(np.hypot(*ne))}
+                               "error_m": float(np.hypot(*miss))}
         report["landing_time_s"] = (boot_down - boot_land) * 1e-3 if boot_land and boot_down else (t_down - t_land) * speed
         texts = [t for _, _, t in gcs.statustexts]
         report["precland_status"] = [t for t in texts if t.startswith("PrecLand")]
@@ -276,6 +279,7 @@ class _Vision:
         self.site = PadSite(plan.pad_lat, plan.pad_lon, plan.home[2], plan.pad_yaw_deg)
         self.camera = padpose.camera_preset("rpi_v2_640x480")
         self.pad = padpose.pad_preset(plan.scenario.pad)
+        self.pad.touchdown_m = list(plan.touchdown_xy)
         seed = plan.seed if opts.ground_seed is None else opts.ground_seed
         scene = PlaneScene(self.pad, Ground("procedural", seed=seed), seed=seed)
         self.source = SimCamera(gcs, self.site, PlaneCamera(self.camera, scene), fps=opts.fps,

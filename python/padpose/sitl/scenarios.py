@@ -11,6 +11,7 @@ landing on. What differs:
 * ``high``: LAND from 30 m.
 * ``quarter-pad``: the paper's 0.355 x 0.28 m pad, LAND from 10 m.
 * ``short``: the full pad, LAND from 10 m (the CI test's landing).
+* ``offset``: the same, the pad file naming a touchdown point 0.45 m right of and 0.35 m below its centre.
 
 Baselines, run on the same seeds: ``padpose`` (the camera and padpose's flight loop send LANDING_TARGET),
 ``perfect`` (SITL's own simulated precision-landing sensor, ``PLND_TYPE 4``, fed from the true state: the
@@ -23,6 +24,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .autopilot import ne_offset_m, offset_latlon
 
 BASELINES = ("padpose", "perfect", "none")
 
@@ -37,6 +40,7 @@ class Scenario:
     wind_m_s: float = 0.0
     wind_turbulence: float = 0.0
     pad_distance_m: float = 12.0     # the pad's distance from home
+    touchdown_m: tuple = (0.0, 0.0)  # the pad file's touchdown_m: where to land in the pad frame (x, y)
     description: str = ""
 
 
@@ -47,7 +51,52 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("high", start_alt_m=30.0, description="LAND from 30 m"),
     Scenario("quarter-pad", pad="paper_quarter", start_alt_m=10.0, description="0.355 x 0.28 m pad from 10 m"),
     Scenario("short", start_alt_m=10.0, description="full pad, LAND from 10 m"),
+    Scenario("offset", start_alt_m=10.0, touchdown_m=(0.45, -0.35),
+             description="full pad from 10 m, landing on a point 0.57 m off its centre (touchdown_m)"),
 )}
+
+
+def _exact_neighbours(deg: float, n: int = 3) -> list[float]:
+    """The n float32-exact angles (see float32_exact_degrees) on each side of deg."""
+    out = []
+    for sign in (1, -1):
+        c = int(round(deg * 1e7))
+        found = 0
+        while found < n:
+            c += sign
+            if int(np.float32(np.float32(c / 1e7) * np.float32(1e7))) == c:
+                out.append(c / 1e7)
+                found += 1
+    return out
+
+
+def _exact_touchdown(pad_lat, pad_lon, pad_yaw_deg, nominal_xy):
+    """Of the float32-exact points near the nominal touchdown point, the nearest to it that lies on the pad
+    and at least 0.3 m from its centre: (lat, lon, its pad-frame x, y)."""
+    ne = pad_frame_to_ne(nominal_xy, pad_yaw_deg)
+    lat0, lon0 = offset_latlon(pad_lat, pad_lon, *ne)
+    psi = math.radians(pad_yaw_deg)
+    best = None
+    for lat in _exact_neighbours(lat0):
+        for lon in _exact_neighbours(lon0):
+            n, e = ne_offset_m(pad_lat, pad_lon, lat, lon)
+            xy = (-math.sin(psi) * n + math.cos(psi) * e, math.cos(psi) * n + math.sin(psi) * e)
+            if math.hypot(*xy) < 0.3 or abs(xy[0]) > 0.6 or abs(xy[1]) > 0.5:
+                continue
+            d = math.hypot(xy[0] - nominal_xy[0], xy[1] - nominal_xy[1])
+            if best is None or d < best[0]:
+                best = (d, lat, lon, (round(xy[0], 6), round(xy[1], 6)))
+    if best is None:
+        raise ValueError(f"no float32-exact touchdown point near {nominal_xy} on this pad")
+    return best[1], best[2], best[3]
+
+
+def pad_frame_to_ne(xy, pad_yaw_deg: float) -> np.ndarray:
+    """A pad-frame offset (x right, y toward the top edge; the top edge faces pad_yaw_deg from north) as
+    north, east metres."""
+    x, y = float(xy[0]), float(xy[1])
+    psi = math.radians(pad_yaw_deg)
+    return np.array([y * math.cos(psi) - x * math.sin(psi), y * math.sin(psi) + x * math.cos(psi)])
 
 
 def parse_scenarios(text: str) -> list[Scenario]:
@@ -85,6 +134,9 @@ class LandingPlan:
     start_ne_m: np.ndarray           # where the vehicle is sent (in the GPS sense) before LAND, from home
     wind_dir_deg: float
     params: dict = field(default_factory=dict)
+    touchdown_lat: float = 0.0       # the point to land on (the pad's centre unless touchdown_m), degrees
+    touchdown_lon: float = 0.0
+    touchdown_xy: tuple = (0.0, 0.0)  # the same in the pad frame (x right, y top), m: the pad file's touchdown_m
 
 
 HOME = (-35.363261, 149.165230, 584.0, 0.0)  # ArduPilot's default SITL home (CMAC)
@@ -107,14 +159,18 @@ def plan(scenario: Scenario, baseline: str, seed: int, plnd_lag_s: float = 0.05)
     """The landing for (scenario, seed); the same pad, start and errors for every baseline."""
     from .autopilot import EARTH_M_PER_DEG
 
-    from .autopilot import ne_offset_m, offset_latlon
-
     rng = np.random.default_rng([seed, 7919])
     bearing = rng.uniform(0, 2 * math.pi)
     pad_ne = scenario.pad_distance_m * np.array([math.cos(bearing), math.sin(bearing)])
     pad_lat, pad_lon = (float32_exact_degrees(v) for v in offset_latlon(HOME[0], HOME[1], *pad_ne))
     pad_ne = ne_offset_m(HOME[0], HOME[1], pad_lat, pad_lon)
     pad_yaw = float(rng.uniform(0, 360))
+    # The point to land on: the pad's centre, or near touchdown_m, at a float32-exact point (SITL's sensor
+    # aims at it); the pad file then names that point's exact pad-frame coordinates.
+    touchdown_xy = (0.0, 0.0)
+    td_lat, td_lon = pad_lat, pad_lon
+    if any(scenario.touchdown_m):
+        td_lat, td_lon, touchdown_xy = _exact_touchdown(pad_lat, pad_lon, pad_yaw, scenario.touchdown_m)
     g = rng.uniform(*scenario.gps_offset_m) if scenario.gps_offset_m[1] > 0 else 0.0
     gb = rng.uniform(0, 2 * math.pi)
     gps_err = g * np.array([math.cos(gb), math.sin(gb)])
@@ -134,7 +190,7 @@ def plan(scenario: Scenario, baseline: str, seed: int, plnd_lag_s: float = 0.05)
         if baseline == "padpose":
             params["PLND_LAG"] = plnd_lag_s
         else:  # SITL's simulated sensor, looking at the pad's true position
-            params.update({"SIM_PLD_ENABLE": 1, "SIM_PLD_LAT": pad_lat, "SIM_PLD_LON": pad_lon, "SIM_PLD_HEIGHT": 0,
+            params.update({"SIM_PLD_ENABLE": 1, "SIM_PLD_LAT": td_lat, "SIM_PLD_LON": td_lon, "SIM_PLD_HEIGHT": 0,
                            "SIM_PLD_ALT_LMT": 60, "SIM_PLD_DIST_LMT": 30})
     else:
         params["PLND_ENABLED"] = 0
@@ -145,7 +201,9 @@ def plan(scenario: Scenario, baseline: str, seed: int, plnd_lag_s: float = 0.05)
     if scenario.wind_m_s > 0:
         params.update({"SIM_WIND_SPD": scenario.wind_m_s, "SIM_WIND_DIR": wind_dir,
                        "SIM_WIND_TURB": scenario.wind_turbulence})
-    return LandingPlan(scenario, baseline, seed, HOME, pad_lat, pad_lon, pad_ne, pad_yaw, gps_err, start, wind_dir, params)
+    return LandingPlan(scenario, baseline, seed, HOME, pad_lat, pad_lon, pad_ne, pad_yaw, gps_err, start, wind_dir, params,
+                       td_lat, td_lon, touchdown_xy)
 
 
-__all__ = ["Scenario", "SCENARIOS", "BASELINES", "LandingPlan", "plan", "parse_scenarios", "parse_baselines", "HOME"]
+__all__ = ["Scenario", "SCENARIOS", "BASELINES", "LandingPlan", "plan", "parse_scenarios", "parse_baselines", "HOME",
+           "pad_frame_to_ne"]
