@@ -4,12 +4,15 @@ The renders use seeds the tuning never saw (101/102; tuning used 5/6) on procedu
 the paper's distorted camera, with blur, noise, JPEG, exposure, white balance and vignetting.
 (On real-photo grounds the same suites do not yet meet every bound; see the README.)
 Each box is the truth box with every edge moved by up to 5 % of the size, as a detector would.
+The suites take about 1.5 minutes to render: marked slow (`make test-slow`, which CI runs after `make test`).
 """
 
 import numpy as np
 import pytest
 
 from padpose.eval.suites import full_suite, quarter_suite, run_case, summarise
+
+pytestmark = pytest.mark.slow
 
 SS = 4  # supersamples per pixel side: the render's own edge quantisation stays under 1/8 px
 

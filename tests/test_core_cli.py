@@ -48,12 +48,13 @@ def test_estimate_json_contract(frame, tmp_path):
     assert b["found"] is False and "cannot read image" in b["reason"]
 
 
-def test_estimate_without_box_or_detector_reports_reason(frame):
+def test_estimate_without_box_or_detector_is_one_line(frame):
+    """Without --bbox and with no detector every image would fail alike: one line, exit code 2."""
     path, _ = frame
     r = run_cli("estimate", path, "--model", "/nonexistent/model.onnx", "--json")
-    assert r.returncode == 0
-    out = json.loads(r.stdout.splitlines()[0])
-    assert out["found"] is False and "detector" in out["reason"]
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no detector" in lines[0] and "model file not found" in lines[0] and "--bbox" in lines[0]
 
 
 @pytest.mark.parametrize("args, msg", [

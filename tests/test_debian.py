@@ -1,9 +1,11 @@
-"""The Debian packages: tools/build_deb.sh builds them from a clean copy of the tree, installs them,
-checks the installed padpose_selftest, the module, ``padpose estimate`` on a rendered frame with known
-truth and a find_package(padpose) consumer, then purges them.
+"""The Debian packages: tools/build_deb.sh builds them from a clean copy of the tree, checks what each
+holds (dpkg-deb) and that their dependencies are installed (apt-get -s), unpacks them into a temporary
+root (dpkg --root) and runs from there padpose_selftest, the module, ``padpose estimate`` on a rendered
+frame with known truth, and find_package(padpose) and pkg-config consumers. Nothing is installed: the
+system's package list is the same before and after.
 
-Runs where it can (CI runs as root with dpkg-dev, debhelper, dh-python and fakeroot from
-requirements/apt.txt); skips with the reason elsewhere, and inside a Debian build itself.
+Runs where it can (dpkg-dev, debhelper, dh-python, fakeroot, python3-numpy and python3-yaml from
+requirements/apt-test.txt); skips with the reason elsewhere, and inside a Debian build itself.
 """
 from __future__ import annotations
 
@@ -25,25 +27,29 @@ def _why_not() -> str | None:
     missing = [t for t in ("dpkg-buildpackage", "dh", "dh_python3", "git") if shutil.which(t) is None]
     if missing:
         return f"{', '.join(missing)} not found (apt-get install dpkg-dev debhelper dh-python fakeroot)"
-    if os.geteuid() != 0:
-        return "installing the packages needs root (tools/build_deb.sh --no-install builds them only)"
     if not (ROOT / ".git").exists():
         return f"{ROOT} is not a git checkout (build_deb.sh copies the files git tracks)"
-    installed = subprocess.run(["dpkg-query", "-W", "-f=${Package} ${Status}\n", *PACKAGES],
-                               capture_output=True, text=True).stdout
-    already = [line.split()[0] for line in installed.splitlines() if "install ok installed" in line]
-    if already:
-        return f"{', '.join(already)} already installed here; build_deb.sh would purge them"
     return None
+
+
+def _system_packages() -> str:
+    return subprocess.run(["dpkg-query", "-W", "-f=${Package} ${Version} ${Status}\n"],
+                          capture_output=True, text=True, check=True).stdout
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(_why_not() is not None, reason=str(_why_not()))
-def test_packages_build_install_and_work(tmp_path):
+def test_packages_build_and_work_without_installing(tmp_path):
+    before = _system_packages()
     proc = subprocess.run([str(ROOT / "tools" / "build_deb.sh"), "--keep", str(tmp_path)],
                           capture_output=True, text=True, timeout=3600)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-6000:]
+    assert _system_packages() == before  # nothing was installed or removed
+    assert "checked in a temporary root; nothing installed" in out
+    # dpkg-deb: each package holds its files; apt-get -s: every dependency is already on this machine
+    assert out.count("the expected paths are there") == len(PACKAGES), out[-3000:]
+    assert "every dependency is installed" in out
 
     debs = sorted(p.name.split("_")[0] for p in tmp_path.glob("*.deb") if "-dbgsym_" not in p.name)
     assert debs == sorted(PACKAGES), debs
@@ -53,9 +59,9 @@ def test_packages_build_install_and_work(tmp_path):
     assert m, out[-3000:]
     assert int(m.group(1)) > 0 and int(m.group(2)) == 0, m.group(0)
 
-    # The installed module came from the package, and `padpose estimate --bbox` recovered the rendered
-    # camera position (4 m above the pad, debian/tests/estimate) within 20 mm (0.5 % of the height).
-    assert "from /usr/lib/python3/dist-packages/padpose/" in out, out[-3000:]
+    # The module came from the package (unpacked in the temporary root), and `padpose estimate --bbox`
+    # recovered the rendered camera position (4 m above the pad, debian/tests/estimate) within 20 mm.
+    assert "from (root)/usr/lib/python3/dist-packages/padpose/" in out, out[-3000:]
     m = re.search(r"error ([0-9.]+) mm, reprojection ([0-9.]+) px", out)
     assert m, out[-3000:]
     assert float(m.group(1)) < 20.0 and float(m.group(2)) < 1.0, m.group(0)

@@ -4,8 +4,6 @@ The image processing and geometry live in the C++ core, ``padpose._core``; this 
 the detector, frame sources, MAVLink, the frame loop and the command line around it.
 Images are numpy uint8 arrays, H x W x 3 in OpenCV's BGR order (or H x W grey).
 """
-from __future__ import annotations
-
 try:
     from . import _core
 except ImportError as exc:  # pragma: no cover - exercised only on a broken install

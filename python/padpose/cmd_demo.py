@@ -4,9 +4,14 @@ Renders a simulated descent (``padpose.sim.trajectory``: 30 m to touchdown, wind
 oscillation), runs the whole pipeline on each frame -- detector (or, without a bundled model, the
 simulator's truth box jittered like a detector, and it says so), tracker, corners, pose with the
 simulated IMU attitude, the constant-velocity Kalman filter -- and prints a per-second table of
-estimated against true position. Writes into ``--out``: ``demo.avi`` (annotated; PNG frames when the
-core has no video writer), ``trajectory.png`` (estimated vs true), ``frames.jsonl`` (per frame) and
-``summary.json``.
+estimated against true position. Writes into ``--out``:
+
+- ``frames/NNNN.png``: the raw rendered frames (lossless), to try ``padpose estimate``, ``detect`` and
+  ``run`` on (``--no-frames``: none);
+- ``frames.jsonl``: one object per frame (keys: :data:`FRAME_KEYS`);
+- ``demo.avi``: the annotated frames (PNG frames in ``demo_frames/`` when the core has no video writer);
+- ``trajectory.png``: estimated against true position over time;
+- ``summary.json``: the figures the table ends with (keys: :data:`SUMMARY_KEYS`).
 """
 from __future__ import annotations
 
@@ -19,6 +24,45 @@ import time
 import numpy as np
 
 from .cli import UsageError
+
+#: What each line of ``frames.jsonl`` holds (pad frame: x right, y toward the pad's top edge, z up; metres).
+FRAME_KEYS = {
+    "index": "frame number (its file is frames/NNNN.png)",
+    "t": "time since the first frame, s",
+    "image": "the raw frame, relative to the output folder (absent with --no-frames)",
+    "true": "the camera's true position in the pad frame, m",
+    "true_rpy_deg": "the vehicle's true roll, pitch, yaw against the pad's NED frame (N = pad +y, E = pad +x), deg",
+    "attitude_deg": "the simulated IMU's roll, pitch given to the pose (truth + 0.5 deg noise), deg: "
+                    "what --attitude=ROLL,PITCH takes",
+    "visible": "the whole pad is in the image",
+    "pad_px": "the pad's width in the image, px",
+    "source": "where the frame's box came from: detector, tracked or none",
+    "bbox": "the box the corner stage accepted (or the last tried), x, y, w, h px; null: none",
+    "found": "the pipeline found the pad",
+    "measured": "the camera position it measured in the pad frame, m (null when not found)",
+    "filtered": "the Kalman filter's position at this frame, m (null before the first find)",
+    "corner_err_px": "mean distance of the four found corners from the true ones, px (found frames only)",
+    "ms": "pipeline time for the frame (detector, corners, pose), ms wall clock",
+}
+
+#: What ``summary.json`` holds. Errors are over the frames with the whole pad in view, in % of the true height.
+SUMMARY_KEYS = {
+    "frames": "frames rendered", "fps": "frames per simulated second", "seconds": "length of the descent, s",
+    "seed": "seed of the flight and the render", "note": "where the boxes came from",
+    "visible_frames": "frames with the whole pad in view", "found_frames": "of those, frames where it was found",
+    "found_rate": "found_frames / visible_frames",
+    "measured": "per-frame measurements: n, height_err_med_pct, height_err_p95_pct, horiz_err_med_pct, "
+                "horiz_err_p95_pct (horizontal = |(x, y) error| / true height)",
+    "filtered": "the same for the Kalman filter's positions",
+    "corner_err_mean_px": "mean corner error of the found frames, px", "corner_err_median_px": "its median, px",
+    "wrong_finds": "found frames whose height is more than 10 % off",
+    "pipeline_ms_median": "median pipeline time of a found frame, ms wall clock",
+    "tracker": "boxes by source (detector, tracked, none)",
+    "fallbacks": "tracked frames that lost the pad and went to the detector on the same frame",
+    "rows": "the printed table: one row per second", "wall_s": "the demo's wall time, s",
+    "frames_dir": "the raw frames' folder (null with --no-frames)", "video": "the annotated video (or folder)",
+    "video_kind": "video or png", "plot": "trajectory.png", "try": "commands to run next on the demo's frames",
+}
 
 NOTE_TRUTH_BOX = ("no bundled detector model: boxes come from the simulator's truth, each edge jittered by up to "
                   "5 % of the box like a detector's")
@@ -39,7 +83,8 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=3, help="seed of the flight and the render (default 3)")
     p.add_argument("--supersample", type=int, default=3, help="supersampling of the pad per axis (default 3)")
     p.add_argument("--no-detector", action="store_true", help="use the jittered truth box even if a model exists")
-    p.add_argument("--no-video", action="store_true", help="write no annotated frames")
+    p.add_argument("--no-video", action="store_true", help="write no annotated video")
+    p.add_argument("--no-frames", action="store_true", help="do not keep the raw frames (frames/NNNN.png)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object instead of the table")
     p.set_defaults(func=run)
     return p
@@ -106,8 +151,8 @@ def _annotate(img, truth, step, res, filt_pos, t):
 
 
 def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, seed=3, supersample=3,
-             force_truth_box=False, video=True, progress=True, stream=None):
-    """Runs the demo; returns the summary dict (rows = the per-second table)."""
+             force_truth_box=False, video=True, progress=True, stream=None, raw_frames=True):
+    """Runs the demo; returns the summary dict (keys: :data:`SUMMARY_KEYS`)."""
     from . import _core
     from .filter import ConstantVelocityKF, FilterOptions
     from .detect import CANDIDATES
@@ -136,6 +181,12 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     popt.attitude_sigma_deg = 0.5
     os.makedirs(out_dir, exist_ok=True)
     writer = FrameWriter(os.path.join(out_dir, "demo.avi"), fps, camera.width, camera.height) if video else None
+    frames_dir = os.path.join(out_dir, "frames") if raw_frames else None
+    if frames_dir:
+        os.makedirs(frames_dir, exist_ok=True)
+        for old in os.listdir(frames_dir):  # a shorter run must not leave an older run's frames behind
+            if old.endswith(".png"):
+                os.remove(os.path.join(frames_dir, old))
     bar = Progress(len(states), "demo") if progress else None
     records = []
     fallbacks = 0  # tracked frames whose held box lost the pad, given to the detector at once
@@ -144,14 +195,20 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     for (img, truth), st in zip(render_descent(states, camera, pad, ground=ground, supersample=supersample), states):
         if isinstance(detector, TruthBoxDetector):
             detector.truth = truth
+        name = f"{st.index:04d}.png"
+        if frames_dir:
+            _core.imwrite(os.path.join(frames_dir, name), img, 95)
         t0 = time.perf_counter()
         step = tracker.box_for(img)
         res = None
+        box_used = None
+        att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
         if step.box is not None:
-            att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
             steps = [step]  # this frame's box steps: the tracker's, then the detector's if it ran again
 
             def estimate(b, outline=None):
+                nonlocal box_used
+                box_used = b
                 return estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=steps[-1].ms,  # called at once
                                       prior_corners=outline)
 
@@ -178,12 +235,17 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
         filt = None
         if kf.initialised and not kf.stale(st.t):
             filt, _ = kf.predicted(st.t)
-        rec = {"index": st.index, "t": st.t, "true": [float(v) for v in st.position_m], "visible": truth["visible"],
-               "pad_px": truth["pad_px"], "source": step.source,
+        rec = {"index": st.index, "t": st.t, "true": [float(v) for v in st.position_m],
+               "true_rpy_deg": [round(math.degrees(a), 4) for a in (st.roll, st.pitch, st.yaw)],
+               "attitude_deg": [round(math.degrees(att.roll), 2), round(math.degrees(att.pitch), 2)],
+               "visible": truth["visible"], "pad_px": truth["pad_px"], "source": step.source,
+               "bbox": None if box_used is None else [round(float(v), 2) for v in _xywh(box_used)],
                "found": bool(res is not None and res.found),
                "measured": None if meas is None else meas.tolist(),
                "filtered": None if filt is None else [float(v) for v in filt],
                "ms": round(pipe_ms, 3)}
+        if frames_dir:
+            rec["image"] = f"frames/{name}"
         if res is not None and res.found:
             rec["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners)
                                                                 - np.asarray(truth["corners_px"]), axis=1)))
@@ -200,7 +262,9 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     summary = summarise_demo(records, fps)
     summary.update({"note": note, "frames": len(records), "fps": fps, "seconds": seconds, "seed": seed,
                     "wall_s": round(wall, 2), "tracker": dict(tracker.stats), "fallbacks": fallbacks,
-                    "video": None if writer is None else writer.path, "video_kind": None if writer is None else writer.kind})
+                    "frames_dir": frames_dir,
+                    "video": None if writer is None else writer.path, "video_kind": None if writer is None else writer.kind,
+                    "try": next_commands(out_dir, records, fps) if frames_dir else []})
     with open(os.path.join(out_dir, "frames.jsonl"), "w") as f:
         for r in records:
             f.write(json.dumps(r) + "\n")
@@ -210,6 +274,27 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     return summary
+
+
+def _xywh(b):
+    """[x, y, w, h] of a core Box or a sequence."""
+    if hasattr(b, "w"):
+        return [b.x, b.y, b.w, b.h]
+    return list(b)[:4]
+
+
+def next_commands(out_dir, records, fps):
+    """What to run next on the demo's own frames: estimate (with the attitude the demo gave the pose) and
+    detect on the frame at 4 s (or the first found frame), and the flight loop on all the frames."""
+    pick = next((r for r in records if r["index"] == int(round(4 * fps)) and r["found"]), None)
+    pick = pick or next((r for r in records if r["found"]), records[len(records) // 2])
+    img = os.path.join(out_dir, "frames", f"{pick['index']:04d}.png")
+    roll, pitch = pick["attitude_deg"]
+    return [f"padpose estimate {img} --attitude={roll:g},{pitch:g}",
+            f"padpose detect {img}",
+            "T0=$(( $(date +%s) + 5 ))",
+            f"python -m padpose.sim.autopilot --flight {os.path.join(out_dir, 'frames.jsonl')} --t0 $T0 &",
+            f"padpose run --source {os.path.join(out_dir, 'frames')} --fps {fps:g} --start-time $T0"]
 
 
 def summarise_demo(records, fps):
@@ -316,7 +401,7 @@ def run(args):
     if args.supersample < 1 or args.supersample > 4:
         raise UsageError("--supersample must be 1-4")
     s = run_demo(args.out, args.seconds, args.fps, args.frames, args.start_height, args.seed, args.supersample,
-                 args.no_detector, not args.no_video, progress=True)
+                 args.no_detector, not args.no_video, progress=True, raw_frames=not args.no_frames)
     if args.json:
         print(json.dumps(s))
         return 0
@@ -324,6 +409,12 @@ def run(args):
     print(f"note: {s['note']}")
     print("attitude: the simulated IMU's roll and pitch (0.5 deg noise) go to the pose as its prior")
     print(format_table(s))
-    print(f"wrote {s['video']} ({s['video_kind']}), {s['plot']}, {os.path.join(args.out, 'frames.jsonl')} "
-          f"in {s['wall_s']:.1f} s")
+    wrote = ([f"{s['video']} ({s['video_kind']})"] if s["video"] else []) + [
+        s["plot"], os.path.join(args.out, "frames.jsonl"), os.path.join(args.out, "summary.json")] + (
+        [f"{s['frames']} raw frames in {s['frames_dir']}/"] if s["frames_dir"] else [])
+    print(f"wrote {', '.join(wrote)} in {s['wall_s']:.1f} s")
+    if s["try"]:
+        print("next, on the demo's own frames (the last two: the flight loop against a fake autopilot):")
+        for c in s["try"]:
+            print("  " + c)
     return 0

@@ -42,7 +42,7 @@ def run(args) -> int:
         opt.score_threshold = args.score
     try:
         det = Detector(args.model, opt)
-    except ModelError as exc:
+    except (ModelError, ImportError) as exc:  # ImportError: onnxruntime is absent (the Debian package)
         raise UsageError(str(exc)) from None
     status = 0
     for path in args.images:

@@ -21,8 +21,11 @@ def register(sub):
                        description="Find the pad's corners in each image and solve the camera's pose.",
                        epilog=EXAMPLE, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("images", nargs="+", metavar="IMG")
-    p.add_argument("--camera", default="rpi_v2_640x480", help="OpenCV calibration YAML or preset (default: %(default)s)")
-    p.add_argument("--pad", default="paper", help="pad YAML or preset: paper, paper_quarter (default: %(default)s)")
+    p.add_argument("--camera", default="rpi_v2_640x480",
+                   help=f"OpenCV calibration YAML or a preset: {', '.join(_core.camera_preset_names())} "
+                        "(default: %(default)s)")
+    p.add_argument("--pad", default="paper",
+                   help=f"pad YAML or a preset: {', '.join(_core.pad_preset_names())} (default: %(default)s)")
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
     p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED); write --attitude=-2,1 for negative values")
     p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
@@ -78,6 +81,8 @@ def run(args) -> int:
         raise UsageError("--attitude-sigma must be positive")
     popt.attitude_sigma_deg = args.attitude_sigma
     detector, why = (None, "") if box is not None else _detector(args.model)
+    if box is None and detector is None:  # every image would say the same: one line, exit 2
+        raise UsageError(f"{why}; --bbox X,Y,W,H estimates without the detector")
     n_found = 0
     for path in args.images:
         res = _one(path, box, detector, why, camera, pad, attitude, copt, popt, args.method == "sharp")

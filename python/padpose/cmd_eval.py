@@ -85,24 +85,41 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
           f"{' (../shared/data absent: no photos)' if not grounds.photos and photos and suite != 'tripod' else ''}."]
     res: dict = {"suite": suite, "method": method}
     groups = []
+    bars = []
+
+    def phase(total, what):
+        """A progress bar for the next phase (None without progress); ``done`` closes it."""
+        bars.append(Progress(total, f"eval {suite}: {what}") if progress else None)
+        return bars[-1]
+
+    def done(n=0):
+        bar = bars.pop() if bars else None
+        if bar:
+            if n:
+                bar.update(n)
+            bar.close()
+
     if suite == "paper":
         k = n or 48
         det, det_note = R.load_detector()
         cases4 = R.table4_cases(max(1, k // 16), seed=seed or 40)
         full = R.full_suite(k, seed=seed or 11, camera=camera)
         quarter = R.quarter_suite(k, seed=(seed or 11) + 1, camera=camera)
-        total = len(cases4) + len(full) + len(quarter) + len(R.SLIDES_TRIPOD)
-        bar = Progress(total, "eval paper") if progress else None
-        r_full = R.run_cases(full, camera, grounds, bar, method)
-        r_quarter = R.run_cases(quarter, camera, grounds, bar, method)
-        r4 = R.run_cases(cases4, camera, grounds, bar, method)
+        # one bar per phase, so that no phase runs silently
+        r_full = R.run_cases(full, camera, grounds, phase(len(full), "full pad"), method)
+        done()
+        r_quarter = R.run_cases(quarter, camera, grounds, phase(len(quarter), "quarter pad"), method)
+        done()
+        r4 = R.run_cases(cases4, camera, grounds, phase(len(cases4), "Table 4"), method)
+        done()
+        phase(len(R.SLIDES_TRIPOD), "tripod")
         tri = R.run_tripod(camera, method)
-        if bar:
-            bar.update(len(R.SLIDES_TRIPOD))
-            bar.close()
+        done(len(R.SLIDES_TRIPOD))
         md += ["", "## Table 2 and 3: detection", ""]
         if det is not None:
-            rows, det_ms = R.run_table2(k, camera, det, seed=(seed or 11) + 2, grounds=grounds)
+            rows, det_ms = R.run_table2(k, camera, det, seed=(seed or 11) + 2, grounds=grounds,
+                                        progress=phase(k, "Table 2 detection"))
+            done()
             md.append(f"Detector: {det_note}; {k} fresh renders of the full-pad suite, one pad each.\n")
             md.append(R.md_table2(rows, det_ms))
             res["table2"] = [r.as_dict() for r in rows]
@@ -140,10 +157,8 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
     elif suite == "full":
         k = n or 200
         cases = R.full_suite(k, seed=seed or 21, camera=camera)
-        bar = Progress(len(cases), "eval full") if progress else None
-        r = R.run_cases(cases, camera, grounds, bar, method)
-        if bar:
-            bar.close()
+        r = R.run_cases(cases, camera, grounds, phase(len(cases), "full pad"), method)
+        done()
         md += ["", "## Full pad, 2-30 m, any yaw, roll/pitch within 15 deg, no attitude", "",
                R.md_summary_table([("all", r)] + [(f"yaw {b['yaw'][0]}..{b['yaw'][1]} deg",
                                                   [x for x in r if b['yaw'][0] <= x['yaw_deg'] < b['yaw'][1]
@@ -157,23 +172,27 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
     elif suite == "hard":
         k = n or 20
         kinds = R.hard_cases(k, seed=seed or 70, camera=camera)
-        bar = Progress(sum(len(v) for v in kinds.values()), "eval hard") if progress else None
-        out = [(name, R.run_cases(cs, camera, grounds, bar, method)) for name, cs in kinds.items()]
-        if bar:
-            bar.close()
+        out = []
+        for name, cs in kinds.items():
+            out.append((name, R.run_cases(cs, camera, grounds, phase(len(cs), name), method)))
+            done()
         md += ["", "## Hard conditions (full pad, 2-30 m, no attitude; tiny pads with attitude)", "",
                R.md_summary_table(out)]
         res["summary"] = {name: R.summarise(r) for name, r in out}
         groups = out
     elif suite == "tripod":
+        phase(len(R.SLIDES_TRIPOD), "tripod")
         tri = R.run_tripod(camera, method)
+        done(len(R.SLIDES_TRIPOD))
         md += ["", "## The slides' tripod case (quarter pad at ~1.1 m, no attitude)", "", R.md_tripod(tri)]
         res["tripod"] = tri
         res["summary"] = R.summarise_tripod(tri)
     else:
         k = n or 100
         det, det_note = R.load_detector()
-        neg = R.run_negatives(k, camera, seed=seed or 90, detector=det, method=method, grounds=grounds)
+        neg = R.run_negatives(k, camera, seed=seed or 90, detector=det, method=method, grounds=grounds,
+                              progress=phase(k, "negatives"))
+        done()
         md += ["", "## Negatives: frames with no pad", "",
                f"{neg['n']} frames of ground only, the corner stage given a random 20-160 px box: "
                f"{neg['false_poses']} false poses ({100 * neg['false_poses'] / max(1, neg['n']):.1f} %)."]
@@ -185,7 +204,7 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
         res["negatives"] = neg
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-        pngs = R.plots(groups, out_dir, suite if method == "lines" else f"{suite}_{method}") if groups else []
+        pngs = R.plots(groups, out_dir, suite if method == "lines" else f"{suite}_{method}") if groups else []  # < 1 s
         if pngs:
             md += ["", "## Plots", ""] + [f"![{os.path.basename(p)}]({os.path.basename(p)})" for p in pngs]
         res["plots"] = pngs

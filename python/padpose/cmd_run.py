@@ -82,6 +82,11 @@ def open_link(cfg, log=None):
     url = cfg["mavlink.url"]
     if url.lower() == "none":
         return None
+    try:
+        import pymavlink  # noqa: F401  (a dependency of the pip package; optional in the Debian one)
+    except ImportError:
+        raise UsageError(f"--mavlink {url}: the MAVLink link needs pymavlink, which is not installed "
+                         "(pip install pymavlink; or --mavlink none)") from None
     key = None
     if cfg["mavlink.signing_key"]:
         try:
@@ -143,7 +148,7 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
     """Runs the loop for a validated config; returns the exit code. Used by the CLI and the tests."""
     from padpose import flightlog
     from padpose.cli import UsageError
-    from padpose.loop import FlightLoop
+    from padpose.loop import FlightLoop, NoDetector
     from padpose.sources import open_source
 
     cam, pad = load_camera_pad(cfg)
@@ -172,6 +177,8 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
         except ValueError as exc:
             raise UsageError(str(exc)) from exc
         loop = FlightLoop(cfg, source, cam, pad, link=link, log=log, box_source=box_source, out=out)
+        if isinstance(loop.detector, NoDetector):  # it would skip every frame: say it once and stop
+            raise UsageError(f"{loop.detector.reason} (--model FILE, or --model truth:FILE for simulator boxes)")
         holder["loop"] = loop
         stats = loop.run(max_frames=max_frames)
         source.close()

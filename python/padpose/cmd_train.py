@@ -6,31 +6,40 @@ import json
 import sys
 
 
+DESCRIPTION = ("Train the project's small detector from scratch on your pad's labelled images (DATA.yaml names "
+               "train and val folders in the YOLO layout, images/ beside labels/) and/or simulator renders of the "
+               "default quadrant pad, then export ONNX with a loss curve and the recommended score threshold in "
+               "its metadata. With --evaluate, print the paper's Table 2 for the val folder. Needs PyTorch: "
+               "pip install 'padpose[train]'.")
+
+
 def register(subparsers) -> None:
+    import argparse
+    import textwrap
+
     p = subparsers.add_parser(
         "train", help="train a pad detector (PyTorch) and export ONNX, or evaluate one (Table 2)",
-        description="Train the project's small detector from scratch on your pad's labelled images "
-                    "(DATA.yaml names train and val folders in the YOLO layout, images/ beside labels/) "
-                    "and/or simulator renders of the default quadrant pad, then export ONNX with a "
-                    "loss curve. With --evaluate, print the paper's Table 2 for the val folder. "
-                    "Needs PyTorch: pip install 'padpose[train]'.",
+        description=textwrap.fill(DESCRIPTION, 78),
         epilog="Example: padpose train --data pads.yaml --out my_pad.onnx --epochs 40\n"
+               "         padpose train --renders 2000 --out sim_pad.onnx\n"
                "         padpose train --evaluate my_pad.onnx --data pads.yaml",
-        formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", default=None, help="DATA.yaml with train: and val: folders (YOLO layout)")
-    p.add_argument("--out", default=None, help="the ONNX model to write")
+    p.add_argument("--out", default=None, help="the ONNX model to write (a loss curve PNG is written beside it)")
     p.add_argument("--evaluate", default=None, metavar="MODEL.onnx", help="evaluate this model on the val folder")
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epochs", type=int, default=30, help="passes over the training images (default 30)")
     p.add_argument("--imgsz", default="320x256", help="network input WxH or width (default 320x256)")
-    p.add_argument("--renders", type=int, default=0, help="simulator renders of the default pad to mix in")
-    p.add_argument("--batch", type=int, default=32)
-    p.add_argument("--lr", type=float, default=4e-3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--renders", type=int, default=0,
+                   help="simulator renders of the default pad to mix in (default 0; a tenth as many more for val)")
+    p.add_argument("--batch", type=int, default=32, help="images per optimiser step (default 32)")
+    p.add_argument("--lr", type=float, default=4e-3, help="peak learning rate (default 0.004)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the weights, the augmentation and the renders (default 0)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--crop", default="192x160", help="train on crops WxH of the canvas, or 'none' (default 192x160)")
     p.add_argument("--no-flip", action="store_true", help="no mirror images (for a chiral pad)")
-    p.add_argument("--score", type=float, default=None, help="score threshold for --evaluate")
-    p.add_argument("--json", action="store_true", help="machine output")
+    p.add_argument("--score", type=float, default=None,
+                   help="score threshold for --evaluate (default: the model's own recommendation)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
 
 

@@ -414,7 +414,10 @@ class FlightLoop:
         accepted = self.kf.update(tc, z, cov)
         rec["nis"] = round(self.kf.last_nis, 3)
         if not accepted:
-            rec["gates"] = [f"jump (innovation {self.kf.last_nis:.1f} > {self.kf.opt.gate_chi2:g})"]
+            rec["gates"] = [f"position jump (the pad moved {self.kf.last_nis ** 0.5:.1f} sigma from where the track "
+                            f"predicted it, {self.kf.opt.gate_chi2 ** 0.5:.1f} allowed)" if self.kf.initialised else
+                            f"position jump ({self.kf.opt.reset_after} in a row: the track is dropped and the next "
+                            "find starts a new one)"]
             return rec
         if not self.kf.confirmed:
             rec["gates"] = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]

@@ -96,24 +96,53 @@ def marker(img, u, v, colour, size=3):
     polyline(img, [(u, v - size), (u, v + size)], colour)
 
 
+def nice_ticks(lo, hi, n=5):
+    """Round tick values covering [lo, hi]: the smallest step of 1, 2, 2.5 or 5 times a power of ten that
+    covers the range in at most ``n + 1`` intervals; the first tick is at or below ``lo``, the last at or
+    above ``hi``."""
+    lo, hi = float(lo), float(hi)
+    if not hi > lo:
+        hi = lo + 1.0
+    e = int(np.floor(np.log10((hi - lo) / max(1, n))))
+    for step in sorted(m * 10.0 ** k for k in (e - 1, e, e + 1, e + 2) for m in (1.0, 2.0, 2.5, 5.0)):
+        first = np.floor(lo / step + 1e-9) * step
+        last = np.ceil(hi / step - 1e-9) * step
+        count = int(round((last - first) / step))
+        if count <= n + 1:
+            break
+    ticks = first + step * np.arange(count + 1)
+    return [0.0 if abs(t) < 1e-9 * step else float(round(t, 12)) for t in ticks]
+
+
+def chart_layout(width, height, labels):
+    """(plot area (x, y, w, h), legend origin (x, y) or None) of :func:`chart`: the legend gets its own
+    column to the right of the plot area, so it never covers a curve."""
+    left, top, bottom = 64, 28, 40
+    legend_w = (24 + 6 * max(len(str(s)) for s in labels)) if labels else 0
+    right = 16 + legend_w
+    plot = (left, top, width - left - right, height - top - bottom)
+    return plot, ((left + plot[2] + 12, top + 4) if labels else None)
+
+
 def chart(series, *, width=640, height=400, title="", xlabel="", ylabel="", xlim=None, ylim=None, legend=True,
           invert_x=False):
     """A chart image (BGR, white background). ``series``: list of dicts with ``x``, ``y``, ``colour`` (BGR),
-    ``label`` and ``style`` ("line" or "dots")."""
+    ``label`` and ``style`` ("line" or "dots"). Axes run over round tick values (:func:`nice_ticks`) that
+    cover the data (or ``xlim`` / ``ylim``); the legend sits beside the plot area."""
     img = np.full((height, width, 3), 255, np.uint8)
-    left, right, top, bottom = 64, 16, 28, 40
-    pw, ph = width - left - right, height - top - bottom
+    labels = [s["label"] for s in series if s.get("label")] if legend else []
+    (left, top, pw, ph), legend_at = chart_layout(width, height, labels)
     xs = np.concatenate([np.asarray(s["x"], float) for s in series]) if series else np.zeros(1)
     ys = np.concatenate([np.asarray(s["y"], float) for s in series]) if series else np.zeros(1)
     xs, ys = xs[np.isfinite(xs)], ys[np.isfinite(ys)]
-    x0, x1 = xlim or ((xs.min(), xs.max()) if xs.size else (0.0, 1.0))
-    y0, y1 = ylim or ((ys.min(), ys.max()) if ys.size else (0.0, 1.0))
+    xticks = nice_ticks(*(xlim or ((xs.min(), xs.max()) if xs.size else (0.0, 1.0))))
+    yticks = nice_ticks(*(ylim or ((ys.min(), ys.max()) if ys.size else (0.0, 1.0))))
+    x0, x1 = (xlim if xlim else (xticks[0], xticks[-1]))
+    y0, y1 = (ylim if ylim else (yticks[0], yticks[-1]))
     if x1 <= x0:
         x1 = x0 + 1.0
     if y1 <= y0:
         y1 = y0 + 1.0
-    pad = 0.05 * (y1 - y0) if ylim is None else 0.0
-    y0, y1 = y0 - pad, y1 + pad
 
     def to_px(x, y):
         fx = (np.asarray(x, float) - x0) / (x1 - x0)
@@ -122,16 +151,18 @@ def chart(series, *, width=640, height=400, title="", xlabel="", ylabel="", xlim
         return left + fx * pw, top + (1 - (np.asarray(y, float) - y0) / (y1 - y0)) * ph
 
     grey, dark = (220, 220, 220), (60, 60, 60)
-    for k in range(6):
-        xv = x0 + k * (x1 - x0) / 5
-        yv = y0 + k * (y1 - y0) / 5
-        px, _ = to_px(xv, y0)
-        _, py = to_px(x0, yv)
-        polyline(img, [(px, top), (px, top + ph)], grey)
-        polyline(img, [(left, py), (left + pw, py)], grey)
-        text(img, _fmt(xv), int(px) - 12, top + ph + 6, dark)
-        lab = _fmt(yv)
-        text(img, lab, left - 6 - 6 * len(lab), int(py) - 3, dark)
+    for xv in xticks:
+        if x0 - 1e-9 <= xv <= x1 + 1e-9:
+            px, _ = to_px(xv, y0)
+            polyline(img, [(px, top), (px, top + ph)], grey)
+            lab = _fmt_tick(xv, xticks)
+            text(img, lab, int(px) - 3 * len(lab), top + ph + 6, dark)
+    for yv in yticks:
+        if y0 - 1e-9 <= yv <= y1 + 1e-9:
+            _, py = to_px(x0, yv)
+            polyline(img, [(left, py), (left + pw, py)], grey)
+            lab = _fmt_tick(yv, yticks)
+            text(img, lab, left - 6 - 6 * len(lab), int(py) - 3, dark)
     box(img, (left, top, pw, ph), dark)
     for s in series:
         u, v = to_px(s["x"], s["y"])
@@ -146,23 +177,23 @@ def chart(series, *, width=640, height=400, title="", xlabel="", ylabel="", xlim
     text(img, xlabel, left + pw // 2 - 3 * len(xlabel), height - 14, dark)
     if ylabel:
         text(img, ylabel, left + 4, top + 4, dark)
-    if legend:
-        yy = top + 16
+    if legend_at is not None:
+        lx, yy = legend_at
         for s in series:
             if s.get("label"):
-                fill_rect(img, left + pw - 150, yy, 12, 5, s.get("colour", (0, 0, 0)))
-                text(img, s["label"], left + pw - 132, yy - 1, dark)
+                fill_rect(img, lx, yy, 12, 5, s.get("colour", (0, 0, 0)))
+                text(img, s["label"], lx + 18, yy - 1, dark)
                 yy += 12
     return img
 
 
-def _fmt(v):
-    a = abs(v)
-    if a >= 100:
-        return f"{v:.0f}"
-    if a >= 10:
-        return f"{v:.1f}"
-    return f"{v:.2f}"
+def _fmt_tick(v, ticks):
+    """A tick label with as many decimals as the step needs (0, 5, 10; 0.5, 1.0; 0.25, 0.50)."""
+    step = abs(ticks[1] - ticks[0]) if len(ticks) > 1 else 1.0
+    dec = 0
+    while dec < 4 and abs(round(step, dec) - step) > 1e-9 * max(1.0, step):
+        dec += 1
+    return f"{v:.{dec}f}"
 
 
 def stack(images, cols=1, bg=255):

@@ -235,9 +235,10 @@ def hard_cases(n_per_kind, seed=70, camera=None):
     return kinds
 
 
-def run_negatives(n, camera, seed=90, detector=None, method="lines", grounds=None):
+def run_negatives(n, camera, seed=90, detector=None, method="lines", grounds=None, progress=None):
     """Frames with no pad: the corner stage is handed a random box (as a false detection would); a
-    pose that comes back is a false positive. The detector, when present, is run on the same frames."""
+    pose that comes back is a false positive. The detector, when present, is run on the same frames.
+    ``progress``: a bar updated once per frame."""
     rng = np.random.default_rng(seed)
     pad = _core.pad_preset("paper")
     grounds = grounds or Grounds()
@@ -259,6 +260,8 @@ def run_negatives(n, camera, seed=90, detector=None, method="lines", grounds=Non
             reasons[res.reason] = reasons.get(res.reason, 0) + 1
         if detector is not None and detector.detect(img):
             det_fp += 1
+        if progress:
+            progress.update(1)
     return {"n": n, "false_poses": fp, "reasons": reasons, "detector_false": det_fp if detector is not None else None}
 
 
@@ -273,9 +276,9 @@ def load_detector():
         return None, f"detector unavailable: {exc}"
 
 
-def run_table2(n, camera, detector, seed=80, grounds=None):
+def run_table2(n, camera, detector, seed=80, grounds=None, progress=None):
     """Detection on fresh renders of the full suite's poses plus as many pad-free frames: Table 2 and
-    the detector's time (Table 3)."""
+    the detector's time (Table 3). ``progress``: a bar updated once per frame."""
     import time
 
     from ..train.evaluate import table2
@@ -289,6 +292,8 @@ def run_table2(n, camera, detector, seed=80, grounds=None):
         ms.append(1e3 * (time.perf_counter() - t0))
         preds.append(np.array([[d.x, d.y, d.w, d.h] for d in dets]).reshape(-1, 4))
         truths.append(np.array([truth["bbox"]]))
+        if progress:
+            progress.update(1)
     rows = table2(preds, truths)
     return rows, float(np.median(ms))
 
