@@ -10,7 +10,9 @@ void bind_pose(py::module_& m);
 void bind_calibrate(py::module_& m);
 void bind_video(py::module_& m);
 void bind_sharp(py::module_& m);
+void bind_sensor(py::module_& m);
 void bind_threads(py::module_& m);
+void bind_plane(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
@@ -22,5 +24,7 @@ PYBIND11_MODULE(_core, m) {
     bind_calibrate(m);
     bind_video(m);
     bind_sharp(m);
+    bind_sensor(m);
     bind_threads(m);
+    bind_plane(m);
 }

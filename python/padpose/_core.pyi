@@ -40,6 +40,15 @@ class BoardView:
     def width(self) -> int: ...
 
 
+class Border:
+    wrap: ClassVar[Border]
+    reflect: ClassVar[Border]
+    constant: ClassVar[Border]
+    value: int
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+
+
 class Box:
     """Axis-aligned box: x, y top-left, w, h, pixels."""
     @overload
@@ -185,6 +194,31 @@ class PadObservation:
     def roi(self) -> Box: ...
 
 
+class PlaneRenderer:
+    """Renders a textured plane through a camera (the simulator's fast path)."""
+    def __init__(self, camera: Camera, supersample: int = ...) -> None: ...
+    lod_bias: float
+    def render(self, levels: list[PlaneTexture], R_pad_cam: numpy.typing.ArrayLike, position_m: Sequence[float], outside: Sequence[float] = ...) -> numpy.ndarray:
+        """H x W x 3 float32 (linear light): the plane seen from position_m (pad frame) with R_pad_cam; levels: float32 textures of the plane, finest first (trilinear mipmapping over them)."""
+    @property
+    def supersample(self) -> int: ...
+
+
+class PlaneTexture:
+    """A texture on the pad plane: texel (i, j) centred at X = x0_m + j * metres_per_texel, Y = y0_m - i * metres_per_texel. The image (float32 linear BGR or uint8) is copied."""
+    def __init__(self, image: numpy.ndarray, x0_m: float, y0_m: float, metres_per_texel: float) -> None: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def metres_per_texel(self) -> float: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def x0_m(self) -> float: ...
+    @property
+    def y0_m(self) -> float: ...
+
+
 class PoseEstimate:
     def __init__(self) -> None: ...
     @property
@@ -240,6 +274,26 @@ class PoseOptions:
     refine: bool
 
 
+class SensorModel:
+    """Optics, sensor and ISP of one camera (defaults: Raspberry Pi camera v2 at 640x480)."""
+    def __init__(self) -> None: ...
+    bayer: str
+    blur_sigma_px: float
+    chroma: str
+    demosaic: str
+    exposure: float
+    full_well_e: float
+    jpeg_quality: int
+    motion_angle_deg: float
+    motion_blur_px: float
+    raw_bits: int
+    read_noise_e: float
+    tone: str
+    def validate(self) -> None: ...
+    vignette: float
+    white_balance: Sequence[float]
+
+
 class SharpOptions:
     """Options of detect_corners_sharp (units on each member in sharp.hpp)."""
     def __init__(self) -> None: ...
@@ -254,6 +308,19 @@ class SharpOptions:
     refine_iterations: int
     roi_scale: float
     subpixel: bool
+
+
+class ToneCurve:
+    """A camera's tone curve: linear light [0, 1] <-> encoded level [0, 1]."""
+    def __init__(self, text: str = ...) -> None:
+        """From 'srgb', 'gamma:G' or 'linear'."""
+    def __repr__(self) -> str: ...
+    def decode(self, encoded: float) -> float: ...
+    def encode(self, linear: float) -> float: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def table(self) -> list[float]: ...
 
 
 class VideoReader:
@@ -309,6 +376,9 @@ def estimate_pose_sharp(observation: PadObservation, camera: Camera, pad: PadMod
 def euler_zyx(R: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]:
     """(roll, pitch, yaw) radians of a rotation matrix."""
 
+def expose(radiance: numpy.typing.ArrayLike, model: SensorModel, seed: int = ...) -> numpy.typing.NDArray[Any]:
+    """The camera's frame of a scene: radiance (float32 H x W x 3, linear BGR) -> uint8 BGR through the PSF, motion blur, CFA, noise, demosaic, white balance, tone curve, YUV 4:2:0 and JPEG, in that order."""
+
 def find_board_corners(image: numpy.typing.ArrayLike, board: BoardOptions = ...) -> BoardView:
     """Checkerboard inner corners, refined to sub-pixel (OpenCV findChessboardCorners + cornerSubPix)."""
 
@@ -354,6 +424,9 @@ def pad_preset(name: str) -> PadModel: ...
 
 def pad_preset_names() -> list[str]: ...
 
+def resample_affine(src: numpy.ndarray, A: numpy.typing.ArrayLike, width: int, height: int, border: Border = ...) -> numpy.ndarray:
+    """dst(v, u) = src(A @ (u, v, 1)), bilinear: A (2x3) maps destination pixels to source pixels."""
+
 def resize(image: numpy.typing.ArrayLike, width: int, height: int) -> numpy.typing.NDArray[Any]: ...
 
 def roi_from_box(box: Box, scale: float, width: int, height: int) -> Box: ...
@@ -375,6 +448,9 @@ def solve_pose_linear(normalised_points: numpy.typing.ArrayLike, model_points: n
     """The slides' linear SVD pose (normalised coordinates)."""
 
 def to_gray(image: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
+
+def tone_table(encoded: list[float]) -> ToneCurve:
+    """A table tone curve: encoded levels (0-1) at evenly spaced linear values 0 .. 1, strictly increasing."""
 
 def version() -> str:
     """Library version string."""
