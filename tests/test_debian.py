@@ -48,7 +48,7 @@ def test_packages_build_and_work_without_installing(tmp_path):
     assert _system_packages() == before  # nothing was installed or removed
     assert "checked in a temporary root; nothing installed" in out
     # dpkg-deb: each package holds its files; apt-get -s: every dependency is already on this machine
-    assert out.count("the expected paths are there") == len(PACKAGES), out[-3000:]
+    assert len(re.findall(r"the \d+ expected paths are there", out)) == len(PACKAGES), out[-3000:]
     assert "every dependency is installed" in out
 
     debs = sorted(p.name.split("_")[0] for p in tmp_path.glob("*.deb") if "-dbgsym_" not in p.name)
