@@ -33,6 +33,9 @@ def register(subparsers):
                         "a landing with the camera runs at 1x)")
     p.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for SITL's first HEARTBEAT")
     p.add_argument("--no-video", action="store_true", help="write no annotated video")
+    p.add_argument("--pin", action="store_true",
+                   help="SITL on the first CPU, the camera and padpose's flight loop together on the second (the "
+                        "real-time measure: camera and pipeline on one core beside SITL); needs 2 CPUs")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.set_defaults(func=run)
     return p
@@ -79,8 +82,17 @@ def run(args) -> int:
                     gcs.close()
         except SitlError as exc:
             raise UsageError(f"{binary}: {exc}") from exc
+    sitl_cpus = None
+    if args.pin:
+        import os
+
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) < 2:
+            raise UsageError(f"--pin needs 2 CPUs, this process may use {len(cpus)}")
+        sitl_cpus = (cpus[0],)
+        os.sched_setaffinity(0, {cpus[1]})  # this process: the camera, the flight loop, the ground station
     opts = FlyOptions(boot_speedup=args.speedup, baseline_speedup=args.speedup, fps=args.fps,
-                      connect_timeout_s=args.connect_timeout)
+                      connect_timeout_s=args.connect_timeout, sitl_cpus=sitl_cpus)
     summary = campaign.run(scenarios, baselines, args.runs, args.seed, Path(args.out), binary, opts,
                            video=not args.no_video)
     print(f"padpose sitl: {len(summary['landings'])} landings in {summary['wall_s']:.0f} s; "

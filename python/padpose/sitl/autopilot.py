@@ -89,6 +89,7 @@ class SitlOptions:
     instance: int = 0
     params: dict = field(default_factory=dict)   # written to a defaults file read after the binary's own
     defaults: Path | None = None                  # the binary's copter.parm (default: beside the binary)
+    cpus: tuple | None = None                     # CPU numbers to pin the process to (None: any)
 
 
 class Sitl:
@@ -114,8 +115,10 @@ class Sitl:
     def start(self) -> "Sitl":
         self.log = open(self.opts.workdir / "sitl.log", "wb")
         try:
+            cpus = self.opts.cpus
             self.proc = subprocess.Popen(self.cmd, cwd=self.opts.workdir, stdout=self.log, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL)
+                                         stdin=subprocess.DEVNULL,
+                                         preexec_fn=(lambda: os.sched_setaffinity(0, set(cpus))) if cpus else None)
         except OSError as exc:
             raise SitlError(f"SITL {self.opts.binary} could not be started: {exc}") from exc
         return self

@@ -46,6 +46,7 @@ class FlyOptions:
     save_frames: str = "none"           # the flight log's frames: none, jpg, png or video
     video: bool = False                 # write landing_<i>_annotated.avi (the camera's frames, annotated)
     keep_sitl_dir: bool = False
+    sitl_cpus: tuple | None = None      # pin SITL to these CPUs (padpose sitl --pin)
 
 
 class _Recorder:
@@ -181,7 +182,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
     tmp = Path(tempfile.mkdtemp(prefix="padpose-sitl-"))
     inst = free_instance(int(plan.seed) % 50)
     sitl = Sitl(SitlOptions(binary=Path(binary), workdir=tmp, home=plan.home, speedup=opts.boot_speedup,
-                            instance=inst, params=plan.params))
+                            instance=inst, params=plan.params, cpus=opts.sitl_cpus))
     gcs = GroundStation(sitl.gcs_port, tlog=out_dir / f"landing_{index}.tlog", sitl=sitl)
     vision = None
     t_land = None
