@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,7 @@ import pytest
 import padpose
 from padpose.cli import main
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "chessboard-left"
+DATA = Path(os.environ.get("PADPOSE_DATA") or Path(__file__).resolve().parents[1] / ".." / "shared" / "data") / "chessboard-left"
 
 
 def _reference():

@@ -3,6 +3,7 @@ labels that follow the pad at any heading, the squares pad, and the binding's er
 Truth comes from padpose.sim.render (exact projections of the pad model)."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -114,7 +115,7 @@ def test_label_components_4_and_bad_input():
 
 
 # ----------------------------------------------------------------------------- real photos
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "chessboard-left"
+DATA = Path(os.environ.get("PADPOSE_DATA") or Path(__file__).resolve().parents[1] / ".." / "shared" / "data") / "chessboard-left"
 
 
 def _rodrigues(r):

@@ -2,6 +2,7 @@
 matched at capture time; a video file written and read back at its own rate; corrupt frames."""
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -14,7 +15,7 @@ from padpose import _core
 from padpose.mavlink import History
 from padpose.sources import FolderSource, VideoSource, capture_time_from_name, open_source
 
-PICAM = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "helipad-picam"
+PICAM = Path(os.environ.get("PADPOSE_DATA") or Path(__file__).resolve().parents[1] / ".." / "shared" / "data") / "helipad-picam"
 
 
 @pytest.fixture(scope="module")

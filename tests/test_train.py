@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from padpose.train.dataset import (  # noqa: E402
     write_corner_labels, write_yolo_labels, yolo_to_box)
 from padpose.train.evaluate import by_size, match_image, table2  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+DATA = Path(os.environ.get("PADPOSE_DATA") or Path(__file__).resolve().parents[1] / ".." / "shared" / "data")
 FRAMES = DATA / "helipad-frames" / "images"
 
 
