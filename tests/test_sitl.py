@@ -232,3 +232,82 @@ def test_a_sitl_that_dies_fails_that_landing_and_the_campaign_goes_on(tmp_path):
     assert (tmp_path / "summary.json").exists() and (tmp_path / "summary.md").exists()
     res = summary["results"]["short"]["none"]
     assert res["landings"] == 2 and res["failed"] == 1
+
+
+def test_stream_requests_after_link_up_and_after_an_autopilot_restart(tmp_path):
+    """SITL's companion port at ArduPilot's default stream rates (nothing but HEARTBEAT): padpose's link asks
+    for its streams and gets ATTITUDE at >= 50 Hz and positions at >= 10 Hz within 2 s of link-up, and again
+    within 2 s of the restarted autopilot's first HEARTBEAT (rates over the last half second of what padpose
+    receives; the restarted SITL itself streams nothing for about 1.4 s after its first HEARTBEAT)."""
+    binary = _sitl_or_skip()
+    from padpose.mavlink import MavLink
+    from padpose.sitl.autopilot import GroundStation, Sitl, SitlOptions, free_instance
+
+    def rates_reached(link, since, names=("ATTITUDE", "GLOBAL_POSITION_INT"), need=(50.0, 10.0), timeout=6.0):
+        """Seconds after `since` at which every stream's rate over the last half second met its need."""
+        end = time.time() + timeout
+        while time.time() < end:
+            r = link.stream_rates(0.5)
+            if all(r[n] >= k for n, k in zip(names, need)):
+                return time.time() - since
+            time.sleep(0.02)
+        return None
+
+    with Sitl(SitlOptions(binary=binary, workdir=tmp_path / "sitl", instance=free_instance(70))) as sitl:
+        gcs = GroundStation(sitl.gcs_port, sitl=sitl)
+        gcs.connect(30)
+        time.sleep(3.0)  # let it boot: the first link-up should not be SITL's own start-up
+        events = []
+        link = MavLink(f"tcp:127.0.0.1:{sitl.companion_port}", "ardupilot", link_timeout_s=1.0,
+                       on_event=lambda what, **kw: events.append((time.time(), what)))
+        try:
+            t0 = time.time()
+            assert gcs.wait(lambda: link.connected, 5.0)
+            first = rates_reached(link, t0)
+            assert first is not None and first <= 2.0, (first, link.stream_rates())
+            # The autopilot restarts (its TCP ports close and reopen); the link comes up again by itself.
+            gcs.reboot(30)
+            t_hb = time.time()  # the restarted SITL's first HEARTBEAT has reached the ground station
+            again = rates_reached(link, t_hb, timeout=8.0)
+            print(f"streams at rate {first:.2f} s after link-up, {again} s after the restarted autopilot's first HEARTBEAT;"
+                  f" events {[w for _, w in events]}")
+            assert again is not None and again <= 2.0, (again, link.stream_rates(), events)
+            assert any(w == "link up" for t, w in events if t >= t_hb - 5.0)
+        finally:
+            link.close()
+            gcs.close()
+
+
+def test_touchdown_point_in_the_pad_frame():
+    from padpose.sitl.scenarios import pad_frame_to_ne
+
+    # Pad +y faces east (yaw 90): +x faces south. 0.45 m right and 0.35 m below the centre: 0.45 m south, 0.35 m west.
+    assert np.allclose(pad_frame_to_ne((0.45, -0.35), 90.0), [-0.45, -0.35])
+    assert np.allclose(pad_frame_to_ne((0.0, 1.0), 0.0), [1.0, 0.0])
+    for seed in range(20):
+        p = plan(SCENARIOS["offset"], "perfect", seed)
+        ne = ne_offset_m(p.pad_lat, p.pad_lon, p.touchdown_lat, p.touchdown_lon)
+        # the pad file's touchdown_m names exactly the point SITL's own sensor aims at, on the pad, >= 0.3 m out
+        assert np.allclose(ne, pad_frame_to_ne(p.touchdown_xy, p.pad_yaw_deg), atol=1e-4)
+        assert p.params["SIM_PLD_LAT"] == p.touchdown_lat and p.params["SIM_PLD_LON"] == p.touchdown_lon
+        assert 0.3 <= float(np.hypot(*p.touchdown_xy)) and abs(p.touchdown_xy[0]) <= 0.6 and abs(p.touchdown_xy[1]) <= 0.5
+    pad = padpose.pad_preset("paper")
+    pad.touchdown_m = [0.45, -0.35]
+    assert list(pad.touchdown_m) == [0.45, -0.35]
+    with pytest.raises(ValueError, match="touchdown_m"):
+        pad.touchdown_m = [100.0, 0.0]
+        pad.validate()
+
+
+def test_closed_loop_landing_on_a_touchdown_point_off_the_centre(tmp_path):
+    """The pad file's touchdown_m: the vehicle lands on that point, not on the pad's centre."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["offset"], "padpose", 3)
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "landing_time_s", "wall_s")})
+    assert r["failed"] is None
+    assert r["touchdown"]["error_m"] <= 0.3                     # from the touchdown point
+    # and so not on the centre (the touchdown point is at least 0.3 m from it)
+    assert float(np.hypot(*r["touchdown"]["ne_from_pad_m"])) > float(np.hypot(*p.touchdown_xy)) - 0.2
