@@ -108,7 +108,7 @@ def _rot(q):
 def test_target_relative_in_the_flight_loop_matches_truth(tmp_path, descent, dev_dialect):  # noqa: F811
     """The loop against a pymavlink peer, PX4 convention, TARGET_RELATIVE on: each message decoded with the
     generated dialect and checked against the simulator's truth at its capture time."""
-    from padpose.mavlink import quaternion_of
+    from padpose.targets import quaternion_of
 
     stats, recs, got, boot0, t0, link = fly(tmp_path, descent, "px4", **{"mavlink.target_relative": True})
     assert stats is not None, "the loop's link never came up against the peer"

@@ -68,6 +68,8 @@ attitude:
   use_for_pose: true
   # send nothing for a frame without a trusted attitude at its capture time
   require: true
+  # 1-sigma of the autopilot's roll and pitch, deg: the weight of the pose's attitude prior, and the target's uncertainty when it is rotated into NED with them
+  sigma_deg: 1.0
   # wait this long for an attitude sample newer than the capture time, s
   wait_s: 0.03
   # an attitude sample older than this before the capture time is stale, s
@@ -96,6 +98,8 @@ filter:
   meas_sigma_floor: 0.02
   # innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)
   gate_chi2: 16.266
+  # a new track's velocity 1-sigma, m/s (the pad is nearly still in NED: a landing's descent)
+  init_vel_sigma: 1.0
   # no accepted measurement for this long drops the track, s
   max_gap_s: 1.0
   # this many rejected measurements in a row drop the track

@@ -2,7 +2,7 @@
 
 Each round trip gives an offset (autopilot time - local time, measured at the midpoint of the trip) and
 the trip's duration. NTP's rule: the shortest trips have the least asymmetric delay, so only trips within
-a few milliseconds of the shortest recent one are used. Over the last ``WINDOW_S`` seconds those give a
+0.5 ms (or a quarter) of the shortest recent one are used. Over the last ``WINDOW_S`` seconds those give a
 line, offset(t) = a + b (t - t_ref): ``b`` is the drift of the two clocks (tens of ppm for two crystals,
 per cent for a simulator that cannot keep real time under load), so a mapping made a second after the
 last trip is still right. A trip whose offset is more than ``JUMP_S`` from the line means the autopilot's
@@ -59,7 +59,7 @@ class ClockSync:
 
     def _fit(self, t_now: float) -> None:
         rtt_min = min(s[1] for s in self.samples)
-        good = [s for s in self.samples if s[1] <= rtt_min + max(0.002, 0.5 * rtt_min)]
+        good = [s for s in self.samples if s[1] <= rtt_min + max(0.0005, 0.25 * rtt_min)]
         best = min(self.samples, key=lambda s: s[1])
         self._t_ref = t_now
         if len(good) >= 3 and good[-1][0] - good[0][0] >= 1.5:

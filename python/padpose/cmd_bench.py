@@ -99,7 +99,7 @@ def sample_poses(per_bin, seed, camera, half_m):
 
 def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
     from . import _core
-    from .pipeline import estimate_frame, first_found
+    from .pipeline import Pipeline
     from .sim.composite import pad_target, render_composite, tag_target
     from .sim.render import Ground, pad_truth, project_points
     from .train.progress import Progress
@@ -131,6 +131,10 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
         except ImportError as exc:
             at_note = f"AprilTag skipped: {exc}"
     poses = sample_poses(per_bin, seed, camera, (pad.width_m / 2, max(pad.height_m, TAG_SIZE_M * 10 / 8) / 2))
+    # The flight's pipeline: a box given (tracked: with the held outline), or the detector's candidates on
+    # every frame (the frames are independent poses, so no tracker).
+    boxed = Pipeline(camera, pad)
+    full = Pipeline(camera, pad, detector=detector, track=False) if detector is not None else None
     bar = Progress(len(poses), "bench") if progress else None
     rows = []
     for h, R, C, s in poses:
@@ -146,14 +150,11 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
         row = {"height": h, "pad_px": truth["pad_px"]}
         held = (tc + rng.uniform(-2.0, 2.0, 2)).tolist()  # the last frame's outline, moved by this frame's motion
         for name, prior in (("tracked", held), ("boxed", None)):
-            res, cpu, wall = _timed(lambda: estimate_frame(img, box, camera, pad, prior_corners=prior), repeat)
+            res, cpu, wall = _timed(lambda: boxed.process(img, box=box, prior=prior), repeat)
             err = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1))) if res.found else None
             row[name] = {"ms": cpu, "wall_ms": wall, "found": bool(res.found and err < 2.0), "corner_err_px": err}
-        if detector is not None:
-            def full():
-                dets = detector.detect(img)
-                return first_found([d.box for d in dets[:CANDIDATES]], lambda b: estimate_frame(img, b, camera, pad))[0]
-            r2, cpu, wall = _timed(full, repeat)
+        if full is not None:
+            r2, cpu, wall = _timed(lambda: full.process(img), repeat)
             err2 = float(np.mean(np.linalg.norm(np.asarray(r2.observation.corners) - tc, axis=1))) \
                 if r2 is not None and r2.found else None
             row["full"] = {"ms": cpu, "wall_ms": wall, "found": bool(err2 is not None and err2 < 2.0),

@@ -1,17 +1,19 @@
 """``padpose demo``: the main job on a built-in default, with nothing but the clone.
 
 Renders a simulated descent (``padpose.sim.trajectory``: 30 m to touchdown, wind drift, attitude
-oscillation), runs the whole pipeline on each frame -- detector (or, without a bundled model, the
-simulator's truth box jittered like a detector, and it says so), tracker, corners, pose with the
-simulated IMU attitude, the constant-velocity Kalman filter -- and prints a per-second table of
-estimated against true position. Writes into ``--out``:
+oscillation) and flies the flight loop itself on it (``padpose.loop.FlightLoop``, as ``padpose run`` does):
+the pipeline -- detector (or, without a bundled model, the simulator's truth box jittered like a detector,
+and it says so), tracker, corners, pose with the simulated IMU's attitude as prior -- then the gates, the
+Kalman filter and LANDING_TARGET, sent to a simulated autopilot (``padpose.link.SimLink``); so what the demo
+shows is what flies. Prints a per-second table of estimated against true position. Writes into ``--out``:
 
 - ``frames/NNNN.png``: the raw rendered frames (lossless), to try ``padpose estimate``, ``detect`` and
   ``run`` on (``--no-frames``: none);
 - ``frames.jsonl``: one object per frame (keys: :data:`FRAME_KEYS`);
 - ``demo.avi``: the annotated frames (PNG frames in ``demo_frames/`` when the core has no video writer);
 - ``trajectory.png``: estimated against true position over time;
-- ``summary.json``: the figures the table ends with (keys: :data:`SUMMARY_KEYS`).
+- ``summary.json``: the figures the table ends with (keys: :data:`SUMMARY_KEYS`);
+- ``log/``: the flight loop's own log (``padpose replay out/demo/log`` re-runs it).
 """
 from __future__ import annotations
 
@@ -40,8 +42,10 @@ FRAME_KEYS = {
     "bbox": "the box the corner stage accepted (or the last tried), x, y, w, h px; null: none",
     "found": "the pipeline found the pad",
     "measured": "the camera position it measured in the pad frame, m (null when not found)",
-    "filtered": "the Kalman filter's position at this frame, m (null before the first find)",
+    "filtered": "the flight loop's Kalman filter: the camera's position at this frame, m (null before the first find)",
     "corner_err_px": "mean distance of the four found corners from the true ones, px (found frames only)",
+    "sent": "the flight loop sent a LANDING_TARGET for the frame",
+    "gates": "why it did not (the flight log's reasons)",
     "ms": "pipeline time for the frame (detector, corners, pose), ms wall clock",
 }
 
@@ -59,6 +63,8 @@ SUMMARY_KEYS = {
     "pipeline_ms_median": "median pipeline time of a found frame, ms wall clock",
     "tracker": "boxes by source (detector, tracked, none)",
     "fallbacks": "tracked frames that lost the pad and went to the detector on the same frame",
+    "sent": "frames the flight loop sent a LANDING_TARGET for", "gated": "frames it sent nothing for",
+    "reasons": "why, counted", "log": "the flight loop's log (padpose replay reads it)",
     "rows": "the printed table: one row per second", "wall_s": "the demo's wall time, s",
     "frames_dir": "the raw frames' folder (null with --no-frames)", "video": "the annotated video (or folder)",
     "video_kind": "video or png", "plot": "trajectory.png", "try": "commands to run next on the demo's frames",
@@ -124,18 +130,18 @@ def _make_detector(force_truth):
     return TruthBoxDetector(), NOTE_TRUTH_BOX
 
 
-def _annotate(img, truth, step, res, filt_pos, t):
+def _annotate(img, truth, rec, filt_pos, t):
     from .eval import plot
 
     out = np.array(img, copy=True)
     if truth.get("corners_px") is not None and truth.get("visible"):
         for u, v in truth["corners_px"]:
             plot.marker(out, u, v, (0, 0, 255), 4)
-    if step is not None and step.box is not None:
-        b = step.box
-        plot.box(out, (b.x, b.y, b.w, b.h), (0, 255, 255) if step.source == "detector" else (255, 160, 0))
-    if res is not None and res.found:
-        c = np.asarray(res.observation.corners)
+    box = rec.get("box") or {}
+    if box.get("box"):
+        plot.box(out, box["box"], (0, 255, 255) if box.get("source") == "detector" else (255, 160, 0))
+    if rec.get("corners"):
+        c = np.asarray(rec["corners"])
         plot.polyline(out, c, (0, 255, 0), thickness=1, closed=True)
         plot.fill_rect(out, c[0, 0] - 2, c[0, 1] - 2, 5, 5, (0, 255, 0))  # TL
     z = truth["position_m"][2]
@@ -144,22 +150,54 @@ def _annotate(img, truth, step, res, filt_pos, t):
         line2 = f"EST  H {filt_pos[2]:5.2f} X {filt_pos[0]:+5.2f} Y {filt_pos[1]:+5.2f}"
     else:
         line2 = "EST  NONE"
-    src = step.source.upper() if step is not None else "-"
+    src = str(box.get("source", "-")).upper() + ("  SENT" if rec.get("sent") else "")
     plot.text(out, line1, 6, 6, (255, 255, 255), bg=(0, 0, 0))
     plot.text(out, line2 + f"  {src}", 6, 18, (0, 255, 0) if filt_pos is not None else (0, 0, 255), bg=(0, 0, 0))
     return out
 
 
+class _DemoLog:
+    """The flight loop's log in the demo: the FlightLog (``log/``, which ``padpose replay`` reads: each record
+    names its raw frame), and the demo's own per-frame bookkeeping (``on_record``)."""
+
+    def __init__(self, flightlog, on_record):
+        self.flightlog = flightlog
+        self.on_record = on_record
+
+    def record(self, rec, image=None):
+        self.on_record(rec, image)
+        self.flightlog.record(rec)
+
+    def event(self, what, **kw):
+        self.flightlog.event(what, **kw)
+
+    def close(self):
+        self.flightlog.close()
+
+
+def demo_config(fps: float) -> dict:
+    """The flight loop's configuration in the demo: the defaults, the detector at least once a second, and a
+    filter for its descent (up to 4 m/s toward the pad: faster than a landing, so a wider velocity prior)."""
+    from . import config as config_mod
+
+    return config_mod.validate({"print_every": 0, "activation.mode": "always",
+                                "detector.max_tracked": max(1, int(round(fps))), "attitude.sigma_deg": 0.5,
+                                "filter.init_vel_sigma": 5.0, "filter.accel_sigma": 3.0})
+
+
 def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, seed=3, supersample=3,
              force_truth_box=False, video=True, progress=True, stream=None, raw_frames=True):
-    """Runs the demo; returns the summary dict (keys: :data:`SUMMARY_KEYS`)."""
+    """Runs the demo: the flight loop itself (``padpose.loop.FlightLoop``: pipeline, gates, filter, targets) on
+    the rendered descent against a simulated autopilot (``padpose.link.SimLink``, fed the simulated IMU's
+    attitude), on the simulation's clock. Returns the summary dict (keys: :data:`SUMMARY_KEYS`)."""
     from . import _core
-    from .filter import ConstantVelocityKF, FilterOptions
-    from .detect import CANDIDATES
-    from .pipeline import estimate_frame, first_found_or_redetect
+    from .flightlog import FlightLog
+    from .link import SimLink
+    from .loop import FlightLoop
+    from .pipeline import Pipeline
     from .sim.render import Ground
     from .sim.trajectory import DescentOptions, FrameWriter, descent, render_descent
-    from .tracker import Tracker
+    from .sources import Frame
     from .train.progress import Progress
 
     stream = stream or sys.stdout
@@ -170,15 +208,18 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     if frames is not None:
         states = states[:max(1, frames)]
     detector, note = _make_detector(force_truth_box)
-    # The detector at least once a second; at 10 fps the attitude oscillation moves the pad up to ~15 px between
-    # frames, so the held box is grown 1.8x about the last corners (the corner stage adds its own 1.5x ROI).
-    tracker = Tracker(detector, max_tracked=int(round(fps)), margin=1.8 if fps < 20 else 1.3)
-    # The camera descends at up to ~4 m/s relative to the pad: a wide initial velocity prior.
-    kf = ConstantVelocityKF(FilterOptions(init_vel_sigma=5.0, accel_sigma=3.0))
+    cfg = demo_config(fps)
+    popt = _core.PoseOptions()
+    popt.R_body_cam = np.asarray(cfg["mount"], float)
+    popt.attitude_sigma_deg = cfg["attitude.sigma_deg"]  # the simulated IMU's noise
+    # At 10 fps the attitude oscillation moves the pad up to ~15 px between frames, so the held box is grown
+    # 1.8x about the last corners (the corner stage adds its own 1.5x ROI).
+    pipeline = Pipeline(camera, pad, detector=detector, pose_options=popt, candidates=cfg["detector.candidates"],
+                        max_tracked=cfg["detector.max_tracked"], margin=1.8 if fps < 20 else 1.3,
+                        max_reprojection_px=cfg["gates.max_reprojection_px"])
+    link = SimLink(boot_offset_s=5.0, mode="LAND")
     imu_rng = np.random.default_rng(seed + 11)
     imu_sigma = math.radians(0.5)
-    popt = _core.PoseOptions()
-    popt.attitude_sigma_deg = 0.5
     os.makedirs(out_dir, exist_ok=True)
     writer = FrameWriter(os.path.join(out_dir, "demo.avi"), fps, camera.width, camera.height) if video else None
     frames_dir = os.path.join(out_dir, "frames") if raw_frames else None
@@ -187,73 +228,51 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
         for old in os.listdir(frames_dir):  # a shorter run must not leave an older run's frames behind
             if old.endswith(".png"):
                 os.remove(os.path.join(frames_dir, old))
+    log_dir = os.path.join(out_dir, "log")
+    if os.path.isdir(log_dir):
+        for old in ("frames.jsonl", "events.jsonl", "meta.json"):
+            if os.path.exists(os.path.join(log_dir, old)):
+                os.remove(os.path.join(log_dir, old))
+    flightlog = FlightLog(log_dir, meta={"config": cfg, "camera": {
+        "fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy, "dist": list(camera.dist),
+        "width": camera.width, "height": camera.height}, "pad": {"width_m": pad.width_m, "height_m": pad.height_m},
+        "demo": {"seed": seed, "fps": fps}})
     bar = Progress(len(states), "demo") if progress else None
     records = []
-    fallbacks = 0  # tracked frames whose held box lost the pad, given to the detector at once
-    t_start = time.perf_counter()
-    ground = Ground("procedural", seed=seed + 5)
-    for (img, truth), st in zip(render_descent(states, camera, pad, ground=ground, supersample=supersample), states):
-        if isinstance(detector, TruthBoxDetector):
-            detector.truth = truth
-        name = f"{st.index:04d}.png"
-        if frames_dir:
-            _core.imwrite(os.path.join(frames_dir, name), img, 95)
-        t0 = time.perf_counter()
-        step = tracker.box_for(img)
-        res = None
-        box_used = None
-        att = _core.Attitude(st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), 0.0)
-        if step.box is not None:
-            steps = [step]  # this frame's box steps: the tracker's, then the detector's if it ran again
+    now = {"t": 0.0, "t0": 0.0}  # the simulation's clock: a frame's capture time plus the pipeline's own time
+    current = {}
 
-            def estimate(b, outline=None):
-                nonlocal box_used
-                box_used = b
-                return estimate_frame(img, b, camera, pad, att, None, popt, detect_ms=steps[-1].ms,  # called at once
-                                      prior_corners=outline)
+    def clock():
+        return now["t"] + (time.perf_counter() - now["t0"])
 
-            # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad;
-            # a held box comes with its outline, refined first, and when it lost the pad the detector
-            # runs on this same frame
-            def redetect():
-                steps.append(tracker.detect_now(img))
-                return steps[-1].candidates(CANDIDATES)
-
-            res, _, _, again = first_found_or_redetect(step.candidates(CANDIDATES), estimate, step.prior,
-                                                       redetect if step.source == "tracked" else None)
-            fallbacks += int(again)
-            step = steps[-1]
-            if res is not None:
-                tracker.update(res)
-            else:
-                tracker.update_from(False)
-        pipe_ms = 1e3 * (time.perf_counter() - t0)
-        meas = None
-        if res is not None and res.found:
-            meas = np.asarray(res.pose.position_m, float)
-            kf.update(st.t, meas, np.asarray(res.pose.position_cov, float))
-        filt = None
-        if kf.initialised and not kf.stale(st.t):
-            filt, _ = kf.predicted(st.t)
-        rec = {"index": st.index, "t": st.t, "true": [float(v) for v in st.position_m],
-               "true_rpy_deg": [round(math.degrees(a), 4) for a in (st.roll, st.pitch, st.yaw)],
-               "attitude_deg": [round(math.degrees(att.roll), 2), round(math.degrees(att.pitch), 2)],
-               "visible": truth["visible"], "pad_px": truth["pad_px"], "source": step.source,
-               "bbox": None if box_used is None else [round(float(v), 2) for v in _xywh(box_used)],
-               "found": bool(res is not None and res.found),
-               "measured": None if meas is None else meas.tolist(),
-               "filtered": None if filt is None else [float(v) for v in filt],
-               "ms": round(pipe_ms, 3)}
-        if frames_dir:
-            rec["image"] = f"frames/{name}"
-        if res is not None and res.found:
-            rec["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners)
-                                                                - np.asarray(truth["corners_px"]), axis=1)))
-        records.append(rec)
+    def on_record(rec, image):
+        st, truth, att = current["state"], current["truth"], current["att"]
+        records.append(_frame_record(rec, st, truth, att, loop, camera, pad, frames_dir))
         if writer is not None:
-            writer.write(_annotate(img, truth, step, res, filt, st.t))
+            writer.write(_annotate(image, truth, rec, records[-1]["filtered"], st.t))
         if bar:
             bar.update(1, f"h {st.position_m[2]:5.1f} m")
+
+    def source():
+        ground = Ground("procedural", seed=seed + 5)
+        for (img, truth), st in zip(render_descent(states, camera, pad, ground=ground, supersample=supersample),
+                                    states):
+            if isinstance(detector, TruthBoxDetector):
+                detector.truth = truth
+            name = f"{st.index:04d}.png"
+            if frames_dir:
+                _core.imwrite(os.path.join(frames_dir, name), img, 95)
+            att = (st.roll + imu_rng.normal(0, imu_sigma), st.pitch + imu_rng.normal(0, imu_sigma), st.yaw)
+            link.feed_attitude(st.t, *att)
+            current.update(state=st, truth=truth, att=att)
+            now["t"], now["t0"] = st.t, time.perf_counter()
+            yield Frame(img, st.t, st.index, name)
+
+    t_start = time.perf_counter()
+    loop = FlightLoop(cfg, source(), camera, pad, link=link, log=_DemoLog(flightlog, on_record), pipeline=pipeline,
+                      clock=clock)
+    stats = loop.run()
+    flightlog.close()
     if bar:
         bar.close()
     if writer is not None:
@@ -261,19 +280,48 @@ def run_demo(out_dir, seconds=12.0, fps=10.0, frames=None, start_height=30.0, se
     wall = time.perf_counter() - t_start
     summary = summarise_demo(records, fps)
     summary.update({"note": note, "frames": len(records), "fps": fps, "seconds": seconds, "seed": seed,
-                    "wall_s": round(wall, 2), "tracker": dict(tracker.stats), "fallbacks": fallbacks,
+                    "wall_s": round(wall, 2), "tracker": dict(pipeline.tracker.stats) if pipeline.tracker else {},
+                    "fallbacks": sum(1 for r in records if r.get("fallback")), "sent": stats.sent,
+                    "gated": stats.gated, "reasons": stats.reasons, "log": log_dir,
                     "frames_dir": frames_dir,
                     "video": None if writer is None else writer.path, "video_kind": None if writer is None else writer.kind,
                     "try": next_commands(out_dir, records, fps) if frames_dir else []})
     with open(os.path.join(out_dir, "frames.jsonl"), "w") as f:
         for r in records:
-            f.write(json.dumps(r) + "\n")
+            f.write(json.dumps({k: v for k, v in r.items() if k != "fallback"}) + "\n")
     plot_path = os.path.join(out_dir, "trajectory.png")
     write_trajectory_plot(records, plot_path)
     summary["plot"] = plot_path
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     return summary
+
+
+def _frame_record(rec, st, truth, att, loop, camera, pad, frames_dir):
+    """The demo's line of frames.jsonl for one flight-loop record, against the truth."""
+    box = rec.get("box") or {}
+    pose = rec.get("pose")
+    found = pose is not None and "corners" in rec
+    filt = None
+    if loop.kf.initialised and not loop.kf.stale(st.t):
+        p, _ = loop.kf.predicted(st.t)  # the pad relative to the camera, pad-NED axes
+        filt = [float(-p[1]), float(-p[0]), float(p[2])]  # the camera in the pad frame (x = E, y = N, z = -D)
+    out = {"index": st.index, "t": st.t, "true": [float(v) for v in st.position_m],
+           "true_rpy_deg": [round(math.degrees(a), 4) for a in (st.roll, st.pitch, st.yaw)],
+           "attitude_deg": [round(math.degrees(att[0]), 2), round(math.degrees(att[1]), 2)],
+           "visible": truth["visible"], "pad_px": truth["pad_px"], "source": box.get("source", "none"),
+           "bbox": [round(float(v), 2) for v in box["box"]] if box.get("box") else None,
+           "found": bool(found), "measured": pose["position_m"] if found else None, "filtered": filt,
+           "sent": bool(rec.get("sent")), "gates": rec.get("gates") or [],
+           "ms": round(float(rec.get("ms_estimate", 0.0)) + float(box.get("ms", 0.0)), 3),
+           "fallback": box.get("fallback_from") == "tracked"}
+    if frames_dir:
+        out["image"] = f"frames/{st.index:04d}.png"
+        rec["frame_file"] = f"../frames/{st.index:04d}.png"  # the flight log's record names its frame (replay)
+    if found:
+        out["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(rec["corners"])
+                                                            - np.asarray(truth["corners_px"]), axis=1)))
+    return out
 
 
 def _xywh(b):

@@ -7,8 +7,7 @@ import sys
 
 from . import _core
 from .cli import UsageError
-from .detect import CANDIDATES  # (padpose.detect imports onnxruntime only when a Detector is made)
-from .pipeline import FrameResult, estimate_frame, first_found
+from .pipeline import METHODS, FrameResult, Pipeline
 from .resources import load_camera_arg, load_pad_arg
 
 EXAMPLE = """example:
@@ -29,7 +28,7 @@ def register(sub):
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
     p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED); write --attitude=-2,1 for negative values")
     p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
-    p.add_argument("--method", choices=["lines", "paper", "sharp"], default="lines",
+    p.add_argument("--method", choices=METHODS, default="lines",
                    help="corner method: lines (default: sub-pixel, colour-labelled), paper (the seed paper's "
                         "Canny+Hough+Harris), sharp (Sharp, Shakernia & Sastry: threshold, components, convex corners)")
     p.add_argument("--pose", choices=["ippe", "homography", "linear"], default="ippe", help="pose method (default: %(default)s)")
@@ -83,9 +82,11 @@ def run(args) -> int:
     detector, why = (None, "") if box is not None else _detector(args.model)
     if box is None and detector is None:  # every image would say the same: one line, exit 2
         raise UsageError(f"{why}; --bbox X,Y,W,H estimates without the detector")
+    pipe = Pipeline(camera, pad, method=args.method, detector=detector, track=False,
+                    corner_options=copt if args.method != "sharp" else None, pose_options=popt)
     n_found = 0
     for path in args.images:
-        res = _one(path, box, detector, why, camera, pad, attitude, copt, popt, args.method == "sharp")
+        res = _one(path, box, pipe, attitude)
         n_found += res.found
         if args.json:
             print(json.dumps(res.to_json(path)), flush=True)
@@ -99,32 +100,14 @@ def run(args) -> int:
     return 0
 
 
-def _one(path, box, detector, why, camera, pad, attitude, copt, popt, sharp=False) -> FrameResult:
-    import time
-
+def _one(path, box, pipe, attitude) -> FrameResult:
+    """One image through the pipeline: the given box, or the detector's candidates (no tracker: each image
+    on its own). An unreadable image is found=False with the reason."""
     try:
         img = _core.imread(path)
     except ValueError as exc:
         return FrameResult(False, str(exc))
-    detect_ms = 0.0
-    if box is None:
-        if detector is None:
-            return FrameResult(False, why or "no detector")
-        t0 = time.perf_counter()
-        boxes = detector.detect(img)
-        detect_ms = (time.perf_counter() - t0) * 1e3
-        if not boxes:
-            return FrameResult(False, "detector found no pad", ms={"detect": detect_ms})
-        # the detector's boxes are candidates, best first: the first the corner stage accepts is the pad
-        use = [[b.x, b.y, b.w, b.h] for b in boxes[:CANDIDATES]]
-    else:
-        use = [box]
-
-    def one(b):
-        if sharp:
-            from .sharp import estimate_frame_sharp
-
-            return estimate_frame_sharp(img, b, camera, pad, attitude, pose_options=popt, detect_ms=detect_ms)
-        return estimate_frame(img, b, camera, pad, attitude, copt, popt, detect_ms=detect_ms)
-
-    return first_found(use, one)[0]
+    res = pipe.process(img, attitude, box=box)
+    if not res.found and res.step is not None and res.step.box is None:
+        res.reason = "detector found no pad"
+    return res

@@ -20,9 +20,9 @@ import os
 import sys
 
 from .cli import UsageError
+from .pipeline import METHODS
 
 SUITES = ("paper", "full", "hard", "negatives", "tripod")
-METHODS = ("lines", "paper", "sharp")
 
 
 def register(subparsers):

@@ -27,7 +27,7 @@ def run(args) -> int:
     import padpose
     from padpose.cli import UsageError
     from padpose.flightlog import read_meta, read_records
-    from padpose.loop import _estimate
+    from padpose.pipeline import Pipeline
 
     folder = Path(args.log)
     try:
@@ -43,6 +43,9 @@ def run(args) -> int:
     opts = padpose.PoseOptions()
     if cfg.get("mount"):
         opts.R_body_cam = np.asarray(cfg["mount"], float)
+    if cfg.get("attitude.sigma_deg"):
+        opts.attitude_sigma_deg = float(cfg["attitude.sigma_deg"])
+    pipe = Pipeline(cam, pad, method=cfg.get("method", "lines"), pose_options=opts)  # boxes: the flight's
     with_frames = [r for r in recs if r.get("frame_file")]
     if not with_frames:
         raise UsageError(f"{folder}: no saved frames in the log (fly with --save-frames png or jpg to replay)")
@@ -58,7 +61,7 @@ def run(args) -> int:
         a = r.get("attitude")
         att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg.get("attitude.use_for_pose", True) else None
         held = (r.get("box") or {}).get("prior")  # the tracked outline the flight refined first, if any
-        fr = _estimate(img, padpose.Box(*box), cam, pad, att, opts, cfg.get("method", "lines"), held)
+        fr = pipe.process(img, att, box=box, prior=held)
         pose = fr.pose if getattr(fr, "pose", None) is not None and fr.pose.ok else None
         pos = np.asarray(pose.position_m) if pose is not None else np.full(3, np.nan)
         logged = (r.get("pose") or {}).get("position_m")

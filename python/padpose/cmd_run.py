@@ -28,7 +28,9 @@ def register(subparsers):
     p.add_argument("--autopilot", choices=("ardupilot", "px4"))
     p.add_argument("--signing-key", help="MAVLink 2 signing key file: 64 hex characters, 32 raw bytes, or a passphrase "
                                          "(hashed with SHA-256 as MAVProxy's `signing setup PASSPHRASE`)")
-    p.add_argument("--method", choices=("lines", "paper", "sharp"),
+    from padpose.pipeline import METHODS
+
+    p.add_argument("--method", choices=METHODS,
                    help="corner method (default lines): lines, paper (the seed paper's) or sharp (Sharp et al.)")
     p.add_argument("--model", help="ONNX detector model, or truth:FILE for simulator truth boxes")
     p.add_argument("--land-at", help="LAT,LON of the landing point: detection starts within --within metres of it")

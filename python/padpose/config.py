@@ -11,6 +11,8 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from .pipeline import METHODS
+
 
 class ConfigError(ValueError):
     """A configuration file or value that cannot be used; the message names the key."""
@@ -36,7 +38,7 @@ SCHEMA: dict[str, Key] = {
     "height": Key(0, "int", "capture height to ask a camera for, px (0: its default)", min=0, max=8192),
     "camera": Key("rpi_v2_640x480", "str", "camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name"),
     "pad": Key("paper", "str", "landing pad: a pad YAML file or a preset name"),
-    "method": Key("lines", "choice", "corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)", choices=("lines", "paper", "sharp")),
+    "method": Key("lines", "choice", "corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)", choices=METHODS),
     "mount": Key(_IDENTITY_MOUNT, "mat3", "R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)"),
     "camera_offset_m": Key([0.0, 0.0, 0.0], "vec3", "camera centre relative to the vehicle's reference point in body FRD, m"),
     "mavlink.url": Key("udpout:127.0.0.1:14550", "str", "pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600"),
@@ -59,6 +61,7 @@ SCHEMA: dict[str, Key] = {
     "detector.max_tracked": Key(0, "int", "run the detector at least every N frames while the pad is held (0: only when lost)", min=0, max=10000),
     "attitude.use_for_pose": Key(True, "bool", "constrain the pose with the autopilot's roll and pitch at capture time"),
     "attitude.require": Key(True, "bool", "send nothing for a frame without a trusted attitude at its capture time"),
+    "attitude.sigma_deg": Key(1.0, "float", "1-sigma of the autopilot's roll and pitch, deg: the weight of the pose's attitude prior, and the target's uncertainty when it is rotated into NED with them", min=0.01, max=20),
     "attitude.wait_s": Key(0.03, "float", "wait this long for an attitude sample newer than the capture time, s", min=0, max=1),
     "attitude.max_hold_s": Key(0.1, "float", "an attitude sample older than this before the capture time is stale, s", min=0.001, max=5),
     "gates.max_reprojection_px": Key(2.0, "float", "RMS reprojection error above this: frame not believed, px", min=0.01),
@@ -71,6 +74,7 @@ SCHEMA: dict[str, Key] = {
     "filter.accel_sigma": Key(2.0, "float", "Kalman filter white acceleration 1-sigma, m/s^2", min=1e-3),
     "filter.meas_sigma_floor": Key(0.02, "float", "lower bound on a measurement's 1-sigma per axis, m", min=0),
     "filter.gate_chi2": Key(16.266, "float", "innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)", min=0.1),
+    "filter.init_vel_sigma": Key(1.0, "float", "a new track's velocity 1-sigma, m/s (the pad is nearly still in NED: a landing's descent)", min=1e-3),
     "filter.max_gap_s": Key(1.0, "float", "no accepted measurement for this long drops the track, s", min=0.01),
     "filter.reset_after": Key(5, "int", "this many rejected measurements in a row drop the track", min=1),
     "filter.confirm": Key(2, "int", "measurements a new track needs before anything is sent", min=1, max=100),

@@ -12,7 +12,7 @@ the autopilot's boot clock from the local one and its drift (:class:`padpose.clo
 so they are placed on the local clock exactly; before the first round trip the receive time stands in. Attitude and position at a frame's capture time are
 interpolated between the two samples around it (yaw unwrapped), never just "the latest".
 
-LANDING_TARGET (:func:`landing_target_fields`):
+LANDING_TARGET (:func:`padpose.targets.landing_target_fields`):
 * ``ardupilot``: MAV_FRAME_BODY_FRD, ``position_valid = 1``, x/y/z = the pad centre relative to the
   camera in body FRD, rotated by the mount only (ArduPilot removes the attitude itself); also
   angle_x/angle_y (rad) and distance (m); ``time_usec`` = the instant the values describe (the send
@@ -62,14 +62,6 @@ def quat_to_euler(q0: float, q1: float, q2: float, q3: float) -> tuple[float, fl
     pitch = math.asin(s)
     yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
     return roll, pitch, yaw
-
-
-def rotation_zyx(yaw: float, pitch: float, roll: float) -> np.ndarray:
-    """Rz(yaw) Ry(pitch) Rx(roll): body FRD vectors to local NED."""
-    cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
 
 
 MAX_LOCAL_M = 1e6        # a local position or velocity component beyond this is not one a vehicle has, m
@@ -542,7 +534,7 @@ class MavLink:
             self._event("stream rates", **self.streams.summary())
 
     def send_target_relative(self, fields: dict) -> bool:
-        """Sends one TARGET_RELATIVE (fields from :func:`target_relative_fields`); False with no link."""
+        """Sends one TARGET_RELATIVE (fields from :func:`padpose.targets.target_relative_fields`); False with no link."""
         with self._send_lock:
             if self._conn is None or not self.connected:
                 return False
@@ -559,7 +551,7 @@ class MavLink:
         return self.streams.rates(window_s)
 
     def send_landing_target(self, fields: dict) -> bool:
-        """Sends one LANDING_TARGET (fields from :func:`landing_target_fields`); False with no link."""
+        """Sends one LANDING_TARGET (fields from :func:`padpose.targets.landing_target_fields`); False with no link."""
         with self._send_lock:
             if self._conn is None or not self.connected:
                 return False
@@ -613,33 +605,6 @@ class MavLink:
         return self.global_pos.at(t, max_hold_s=max_hold_s)
 
 
-def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_local: float,
-                          time_usec_ap: int | None, pad_size_m: float,
-                          target_local_ned: np.ndarray | None = None) -> dict:
-    """LANDING_TARGET keyword arguments for pymavlink's ``landing_target_send``.
-
-    t_body: pad centre relative to the camera in body FRD (mount-rotated, not attitude-rotated), m.
-    t_local: the local Unix time the values describe; time_usec_ap: the same on the autopilot's clock.
-    target_local_ned: absolute target position in local NED (PX4), m.
-    """
-    t_body = np.asarray(t_body, dtype=float).reshape(3)
-    dist = float(np.linalg.norm(t_body))
-    angle_x = math.atan2(t_body[1], t_body[2])       # image-right / body-right offset
-    angle_y = math.atan2(-t_body[0], t_body[2])      # image-down / body-back offset (ArduPilot's convention)
-    size = 2 * math.atan2(0.5 * pad_size_m, dist) if dist > 0 else 0.0
-    common = dict(target_num=0, angle_x=angle_x, angle_y=angle_y, distance=dist, size_x=size, size_y=size,
-                  q=(1.0, 0.0, 0.0, 0.0), type=mav.LANDING_TARGET_TYPE_VISION_FIDUCIAL, position_valid=1)
-    if autopilot == "ardupilot":
-        tu = time_usec_ap if time_usec_ap is not None else int(t_local * 1e6)
-        return dict(time_usec=int(tu), frame=mav.MAV_FRAME_BODY_FRD, x=float(t_body[0]), y=float(t_body[1]),
-                    z=float(t_body[2]), **common)
-    if target_local_ned is None:
-        raise ValueError("px4 LANDING_TARGET needs the vehicle's local position")
-    p = np.asarray(target_local_ned, dtype=float).reshape(3)
-    return dict(time_usec=int(t_local * 1e6), frame=mav.MAV_FRAME_LOCAL_NED, x=float(p[0]), y=float(p[1]),
-                z=float(p[2]), **common)
-
-
 # ----------------------------------------------------------------------------- TARGET_RELATIVE (PX4's VTE)
 # The development dialect's TARGET_RELATIVE (id 511): the pad's position relative to the sensor, its
 # uncertainty and the sensor's attitude, for PX4's Vision Target Estimator. pymavlink's bundled development
@@ -649,8 +614,6 @@ def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_local: floa
 # pymavlink's own generator (mavgen) builds from the XML definition.
 TARGET_RELATIVE_ID = 511
 TARGET_RELATIVE_CRC_EXTRA = 28
-TARGET_OBS_FRAME_LOCAL_NED, TARGET_OBS_FRAME_BODY_FRD, TARGET_OBS_FRAME_LOCAL_OFFSET_NED, TARGET_OBS_FRAME_OTHER = 0, 1, 2, 3
-POS_STD_FLOOR_M = 0.001  # a reported position sigma is never below 1 mm
 
 _TR_CLASSES: dict = {}
 
@@ -701,37 +664,3 @@ def target_relative_class(mavlink_module):
 
     _TR_CLASSES[id(mavlink_module)] = MAVLink_target_relative_message
     return MAVLink_target_relative_message
-
-
-def quaternion_of(R) -> tuple[float, float, float, float]:
-    """The unit quaternion (w, x, y, z; w >= 0) of a rotation matrix."""
-    R = np.asarray(R, float)
-    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
-    y = math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
-    z = math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
-    x = math.copysign(x, R[2, 1] - R[1, 2])
-    y = math.copysign(y, R[0, 2] - R[2, 0])
-    z = math.copysign(z, R[1, 0] - R[0, 1])
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
-
-
-def target_relative_fields(t_capture_local: float, t_cam_pad, t_cov, R_cam_pad, R_ned_cam, yaw_std_rad: float,
-                           target_id: int = 0) -> dict:
-    """TARGET_RELATIVE for one measurement, in the camera's frame (TARGET_OBS_FRAME_OTHER):
-
-    x, y, z: the pad's centre in the camera frame at capture (m); pos_std: the pose's 1-sigma per axis
-    (sqrt of the diagonal of its covariance, at least ``POS_STD_FLOOR_M``: tools/covariance_check.py measures
-    that this sigma is not under-reported); q_target: the pad frame to the camera frame; q_sensor: the
-    camera frame to the vehicle-carried NED frame at capture (the autopilot's attitude then and the mount),
-    so PX4 rotates the measurement with the attitude the image was taken at, not the one at reception;
-    timestamp: the capture time on this computer's Unix clock, microseconds (PX4 maps it with its
-    TIMESYNC estimate)."""
-    t = np.asarray(t_cam_pad, float).reshape(3)
-    sd = np.sqrt(np.clip(np.diag(np.asarray(t_cov, float).reshape(3, 3)), 0, None))
-    sd = np.maximum(sd, POS_STD_FLOOR_M)
-    return dict(timestamp=int(round(t_capture_local * 1e6)), id=int(target_id), frame=TARGET_OBS_FRAME_OTHER,
-                x=float(t[0]), y=float(t[1]), z=float(t[2]), pos_std=[float(v) for v in sd],
-                yaw_std=float(max(yaw_std_rad, 1e-3)), q_target=list(quaternion_of(R_cam_pad)),
-                q_sensor=list(quaternion_of(R_ned_cam)), type=2)  # LANDING_TARGET_TYPE_VISION_FIDUCIAL

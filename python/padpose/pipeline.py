@@ -1,6 +1,11 @@
-"""Frame + box -> pose: the one call the CLI, the loop and the evaluation share.
+"""Frame -> pose: the one pipeline every command runs.
 
-ROI, corners and pose run in the C++ core; this module only composes them and times each stage.
+:class:`Pipeline` composes the stages: a box (a given one, or the detector's candidates through the
+tracker), the corner stage and the pose (the C++ core's), the second look, the detector again on the same
+frame when a held box lost the pad, and the tracker's update. ``padpose run`` (the flight loop), ``demo``,
+``estimate``, ``bench``, ``replay``, ``eval`` and the closed-loop simulation all call
+``Pipeline.process``; nothing else wires the stages. :func:`estimate_frame` is its corner-and-pose step
+for one box (what the evaluation suites score).
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ class FrameResult:
     pose: object | None = None  # _core.PoseEstimate
     ms: dict = field(default_factory=dict)
     second_look: bool = False  # found only with the box grown (``estimate_frame(second_look=)``)
+    step: "BoxStep | None" = None  # where the box came from (``Pipeline.process``)
 
     def to_json(self, image=None) -> dict:
         """The CLI contract: one JSON object per image."""
@@ -169,3 +175,215 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
         return res
     again.second_look = True
     return again
+
+
+# ----------------------------------------------------------------------------- boxes and where they came from
+METHODS = ("lines", "paper", "sharp")  # the corner methods: the core's two, and Sharp et al.'s
+
+GIVEN, TRACKED, DETECTOR, NONE = "given", "tracked", "detector", "none"
+
+
+@dataclass
+class BoxStep:
+    """Where a frame's box came from, as the flight log records it (``to_json``)."""
+
+    source: str                       # given | tracked | detector | none
+    box: object | None = None         # the padpose.Box the result came from (the box replay must use)
+    score: float | None = None        # the detector's score of that box
+    ms: float = 0.0                   # the detector's time on this frame, ms
+    prior: list | None = None         # tracked: the held outline, refined first
+    candidates_tried: int = 0         # of the detector's boxes, how many the corner stage tried
+    fallback_from: str | None = None  # "tracked": the held box lost the pad and the detector ran on this frame
+    detector_runs: int = 0            # the detector's runs so far in this pipeline
+    reason: str = ""                  # why there is no box
+
+    def to_json(self) -> dict:
+        out: dict = {"source": self.source, "score": self.score, "ms": round(self.ms, 3)}
+        if self.box is not None:
+            b = self.box
+            out["box"] = [float(b.x), float(b.y), float(b.w), float(b.h)]
+        if self.prior is not None:
+            out["prior"] = [[float(u), float(v)] for u, v in self.prior]
+        if self.candidates_tried > 1:
+            out["candidates_tried"] = self.candidates_tried
+        if self.fallback_from:
+            out["fallback_from"] = self.fallback_from
+        if self.source != GIVEN:
+            out["detector_runs"] = self.detector_runs
+        if self.reason:
+            out["reason"] = self.reason
+        return out
+
+
+class TruthBoxes:
+    """Boxes from a simulator truth file (JSON lines ``{"index": i, "name": "...", "bbox": [x, y, w, h]}``
+    or one JSON list of such records). Matched to frames by file name, else by index (``set_frame``). A
+    stand-in for the detector in tests and simulated flights; it does not test detection."""
+
+    def __init__(self, path):
+        import json
+        from pathlib import Path
+
+        text = Path(path).read_text(encoding="utf-8").strip()
+        recs = json.loads(text) if text.startswith("[") else [json.loads(x) for x in text.splitlines() if x.strip()]
+        self.by_name = {r["name"]: r for r in recs if r.get("name")}
+        self.by_index = {int(r["index"]): r for r in recs if "index" in r}
+        self._frame = None
+
+    def set_frame(self, frame) -> None:
+        self._frame = frame
+
+    def detect(self, image):
+        from .detect import Detection
+
+        f = self._frame
+        r = None
+        if f is not None:
+            r = self.by_name.get(f.name) if f.name else None
+            if r is None:
+                r = self.by_index.get(int(f.index))
+        if r is None or not r.get("bbox"):
+            return []
+        x, y, w, h = (float(v) for v in r["bbox"])
+        return [Detection(x, y, w, h, 1.0)]
+
+
+class NoDetector:
+    """Stands in when no detector can be loaded: every frame is "no detector" (nothing is sent)."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+
+    def detect(self, image):
+        return []
+
+
+def make_box_source(model: str | None, min_score: float | None = None):
+    """(box provider, description). ``truth:FILE`` -> TruthBoxes; otherwise the ONNX detector with its
+    threshold lowered to ``min_score`` (default ``padpose.detect.CANDIDATE_SCORE``: its boxes are candidates
+    the corner stage verifies), or NoDetector with the reason when it cannot be loaded."""
+    if model and model.startswith("truth:"):
+        return TruthBoxes(model[len("truth:"):]), "truth boxes " + model[len("truth:"):]
+    try:
+        from padpose import detect  # noqa: PLC0415 - optional: needs onnxruntime and a model
+    except ImportError as exc:
+        return NoDetector(f"no detector: padpose.detect cannot be imported ({exc})"), "none"
+    try:
+        det = detect.candidate_detector(model, detect.CANDIDATE_SCORE if min_score is None else min_score)
+    except (ValueError, ImportError, OSError) as exc:
+        return NoDetector(f"no detector: {exc}"), "none"
+    return det, f"ONNX {getattr(det, 'path', model)}"
+
+
+# ----------------------------------------------------------------------------- the pipeline
+class Pipeline:
+    """Frame -> :class:`FrameResult`, the same for every command.
+
+    ``detector``: anything with ``detect(image) -> [Detection]`` (best first; ``TruthBoxes``,
+    ``NoDetector``, the ONNX detector) or None (boxes are then always given). ``track``: hold the pad's
+    box between frames (``padpose.tracker.Tracker``: the detector runs only when the pad is lost, or every
+    ``max_tracked`` frames) -- off for a truth or no detector. ``candidates``: the detector's boxes the
+    corner stage tries, best first, until one is a pad. ``method``: lines, paper or sharp."""
+
+    def __init__(self, camera, pad, *, method: str = "lines", detector=None, track: bool = True,
+                 candidates: int | None = None, corner_options=None, pose_options=None,
+                 second_look: float | None = SECOND_LOOK, max_tracked: int = 0, margin: float = 1.0,
+                 max_reprojection_px: float = 2.0):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+        from .detect import CANDIDATES
+
+        self.camera = camera
+        self.pad = pad
+        self.method = method
+        self.detector = detector
+        self.candidates = CANDIDATES if candidates is None else max(1, int(candidates))
+        self.pose_options = pose_options or _core.PoseOptions()
+        if corner_options is None and method != "sharp":
+            corner_options = _core.CornerOptions()
+            corner_options.method = getattr(_core.CornerMethod, method)
+        self.corner_options = corner_options
+        self.second_look = second_look
+        self.tracker = None
+        if track and detector is not None and not isinstance(detector, (TruthBoxes, NoDetector)):
+            from .tracker import Tracker
+
+            self.tracker = Tracker(detector, max_reprojection_px=max_reprojection_px, max_tracked=max_tracked,
+                                   margin=margin)
+        self.detector_runs = 0
+
+    def reset(self) -> None:
+        """Forget the held pad (the next frame goes to the detector)."""
+        if self.tracker is not None:
+            self.tracker.reset()
+
+    def estimate(self, image, box, attitude=None, prior=None) -> FrameResult:
+        """Corners and pose in one box by the pipeline's method (no detector, no tracker)."""
+        if self.method == "sharp":
+            from .sharp import estimate_frame_sharp
+
+            return estimate_frame_sharp(image, box, self.camera, self.pad, attitude, pose_options=self.pose_options)
+        return estimate_frame(image, box, self.camera, self.pad, attitude=attitude, corner_options=self.corner_options,
+                              pose_options=self.pose_options, prior_corners=prior, second_look=self.second_look)
+
+    def process(self, image, attitude=None, box=None, prior=None) -> FrameResult:
+        """One frame. ``attitude``: None or ``_core.Attitude`` (radians: roll and pitch are the pose's
+        prior). ``box`` (x, y, w, h or a Box): use it, with ``prior`` (a held outline) refined first; else
+        the tracker's held box or the detector's candidates. The result's ``step`` says where its box came
+        from; a frame without a box is ``found=False`` with the reason."""
+        if box is not None:
+            b = _box(box)
+            res = self.estimate(image, b, attitude, prior)
+            res.step = BoxStep(GIVEN, b, prior=prior)
+            return res
+        if self.detector is None:
+            return FrameResult(False, "no box: no detector and no box given", step=BoxStep(NONE, reason="no detector"))
+        if isinstance(self.detector, NoDetector):
+            return FrameResult(False, self.detector.reason, step=BoxStep(NONE, reason=self.detector.reason))
+        if self.tracker is not None:
+            ts = self.tracker.box_for(image)
+            step = BoxStep(ts.source, ts.box, ts.score, ts.ms, ts.prior)
+            boxes = ts.candidates(self.candidates)
+            dets = ts.detections
+        else:
+            t0 = time.perf_counter()
+            dets = self.detector.detect(image)
+            step = BoxStep(DETECTOR if dets else NONE, dets[0].box if dets else None,
+                           dets[0].score if dets else None, 1e3 * (time.perf_counter() - t0))
+            boxes = [d.box for d in dets[:self.candidates]]
+        self.detector_runs += int(step.source != TRACKED)
+        if not boxes:
+            step.reason = "the detector found nothing"
+            step.detector_runs = self.detector_runs
+            return FrameResult(False, "no box: the detector found nothing", step=step)
+
+        def estimate(b, outline=None):
+            return self.estimate(image, b, attitude, outline)
+
+        def redetect():
+            # The pad left the held box (fast motion): the detector on this same frame, not the next.
+            nonlocal dets
+            ts2 = self.tracker.detect_now(image)
+            self.detector_runs += 1
+            step.source, step.score, step.ms = ts2.source, ts2.score, step.ms + ts2.ms
+            step.fallback_from, step.prior = TRACKED, None
+            dets = ts2.detections
+            return ts2.candidates(self.candidates)
+
+        tracked = step.source == TRACKED
+        res, k, tried, _ = first_found_or_redetect(boxes, estimate, step.prior if tracked else None,
+                                                   redetect if tracked else None)
+        if res is None:  # the detector ran again and found nothing
+            res = FrameResult(False, "no box: the detector found nothing")
+        step.detector_runs = self.detector_runs
+        if tried:
+            step.box = tried[k]
+            if len(tried) > 1:
+                step.candidates_tried = len(tried) if not res.found else k + 1
+            if k > 0 and dets and k < len(dets):
+                step.score = float(dets[k].score)
+        res.step = step
+        res.ms["detect"] = step.ms
+        if self.tracker is not None:
+            self.tracker.update(res)
+        return res

@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import _core
-from ..pipeline import estimate_frame
-from ..sharp import estimate_frame_sharp
+from ..pipeline import METHODS, Pipeline
 from ..sim.render import Ground, photo_grounds, pose_from_attitude, render_frame
 
 
@@ -38,7 +37,6 @@ class Case:
     attitude_noise_deg: float | None = None  # None: no attitude given
 
 
-METHODS = ("lines", "paper", "sharp")
 
 
 def frame_estimator(method="lines", corner_options=None):
@@ -48,14 +46,9 @@ def frame_estimator(method="lines", corner_options=None):
     paper only). An unknown method raises ValueError."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
-    if method == "sharp":
-        return lambda img, box, camera, pad, att, popt: estimate_frame_sharp(img, box, camera, pad, att,
-                                                                             pose_options=popt)
-    copt = corner_options
-    if copt is None:
-        copt = _core.CornerOptions()
-        copt.method = getattr(_core.CornerMethod, method)
-    return lambda img, box, camera, pad, att, popt: estimate_frame(img, box, camera, pad, att, copt, popt)
+    copt = corner_options if method != "sharp" else None
+    return lambda img, box, camera, pad, att, popt: Pipeline(
+        camera, pad, method=method, corner_options=copt, pose_options=popt).process(img, att, box=box)
 
 
 def _sample_cases(n, seed, pad, h_range, tilt_deg, attitude_noise_deg, effects, camera):

@@ -46,7 +46,7 @@ class PadSite:
         ne = self.pad_ne(s.lat, s.lon)
         off = np.asarray(camera_offset_m, float)
         if off.any():  # the camera's offset in body FRD, rotated into NED
-            from ..mavlink import rotation_zyx
+            from ..targets import rotation_zyx
 
             ned = rotation_zyx(s.yaw, s.pitch, s.roll) @ off
             ne = ne + ned[:2]

@@ -1,0 +1,212 @@
+"""The flight loop frame by frame: a simulated autopilot link (padpose.link.SimLink), a fake clock, and a
+pipeline whose poses the C++ core solves from the exact image of the pad (no rendering, no sockets, no
+sleeps). What each frame sends (or why not) is checked against the truth."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+import padpose
+from padpose import _core, config as config_mod
+from padpose.link import SimLink
+from padpose.loop import FlightLoop
+from padpose.pipeline import BoxStep, FrameResult
+from padpose.sim.render import pose_from_attitude, project_points
+from padpose.sources import Frame
+
+FPS = 20.0
+BOOT = 5.0            # the autopilot's clock runs 5 s ahead of the loop's
+PAD_NED = np.array([0.0, 0.0, 0.0])  # the pad's centre is local NED's origin; the pad's +y points north
+
+
+def truth(t: float):
+    """The vehicle at time t: descending at 1 m/s from 10 m, drifting, rocking; in the pad frame."""
+    h = 10.0 - 1.0 * t
+    x, y = 0.8 - 0.1 * t, -0.5 + 0.05 * t
+    roll, pitch, yaw = math.radians(3) * math.sin(2 * t), math.radians(2) * math.cos(1.5 * t), 0.3 + 0.02 * t
+    R, C = pose_from_attitude(h, x, y, yaw, pitch, roll)
+    return {"R": R, "C": C, "rpy": (roll, pitch, yaw), "t_cam_pad": -np.asarray(R).T @ C}
+
+
+@dataclass
+class _Obs:
+    corners: list
+    found: bool = True
+
+
+class ExactPipeline:
+    """The pipeline's place in the loop, with poses the core's estimate_pose solves from the truth's exact
+    projections (noise ``noise_px``); ``jump_at``: frames whose pose is 2 m off."""
+
+    def __init__(self, camera, pad, noise_px=0.05, jump_at=(), seed=0):
+        self.camera, self.pad = camera, pad
+        self.noise_px = noise_px
+        self.jump_at = set(jump_at)
+        self.rng = np.random.default_rng(seed)
+        self.detector = None
+        self.tracker = None
+        self.t = 0.0
+        self.index = 0
+
+    def reset(self):
+        pass
+
+    def process(self, image, attitude=None, box=None, prior=None):
+        tr = truth(self.t)
+        C = np.asarray(tr["C"], float)
+        if self.index in self.jump_at:
+            C = C + np.array([2.0, 0.0, 0.0])
+        model = np.asarray(self.pad.points())
+        px = project_points(self.camera, tr["R"], C, model) + self.rng.normal(0, self.noise_px, (len(model), 2))
+        popt = _core.PoseOptions()
+        pose = _core.estimate_pose(px, model, self.camera, attitude, popt)
+        x0, y0 = px[:4].min(0)
+        x1, y1 = px[:4].max(0)
+        box = _core.Box(x0, y0, x1 - x0, y1 - y0)
+        return FrameResult(pose.ok, pose.reason, [x0, y0, x1 - x0, y1 - y0], _Obs(px[:4].tolist()), pose,
+                           step=BoxStep("detector", box, 1.0))
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def make(autopilot="ardupilot", mode="LAND", noise_px=0.05, jump_at=(), **cfg_extra):
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    pad = padpose.pad_preset("paper")
+    cfg = config_mod.validate({"mavlink.autopilot": autopilot, "print_every": 0, **cfg_extra})
+    link = SimLink(boot_offset_s=BOOT, mode=mode)
+    clock = Clock()
+    pipe = ExactPipeline(cam, pad, noise_px, jump_at)
+    loop = FlightLoop(cfg, [], cam, pad, link=link, pipeline=pipe, clock=clock)
+    return loop, link, clock, pipe
+
+
+def feed(link, t0, t1, rate=100.0, nan_between=None):
+    """The autopilot's attitude (and PX4's local position) from t0 to t1 at ``rate``."""
+    for k in range(int(round((t1 - t0) * rate)) + 1):
+        t = t0 + k / rate
+        tr = truth(t)
+        roll, pitch, yaw = tr["rpy"]
+        if nan_between and nan_between[0] <= t <= nan_between[1]:
+            roll = float("nan")
+        link.feed_attitude(t, roll, pitch, yaw)
+        # vehicle position in local NED (N = pad +y, E = pad +x, D = -z), the camera at the vehicle's centre
+        C = tr["C"]
+        link.feed_local_position(t, (PAD_NED[0] + C[1], PAD_NED[1] + C[0], PAD_NED[2] - C[2]))
+
+
+def fly(loop, link, clock, pipe, n, latency=0.03, mode_at=None):
+    recs = []
+    for i in range(n):
+        t = i / FPS
+        feed(link, t - 1.0 / FPS + 0.01, t + latency)  # the samples up to the processing time
+        if mode_at:
+            for tm, m in mode_at:
+                if abs(tm - t) < 0.5 / FPS:
+                    link.set_mode(tm, m)
+        clock.t = t + latency
+        pipe.t, pipe.index = t, i
+        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")))
+    return recs
+
+
+def body_truth(t):
+    """The pad's centre relative to the camera in body FRD (what ArduPilot's LANDING_TARGET carries)."""
+    return np.asarray(padpose.PoseOptions().R_body_cam) @ truth(t)["t_cam_pad"]
+
+
+def test_every_frame_after_confirmation_sends_the_truth():
+    loop, link, clock, pipe = make()
+    recs = fly(loop, link, clock, pipe, 60)
+    assert recs[0]["gates"] == ["confirming new track (1/2)"] and recs[1]["sent"]
+    sent = [r for r in recs if r["sent"]]
+    assert len(sent) == len(link.sent) >= 58
+    for r, f in zip(sent, link.sent):
+        assert f["frame"] == 12 and f["position_valid"] == 1 and f["type"] == 2
+        assert f["time_usec"] == int(round((r["t_ref"] + BOOT) * 1e6))  # the instant described, on the autopilot's clock
+        assert r["t_capture"] <= r["t_ref"] <= r["t_send"]
+        want = body_truth(r["t_ref"])
+        err = np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - want)
+        assert err < 0.01 * np.linalg.norm(want), (r["index"], err)
+        assert f["distance"] == pytest.approx(np.linalg.norm(want), rel=0.01)
+
+
+def test_px4_gets_the_absolute_target_in_local_ned():
+    loop, link, clock, pipe = make("px4")
+    recs = fly(loop, link, clock, pipe, 40)
+    assert sum(1 for r in recs if r["sent"]) >= 38
+    for f in link.sent:
+        assert f["frame"] == 1  # MAV_FRAME_LOCAL_NED
+        assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - PAD_NED) < 0.05
+
+
+def test_a_frame_processed_too_late_sends_nothing():
+    loop, link, clock, pipe = make()
+    recs = fly(loop, link, clock, pipe, 10, latency=0.6)  # max_age_s 0.5
+    assert not link.sent
+    assert all("too old" in r["gates"][0] for r in recs[2:])
+
+
+def test_missing_or_bad_attitude_sends_nothing():
+    loop, link, clock, pipe = make()
+    recs = []
+    for i in range(20):  # no attitude at all for the first 10 frames, then NaN roll for 5
+        t = i / FPS
+        if i >= 10:
+            feed(link, t - 1.0 / FPS + 0.01, t + 0.03, nan_between=(10 / FPS, 14.99 / FPS))
+        clock.t, pipe.t, pipe.index = t + 0.03, t, i
+        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")))
+    assert all(r["gates"] == ["no attitude at capture time"] for r in recs[:10])
+    # a NaN sample is refused on arrival, so the frames that needed it have no attitude at their capture time
+    assert all(not r["sent"] for r in recs[10:15])
+    assert any(r["sent"] for r in recs[15:])
+
+
+def test_a_jump_is_refused_and_the_track_goes_on():
+    loop, link, clock, pipe = make(jump_at=(20,))
+    recs = fly(loop, link, clock, pipe, 30)
+    assert recs[20]["gates"] and recs[20]["gates"][0].startswith("position jump") and not recs[20]["sent"]
+    assert all(r["sent"] for r in recs[21:])
+
+
+def test_activation_by_flight_mode():
+    loop, link, clock, pipe = make(mode="LOITER", **{"activation.mode": "autopilot_mode"})
+    recs = fly(loop, link, clock, pipe, 40, mode_at=[(0.5, "LAND"), (1.5, "LOITER")])
+    for r in recs:
+        t = r["t_capture"]
+        if t < 0.5 or t >= 1.5:
+            assert r["active"] is False and not r["sent"], (t, r["gates"])
+        elif t >= 0.5 + 2 / FPS:
+            assert r["sent"], (t, r["gates"])  # after the new track's confirmation
+
+
+def test_link_down_sends_nothing_and_says_so():
+    loop, link, clock, pipe = make()
+    fly(loop, link, clock, pipe, 5)
+    link.connected = False
+    recs = fly(loop, link, clock, pipe, 5)
+    assert all(r["gates"] == ["link down: LANDING_TARGET not sent"] for r in recs[1:])
+
+
+def test_touchdown_point_and_target_relative():
+    loop, link, clock, pipe = make("px4", **{"mavlink.target_relative": True})
+    loop.pad.touchdown_m = [0.4, -0.3]
+    recs = fly(loop, link, clock, pipe, 30)
+    assert len(link.sent_relative) == sum(1 for r in recs if r.get("sent_target_relative")) >= 28
+    for r, f in zip([r for r in recs if r.get("sent_target_relative")], link.sent_relative):
+        tr = truth(r["t_capture"])
+        R_cam_pad = np.asarray(tr["R"]).T
+        want = tr["t_cam_pad"] + R_cam_pad @ np.array([0.4, -0.3, 0.0])
+        assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - want) < 0.05
+        assert f["timestamp"] == int(round(r["t_capture"] * 1e6))
+    # LANDING_TARGET's absolute target is the touchdown point: 0.4 m east (pad +x) and 0.3 m south of the centre
+    for f in link.sent:
+        assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - np.array([-0.3, 0.4, 0.0])) < 0.05
