@@ -212,10 +212,12 @@ def test_a_sitl_that_dies_fails_that_landing_and_the_campaign_goes_on(tmp_path):
     from padpose.sitl.landing import FlyOptions
 
     def killer():
-        # The first landing's SITL, once it is flying: its command line names its own folder.
+        # The first landing's SITL, once it is flying: its command line names its own folder, in this test's
+        # (so no other SITL on the machine is touched).
         end = time.time() + 60
         while time.time() < end:
-            out = subprocess.run(["pgrep", "-f", "padpose-sitl-"], capture_output=True, text=True).stdout.split()
+            out = subprocess.run(["pgrep", "-f", str(tmp_path / "padpose-sitl-")], capture_output=True,
+                                 text=True).stdout.split()
             if out:
                 time.sleep(3.0)
                 subprocess.run(["kill", "-9", out[0]])
@@ -223,8 +225,8 @@ def test_a_sitl_that_dies_fails_that_landing_and_the_campaign_goes_on(tmp_path):
             time.sleep(0.1)
     th = threading.Thread(target=killer, daemon=True)
     th.start()
-    summary = campaign.run([SCENARIOS["short"]], ["none"], 2, 5, tmp_path, binary, FlyOptions(), video=False,
-                           stream=sys.stdout)
+    summary = campaign.run([SCENARIOS["short"]], ["none"], 2, 5, tmp_path, binary, FlyOptions(work_root=tmp_path),
+                           video=False, stream=sys.stdout)
     th.join()
     first, second = summary["landings"]
     assert first["failed"] and "SITL exited" in first["failed"] or "did not" in (first["failed"] or "")

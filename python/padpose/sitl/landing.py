@@ -47,6 +47,7 @@ class FlyOptions:
     video: bool = False                 # write landing_<i>_annotated.avi (the camera's frames, annotated)
     keep_sitl_dir: bool = False
     sitl_cpus: tuple | None = None      # pin SITL to these CPUs (padpose sitl --pin)
+    work_root: Path | None = None       # where SITL's own folder goes (default: the system's temporary folder)
 
 
 class _Recorder:
@@ -179,7 +180,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         "start_ne_from_home_m": [float(v) for v in plan.start_ne_m],
         "start_alt_m": plan.scenario.start_alt_m, "params": plan.params, "failed": None,
     }
-    tmp = Path(tempfile.mkdtemp(prefix="padpose-sitl-"))
+    tmp = Path(tempfile.mkdtemp(prefix="padpose-sitl-", dir=opts.work_root))
     inst = free_instance(int(plan.seed) % 50)
     sitl = Sitl(SitlOptions(binary=Path(binary), workdir=tmp, home=plan.home, speedup=opts.boot_speedup,
                             instance=inst, params=plan.params, cpus=opts.sitl_cpus))
