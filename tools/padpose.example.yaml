@@ -92,14 +92,14 @@ gates:
   max_age_s: 0.5
 
 filter:
-  # Kalman filter white acceleration 1-sigma, m/s^2
+  # Kalman filter white acceleration 1-sigma, m/s^2 (a copter's manoeuvres while landing)
   accel_sigma: 2.0
-  # lower bound on a measurement's 1-sigma per axis, m
-  meas_sigma_floor: 0.02
-  # innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)
-  gate_chi2: 16.266
   # a new track's velocity 1-sigma, m/s (the pad is nearly still in NED: a landing's descent)
   init_vel_sigma: 1.0
+  # lower bound on a measurement's 1-sigma per axis, m (model error)
+  meas_sigma_floor: 0.02
+  # innovation Mahalanobis^2 above this is a jump (16.266: 99.9 % for 3 dof)
+  gate_chi2: 16.266
   # no accepted measurement for this long drops the track, s
   max_gap_s: 1.0
   # this many rejected measurements in a row drop the track

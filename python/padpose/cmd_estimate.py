@@ -27,7 +27,8 @@ def register(sub):
                    help=f"pad YAML or a preset: {', '.join(_core.pad_preset_names())} (default: %(default)s)")
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
     p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED); write --attitude=-2,1 for negative values")
-    p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
+    p.add_argument("--attitude-sigma", type=float, default=_core.PoseOptions().attitude_sigma_deg,
+                   help="1-sigma of the attitude, degrees (default: %(default)s)")
     p.add_argument("--method", choices=METHODS, default="lines",
                    help="corner method: lines (default: sub-pixel, colour-labelled), paper (the seed paper's "
                         "Canny+Hough+Harris), sharp (Sharp, Shakernia & Sastry: threshold, components, convex corners)")

@@ -11,6 +11,10 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from . import _core
+from .detect import CANDIDATE_SCORE, CANDIDATES
+from .filter import FilterOptions
+from .gates import GateOptions
 from .pipeline import METHODS
 
 
@@ -28,7 +32,8 @@ class Key:
     max: float | None = None
 
 
-_IDENTITY_MOUNT = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+_POSE = _core.PoseOptions()  # the C++ option struct's defaults: the mount and the attitude's sigma
+_MOUNT = [[float(v) for v in row] for row in _POSE.R_body_cam]
 
 SCHEMA: dict[str, Key] = {
     "source": Key("picam", "str", "frames: picam, /dev/videoN or N (V4L2), a GStreamer pipeline ending in appsink, a video file or an image folder"),
@@ -39,7 +44,7 @@ SCHEMA: dict[str, Key] = {
     "camera": Key("rpi_v2_640x480", "str", "camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name"),
     "pad": Key("paper", "str", "landing pad: a pad YAML file or a preset name"),
     "method": Key("lines", "choice", "corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)", choices=METHODS),
-    "mount": Key(_IDENTITY_MOUNT, "mat3", "R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)"),
+    "mount": Key(_MOUNT, "mat3", "R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)"),
     "camera_offset_m": Key([0.0, 0.0, 0.0], "vec3", "camera centre relative to the vehicle's reference point in body FRD, m"),
     "mavlink.url": Key("udpout:127.0.0.1:14550", "str", "pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600"),
     "mavlink.autopilot": Key("ardupilot", "choice", "LANDING_TARGET convention: ardupilot (MAV_FRAME_BODY_FRD) or px4 (MAV_FRAME_LOCAL_NED, absolute)", choices=("ardupilot", "px4")),
@@ -56,33 +61,46 @@ SCHEMA: dict[str, Key] = {
     "activation.within_m": Key(20.0, "float", "horizontal distance to land_at that starts detection, m", min=0.1, max=100000),
     "activation.modes": Key(["LAND", "RTL"], "list[str]", "flight modes that start detection: LAND, RTL (ArduPilot copter custom_mode 9, 6; PX4 AUTO.LAND, AUTO.RTL) or other names padpose.mavlink.flight_mode_name gives"),
     "detector.model": Key(None, "str?", "ONNX detector model (null: the bundled one); truth:FILE takes boxes from a simulator truth file (tests)"),
-    "detector.min_score": Key(0.4, "float", "boxes the detector scores at least this (or the model's own threshold, when lower) are candidates; the corner stage verifies each (uniform quadrant colours, straight sides, reprojection) and refuses pad-free ones (1.0: the model's threshold only)", min=0.01, max=1.0),
-    "detector.candidates": Key(3, "int", "candidate boxes a frame the corner stage tries at most, best score first, until one is a pad", min=1, max=20),
+    "detector.min_score": Key(CANDIDATE_SCORE, "float", "boxes the detector scores at least this (or the model's own threshold, when lower) are candidates; the corner stage verifies each (uniform quadrant colours, straight sides, reprojection) and refuses pad-free ones (1.0: the model's threshold only)", min=0.01, max=1.0),
+    "detector.candidates": Key(CANDIDATES, "int", "candidate boxes a frame the corner stage tries at most, best score first, until one is a pad", min=1, max=20),
     "detector.max_tracked": Key(0, "int", "run the detector at least every N frames while the pad is held (0: only when lost)", min=0, max=10000),
     "attitude.use_for_pose": Key(True, "bool", "constrain the pose with the autopilot's roll and pitch at capture time"),
     "attitude.require": Key(True, "bool", "send nothing for a frame without a trusted attitude at its capture time"),
-    "attitude.sigma_deg": Key(1.0, "float", "1-sigma of the autopilot's roll and pitch, deg: the weight of the pose's attitude prior, and the target's uncertainty when it is rotated into NED with them", min=0.01, max=20),
+    "attitude.sigma_deg": Key(_POSE.attitude_sigma_deg, "float", "1-sigma of the autopilot's roll and pitch, deg: the weight of the pose's attitude prior, and the target's uncertainty when it is rotated into NED with them", min=0.01, max=20),
     "attitude.wait_s": Key(0.03, "float", "wait this long for an attitude sample newer than the capture time, s", min=0, max=1),
     "attitude.max_hold_s": Key(0.1, "float", "an attitude sample older than this before the capture time is stale, s", min=0.001, max=5),
-    "gates.max_reprojection_px": Key(2.0, "float", "RMS reprojection error above this: frame not believed, px", min=0.01),
-    "gates.min_distance_m": Key(0.2, "float", "pad nearer than this along the optical axis, or behind the camera: not believed, m", min=0),
-    "gates.max_distance_m": Key(100.0, "float", "pad farther than this: not believed, m", min=0.1),
-    "gates.min_pad_px": Key(16.0, "float", "shortest pad side in the image below this: too small to trust, px", min=0),
-    "gates.max_tilt_deg": Key(45.0, "float", "autopilot roll or pitch beyond this: attitude not believed, deg", min=1, max=90),
-    "gates.max_gravity_error_deg": Key(10.0, "float", "vision and autopilot disagree on down by more than this: not believed, deg", min=0.1, max=180),
-    "gates.max_age_s": Key(0.5, "float", "a frame not yet sent this long after its capture (the loop fell behind the camera) sends nothing: the filter would predict too far, s", min=0.01, max=10),
-    "filter.accel_sigma": Key(2.0, "float", "Kalman filter white acceleration 1-sigma, m/s^2", min=1e-3),
-    "filter.meas_sigma_floor": Key(0.02, "float", "lower bound on a measurement's 1-sigma per axis, m", min=0),
-    "filter.gate_chi2": Key(16.266, "float", "innovation Mahalanobis^2 above this is a jump (16.27: 99.9 % for 3 dof)", min=0.1),
-    "filter.init_vel_sigma": Key(1.0, "float", "a new track's velocity 1-sigma, m/s (the pad is nearly still in NED: a landing's descent)", min=1e-3),
-    "filter.max_gap_s": Key(1.0, "float", "no accepted measurement for this long drops the track, s", min=0.01),
-    "filter.reset_after": Key(5, "int", "this many rejected measurements in a row drop the track", min=1),
-    "filter.confirm": Key(2, "int", "measurements a new track needs before anything is sent", min=1, max=100),
     "log.dir": Key(None, "str?", "folder for flight logs (one sub-folder per run); null: no log"),
     "log.save_frames": Key("none", "choice", "also keep the frames: none, jpg or png (one file each; png replays exactly) or video (MJPG .avi)", choices=("none", "jpg", "png", "video")),
     "log.flush_s": Key(1.0, "float", "the log is flushed to disk at least this often, s (a power cut loses at most this much)", min=0.05, max=10),
     "print_every": Key(1, "int", "print one table row every N frames (0: none)", min=0),
 }
+
+
+def _keys_from(options_type, prefix: str) -> dict[str, Key]:
+    """Schema keys for an options dataclass whose fields are ``padpose.gates.option``: default, help and bounds
+    as the dataclass states them."""
+    import dataclasses
+
+    out = {}
+    for f in dataclasses.fields(options_type):
+        kind = "int" if f.type in (int, "int") else "float"
+        out[f"{prefix}.{f.name}"] = Key(f.default, kind, f.metadata["help"], min=f.metadata.get("min"),
+                                        max=f.metadata.get("max"))
+    return out
+
+
+def _insert_after(schema: dict, after: str, keys: dict) -> dict:
+    out = {}
+    for k, v in schema.items():
+        out[k] = v
+        if k == after:
+            out.update(keys)
+    return out
+
+
+# The gates' and the filter's keys: what their options dataclasses say (each default written once).
+SCHEMA = _insert_after(SCHEMA, "attitude.max_hold_s", {**_keys_from(GateOptions, "gates"),
+                                                       **_keys_from(FilterOptions, "filter")})
 
 
 def _check(name: str, k: Key, v):

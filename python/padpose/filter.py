@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .gates import option
+
 # 99.9 % quantile of the chi-square distribution with 3 degrees of freedom: innovations beyond it are
 # "a jump larger than the filter allows".
 CHI2_3DOF_999 = 16.266
@@ -18,13 +20,16 @@ CHI2_3DOF_999 = 16.266
 
 @dataclass
 class FilterOptions:
-    accel_sigma: float = 2.0        #: white-acceleration 1-sigma, m/s^2 (a copter's manoeuvres while landing)
-    init_vel_sigma: float = 1.0     #: initial velocity 1-sigma, m/s (the target is nearly still relative to NED)
-    meas_sigma_floor: float = 0.02  #: lower bound on the measurement 1-sigma per axis, m (model error)
-    gate_chi2: float = CHI2_3DOF_999  #: Mahalanobis^2 bound on an innovation
-    max_gap_s: float = 1.0          #: without an update for this long the track is dropped
-    reset_after: int = 5            #: consecutive rejected measurements before the track is dropped
-    confirm: int = 2                #: consistent measurements needed before the track is trusted
+    accel_sigma: float = option(2.0, "Kalman filter white acceleration 1-sigma, m/s^2 (a copter's manoeuvres while landing)",
+                                min=1e-3)
+    init_vel_sigma: float = option(1.0, "a new track's velocity 1-sigma, m/s (the pad is nearly still in NED: a landing's "
+                                        "descent)", min=1e-3)
+    meas_sigma_floor: float = option(0.02, "lower bound on a measurement's 1-sigma per axis, m (model error)", min=0)
+    gate_chi2: float = option(CHI2_3DOF_999, f"innovation Mahalanobis^2 above this is a jump ({CHI2_3DOF_999:g}: 99.9 % "
+                                             "for 3 dof)", min=0.1)
+    max_gap_s: float = option(1.0, "no accepted measurement for this long drops the track, s", min=0.01)
+    reset_after: int = option(5, "this many rejected measurements in a row drop the track", min=1)
+    confirm: int = option(2, "measurements a new track needs before anything is sent", min=1, max=100)
 
 
 class ConstantVelocityKF:

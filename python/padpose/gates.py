@@ -7,20 +7,29 @@ constant-velocity model allows) lives in :mod:`padpose.filter` and is reported a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 
+def option(default, help: str, min=None, max=None):  # noqa: A002 - the config schema's words
+    """A dataclass field whose default, help and bounds the flight loop's config schema reads
+    (``padpose.config.SCHEMA``): each default is written once, here."""
+    return field(default=default, metadata={"help": help, "min": min, "max": max})
+
+
 @dataclass
 class GateOptions:
-    max_reprojection_px: float = 2.0   #: RMS reprojection error above this is not believed, px
-    min_distance_m: float = 0.2        #: pad centre nearer than this along the optical axis (or behind), m
-    max_distance_m: float = 100.0      #: farther than this is not believed, m
-    min_pad_px: float = 16.0           #: shortest pad side in the image below this is too small to trust, px
-    max_tilt_deg: float = 45.0         #: |roll| or |pitch| above this: the attitude stream is not believed, deg
-    max_gravity_error_deg: float = 10.0  #: vision and autopilot disagree on "down" by more than this, deg
-    max_age_s: float = 0.5             #: a frame still unsent this long after its capture is too old to send, s
+    max_reprojection_px: float = option(2.0, "RMS reprojection error above this: frame not believed, px", min=0.01)
+    min_distance_m: float = option(0.2, "pad nearer than this along the optical axis, or behind the camera: not believed, m",
+                                   min=0)
+    max_distance_m: float = option(100.0, "pad farther than this: not believed, m", min=0.1)
+    min_pad_px: float = option(16.0, "shortest pad side in the image below this: too small to trust, px", min=0)
+    max_tilt_deg: float = option(45.0, "autopilot roll or pitch beyond this: attitude not believed, deg", min=1, max=90)
+    max_gravity_error_deg: float = option(10.0, "vision and autopilot disagree on down by more than this: not believed, deg",
+                                          min=0.1, max=180)
+    max_age_s: float = option(0.5, "a frame not yet sent this long after its capture (the loop fell behind the camera) "
+                                   "sends nothing: the filter would predict too far, s", min=0.01, max=10)
 
 
 def _pts(seq) -> np.ndarray:
