@@ -114,7 +114,7 @@ def fly(loop, link, clock, pipe, n, latency=0.03, mode_at=None):
                     link.set_mode(tm, m)
         clock.t = t + latency
         pipe.t, pipe.index = t, i
-        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")))
+        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json())
     return recs
 
 
@@ -163,7 +163,7 @@ def test_missing_or_bad_attitude_sends_nothing():
         if i >= 10:
             feed(link, t - 1.0 / FPS + 0.01, t + 0.03, nan_between=(10 / FPS, 14.99 / FPS))
         clock.t, pipe.t, pipe.index = t + 0.03, t, i
-        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")))
+        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json())
     assert all(r["gates"] == ["no attitude at capture time"] for r in recs[:10])
     # a NaN sample is refused on arrival, so the frames that needed it have no attitude at their capture time
     assert all(not r["sent"] for r in recs[10:15])

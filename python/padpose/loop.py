@@ -52,6 +52,43 @@ def _vec(a):
     return None if a is None else [round(float(x), 5) for x in np.asarray(a).reshape(-1)]
 
 
+@dataclass
+class FrameRecord:
+    """One frame's line in the flight log (``to_json``): what the loop saw, decided and sent. ``gates``
+    lists why nothing was sent (empty when a target was); the other fields are None until a step sets them."""
+
+    index: int
+    name: str
+    t_capture: float
+    t_start: float | None = None          # when the loop began this frame (its clock)
+    gates: list = field(default_factory=list)
+    sent: dict | None = None              # the LANDING_TARGET fields sent
+    active: bool | None = None
+    activated: str | None = None          # why the loop became active at this frame
+    link: dict | None = None              # the link's state: connected, mode, offset_s
+    box: dict | None = None               # padpose.pipeline.BoxStep.to_json(): where the box came from
+    attitude: dict | None = None          # the autopilot's roll, pitch, yaw at capture (rad)
+    ms_estimate: float | None = None      # corners and pose, ms
+    corners: list | None = None           # the pad's corners, px (pad order)
+    pose: dict | None = None              # position_m, t_cam_pad, rpy_deg, reprojection_rms_px, ...
+    vehicle_ned: list | None = None       # PX4: the vehicle's local position at capture
+    meas: list | None = None              # the filter's measurement (level NED axes), m
+    nis: float | None = None              # its normalised innovation squared
+    t_send: float | None = None
+    t_ref: float | None = None            # the instant the sent target describes
+    sent_target_relative: dict | None = None  # the TARGET_RELATIVE fields sent
+    frame_file: str | None = None         # the saved frame, relative to the log folder
+
+    _ALWAYS = ("index", "name", "t_capture", "gates", "sent")
+
+    def to_json(self) -> dict:
+        out = {}
+        for k, v in self.__dict__.items():
+            if v is not None or k in self._ALWAYS:
+                out[k] = v
+        return out
+
+
 class FlightLoop:
     """Composes the stages; ``run()`` until the source ends. ``link`` and ``log`` may be None; ``pipeline``
     defaults to the one the config describes; ``clock`` gives the time (seconds, the frames' clock)."""
@@ -119,28 +156,26 @@ class FlightLoop:
         """Called by the source for a frame it could not read: recorded, nothing sent."""
         self.stats.bad_frames += 1
         self.stats.frames += 1
-        rec = {"index": int(index), "name": name, "t_capture": self.clock(), "active": None,
-               "gates": [f"bad frame: {reason}"], "sent": None}
+        rec = FrameRecord(int(index), name, self.clock(), gates=[f"bad frame: {reason}"]).to_json()
         self.stats.count(rec["gates"])
         if self.log is not None:
             self.log.record(rec)
         self._print(rec)
 
     # -------------------------------------------------------------- one frame
-    def process(self, frame) -> dict:
+    def process(self, frame) -> FrameRecord:
         import padpose
 
         cfg = self.cfg
         link = self.link
         tc = float(frame.t_capture)
-        rec = {"index": int(frame.index), "name": frame.name, "t_capture": tc, "t_start": self.clock(), "gates": [],
-               "sent": None}
+        rec = FrameRecord(int(frame.index), frame.name, tc, t_start=self.clock())
         self.stats.frames += 1
         # Step 1: activation.
         active = self.activation.active(link, tc)
-        rec["active"] = active
+        rec.active = active
         if not active:
-            rec["gates"] = [f"inactive ({self.activation.reason})"]
+            rec.gates = [f"inactive ({self.activation.reason})"]
             self.stats.inactive += 1
             if self._was_active:
                 # Left LAND/RTL: the old track and the held box are void when detection starts again.
@@ -149,10 +184,10 @@ class FlightLoop:
             self._was_active = False
             return rec
         if not self._was_active:
-            rec["activated"] = self.activation.reason
+            rec.activated = self.activation.reason
         self._was_active = True
         if link is not None:
-            rec["link"] = {"connected": link.connected, "mode": link.mode, "offset_s": link.offset_s}
+            rec.link = {"connected": link.connected, "mode": link.mode, "offset_s": link.offset_s}
         # Step 2: the attitude at capture time: the pose's prior.
         att = None
         if link is not None:
@@ -165,58 +200,58 @@ class FlightLoop:
             self.detector.set_frame(frame)
         t0 = time.perf_counter()
         fr = self.pipeline.process(frame.image, prior)
-        rec["box"] = fr.step.to_json()
+        rec.box = fr.step.to_json()
         if fr.step.box is None:
-            rec["gates"] = [fr.reason]
+            rec.gates = [fr.reason]
             return rec
-        rec["ms_estimate"] = round(1e3 * (time.perf_counter() - t0) - fr.step.ms, 2)
-        rec["attitude"] = None if att is None else {"roll": att.roll, "pitch": att.pitch, "yaw": att.yaw}
+        rec.ms_estimate = round(1e3 * (time.perf_counter() - t0) - fr.step.ms, 2)
+        rec.attitude = None if att is None else {"roll": att.roll, "pitch": att.pitch, "yaw": att.yaw}
         if att_reasons and cfg["attitude.require"]:
-            rec["gates"] = att_reasons
+            rec.gates = att_reasons
             return rec
         if not fr.found and fr.reason.startswith("estimate failed"):
-            rec["gates"] = [fr.reason]
+            rec.gates = [fr.reason]
             return rec
         obs = fr.observation
         if obs is not None and getattr(obs, "found", False):
-            rec["corners"] = np.asarray(obs.corners).round(3).tolist()
+            rec.corners = np.asarray(obs.corners).round(3).tolist()
         pose = fr.pose
         if pose is not None and pose.ok:
-            rec["pose"] = {"position_m": _vec(pose.position_m), "t_cam_pad": _vec(pose.t_cam_pad),
+            rec.pose = {"position_m": _vec(pose.position_m), "t_cam_pad": _vec(pose.t_cam_pad),
                            "rpy_deg": _vec(pose.rpy_deg), "reprojection_rms_px": float(pose.reprojection_rms_px),
                            "attitude_used": bool(pose.attitude_used),
                            "gravity_error_deg": float(getattr(pose, "gravity_error_deg", 0.0))}
         reasons = pose_gates(fr, self.gates)
         if reasons:
-            rec["gates"] = reasons
+            rec.gates = reasons
             return rec
         # Step 4: the point to land on (the pad's centre, or its touchdown_m) into the filter's frame.
         pv = link.local_position_at(tc) if link is not None and self.autopilot == "px4" else None
         m = targets.measurement(pose, self.pad, self.mount, att if att_ok else None, self.autopilot, self.cam_offset, pv,
                                 math.radians(cfg["attitude.sigma_deg"]))
         if isinstance(m, str):
-            rec["gates"] = [m]
+            rec.gates = [m]
             return rec
         if m.vehicle_ned is not None:
-            rec["vehicle_ned"] = _vec(m.vehicle_ned)
-        rec["meas"] = _vec(m.z)
+            rec.vehicle_ned = _vec(m.vehicle_ned)
+        rec.meas = _vec(m.z)
         accepted = self.kf.update(tc, m.z, m.cov)
-        rec["nis"] = round(self.kf.last_nis, 3)
+        rec.nis = round(self.kf.last_nis, 3)
         if not accepted:
-            rec["gates"] = [f"position jump (the pad moved {self.kf.last_nis ** 0.5:.1f} sigma from where the track "
+            rec.gates = [f"position jump (the pad moved {self.kf.last_nis ** 0.5:.1f} sigma from where the track "
                             f"predicted it, {self.kf.opt.gate_chi2 ** 0.5:.1f} allowed)" if self.kf.initialised else
                             f"position jump ({self.kf.opt.reset_after} in a row: the track is dropped and the next "
                             "find starts a new one)"]
             return rec
         if not self.kf.confirmed:
-            rec["gates"] = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
+            rec.gates = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
             return rec
         if cfg["mavlink.target_relative"] and link is not None and m.R_nb is not None:
             # PX4's Vision Target Estimator takes the measurement itself, at its capture time.
             self._send_target_relative(rec, tc, pose, m.R_nb)
         # Step 5: predict to the send time; the message describes the target at that time.
         if link is None:
-            rec["gates"] = ["no MAVLink link (nothing to send to)"]
+            rec.gates = ["no MAVLink link (nothing to send to)"]
             return rec
         self._send_landing_target(rec, tc, m)
         return rec
@@ -227,7 +262,7 @@ class FlightLoop:
         # predicted target, the attitude and the vehicle position all belong to one time.
         t_send = self.clock()
         if t_send - tc > self.gates.max_age_s:
-            rec["gates"] = [f"too old: {t_send - tc:.2f} s since capture > {self.gates.max_age_s:g} s "
+            rec.gates = [f"too old: {t_send - tc:.2f} s since capture > {self.gates.max_age_s:g} s "
                             "(the loop is behind the camera)"]
             return
         t_att, _ = link.attitude.latest()
@@ -238,7 +273,7 @@ class FlightLoop:
         if att_s is not None and not attitude_gates(att_s, self.gates):
             R_s = targets.rotation_zyx(att_s.yaw, att_s.pitch, att_s.roll)
         elif m.R_nb is not None:
-            rec["gates"] = ["no trusted attitude at send time"]
+            rec.gates = ["no trusted attitude at send time"]
             return
         pv_s = None
         if self.autopilot == "px4":
@@ -249,15 +284,15 @@ class FlightLoop:
         fields = targets.landing_target_fields(self.autopilot, body_out, t_ref, link.to_autopilot_us(t_ref),
                                                max(self.pad.width_m, self.pad.height_m), target_ned)
         if link.send_landing_target(fields):
-            rec["sent"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}
-            rec["t_send"] = t_send
-            rec["t_ref"] = t_ref
+            rec.sent = {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}
+            rec.t_send = t_send
+            rec.t_ref = t_ref
             self.stats.sent += 1
         else:
-            rec["gates"] = ["link down: LANDING_TARGET not sent"]
+            rec.gates = ["link down: LANDING_TARGET not sent"]
 
     def _send_target_relative(self, rec, tc, pose, R_nb) -> None:
-        corners = np.asarray(rec.get("corners") or [], float).reshape(-1, 2)
+        corners = np.asarray(rec.corners or [], float).reshape(-1, 2)
         r_px = float(np.mean(np.linalg.norm(corners - corners.mean(0), axis=1))) if len(corners) >= 4 else 0.0
         # The pad's yaw in the image is fixed to about (corner noise) / (corner radius) radians; three times
         # that covers the rotation error of 90 % of the frames in tests/test_target_relative.py (once: 70 %).
@@ -265,7 +300,7 @@ class FlightLoop:
         fields = targets.target_relative_fields(tc, targets.touchdown_in_camera(pose, self.pad), pose.t_cov,
                                                 pose.R_cam_pad, R_nb @ self.mount, yaw_std)
         if self.link.send_target_relative(fields):
-            rec["sent_target_relative"] = fields
+            rec.sent_target_relative = fields
 
     def run(self, max_frames: int | None = None) -> LoopStats:
         if isinstance(self.detector, NoDetector):
@@ -273,10 +308,10 @@ class FlightLoop:
         try:
             for frame in self.source:
                 try:
-                    rec = self.process(frame)
+                    rec = self.process(frame).to_json()
                 except Exception as exc:  # noqa: BLE001 - one frame must never stop the loop
-                    rec = {"index": int(frame.index), "name": frame.name, "t_capture": float(frame.t_capture),
-                           "gates": [f"internal error: {type(exc).__name__}: {exc}"], "sent": None}
+                    rec = FrameRecord(int(frame.index), frame.name, float(frame.t_capture),
+                                      gates=[f"internal error: {type(exc).__name__}: {exc}"]).to_json()
                 if rec["gates"] and rec.get("active", True) is not False:
                     self.stats.gated += 1
                 self.stats.count(rec["gates"])
