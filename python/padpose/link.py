@@ -8,12 +8,130 @@ against it, and the loop's unit tests run frame by frame against it with a fake 
 """
 from __future__ import annotations
 
+import bisect
 import math
+import threading
+from collections import deque
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from .mavlink import AttitudeSample, History
+
+@dataclass
+class AttitudeSample:
+    roll: float
+    pitch: float
+    yaw: float
+
+
+class History:
+    """Time-ordered samples (t, vector) with linear interpolation; angles columns unwrapped."""
+
+    def __init__(self, maxlen: int = 1000, angle_cols: tuple[int, ...] = ()):
+        self.t: deque[float] = deque(maxlen=maxlen)
+        self.v: deque[np.ndarray] = deque(maxlen=maxlen)
+        self.angle_cols = angle_cols
+        self.lock = threading.Lock()
+
+    def clear(self) -> None:
+        with self.lock:
+            self.t.clear()
+            self.v.clear()
+
+    def add(self, t: float, v) -> None:
+        v = np.asarray(v, dtype=float)
+        with self.lock:
+            if self.t and t <= self.t[-1]:
+                if t == self.t[-1]:
+                    self.v[-1] = v
+                    return
+                # out of order: insert in place (rare; small deque). A full deque drops its oldest first
+                # (deque.insert raises on a full deque).
+                if len(self.t) == self.t.maxlen:
+                    self.t.popleft()
+                    self.v.popleft()
+                    if not self.t or t < self.t[0]:
+                        return  # older than everything kept
+                i = bisect.bisect(list(self.t), t)
+                self.t.insert(i, t)
+                self.v.insert(i, v)
+                return
+            self.t.append(t)
+            self.v.append(v)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def latest(self):
+        with self.lock:
+            return (self.t[-1], self.v[-1].copy()) if self.t else (None, None)
+
+    def at(self, t: float, max_hold_s: float = 0.1, max_gap_s: float = 0.5):
+        """Value at t: interpolated between the samples around t; the last sample when t is at most
+        ``max_hold_s`` after it; None when t is outside the history or the bracketing gap is too long."""
+        with self.lock:
+            if not self.t:
+                return None
+            ts = list(self.t)
+            i = bisect.bisect_right(ts, t)
+            if i == 0:
+                return None
+            if i == len(ts):
+                return self.v[-1].copy() if t - ts[-1] <= max_hold_s else None
+            t0, t1 = ts[i - 1], ts[i]
+            if t1 - t0 > max_gap_s:
+                return None
+            a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+            v0, v1 = self.v[i - 1], self.v[i].copy()
+            for c in self.angle_cols:
+                d = v1[c] - v0[c]
+                v1[c] = v0[c] + (d + math.pi) % (2 * math.pi) - math.pi
+            out = (1 - a) * v0 + a * v1
+            for c in self.angle_cols:
+                out[c] = (out[c] + math.pi) % (2 * math.pi) - math.pi
+            return out
+
+
+class LinkState:
+    """What a link knows of the autopilot, on the loop's clock: histories of attitude (roll, pitch, yaw),
+    local position (NED and velocity), global position (lat, lon, alt, relative alt) and rangefinder distance,
+    and the flight modes announced; with the queries the flight loop makes. ``MavLink`` fills it from the
+    wire, ``SimLink`` from the simulator."""
+
+    def __init__(self, maxlen: int = 1000):
+        self.attitude = History(maxlen, angle_cols=(0, 1, 2))
+        self.local_pos = History(maxlen)      # x y z vx vy vz (NED, m, m/s)
+        self.global_pos = History(maxlen)     # lat lon (deg) alt relative_alt (m)
+        self.distance = History(maxlen)       # metres
+        self._mode_changes: deque = deque(maxlen=64)  # (time of the announcement, new mode name)
+        self._mode_lock = threading.Lock()
+
+    def _mode_changed(self, t: float, name: str) -> None:
+        with self._mode_lock:
+            self._mode_changes.append((t, name))
+
+    def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None:
+        """Attitude interpolated at time t (``MavLink`` can also wait for a sample after t)."""
+        v = self.attitude.at(t, max_hold_s=max_hold_s)
+        return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
+
+    def mode_at(self, t: float) -> str:
+        """The flight mode the autopilot had announced at time t ("" before its first announcement)."""
+        with self._mode_lock:
+            name = ""
+            for t_change, m in self._mode_changes:
+                if t_change > t:
+                    break
+                name = m
+            return name
+
+    def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None:
+        v = self.local_pos.at(t, max_hold_s=max_hold_s)
+        return None if v is None else v[0:3]
+
+    def global_position_at(self, t: float, max_hold_s: float = 1.0):
+        return self.global_pos.at(t, max_hold_s=max_hold_s)
 
 
 class AutopilotLink(Protocol):
@@ -35,17 +153,15 @@ class AutopilotLink(Protocol):
     def send_target_relative(self, fields: dict) -> bool: ...
 
 
-class SimLink:
+class SimLink(LinkState):
     """An autopilot in the loop's own process (see the module docstring). Its clock is the loop's, offset
     by ``boot_offset_s`` (so LANDING_TARGET's ``time_usec`` is checked against a clock of its own)."""
 
     def __init__(self, boot_offset_s: float = 5.0, mode: str = "LAND"):
+        super().__init__(5000)
         self.connected = True
         self.mode = mode
-        self._modes: list[tuple[float, str]] = [(-math.inf, mode)]
-        self.attitude = History(5000, angle_cols=(0, 1, 2))
-        self.local_pos = History(5000)
-        self.global_pos = History(5000)
+        self._mode_changed(-math.inf, mode)
         self.boot_offset_s = float(boot_offset_s)
         self.sent: list[dict] = []
         self.sent_relative: list[dict] = []
@@ -62,32 +178,13 @@ class SimLink:
         self.global_pos.add(float(t), (lat, lon, alt, rel_alt))
 
     def set_mode(self, t: float, mode: str) -> None:
-        self._modes.append((float(t), mode))
+        self._mode_changed(float(t), mode)
         self.mode = mode
 
     # ------------------------------------------------------------------ what the loop asks
     @property
     def offset_s(self) -> float | None:
         return self.boot_offset_s
-
-    def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None:
-        v = self.attitude.at(t, max_hold_s=max_hold_s)
-        return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
-
-    def mode_at(self, t: float) -> str:
-        name = ""
-        for t_change, m in self._modes:
-            if t_change > t:
-                break
-            name = m
-        return name
-
-    def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None:
-        v = self.local_pos.at(t, max_hold_s=max_hold_s)
-        return None if v is None else v[0:3]
-
-    def global_position_at(self, t: float, max_hold_s: float = 1.0):
-        return self.global_pos.at(t, max_hold_s=max_hold_s)
 
     def to_autopilot_us(self, t_local: float) -> int | None:
         return max(0, int(round((t_local + self.boot_offset_s) * 1e6)))
@@ -110,4 +207,4 @@ class SimLink:
         self.connected = False
 
 
-__all__ = ["AutopilotLink", "SimLink"]
+__all__ = ["AttitudeSample", "History", "LinkState", "AutopilotLink", "SimLink"]

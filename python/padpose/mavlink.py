@@ -24,17 +24,15 @@ LANDING_TARGET (:func:`padpose.targets.landing_target_fields`):
 """
 from __future__ import annotations
 
-import bisect
 import math
 import os
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
 from .clocksync import ClockSync
+from .link import AttitudeSample, History, LinkState  # noqa: F401 - re-exported: the link's value types
 from .streams import StreamKeeper, default_needs, warning_text
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere: MAVLink 2 (signing, extensions)
@@ -46,13 +44,6 @@ def _mavutil():
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise ImportError(f"padpose MAVLink needs pymavlink: pip install pymavlink ({exc})") from exc
     return mavutil
-
-
-@dataclass
-class AttitudeSample:
-    roll: float
-    pitch: float
-    yaw: float
 
 
 def quat_to_euler(q0: float, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
@@ -87,74 +78,6 @@ def attitude_sample_ok(rpy, prev=None, t: float | None = None) -> bool:
                 if d > MAX_BODY_RATE * dt + 0.05:
                     return False
     return True
-
-
-class History:
-    """Time-ordered samples (t, vector) with linear interpolation; angles columns unwrapped."""
-
-    def __init__(self, maxlen: int = 1000, angle_cols: tuple[int, ...] = ()):
-        self.t: deque[float] = deque(maxlen=maxlen)
-        self.v: deque[np.ndarray] = deque(maxlen=maxlen)
-        self.angle_cols = angle_cols
-        self.lock = threading.Lock()
-
-    def clear(self) -> None:
-        with self.lock:
-            self.t.clear()
-            self.v.clear()
-
-    def add(self, t: float, v) -> None:
-        v = np.asarray(v, dtype=float)
-        with self.lock:
-            if self.t and t <= self.t[-1]:
-                if t == self.t[-1]:
-                    self.v[-1] = v
-                    return
-                # out of order: insert in place (rare; small deque). A full deque drops its oldest first
-                # (deque.insert raises on a full deque).
-                if len(self.t) == self.t.maxlen:
-                    self.t.popleft()
-                    self.v.popleft()
-                    if not self.t or t < self.t[0]:
-                        return  # older than everything kept
-                i = bisect.bisect(list(self.t), t)
-                self.t.insert(i, t)
-                self.v.insert(i, v)
-                return
-            self.t.append(t)
-            self.v.append(v)
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    def latest(self):
-        with self.lock:
-            return (self.t[-1], self.v[-1].copy()) if self.t else (None, None)
-
-    def at(self, t: float, max_hold_s: float = 0.1, max_gap_s: float = 0.5):
-        """Value at t: interpolated between the samples around t; the last sample when t is at most
-        ``max_hold_s`` after it; None when t is outside the history or the bracketing gap is too long."""
-        with self.lock:
-            if not self.t:
-                return None
-            ts = list(self.t)
-            i = bisect.bisect_right(ts, t)
-            if i == 0:
-                return None
-            if i == len(ts):
-                return self.v[-1].copy() if t - ts[-1] <= max_hold_s else None
-            t0, t1 = ts[i - 1], ts[i]
-            if t1 - t0 > max_gap_s:
-                return None
-            a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
-            v0, v1 = self.v[i - 1], self.v[i].copy()
-            for c in self.angle_cols:
-                d = v1[c] - v0[c]
-                v1[c] = v0[c] + (d + math.pi) % (2 * math.pi) - math.pi
-            out = (1 - a) * v0 + a * v1
-            for c in self.angle_cols:
-                out[c] = (out[c] + math.pi) % (2 * math.pi) - math.pi
-            return out
 
 
 def load_signing_key(path: str) -> bytes:
@@ -222,7 +145,7 @@ def flight_mode_name(autopilot: int, vehicle_type: int, base_mode: int, custom_m
     return f"MODE({int(custom_mode)})"
 
 
-class MavLink:
+class MavLink(LinkState):
     """One autopilot link with its receive thread. Thread-safe sends."""
 
     def __init__(self, url: str, autopilot: str = "ardupilot", source_system: int = 1,
@@ -244,15 +167,10 @@ class MavLink:
         self.link_timeout_s = link_timeout_s
         self.on_event = on_event
         n = int(max(100, history_s * 200))
-        self.attitude = History(n, angle_cols=(0, 1, 2))
-        self.local_pos = History(n)      # x y z vx vy vz (NED, m, m/s)
-        self.global_pos = History(n)     # lat lon (deg) alt relative_alt (m)
-        self.distance = History(n)       # metres
+        LinkState.__init__(self, n)
         self.clock = ClockSync()          # autopilot boot clock against the local Unix clock (TIMESYNC)
         self.rtt_s: float | None = None
         self.mode = ""
-        self._mode_changes: deque = deque(maxlen=64)  # (local time of the HEARTBEAT, new mode name)
-        self._mode_lock = threading.Lock()
         self.armed = False
         self.connected = False
         self.counts = {"received": 0, "bad_attitude": 0, "bad_position": 0, "reconnects": 0, "sent_targets": 0,
@@ -398,8 +316,7 @@ class MavLink:
                 except Exception:  # noqa: BLE001
                     pass
             if name != self.mode:
-                with self._mode_lock:
-                    self._mode_changes.append((t_rx, name))
+                self._mode_changed(t_rx, name)
             self.mode = name
             self.armed = bool(msg.base_mode & self.mav.MAV_MODE_FLAG_SAFETY_ARMED)
         elif mtype == "TIMESYNC":
@@ -586,23 +503,6 @@ class MavLink:
                     self._new_attitude.wait(left)
         v = self.attitude.at(t, max_hold_s=max_hold_s)
         return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
-
-    def mode_at(self, t: float) -> str:
-        """The flight mode the autopilot had announced at local time t ("" before its first HEARTBEAT)."""
-        with self._mode_lock:
-            name = ""
-            for t_change, m in self._mode_changes:
-                if t_change > t:
-                    break
-                name = m
-            return name
-
-    def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None:
-        v = self.local_pos.at(t, max_hold_s=max_hold_s)
-        return None if v is None else v[0:3]
-
-    def global_position_at(self, t: float, max_hold_s: float = 1.0):
-        return self.global_pos.at(t, max_hold_s=max_hold_s)
 
 
 # ----------------------------------------------------------------------------- TARGET_RELATIVE (PX4's VTE)
