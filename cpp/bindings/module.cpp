@@ -13,6 +13,7 @@ void bind_sharp(py::module_& m);
 void bind_sensor(py::module_& m);
 void bind_threads(py::module_& m);
 void bind_plane(py::module_& m);
+void bind_edgetrack(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
@@ -27,4 +28,5 @@ PYBIND11_MODULE(_core, m) {
     bind_sensor(m);
     bind_threads(m);
     bind_plane(m);
+    bind_edgetrack(m);
 }

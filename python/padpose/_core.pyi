@@ -146,6 +146,85 @@ class CornerOptions:
     work_max_px: float
 
 
+class EdgeTrack:
+    """What track_edges gives: pose (a PoseEstimate) and the pad's projected corners."""
+    def __init__(self) -> None: ...
+    @property
+    def colour_spread(self) -> float: ...
+    @property
+    def corners(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def edge_points(self) -> list[int]: ...
+    @property
+    def found(self) -> bool: ...
+    @property
+    def label_margin(self) -> float: ...
+    @property
+    def labelled(self) -> bool: ...
+    @property
+    def matched(self) -> int: ...
+    @property
+    def point_edges(self) -> list[int]: ...
+    @property
+    def points(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def pose(self) -> PoseEstimate: ...
+    @property
+    def quadrants_seen(self) -> int: ...
+    @property
+    def range_residual(self) -> float: ...
+    @property
+    def range_used(self) -> bool: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def rounds(self) -> int: ...
+    @property
+    def samples(self) -> int: ...
+
+
+class EdgeTrackOptions:
+    """Options of track_edges (units and ranges: padpose/edgetrack.hpp)."""
+    def __init__(self) -> None: ...
+    chroma_weight: float
+    colour_tolerance: float
+    edge_bias_px: float
+    end_margin_px: float
+    huber_k: float
+    max_colour_spread: float
+    max_position_sigma_frac: float
+    max_range_residual: float
+    max_rotation_sigma_deg: float
+    max_samples_per_edge: int
+    min_contrast: float
+    min_edge_points: int
+    min_label_margin: float
+    min_match_fraction: float
+    min_quadrants: int
+    outlier_sigmas: float
+    plateau_px: float
+    refine_search_px: float
+    rounds: int
+    sample_spacing_px: float
+    search_m: float
+    search_max_px: float
+    search_min_px: float
+    solver_iterations: int
+    tone: ToneCurve
+
+
+class PadEdge:
+    top: ClassVar[PadEdge]
+    right: ClassVar[PadEdge]
+    bottom: ClassVar[PadEdge]
+    left: ClassVar[PadEdge]
+    vertical: ClassVar[PadEdge]
+    horizontal: ClassVar[PadEdge]
+    value: int
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+
+
 class PadModel:
     """Landing pad: size (m) and quadrant colours TL, TR, BL, BR."""
     def __init__(self, width_m: float, height_m: float, quadrants: list[str] = ..., name: str = ...) -> None: ...
@@ -274,6 +353,14 @@ class PoseOptions:
     refine: bool
 
 
+class RangeReading:
+    """A rangefinder's distance (m) from the camera along the body's down axis to the ground, and its 1-sigma (m)."""
+    def __init__(self, distance_m: float, sigma_m: float) -> None: ...
+    def __repr__(self) -> str: ...
+    distance_m: float
+    sigma_m: float
+
+
 class SensorModel:
     """Optics, sensor and ISP of one camera (defaults: Raspberry Pi camera v2 at 640x480)."""
     def __init__(self) -> None: ...
@@ -367,6 +454,9 @@ def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad:
 def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: SharpOptions = ...) -> PadObservation:
     """Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation as detect_corners. Bad input raises ValueError; no pad is found=False."""
 
+def distortion_max_radius2(camera: Camera) -> float:
+    """Squared normalised radius where the camera's radial distortion stops growing (inf: never)."""
+
 def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ..., point_sigma_px: Optional[list[float]] = ...) -> PoseEstimate:
     """Camera pose from N >= 4 pixel points of pad model points (z = 0); point_sigma_px (one per point, e.g. PadObservation.point_sigma_px) weighs them by their relative noise."""
 
@@ -451,6 +541,9 @@ def to_gray(image: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
 
 def tone_table(encoded: list[float]) -> ToneCurve:
     """A table tone curve: encoded levels (0-1) at evenly spaced linear values 0 .. 1, strictly increasing."""
+
+def track_edges(image: numpy.typing.ArrayLike, camera: Camera, pad: PadModel, R_cam_pad: numpy.typing.ArrayLike, t_cam_pad: numpy.typing.ArrayLike, attitude: Attitude | None = ..., range: RangeReading | None = ..., options: EdgeTrackOptions = ..., pose_options: PoseOptions = ...) -> EdgeTrack:
+    """Refines a predicted pose (R_cam_pad, t_cam_pad) of a quadrant pad, also partly out of view, by aligning its edges to the image, with the autopilot's attitude and a RangeReading as priors. Bad input raises ValueError; a pad not where predicted, or edges that do not fix the pose, is found=False with a reason."""
 
 def version() -> str:
     """Library version string."""

@@ -169,3 +169,80 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
         return res
     again.second_look = True
     return again
+
+
+RANGE_SIGMA_FRAC = 0.02  # a bare range_m number gets this 1-sigma, as a fraction of the distance (small lidars:
+RANGE_SIGMA_MIN_M = 0.02  # about 2 %), and never less than this, m (their centimetre floor near the ground)
+
+
+def _range_reading(range_m):
+    if range_m is None or isinstance(range_m, _core.RangeReading):
+        return range_m
+    if isinstance(range_m, (tuple, list)):
+        if len(range_m) != 2:
+            raise ValueError("range_m needs (distance_m, sigma_m), a number or a RangeReading")
+        d, s = (float(v) for v in range_m)
+    else:
+        try:
+            d = float(range_m)
+        except (TypeError, ValueError):
+            raise ValueError(f"range_m must be a number, (distance_m, sigma_m) or a RangeReading, "
+                             f"got {type(range_m).__name__}") from None
+        s = max(RANGE_SIGMA_FRAC * d, RANGE_SIGMA_MIN_M) if math.isfinite(d) else d
+    return _core.RangeReading(d, s)  # the core refuses a distance or sigma that is not positive and finite
+
+
+def _prior_pose(prior):
+    if isinstance(prior, FrameResult) and not prior.found:
+        raise ValueError(f"prior is a frame where the pad was not found ({prior.reason or 'no pose'})")
+    pose = prior.pose if isinstance(prior, FrameResult) else prior
+    if pose is not None and hasattr(pose, "R_cam_pad") and hasattr(pose, "t_cam_pad"):
+        return np.asarray(pose.R_cam_pad, float), np.asarray(pose.t_cam_pad, float)
+    if isinstance(prior, (tuple, list)) and len(prior) == 2:
+        try:
+            return np.asarray(prior[0], float), np.asarray(prior[1], float)
+        except (TypeError, ValueError):
+            pass
+    raise ValueError("prior must be a pose (R_cam_pad, t_cam_pad: a PoseEstimate, a FrameResult with a pose, "
+                     f"or a pair), got {type(prior).__name__}")
+
+
+def track_frame(image, camera, pad, prior, attitude=None, range_m=None, pose_options=None,
+                options=None) -> FrameResult:
+    """The pad's pose from its edges near a predicted pose (``_core.track_edges``): for a tracked frame, also
+    when the pad overfills the view (below about 1.5 m on the Pi camera) and the corner stage has no outline.
+
+    ``prior``: the prediction, a ``_core.PoseEstimate`` (the last frame's pose or a filter's), a found
+    ``FrameResult``, or a pair ``(R_cam_pad, t_cam_pad)``. ``attitude``: None or ``_core.Attitude`` (radians):
+    roll and pitch become a prior of ``pose_options.attitude_sigma_deg``. ``range_m``: the rangefinder's
+    distance along the body's down axis: None, a ``_core.RangeReading``, ``(distance_m, sigma_m)``, or a number
+    (1-sigma ``RANGE_SIGMA_FRAC`` of it, at least ``RANGE_SIGMA_MIN_M``). Without an outer side of the pad in
+    view the inner lines do not fix the distance, and without a range the frame is refused. ``options``:
+    ``_core.EdgeTrackOptions``.
+
+    Returns a ``FrameResult`` as ``estimate_frame`` does: ``observation`` is the ``_core.EdgeTrack`` (its
+    ``corners`` are the pad's four corners through the pose, also outside the image, for
+    ``padpose.gates.pad_size_px`` and the tracker; ``edge_points`` per edge), ``bbox`` the part of the image the
+    pad covers, ``ms`` ``{"track": ...}``. Bad input raises ValueError; a pad that is not where predicted, or
+    edges that do not fix the pose, is ``found=False`` with the reason."""
+    R, t = _prior_pose(prior)
+    rr = _range_reading(range_m)
+    popt = pose_options or _core.PoseOptions()
+    eopt = options or _core.EdgeTrackOptions()
+    t0 = time.perf_counter()
+    tr = _core.track_edges(image, camera, pad, R, t, attitude, rr, eopt, popt)
+    ms = {"track": (time.perf_counter() - t0) * 1e3}
+    bbox = None
+    c = np.asarray(tr.corners, float)
+    c = c[np.isfinite(c).all(axis=1)]
+    if len(c):
+        h, w = np.asarray(image).shape[:2]
+        x0, y0 = np.clip(c.min(axis=0), [0, 0], [w - 1, h - 1])
+        x1, y1 = np.clip(c.max(axis=0), [0, 0], [w - 1, h - 1])
+        bbox = [float(x0), float(y0), float(x1 - x0), float(y1 - y0)]
+    pose = tr.pose
+    if not tr.found:
+        return FrameResult(False, tr.reason, bbox, tr, pose, ms)
+    if not all(math.isfinite(v) for v in np.asarray(pose.position_m)) or bbox is None:
+        return FrameResult(False, "pose is not finite", bbox, tr, pose, ms)
+    return FrameResult(True, "", bbox, tr, pose, ms)
