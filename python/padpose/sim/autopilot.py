@@ -6,7 +6,8 @@
 It is the autopilot side of the link, over pymavlink: HEARTBEAT (1 Hz, an ArduCopter in LAND), and at
 ``--rate`` Hz the flight's ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at the current time,
 interpolated between the frames of ``frames.jsonl`` (``t`` = now - T0: frame 0 at T0, as
-``padpose run --start-time T0`` stamps it); it answers TIMESYNC on its own boot clock. Local NED has its
+``padpose run --start-time T0`` stamps it); it answers TIMESYNC on its own boot clock and accepts the
+loop's MAV_CMD_SET_MESSAGE_INTERVAL (the streams already come at ``--rate``). Local NED has its
 origin at the pad's centre with N = the pad's +y and E = its +x (the demo's "pad NED"). Each
 LANDING_TARGET it receives is compared with the truth at the time the message describes: the pad centre
 in body FRD (ArduPilot's MAV_FRAME_BODY_FRD), and the summary gives the error in % of the distance.
@@ -90,7 +91,7 @@ def compare(received: list[dict], flight: Flight, boot0: float, t0: float) -> di
     return out
 
 
-def serve(flight: Flight, url: str, t0: float, rate_hz: float = 50.0, linger_s: float = 3.0, out=None,
+def serve(flight: Flight, url: str, t0: float, rate_hz: float = 100.0, linger_s: float = 3.0, out=None,
           say=print) -> dict:
     """Plays the flight until ``linger_s`` after its last frame; returns the comparison (:func:`compare`)."""
     from pymavlink import mavutil
@@ -131,6 +132,9 @@ def serve(flight: Flight, url: str, t0: float, rate_hz: float = 50.0, linger_s: 
                 kind = msg.get_type()
                 if kind == "TIMESYNC" and msg.tc1 == 0:
                     conn.mav.timesync_send(int((time.time() - boot0) * 1e9), msg.ts1)
+                elif kind == "COMMAND_LONG":  # the loop asks for its streams: they already come at rate_hz
+                    ok = msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
+                    conn.mav.command_ack_send(msg.command, mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_UNSUPPORTED)
                 elif kind == "LANDING_TARGET":
                     d = msg.to_dict()
                     d["q"] = list(d["q"])
@@ -161,7 +165,8 @@ def main(argv=None) -> int:
                     help="Unix time of the flight's first frame: padpose run's --start-time (default: now + 5 s)")
     ap.add_argument("--url", default="udpin:127.0.0.1:14550",
                     help="where to listen (default %(default)s: padpose run's default --mavlink udpout:127.0.0.1:14550)")
-    ap.add_argument("--rate", type=float, default=50.0, help="ATTITUDE and position messages per second (default 50)")
+    ap.add_argument("--rate", type=float, default=100.0,
+                    help="ATTITUDE and position messages per second (default 100: what the flight loop asks for)")
     ap.add_argument("--linger", type=float, default=3.0, help="seconds to stay after the last frame (default 3)")
     ap.add_argument("--out", default=None, help="write each LANDING_TARGET received as a JSON line to this file")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
