@@ -26,3 +26,13 @@ def test_the_legend_sits_beside_the_plot_area():
     is_red = np.all(img == red, axis=2)
     assert is_red.sum() > 0
     assert not is_red[y:y + h + 1, x:x + w + 1].any()  # nothing of the legend inside the plot area
+
+
+def test_values_beyond_the_limits_stay_inside_the_plot_area():
+    blue = (200, 0, 0)
+    img = plot.chart([{"x": [1, 2, 3], "y": [0.5, 9.0, -4.0], "colour": blue, "style": "dots"},
+                      {"x": [0, 4], "y": [-10, 10], "colour": blue}], width=400, height=300, ylim=(0.0, 1.0),
+                     legend=False)
+    (x, y, w, h), _ = plot.chart_layout(400, 300, [])
+    ys, xs = np.nonzero(np.all(img == blue, axis=2))
+    assert ys.size and ys.min() >= y - 1 and ys.max() <= y + h + 1 and xs.min() >= x - 1 and xs.max() <= x + w + 1

@@ -164,15 +164,16 @@ def chart(series, *, width=640, height=400, title="", xlabel="", ylabel="", xlim
             lab = _fmt_tick(yv, yticks)
             text(img, lab, left - 6 - 6 * len(lab), int(py) - 3, dark)
     box(img, (left, top, pw, ph), dark)
-    for s in series:
+    for s in series:  # inside the plot area only: values beyond xlim / ylim are not drawn over the axes
         u, v = to_px(s["x"], s["y"])
         col = s.get("colour", (0, 0, 0))
         if s.get("style", "line") == "dots":
             for a, b in zip(u, v):
-                if np.isfinite(a) and np.isfinite(b):
+                if left <= a <= left + pw and top <= b <= top + ph:
                     fill_rect(img, a - 1, b - 1, 3, 3, col)
         else:
-            polyline(img, np.c_[u, v], col, thickness=s.get("thickness", 2))
+            polyline(img, np.c_[np.clip(u, left, left + pw), np.clip(v, top, top + ph)], col,
+                     thickness=s.get("thickness", 2))
     text(img, title, left, 8, (0, 0, 0))
     text(img, xlabel, left + pw // 2 - 3 * len(xlabel), height - 14, dark)
     if ylabel:
