@@ -390,8 +390,8 @@ class FlightLoop:
         if reasons:
             rec["gates"] = reasons
             return rec
-        # Step 4: into the filter's frame (level, NED axes).
-        t_cam = np.asarray(pose.t_cam_pad, float).reshape(3)
+        # Step 4: the point to land on (the pad's centre, or its touchdown_m) into the filter's frame (level, NED axes).
+        t_cam = self._touchdown_in_camera(pose)
         t_body = self.mount @ t_cam
         M = self.mount.copy()
         R_nb = None
@@ -414,11 +414,17 @@ class FlightLoop:
         accepted = self.kf.update(tc, z, cov)
         rec["nis"] = round(self.kf.last_nis, 3)
         if not accepted:
-            rec["gates"] = [f"jump (innovation {self.kf.last_nis:.1f} > {self.kf.opt.gate_chi2:g})"]
+            rec["gates"] = [f"position jump (the pad moved {self.kf.last_nis ** 0.5:.1f} sigma from where the track "
+                            f"predicted it, {self.kf.opt.gate_chi2 ** 0.5:.1f} allowed)" if self.kf.initialised else
+                            f"position jump ({self.kf.opt.reset_after} in a row: the track is dropped and the next "
+                            "find starts a new one)"]
             return rec
         if not self.kf.confirmed:
             rec["gates"] = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
             return rec
+        if cfg["mavlink.target_relative"] and link is not None and R_nb is not None:
+            # PX4's Vision Target Estimator takes the measurement itself, at its capture time.
+            self._send_target_relative(rec, tc, pose, R_nb)
         # Step 5: predict to the send time; the message describes the target at that time.
         if link is None:
             rec["gates"] = ["no MAVLink link (nothing to send to)"]
@@ -460,6 +466,27 @@ class FlightLoop:
         else:
             rec["gates"] = ["link down: LANDING_TARGET not sent"]
         return rec
+
+    def _touchdown_in_camera(self, pose) -> np.ndarray:
+        """Where to land in the camera frame: the pad's centre moved by its ``touchdown_m`` (pad frame)."""
+        tx, ty = self.pad.touchdown_m
+        t = np.asarray(pose.t_cam_pad, float).reshape(3)
+        if tx or ty:
+            t = t + np.asarray(pose.R_cam_pad, float) @ np.array([tx, ty, 0.0])
+        return t
+
+    def _send_target_relative(self, rec, tc, pose, R_nb) -> None:
+        from .mavlink import target_relative_fields
+
+        corners = np.asarray(rec.get("corners") or [], float).reshape(-1, 2)
+        r_px = float(np.mean(np.linalg.norm(corners - corners.mean(0), axis=1))) if len(corners) >= 4 else 0.0
+        # The pad's yaw in the image is fixed to about (corner noise) / (corner radius) radians; three times
+        # that covers the rotation error of 90 % of the frames in tests/test_target_relative.py (once: 70 %).
+        yaw_std = 3.0 * max(float(pose.pixel_sigma_px), 0.1) / r_px if r_px > 0 else math.pi
+        fields = target_relative_fields(tc, self._touchdown_in_camera(pose), pose.t_cov, pose.R_cam_pad,
+                                        R_nb @ self.mount, yaw_std)
+        if self.link.send_target_relative(fields):
+            rec["sent_target_relative"] = fields
 
     def run(self, max_frames: int | None = None) -> LoopStats:
         if isinstance(self.detector, NoDetector):
