@@ -54,7 +54,7 @@ class ExactPipeline:
     def reset(self):
         pass
 
-    def process(self, image, attitude=None, box=None, prior=None):
+    def process(self, image, attitude=None, box=None, prior=None, range_m=None):
         tr = truth(self.t)
         C = np.asarray(tr["C"], float)
         if self.index in self.jump_at:

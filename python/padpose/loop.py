@@ -33,6 +33,16 @@ from .gates import GateOptions, attitude_gates, pose_gates
 from .pipeline import NoDetector, Pipeline, TruthBoxes, make_box_source  # noqa: F401 - the loop's box providers
 
 
+RANGE_SIGMA_FRAC = 0.03  # the rangefinder's 1-sigma as the flight loop gives it to the edge tracker: 3 % of the
+RANGE_SIGMA_MIN_M = 0.06  # distance, at least 6 cm (SITL's sonar reads 9 cm off the camera's height and lags
+                          # in a descent; hobby lidars and sonars hold a few cm)
+
+
+def range_reading(distance_m: float):
+    """The rangefinder's distance with the sigma the flight loop trusts it to."""
+    return (distance_m, max(RANGE_SIGMA_FRAC * distance_m, RANGE_SIGMA_MIN_M))
+
+
 @dataclass
 class LoopStats:
     frames: int = 0
@@ -78,6 +88,7 @@ class FrameRecord:
     t_ref: float | None = None            # the instant the sent target describes
     sent_target_relative: dict | None = None  # the TARGET_RELATIVE fields sent
     frame_file: str | None = None         # the saved frame, relative to the log folder
+    range_m: float | None = None          # the rangefinder's distance at capture, m (when fitted)
 
     _ALWAYS = ("index", "name", "t_capture", "gates", "sent")
 
@@ -198,10 +209,13 @@ class FlightLoop:
         # Step 3: the pipeline: a box (held, or the detector's candidates, best first), corners and pose.
         if isinstance(self.detector, TruthBoxes):
             self.detector.set_frame(frame)
+        rng = link.distance.at(tc, max_hold_s=0.2) if link is not None else None  # the rangefinder, when fitted
+        if rng is not None:
+            rec.range_m = round(float(rng[0]), 4)
         t0 = time.perf_counter()
-        fr = self.pipeline.process(frame.image, prior)
+        fr = self.pipeline.process(frame.image, prior, range_m=None if rng is None else range_reading(float(rng[0])))
         rec.box = fr.step.to_json()
-        if fr.step.box is None:
+        if fr.step.box is None and not fr.found:
             rec.gates = [fr.reason]
             return rec
         rec.ms_estimate = round(1e3 * (time.perf_counter() - t0) - fr.step.ms, 2)

@@ -180,14 +180,15 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
 # ----------------------------------------------------------------------------- boxes and where they came from
 METHODS = ("lines", "paper", "sharp")  # the corner methods: the core's two, and Sharp et al.'s
 
-GIVEN, TRACKED, DETECTOR, NONE = "given", "tracked", "detector", "none"
+GIVEN, TRACKED, DETECTOR, NONE, EDGES = "given", "tracked", "detector", "none", "edges"
+EDGE_TRACK_FRAMES = 3  # the edge tracker takes over for at most this many frames after the last find
 
 
 @dataclass
 class BoxStep:
     """Where a frame's box came from, as the flight log records it (``to_json``)."""
 
-    source: str                       # given | tracked | detector | none
+    source: str                       # given | tracked | detector | none | edges (the edge tracker, no box)
     box: object | None = None         # the padpose.Box the result came from (the box replay must use)
     score: float | None = None        # the detector's score of that box
     ms: float = 0.0                   # the detector's time on this frame, ms
@@ -196,6 +197,7 @@ class BoxStep:
     fallback_from: str | None = None  # "tracked": the held box lost the pad and the detector ran on this frame
     detector_runs: int = 0            # the detector's runs so far in this pipeline
     reason: str = ""                  # why there is no box
+    edges_refused: str | None = None  # the edge tracker was tried on this frame and refused it: why
 
     def to_json(self) -> dict:
         out: dict = {"source": self.source, "score": self.score, "ms": round(self.ms, 3)}
@@ -212,6 +214,8 @@ class BoxStep:
             out["detector_runs"] = self.detector_runs
         if self.reason:
             out["reason"] = self.reason
+        if self.edges_refused:
+            out["edges_refused"] = self.edges_refused
         return out
 
 
@@ -283,12 +287,17 @@ class Pipeline:
     ``NoDetector``, the ONNX detector) or None (boxes are then always given). ``track``: hold the pad's
     box between frames (``padpose.tracker.Tracker``: the detector runs only when the pad is lost, or every
     ``max_tracked`` frames) -- off for a truth or no detector. ``candidates``: the detector's boxes the
-    corner stage tries, best first, until one is a pad. ``method``: lines, paper or sharp."""
+    corner stage tries, best first, until one is a pad. ``method``: lines, paper or sharp.
+
+    ``edge_track``: when the held pad is not found by its corners (below about 1.5 m it overfills the view),
+    its pose is refined from the edges that are still in view, from the last found pose, for up to
+    ``EDGE_TRACK_FRAMES`` frames (:func:`track_frame`; with a rangefinder's distance when an outer side is
+    not in view)."""
 
     def __init__(self, camera, pad, *, method: str = "lines", detector=None, track: bool = True,
                  candidates: int | None = None, corner_options=None, pose_options=None,
                  second_look: float | None = SECOND_LOOK, max_tracked: int = 0, margin: float = 1.0,
-                 max_reprojection_px: float = 2.0):
+                 max_reprojection_px: float = 2.0, edge_track: bool = True, edge_options=None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
         from .detect import CANDIDATES
@@ -311,11 +320,44 @@ class Pipeline:
             self.tracker = Tracker(detector, max_reprojection_px=max_reprojection_px, max_tracked=max_tracked,
                                    margin=margin)
         self.detector_runs = 0
+        self.edge_track = bool(edge_track) and method != "sharp" and pad.has_quadrants()
+        self.edge_options = edge_options
+        self._last_pose = None        # the last found pose, the edge tracker's prior
+        self._since_found = 1 << 30   # frames since it
+        self._edges_first = False     # the last find was the edge tracker's, or its outline left the image
+        self._edges_refused = None    # why the edge tracker refused this frame
 
     def reset(self) -> None:
         """Forget the held pad (the next frame goes to the detector)."""
         if self.tracker is not None:
             self.tracker.reset()
+        self._last_pose = None
+        self._since_found = 1 << 30
+
+    def _remember(self, res: FrameResult, shape=None) -> FrameResult:
+        if res.found and res.pose is not None:
+            self._last_pose, self._since_found = res.pose, 0
+            c = np.asarray(getattr(res.observation, "corners", []), float).reshape(-1, 2)
+            outside = shape is not None and len(c) and (c.min() < 0 or (c[:, 0] > shape[1] - 1).any()
+                                                         or (c[:, 1] > shape[0] - 1).any())
+            self._edges_first = res.step is not None and res.step.source == EDGES or bool(outside)
+        else:
+            self._since_found += 1
+            self._edges_first = False
+        return res
+
+    def _track_edges(self, image, attitude, range_m) -> FrameResult | None:
+        """The edge tracker from the last found pose, or None when it is not to be tried."""
+        if not self.edge_track or self._last_pose is None or self._since_found >= EDGE_TRACK_FRAMES:
+            return None
+        try:
+            res = track_frame(image, self.camera, self.pad, self._last_pose, attitude, range_m, self.pose_options,
+                              self.edge_options)
+        except ValueError:
+            return None
+        res.step = BoxStep(EDGES, reason="" if res.found else res.reason)
+        self._edges_refused = None if res.found else res.reason
+        return res
 
     def estimate(self, image, box, attitude=None, prior=None) -> FrameResult:
         """Corners and pose in one box by the pipeline's method (no detector, no tracker)."""
@@ -326,16 +368,23 @@ class Pipeline:
         return estimate_frame(image, box, self.camera, self.pad, attitude=attitude, corner_options=self.corner_options,
                               pose_options=self.pose_options, prior_corners=prior, second_look=self.second_look)
 
-    def process(self, image, attitude=None, box=None, prior=None) -> FrameResult:
+    def process(self, image, attitude=None, box=None, prior=None, range_m=None) -> FrameResult:
         """One frame. ``attitude``: None or ``_core.Attitude`` (radians: roll and pitch are the pose's
         prior). ``box`` (x, y, w, h or a Box): use it, with ``prior`` (a held outline) refined first; else
-        the tracker's held box or the detector's candidates. The result's ``step`` says where its box came
-        from; a frame without a box is ``found=False`` with the reason."""
+        the tracker's held box or the detector's candidates, and the edge tracker for a held pad the corners
+        do not give (``range_m``: the rangefinder's distance, see :func:`track_frame`). The result's ``step``
+        says where its box came from; a frame without a box is ``found=False`` with the reason."""
         if box is not None:
             b = _box(box)
             res = self.estimate(image, b, attitude, prior)
             res.step = BoxStep(GIVEN, b, prior=prior)
             return res
+        self._edges_refused = None
+        if self._edges_first:
+            # The pad overfills the view: its edges first (the corner stage would refuse it after a search).
+            edges = self._track_edges(image, attitude, range_m)
+            if edges is not None and edges.found:
+                return self._after_edges(edges, np.asarray(image).shape)
         if self.detector is None:
             return FrameResult(False, "no box: no detector and no box given", step=BoxStep(NONE, reason="no detector"))
         if isinstance(self.detector, NoDetector):
@@ -353,9 +402,13 @@ class Pipeline:
             boxes = [d.box for d in dets[:self.candidates]]
         self.detector_runs += int(step.source != TRACKED)
         if not boxes:
+            edges = None if self._edges_first else self._track_edges(image, attitude, range_m)
+            if edges is not None and edges.found:
+                return self._after_edges(edges, np.asarray(image).shape)
             step.reason = "the detector found nothing"
             step.detector_runs = self.detector_runs
-            return FrameResult(False, "no box: the detector found nothing", step=step)
+            step.edges_refused = self._edges_refused
+            return self._remember(FrameResult(False, "no box: the detector found nothing", step=step))
 
         def estimate(b, outline=None):
             return self.estimate(image, b, attitude, outline)
@@ -384,9 +437,22 @@ class Pipeline:
                 step.score = float(dets[k].score)
         res.step = step
         res.ms["detect"] = step.ms
+        step.edges_refused = self._edges_refused
+        if not res.found and not self._edges_first:
+            edges = self._track_edges(image, attitude, range_m)
+            if edges is not None and edges.found:
+                edges.ms["detect"] = step.ms
+                return self._after_edges(edges, np.asarray(image).shape)
+            step.edges_refused = self._edges_refused
         if self.tracker is not None:
             self.tracker.update(res)
-        return res
+        return self._remember(res, np.asarray(image).shape)
+
+    def _after_edges(self, res: FrameResult, shape) -> FrameResult:
+        res.step.detector_runs = self.detector_runs
+        if self.tracker is not None:
+            self.tracker.update(res)  # the held box follows the pad's projected outline, partly outside the image
+        return self._remember(res, shape)
 
 
 RANGE_SIGMA_FRAC = 0.02  # a bare range_m number gets this 1-sigma, as a fraction of the distance (small lidars:
