@@ -119,3 +119,84 @@ def test_unpickled_and_loaded_uint8_images_are_accepted(camera, pad, tmp_path):
         assert res.found, res.reason
         err = np.linalg.norm(np.asarray(res.observation.corners) - np.asarray(pad_truth(camera, pad, R, C)["corners_px"]), axis=1)
         assert err.mean() < 0.3
+
+
+# ----------------------------------------------------------------------------- hostile values (issue 15)
+@pytest.mark.parametrize("side", [1e6, 1e20, 1e300, 1e308])
+def test_a_huge_finite_box_is_value_error(camera, pad, side):
+    img = grey_frame()
+    with pytest.raises(ValueError, match="times the 640x480 image"):
+        pp.detect_corners(img, pp.Box(0, 0, side, side), camera, pad)
+    with pytest.raises(ValueError, match="times the 640x480 image"):
+        pp.detect_corners_sharp(img, pp.Box(0, 0, side, side), camera, pad)
+    with pytest.raises(ValueError, match="times the 640x480 image"):
+        estimate_frame(img, [0, 0, side, side], camera, pad)
+
+
+@pytest.mark.parametrize("field, value, msg", [
+    ("dist", [1e300, 0, 0, 0, 0], "k1, k2 and k3"),
+    ("fx", 1e-300, "fx and fy"),
+    ("cx", 1e300, "principal point"),
+    ("cx", 1e308, "principal point"),
+    ("cx", -499.0, "principal point"),
+    ("dist", [0, 1e20, 0, 0, 0], "k1, k2 and k3"),
+    ("cx", 5e6, "principal point"),
+    ("dist", [-3.0, 0, 0, 0, 0], "radial distortion"),
+])
+def test_unreal_intrinsics_are_value_error_for_every_method(camera, pad, field, value, msg):
+    cam = pp.camera_preset("rpi_v2_640x480")
+    setattr(cam, field, value)
+    if field == "fx":
+        cam.fy = value
+    with pytest.raises(ValueError, match=msg):
+        cam.validate()
+    img = grey_frame()
+    with pytest.raises(ValueError, match=msg):
+        pp.detect_corners(img, pp.Box(200, 150, 120, 100), cam, pad)
+    with pytest.raises(ValueError, match=msg):
+        pp.detect_corners_sharp(img, pp.Box(200, 150, 120, 100), cam, pad)
+    with pytest.raises(ValueError, match=msg):
+        pp.estimate_pose(np.asarray(pad.points())[:, :2] * 50 + 300, np.asarray(pad.points()), cam)
+
+
+def test_an_image_of_another_size_than_the_camera_is_refused(camera, pad):
+    big = np.full((8000, 8000, 3), 120, np.uint8)
+    with pytest.raises(ValueError, match="8000x8000 but the camera is calibrated for 640x480"):
+        pp.detect_corners(big, pp.Box(0, 0, 8000, 8000), camera, pad)
+    with pytest.raises(ValueError, match="8000x8000"):
+        estimate_frame(big, [100, 100, 2000, 2000], camera, pad)
+
+
+def test_options_that_size_time_or_memory_are_bounded(camera, pad):
+    img = grey_frame()
+    box = pp.Box(200, 150, 120, 100)
+    o = pp.CornerOptions()
+    o.refine_iterations = 100000
+    with pytest.raises(ValueError, match="refine_iterations must be within 1 and 20"):
+        pp.detect_corners(img, box, camera, pad, o)
+    s = pp.SharpOptions()
+    s.edge_radius_px = 1e6
+    with pytest.raises(ValueError, match="edge_radius_px"):
+        pp.detect_corners_sharp(img, box, camera, pad, s)
+    with pytest.raises(ValueError, match="at most 256 threads"):
+        pp._core.set_num_threads(10**6)
+    with pytest.raises(ValueError, match="3 to 100 inner corners"):
+        pp._core.board_points(pp._core.BoardOptions(100000, 100000))
+    with pytest.raises(ValueError, match="at most 16384"):
+        pp._core.letterbox(img, 100000, 100000)
+    with pytest.raises(ValueError, match="at most 16384"):
+        pp._core.resize(img, 20000, 10)
+    po = pp.PoseOptions()
+    po.max_iterations = 10**5
+    with pytest.raises(ValueError, match="max_iterations"):
+        pp.estimate_pose(np.asarray(pad.points())[:, :2] * 50 + 300, np.asarray(pad.points()), camera, options=po)
+    pp._core.set_num_threads(pp._core.get_num_threads())  # (a bound, not a change: valid counts still work)
+
+
+def test_a_camera_file_opencv_cannot_parse_is_one_line(tmp_path):
+    f = tmp_path / "cam.yaml"
+    for text in ("%YAML:1.0\n---\nimage_width: [1, 2\n", "this is: [not, opencv", "%YAML:1.0\n---\nimage_width: 1e300\n"):
+        f.write_text(text)
+        with pytest.raises(ValueError) as e:
+            pp.load_camera(str(f))
+        assert "\n" not in str(e.value) and str(f) in str(e.value)

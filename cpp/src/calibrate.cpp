@@ -14,12 +14,12 @@ namespace padpose {
 namespace detail {
 
 static void check_board(const BoardOptions& b) {
-    if (b.cols < 2 || b.rows < 2)
-        throw std::invalid_argument("board: need at least 2x2 inner corners, got " + std::to_string(b.cols) +
+    if (b.cols < 3 || b.rows < 3 || b.cols > 100 || b.rows > 100)  // (findChessboardCorners needs 3 or more)
+        throw std::invalid_argument("board: need 3 to 100 inner corners a row and a column, got " + std::to_string(b.cols) +
                                     "x" + std::to_string(b.rows));
-    if (!(b.square_m > 0) || !std::isfinite(b.square_m))
-        throw std::invalid_argument("board: square size must be a positive number of metres");
-    if (b.subpix_window < 1) throw std::invalid_argument("board: subpix_window must be >= 1");
+    if (!(b.square_m > 0 && b.square_m <= 10))
+        throw std::invalid_argument("board: square size must be a positive number of metres, at most 10");
+    if (b.subpix_window < 1 || b.subpix_window > 100) throw std::invalid_argument("board: subpix_window must be within 1 and 100");
 }
 
 }  // namespace detail
@@ -52,15 +52,21 @@ BoardView find_board_corners(const cv::Mat& img, const BoardOptions& board) {
     int flags = cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE;
     if (board.fast_check) flags |= cv::CALIB_CB_FAST_CHECK;
     const cv::Size pattern(board.cols, board.rows);
-    if (!cv::findChessboardCorners(grey, pattern, v.corners, flags)) {
-        v.corners.clear();
-        v.reason = "board of " + std::to_string(board.cols) + "x" + std::to_string(board.rows) +
-                   " inner corners not found";
-        return v;
+    // cornerSubPix needs its window to fit the image (2 w + 5 <= the side): a smaller image gets a smaller window.
+    const int win = std::min(board.subpix_window, (std::min(grey.cols, grey.rows) - 5) / 2);
+    try {
+        if (win < 1 || !cv::findChessboardCorners(grey, pattern, v.corners, flags)) {
+            v.corners.clear();
+            v.reason = "board of " + std::to_string(board.cols) + "x" + std::to_string(board.rows) +
+                       " inner corners not found";
+            return v;
+        }
+        // Step 2: sub-pixel refinement.
+        cv::cornerSubPix(grey, v.corners, cv::Size(win, win), cv::Size(-1, -1),
+                         cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 30, 0.1));
+    } catch (const cv::Exception& e) {
+        throw std::invalid_argument("find_board_corners: " + e.err);
     }
-    // Step 2: sub-pixel refinement.
-    cv::cornerSubPix(grey, v.corners, cv::Size(board.subpix_window, board.subpix_window), cv::Size(-1, -1),
-                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 30, 0.1));
     v.found = true;
     return v;
 }
@@ -90,8 +96,8 @@ CalibrationResult calibrate_camera(const std::vector<BoardView>& views, const Bo
         throw std::invalid_argument("calibrate_camera: need at least 3 views with the board found, got " +
                                     std::to_string(image_points.size()));
     if (width <= 0 || height <= 0) throw std::invalid_argument("calibrate_camera: views carry no image size");
-    if (opt.fix_aspect_ratio && !(opt.aspect_ratio > 0))
-        throw std::invalid_argument("calibrate_camera: aspect_ratio must be > 0");
+    if (opt.fix_aspect_ratio && !(opt.aspect_ratio >= 0.5 && opt.aspect_ratio <= 2))
+        throw std::invalid_argument("calibrate_camera: aspect_ratio must be within 0.5 and 2");
 
     const std::vector<std::vector<cv::Point3f>> object_points(image_points.size(), board_points(board));
 
@@ -147,7 +153,11 @@ CalibrationResult calibrate_camera(const std::vector<BoardView>& views, const Bo
 
 void save_calibration(const CalibrationResult& r, const BoardOptions& board, const CalibrationOptions& opt,
                       const std::string& path) {
-    cv::FileStorage fs(path, cv::FileStorage::WRITE);
+    cv::FileStorage fs;
+    try {
+        fs.open(path, cv::FileStorage::WRITE);
+    } catch (const cv::Exception&) {
+    }
     if (!fs.isOpened()) throw std::invalid_argument("save_calibration: cannot write " + path);
     const Camera& c = r.camera;
     fs << "nframes" << r.n_views;

@@ -1,12 +1,31 @@
 #include "padpose/camera.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
+#include <utility>
 
 namespace padpose {
 
 namespace {
 bool finite(double v) { return std::isfinite(v); }
+
+/// A number as a message shows it (%.6g: 1e+20, not twenty digits).
+std::string num(double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.6g", v);
+    return buf;
+}
+
+/// OpenCV's reason without its "OpenCV(4.6.0) file:line: error: (-N:...)" prefix, on one line.
+std::string reason(const cv::Exception& e) {
+    std::string r = e.err.empty() ? e.msg : e.err;
+    for (char& ch : r)
+        if (ch == '\n' || ch == '\r' || ch == '\t') ch = ' ';
+    while (!r.empty() && r.back() == ' ') r.pop_back();
+    return r;
+}
 }  // namespace
 
 void Camera::validate() const {
@@ -16,6 +35,37 @@ void Camera::validate() const {
     for (double d : dist)
         if (!finite(d)) throw std::invalid_argument("camera: distortion coefficients must be finite");
     if (width <= 0 || height <= 0) throw std::invalid_argument("camera: image_width and image_height must be positive");
+    // What a real camera can have (each bound far outside any lens a pinhole + 5-coefficient model describes,
+    // and tight enough that no pixel arithmetic downstream overflows).
+    if (width > kMaxImageSide || height > kMaxImageSide)
+        throw std::invalid_argument("camera: image_width and image_height must be at most " + std::to_string(kMaxImageSide) +
+                                    " px, got " + std::to_string(width) + "x" + std::to_string(height));
+    const double side = std::max(width, height);
+    if (fx < 0.1 * side || fy < 0.1 * side || fx > 100 * side || fy > 100 * side)
+        throw std::invalid_argument("camera: fx and fy must lie within 0.1 and 100 times the image's longer side "
+                                    "(a field of view between 0.6 and 157 degrees), got fx " + num(fx) +
+                                    ", fy " + num(fy) + " for " + std::to_string(width) + "x" + std::to_string(height));
+    if (fx > 2 * fy || fy > 2 * fx) throw std::invalid_argument("camera: fx / fy must lie within 0.5 and 2 (pixel aspect)");
+    if (cx < -0.5 || cy < -0.5 || cx > width - 0.5 || cy > height - 0.5)
+        throw std::invalid_argument("camera: the principal point (cx, cy) must lie inside the image, got (" +
+                                    num(cx) + ", " + num(cy) + ") for " + std::to_string(width) +
+                                    "x" + std::to_string(height));
+    for (size_t i : {0, 1, 4})
+        if (std::abs(dist[i]) > 1000) throw std::invalid_argument("camera: k1, k2 and k3 must lie within +-1000");
+    if (std::abs(dist[2]) > 0.1 || std::abs(dist[3]) > 0.1)
+        throw std::invalid_argument("camera: tangential distortion p1, p2 must lie within +-0.1");
+    // The radial factor over the image (out to its farthest corner, in normalised coordinates) stays within
+    // 1/5 and 5: a lens that shrinks or stretches its view more than that is not what these models describe.
+    double r2_max = 0;
+    for (double u : {-0.5, width - 0.5})
+        for (double v : {-0.5, height - 0.5}) r2_max = std::max(r2_max, std::pow((u - cx) / fx, 2) + std::pow((v - cy) / fy, 2));
+    for (int i = 1; i <= 64; ++i) {
+        const double r2 = r2_max * i / 64.0;
+        const double radial = 1.0 + r2 * (dist[0] + r2 * (dist[1] + r2 * dist[4]));
+        if (!(radial >= 0.2 && radial <= 5.0))
+            throw std::invalid_argument("camera: the radial distortion scales the image by " + num(radial) +
+                                        " at r = " + num(std::sqrt(r2)) + " (within the image; allowed 0.2 to 5)");
+    }
 }
 
 cv::Point2d Camera::distort(const cv::Point2d& xn) const {
@@ -56,6 +106,8 @@ cv::Point2d Camera::undistort(const cv::Point2d& px) const {
 
 Camera Camera::scaled(double s) const {
     if (!(s > 0) || !finite(s)) throw std::invalid_argument("camera.scaled: scale must be positive");
+    if (!(width * s >= 0.5 && height * s >= 0.5 && width * s < kMaxImageSide + 0.5 && height * s < kMaxImageSide + 0.5))
+        throw std::invalid_argument("camera.scaled: the scaled image must be 1 to " + std::to_string(kMaxImageSide) + " px a side");
     Camera c = *this;
     c.fx *= s;
     c.fy *= s;
@@ -74,8 +126,12 @@ Camera load_camera(const std::string& path) {
     try {
         if (!fs.open(path, cv::FileStorage::READ))
             throw std::invalid_argument("camera file '" + path + "': cannot be opened");
+    } catch (const std::invalid_argument&) {
+        throw;
     } catch (const cv::Exception& e) {
-        throw std::invalid_argument("camera file '" + path + "': not OpenCV YAML/XML (" + e.msg + ")");
+        throw std::invalid_argument("camera file '" + path + "': not OpenCV YAML/XML (" + reason(e) + ")");
+    } catch (const std::exception& e) {  // OpenCV's parser also throws the standard library's (length_error)
+        throw std::invalid_argument("camera file '" + path + "': not OpenCV YAML/XML (" + e.what() + ")");
     }
     Camera c;
     c.name = path;
@@ -83,12 +139,25 @@ Camera load_camera(const std::string& path) {
     try {
         fs["camera_matrix"] >> K;
         fs["distortion_coefficients"] >> D;
-        if (!fs["image_width"].empty()) c.width = static_cast<int>(fs["image_width"]);
-        if (!fs["image_height"].empty()) c.height = static_cast<int>(fs["image_height"]);
+        // Read as numbers and range-checked before the cast (a huge value must not wrap to some int).
+        for (auto [key, out] : {std::pair<const char*, int*>{"image_width", &c.width}, {"image_height", &c.height}}) {
+            const cv::FileNode n = fs[key];
+            if (n.empty()) continue;
+            if (!n.isInt() && !n.isReal()) throw std::invalid_argument("camera file '" + path + "': " + key + " must be a number");
+            const double v = static_cast<double>(n);
+            if (!(v >= 1 && v <= kMaxImageSide && v == std::floor(v)))
+                throw std::invalid_argument("camera file '" + path + "': " + key + " must be a whole number of pixels, 1 to " +
+                                            std::to_string(kMaxImageSide) + ", got " + num(v));
+            *out = static_cast<int>(v);
+        }
+    } catch (const std::invalid_argument&) {
+        throw;
     } catch (const cv::Exception& e) {
-        throw std::invalid_argument("camera file '" + path + "': " + e.msg);
+        throw std::invalid_argument("camera file '" + path + "': " + reason(e));
+    } catch (const std::exception& e) {
+        throw std::invalid_argument("camera file '" + path + "': " + e.what());
     }
-    if (K.empty() || K.rows != 3 || K.cols != 3)
+    if (K.empty() || K.rows != 3 || K.cols != 3 || K.channels() != 1)
         throw std::invalid_argument("camera file '" + path + "': missing or malformed camera_matrix (3x3)");
     K.convertTo(K, CV_64F);
     c.fx = K.at<double>(0, 0);
@@ -113,7 +182,11 @@ Camera load_camera(const std::string& path) {
 
 void save_camera(const Camera& cam, const std::string& path) {
     cam.validate();
-    cv::FileStorage fs(path, cv::FileStorage::WRITE);
+    cv::FileStorage fs;
+    try {
+        fs.open(path, cv::FileStorage::WRITE);
+    } catch (const cv::Exception&) {
+    }
     if (!fs.isOpened()) throw std::invalid_argument("cannot write camera file '" + path + "'");
     fs << "image_width" << cam.width << "image_height" << cam.height;
     fs << "camera_matrix" << cv::Mat(cam.K());

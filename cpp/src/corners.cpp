@@ -18,6 +18,10 @@ namespace detail {
 
 using Vec3 = Eigen::Vector3d;
 
+/// v truncated toward zero and held within [lo, hi]; NaN gives lo. (Casting a huge or NaN double to int
+/// is undefined behaviour: every size or index computed from geometry goes through this.)
+int clamp_int(double v, int lo, int hi) { return v >= lo ? (v <= hi ? static_cast<int>(v) : hi) : lo; }
+
 /// A line a x + b y + c = 0 with (a, b) of unit length, in normalised undistorted coordinates.
 struct Line {
     Vec3 l{0, 0, 0};
@@ -277,16 +281,15 @@ bool is_convex(const std::vector<cv::Point2d>& q) {
 /// by a 3x3 square, i.e. every pixel within sqrt(2) of an edge pixel is set).
 double side_support(const cv::Mat& near, const cv::Point2d& a, const cv::Point2d& b) {
     const double len = std::hypot(b.x - a.x, b.y - a.y);
-    const int n = std::clamp(static_cast<int>(len / 3), 6, 16);
+    const int n = clamp_int(len / 3, 6, 16);
     int hit = 0, tot = 0;
     for (int k = 1; k < n; ++k) {
         const double t = static_cast<double>(k) / n;
         // Round by truncation after the bounds test (std::lround is a libm call, and this runs ~10^5 times a frame).
         const double fx = a.x + t * (b.x - a.x) + 0.5, fy = a.y + t * (b.y - a.y) + 0.5;
         ++tot;
-        if (fx < 0 || fy < 0) continue;
-        const int x = static_cast<int>(fx), y = static_cast<int>(fy);
-        if (x < near.cols && y < near.rows && near.at<uchar>(y, x)) ++hit;
+        if (!(fx >= 0 && fy >= 0 && fx < near.cols && fy < near.rows)) continue;  // also NaN and huge
+        if (near.at<uchar>(static_cast<int>(fy), static_cast<int>(fx))) ++hit;
     }
     return tot ? static_cast<double>(hit) / tot : 0.0;
 }
@@ -419,7 +422,7 @@ std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, doubl
 
 /// Bilinear sample of a CV_32FC3 / CV_32FC1 image; returns false outside.
 bool sample(const cv::Mat& f, double x, double y, float* out) {
-    if (x < 0 || y < 0 || x > f.cols - 1.001 || y > f.rows - 1.001) return false;
+    if (!(x >= 0 && y >= 0 && x <= f.cols - 1.001 && y <= f.rows - 1.001)) return false;  // also NaN
     const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
     const float ax = static_cast<float>(x - x0), ay = static_cast<float>(y - y0);
     const int c = f.channels();
@@ -442,7 +445,7 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
     std::vector<cv::Point2d> out;
     const int c = f.channels();
     const double step = 0.5;
-    const int m = static_cast<int>(std::ceil(radius / step));  // search half-width, samples
+    const int m = clamp_int(std::ceil(radius / step), 1, 1024);  // search half-width, samples
     const int gl = 5;                                           // luma: plateaus 2-2.5 px beyond the peak
     const int gc = c == 3 ? std::max(gl, static_cast<int>(std::lround(chroma_reach / step))) : gl;
     const int guard = std::max(gl, gc);                         // samples beyond the search for the plateaus
@@ -621,7 +624,20 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     check_image(img);
     cam.validate();
     pad.validate();
-    if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("corners: roi_scale must be >= 1");
+    if (img.cols != cam.width || img.rows != cam.height)
+        throw std::invalid_argument("corners: the image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
+                                    " but the camera is calibrated for " + std::to_string(cam.width) + "x" +
+                                    std::to_string(cam.height) + " (Camera.scaled gives it at another resolution)");
+    if (!(opt.roi_scale >= 1.0 && opt.roi_scale <= kMaxBoxFactor))
+        throw std::invalid_argument("corners: roi_scale must be within 1 and " + std::to_string(static_cast<int>(kMaxBoxFactor)));
+    if (opt.refine_iterations < 1 || opt.refine_iterations > 20)
+        throw std::invalid_argument("corners: refine_iterations must be within 1 and 20");
+    if (opt.hough_keep < 1 || opt.hough_keep > 1000) throw std::invalid_argument("corners: hough_keep must be within 1 and 1000");
+    if (!(opt.work_max_px >= 16.0 && opt.work_max_px <= 4096.0))
+        throw std::invalid_argument("corners: work_max_px must be within 16 and 4096");
+    if (!(std::isfinite(opt.min_label_margin) && std::isfinite(opt.max_edge_rms_px) && std::isfinite(opt.max_colour_spread) &&
+          opt.max_edge_rms_px >= 0 && opt.max_colour_spread >= 0))
+        throw std::invalid_argument("corners: min_label_margin, max_edge_rms_px and max_colour_spread must be finite (the last two >= 0)");
     if (!(opt.edge_chroma_weight >= 0.0 && opt.edge_chroma_weight <= 4.0))
         throw std::invalid_argument("corners: edge_chroma_weight must be in [0, 4]");
     if (!(opt.edge_chroma_reach_px >= 2.5 && opt.edge_chroma_reach_px <= 8.0))
@@ -644,7 +660,9 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     // with pad size. Whole factors only: cv::resize's INTER_AREA has a fast path for them, while
     // a fractional area resize cost more than everything else here together.
     const double maxside = std::max(box.w, box.h);
-    const int kf = kf_force > 0 ? kf_force : std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9)));
+    // (At most a quarter of the region's shorter side, so the shrunk patch keeps some pixels.)
+    const int kf = std::min(kf_force > 0 ? kf_force : std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9))),
+                            std::max(1, std::min(rect.width, rect.height) / 4));
     const double r = 1.0 / kf;
     const int pad_px = 8;
     const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
@@ -728,9 +746,13 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                 const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
                 const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                 const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
+                if (!(len <= 2.0 * (f.cols + f.rows))) {  // also NaN: a side longer than the patch is no outline in it
+                    obs.reason = "outline leaves the search region";
+                    return obs;
+                }
                 const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
                 const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
-                const int ns = std::clamp(static_cast<int>(len), 8, 60);
+                const int ns = clamp_int(len, 8, 60);
                 const auto pts = edge_points(fe, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach);
                 double rms = 0;
                 fitted[i] = fit_line(pts, &rms);
@@ -921,7 +943,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                     const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                     const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                     const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                    const auto e = edge_points(fe, forg, camr, a, b, margin, 1 - margin, 1.5, std::clamp(static_cast<int>(len), 4, 30),
+                    const auto e = edge_points(fe, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
                                                chroma_reach);
                     pts.insert(pts.end(), e.begin(), e.end());
                 }

@@ -8,6 +8,25 @@
 
 namespace padpose {
 
+namespace {
+/// A longer blur than this (px) leaves nothing of a pad in any image the core works on.
+constexpr double kMaxBlurPx = 200.0;
+
+/// OpenCV's reason without its "OpenCV(4.6.0) file:line: error: (-N:...)" prefix, on one line.
+std::string reason(const cv::Exception& e) {
+    std::string r = e.err.empty() ? e.msg : e.err;
+    for (char& ch : r)
+        if (ch == '\n' || ch == '\r' || ch == '\t') ch = ' ';
+    return r;
+}
+
+void check_size(int width, int height, const char* what) {
+    if (width <= 0 || height <= 0) throw std::invalid_argument(std::string(what) + ": size must be positive");
+    if (width > kMaxImageSide || height > kMaxImageSide)
+        throw std::invalid_argument(std::string(what) + ": size must be at most " + std::to_string(kMaxImageSide) + " px a side");
+}
+}  // namespace
+
 void check_image(const cv::Mat& img, const char* what) {
     if (img.empty()) throw std::invalid_argument(std::string(what) + " is empty");
     if (img.depth() != CV_8U) throw std::invalid_argument(std::string(what) + " must be 8-bit (uint8)");
@@ -20,9 +39,11 @@ cv::Mat imread(const std::string& path) {
     try {
         img = cv::imread(path, cv::IMREAD_COLOR);
     } catch (const cv::Exception& e) {
-        throw std::invalid_argument("cannot read image '" + path + "': " + e.msg);
+        throw std::invalid_argument("cannot read image '" + path + "': " + reason(e));
     }
     if (img.empty()) throw std::invalid_argument("cannot read image '" + path + "' (missing, unreadable or corrupt)");
+    if (img.cols > kMaxImageSide || img.rows > kMaxImageSide)
+        throw std::invalid_argument("image '" + path + "' is larger than " + std::to_string(kMaxImageSide) + " px a side");
     return img;
 }
 
@@ -32,9 +53,11 @@ cv::Mat imdecode(const std::vector<unsigned char>& bytes) {
     try {
         img = cv::imdecode(bytes, cv::IMREAD_COLOR);
     } catch (const cv::Exception& e) {
-        throw std::invalid_argument(std::string("imdecode: corrupt image data: ") + e.msg);
+        throw std::invalid_argument(std::string("imdecode: corrupt image data: ") + reason(e));
     }
     if (img.empty()) throw std::invalid_argument("imdecode: corrupt or unsupported image data");
+    if (img.cols > kMaxImageSide || img.rows > kMaxImageSide)
+        throw std::invalid_argument("imdecode: the image is larger than " + std::to_string(kMaxImageSide) + " px a side");
     return img;
 }
 
@@ -58,14 +81,14 @@ void imwrite(const std::string& path, const cv::Mat& img, int quality) {
     try {
         ok = cv::imwrite(path, img, params);
     } catch (const cv::Exception& e) {
-        throw std::invalid_argument("cannot write image '" + path + "': " + e.msg);
+        throw std::invalid_argument("cannot write image '" + path + "': " + reason(e));
     }
     if (!ok) throw std::invalid_argument("cannot write image '" + path + "'");
 }
 
 Letterbox letterbox(const cv::Mat& img, int width, int height) {
     check_image(img);
-    if (width <= 0 || height <= 0) throw std::invalid_argument("letterbox: size must be positive");
+    check_size(width, height, "letterbox");
     Letterbox lb;
     lb.scale = std::min(static_cast<double>(width) / img.cols, static_cast<double>(height) / img.rows);
     const int nw = std::max(1, static_cast<int>(std::lround(img.cols * lb.scale)));
@@ -82,7 +105,7 @@ Letterbox letterbox(const cv::Mat& img, int width, int height) {
 
 cv::Mat resize(const cv::Mat& img, int width, int height) {
     check_image(img);
-    if (width <= 0 || height <= 0) throw std::invalid_argument("resize: size must be positive");
+    check_size(width, height, "resize");
     cv::Mat out;
     const bool down = width < img.cols || height < img.rows;
     cv::resize(img, out, {width, height}, 0, 0, down ? cv::INTER_AREA : cv::INTER_LINEAR);
@@ -91,7 +114,8 @@ cv::Mat resize(const cv::Mat& img, int width, int height) {
 
 cv::Mat gaussian_blur(const cv::Mat& img, double sigma_px) {
     check_image(img);
-    if (!std::isfinite(sigma_px)) throw std::invalid_argument("blur sigma must be finite");
+    if (!(std::isfinite(sigma_px) && sigma_px <= kMaxBlurPx))
+        throw std::invalid_argument("blur sigma must be finite and at most " + std::to_string(static_cast<int>(kMaxBlurPx)) + " px");
     if (sigma_px <= 0) return img.clone();
     cv::Mat out;
     cv::GaussianBlur(img, out, {0, 0}, sigma_px, sigma_px, cv::BORDER_REFLECT);
@@ -100,7 +124,8 @@ cv::Mat gaussian_blur(const cv::Mat& img, double sigma_px) {
 
 cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg) {
     check_image(img);
-    if (!std::isfinite(length_px) || !std::isfinite(angle_deg)) throw std::invalid_argument("motion blur must be finite");
+    if (!std::isfinite(length_px) || !std::isfinite(angle_deg) || length_px > kMaxBlurPx)
+        throw std::invalid_argument("motion blur must be finite, its length at most " + std::to_string(static_cast<int>(kMaxBlurPx)) + " px");
     if (length_px < 1.0) return img.clone();
     const int k = 2 * static_cast<int>(std::ceil(length_px / 2)) + 1;
     cv::Mat kernel = cv::Mat::zeros(k, k, CV_32F);

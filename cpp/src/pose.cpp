@@ -145,6 +145,8 @@ void check_inputs(const std::vector<cv::Point2d>& px, const std::vector<cv::Poin
     if (px.size() != model.size())
         throw std::invalid_argument("pose: need as many image points as model points");
     if (px.size() < 4) throw std::invalid_argument("pose: need at least 4 points");
+    if (px.size() > kMaxPosePoints)
+        throw std::invalid_argument("pose: at most " + std::to_string(kMaxPosePoints) + " points, got " + std::to_string(px.size()));
     for (const auto& p : px)
         if (!std::isfinite(p.x) || !std::isfinite(p.y)) throw std::invalid_argument("pose: image points must be finite");
     for (const auto& p : model)
@@ -266,10 +268,17 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         for (double& v : rel) v /= ms;
     }
     cam.validate();
-    if (attitude && !(std::isfinite(attitude->roll) && std::isfinite(attitude->pitch) && std::isfinite(attitude->yaw)))
-        throw std::invalid_argument("pose: attitude must be finite");
-    if (!(opt.attitude_sigma_deg > 0) || !(opt.pixel_sigma_floor > 0))
-        throw std::invalid_argument("pose: attitude_sigma_deg and pixel_sigma_floor must be positive");
+    // A vehicle's attitude: roll within a half turn, pitch within a quarter, yaw within a turn (an angle
+    // outside them is no sample of one; a wrapped 1e20 rad would look like any angle).
+    if (attitude && !(std::abs(attitude->roll) <= M_PI + 1e-9 && std::abs(attitude->pitch) <= M_PI / 2 + 1e-9 &&
+                      std::abs(attitude->yaw) <= 2 * M_PI + 1e-9))
+        throw std::invalid_argument("pose: attitude must be finite with |roll| <= pi, |pitch| <= pi/2 and |yaw| <= 2 pi rad");
+    if (!(opt.attitude_sigma_deg > 0 && opt.attitude_sigma_deg <= 180) || !(opt.pixel_sigma_floor > 0 && opt.pixel_sigma_floor <= 1e3))
+        throw std::invalid_argument("pose: attitude_sigma_deg (0-180] and pixel_sigma_floor (0-1000] must be positive");
+    if (opt.max_iterations < 0 || opt.max_iterations > 1000)
+        throw std::invalid_argument("pose: max_iterations must be within 0 and 1000");
+    if (!(std::isfinite(opt.max_reprojection_px) && std::isfinite(opt.max_reprojection_frac)))
+        throw std::invalid_argument("pose: max_reprojection_px and max_reprojection_frac must be finite");
     const Mat3 Rbc = to_eigen(opt.R_body_cam);
     if (!Rbc.allFinite() || std::abs(Rbc.determinant() - 1.0) > 1e-6 ||
         (Rbc.transpose() * Rbc - Mat3::Identity()).norm() > 1e-6)

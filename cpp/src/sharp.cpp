@@ -179,8 +179,9 @@ double signed_area(const std::vector<cv::Point2d>& q) {
 }
 
 double bilinear(const cv::Mat& g, double x, double y) {
+    // The bounds test on the doubles first: a NaN or huge coordinate must not reach the int cast.
+    if (!(x >= 0 && y >= 0 && x < g.cols - 1 && y < g.rows - 1)) return std::numeric_limits<double>::quiet_NaN();
     const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
-    if (x0 < 0 || y0 < 0 || x0 + 1 >= g.cols || y0 + 1 >= g.rows) return std::numeric_limits<double>::quiet_NaN();
     const double fx = x - x0, fy = y - y0;
     const float* r0 = g.ptr<float>(y0);
     const float* r1 = g.ptr<float>(y0 + 1);
@@ -262,7 +263,7 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
         for (int i = 0; i < 4; ++i) {
             const cv::Point2d a = q[static_cast<size_t>(i)], b = q[static_cast<size_t>((i + 1) % 4)];
             const double L = cv::norm(b - a);
-            if (L < 3) return false;
+            if (!(L >= 3 && L <= 2.0 * (g.cols + g.rows))) return false;  // also NaN: no side of a region in g
             // Short sides (small pads): shorter profiles, kept off the corners by less, sampled more
             // densely, so a side of ~10 px still gives enough edge points for a line.
             const double r = std::min(opt.edge_radius_px, std::max(1.5, 0.25 * L));
@@ -316,6 +317,9 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
             const cv::Point2d xn = intersect(lines[static_cast<size_t>((i + 3) % 4)], lines[static_cast<size_t>(i)], ok);
             if (!ok) return false;
             q[static_cast<size_t>(i)] = cam.distort(xn) - org;
+            // A refined corner far outside the work image is no corner of a region in it.
+            const cv::Point2d& c = q[static_cast<size_t>(i)];
+            if (!(c.x >= -g.cols && c.y >= -g.rows && c.x <= 2.0 * g.cols && c.y <= 2.0 * g.rows)) return false;
         }
     }
     ss_px = 0;
@@ -466,17 +470,34 @@ double grey_agreement(const cv::Mat& g, const PadModel& pad, const cv::Matx33d& 
     return sxy / std::sqrt(sxx * syy);
 }
 
+/// Throws std::invalid_argument for an image, camera or option detect_corners_sharp cannot use.
+void check_inputs(const cv::Mat& img, const Camera& cam, const SharpOptions& opt) {
+    check_image(img);
+    cam.validate();
+    if (img.cols != cam.width || img.rows != cam.height)
+        throw std::invalid_argument("sharp: the image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
+                                    " but the camera is calibrated for " + std::to_string(cam.width) + "x" +
+                                    std::to_string(cam.height) + " (Camera.scaled gives it at another resolution)");
+    if (!(opt.roi_scale >= 1.0 && opt.roi_scale <= kMaxBoxFactor))
+        throw std::invalid_argument("sharp: roi_scale must be within 1 and " + std::to_string(static_cast<int>(kMaxBoxFactor)));
+    if (!(opt.dark_pct > 0 && opt.dark_pct < opt.light_pct && opt.light_pct < 1))
+        throw std::invalid_argument("sharp: need 0 < dark_pct < light_pct < 1");
+    if (!(opt.edge_radius_px >= 1.0 && opt.edge_radius_px <= 20.0))
+        throw std::invalid_argument("sharp: edge_radius_px must be within 1 and 20");
+    if (opt.refine_iterations < 1 || opt.refine_iterations > 20)
+        throw std::invalid_argument("sharp: refine_iterations must be within 1 and 20");
+    if (!(opt.hist_tail >= 0 && opt.hist_tail < 0.5)) throw std::invalid_argument("sharp: hist_tail must be within 0 and 0.5");
+    if (!(std::isfinite(opt.max_side_dev_px) && opt.max_side_dev_px >= 0 && std::isfinite(opt.min_contrast) &&
+          std::isfinite(opt.min_box_iou)))
+        throw std::invalid_argument("sharp: max_side_dev_px (>= 0), min_contrast and min_box_iou must be finite");
+}
+
 }  // namespace
 
 PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                                     const SharpOptions& opt) {
-    check_image(img);
-    cam.validate();
+    check_inputs(img, cam, opt);
     pad.validate();
-    if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("sharp: roi_scale must be >= 1");
-    if (!(opt.dark_pct > 0 && opt.dark_pct < opt.light_pct && opt.light_pct < 1))
-        throw std::invalid_argument("sharp: need 0 < dark_pct < light_pct < 1");
-    if (!(opt.edge_radius_px >= 1.0)) throw std::invalid_argument("sharp: edge_radius_px must be >= 1");
     PadObservation obs;
     obs.bbox = box;
     obs.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
@@ -790,11 +811,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
 
 std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const Box& box, const Camera& cam, bool light,
                                                        const SharpOptions& opt) {
-    check_image(img);
-    cam.validate();
-    if (!(opt.roi_scale >= 1.0)) throw std::invalid_argument("sharp: roi_scale must be >= 1");
-    if (!(opt.dark_pct > 0 && opt.dark_pct < opt.light_pct && opt.light_pct < 1))
-        throw std::invalid_argument("sharp: need 0 < dark_pct < light_pct < 1");
+    check_inputs(img, cam, opt);
     const cv::Rect rect = to_rect(roi_from_box(box, opt.roi_scale, img.cols, img.rows), img.cols, img.rows);
     std::vector<std::vector<cv::Point2d>> out;
     if (rect.width < 8 || rect.height < 8) return out;

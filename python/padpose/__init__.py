@@ -6,6 +6,15 @@ Images are numpy uint8 arrays, H x W x 3 in OpenCV's BGR order (or H x W grey).
 """
 from __future__ import annotations
 
+import os as _os
+
+# OpenCV reads its decoders' limits once, when its library loads: without these, a file whose header claims a
+# 100000 x 100000 image is given gigabytes before its data is found wanting. 16384 px a side (the core's
+# kMaxImageSide) and 2^26 pixels (an 8000 x 8000 frame); set the variables in the environment to change them.
+_os.environ.setdefault("OPENCV_IO_MAX_IMAGE_WIDTH", "16384")
+_os.environ.setdefault("OPENCV_IO_MAX_IMAGE_HEIGHT", "16384")
+_os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(1 << 26))
+
 try:
     from . import _core
 except ImportError as exc:  # pragma: no cover - exercised only on a broken install

@@ -369,7 +369,7 @@ def save_calibration(result: CalibrationResult, board: BoardOptions, options: Ca
 def save_camera(camera: Camera, path: str) -> None: ...
 
 def set_num_threads(n: int) -> None:
-    """Threads OpenCV may use inside the core (cv::setNumThreads): 1 = run on the calling thread only, 0 or less = OpenCV's default."""
+    """Threads OpenCV may use inside the core (cv::setNumThreads): 1 = run on the calling thread only, 0 or less = OpenCV's default, at most 256."""
 
 def solve_pose_linear(normalised_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike) -> PoseEstimate:
     """The slides' linear SVD pose (normalised coordinates)."""

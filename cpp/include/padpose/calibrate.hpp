@@ -13,10 +13,10 @@
 namespace padpose {
 
 struct BoardOptions {
-    int cols = 9;                 ///< inner corners per row (OpenCV's board_width)
-    int rows = 6;                 ///< inner corners per column (board_height)
-    double square_m = 0.025;      ///< side of one square, metres
-    int subpix_window = 11;       ///< half-side of cornerSubPix's search window, px (OpenCV sample: 11)
+    int cols = 9;                 ///< inner corners per row (OpenCV's board_width), 3 to 100
+    int rows = 6;                 ///< inner corners per column (board_height), 3 to 100
+    double square_m = 0.025;      ///< side of one square, metres (at most 10)
+    int subpix_window = 11;       ///< half-side of cornerSubPix's search window, px (OpenCV sample: 11), 1 to 100
     bool fast_check = true;       ///< reject views without a board quickly (CALIB_CB_FAST_CHECK)
 };
 
@@ -30,7 +30,7 @@ struct BoardView {
 };
 
 /// Finds the board's inner corners in an 8-bit grey or BGR image and refines them to sub-pixel.
-/// Throws std::invalid_argument for an empty image or a board with fewer than 2x2 inner corners.
+/// Throws std::invalid_argument for an empty image or a board outside BoardOptions' ranges.
 BoardView find_board_corners(const cv::Mat& img, const BoardOptions& board = {});
 
 /// The model points of the board (z = 0), row by row, metres.

@@ -8,6 +8,8 @@
 
 #include <opencv2/core.hpp>
 
+#include "padpose/image.hpp"
+
 namespace padpose {
 
 struct Camera {
@@ -20,7 +22,10 @@ struct Camera {
     int height = 0;                         ///< image height, pixels
     std::string name;                       ///< preset name or file it came from (informational)
 
-    /// Throws std::invalid_argument unless fx, fy > 0, all finite, and width, height > 0.
+    /// Throws std::invalid_argument unless every value is finite and what a real camera can have: width and
+    /// height 1..kMaxImageSide, fx and fy within 0.1 and 100 times the longer side and within 2x of each
+    /// other, the principal point inside the image, |k1|, |k2|, |k3| <= 1000, |p1|, |p2| <= 0.1, and a radial
+    /// factor within 0.2..5 out to the image's farthest corner.
     void validate() const;
     /// Camera-frame point (metres) to distorted pixel. Throws if z <= 0.
     cv::Point2d project(const cv::Vec3d& p_cam) const;
@@ -28,7 +33,8 @@ struct Camera {
     cv::Point2d distort(const cv::Point2d& xn) const;
     /// Distorted pixel to normalised undistorted coordinates (iterative inverse of distort()).
     cv::Point2d undistort(const cv::Point2d& px) const;
-    /// The same camera for an image scaled by s (e.g. 0.5 for half resolution).
+    /// The same camera for an image scaled by s (e.g. 0.5 for half resolution). Throws unless the scaled
+    /// image is 1 to kMaxImageSide px a side.
     Camera scaled(double s) const;
     /// 3x3 camera matrix K.
     cv::Matx33d K() const;

@@ -19,14 +19,14 @@ enum class CornerMethod {
 
 struct CornerOptions {
     CornerMethod method = CornerMethod::Lines;
-    double roi_scale = 1.5;        ///< ROI side / detector box side (paper 2.4)
-    int hough_keep = 14;           ///< longest Hough lines drawn back onto the edges (paper 2.4)
+    double roi_scale = 1.5;        ///< ROI side / detector box side (paper 2.4); 1 to kMaxBoxFactor
+    int hough_keep = 14;           ///< longest Hough lines drawn back onto the edges (paper 2.4); 1 to 1000
     bool subpixel = true;          ///< refine the sides to sub-pixel (Lines method)
     bool label = true;             ///< order corners by the quadrant colours when the pad has them
     bool inner_points = true;      ///< also measure the centre and the four edge midpoints
     double work_max_px = 100.0;    ///< larger pads are searched and refined on the ROI shrunk by the smallest
-                                   ///< whole factor that brings the box to at most this size, px
-    int refine_iterations = 2;     ///< edge search / line fit rounds
+                                   ///< whole factor that brings the box to at most this size, px (16 to 4096)
+    int refine_iterations = 2;     ///< edge search / line fit rounds (1 to 20)
     double min_label_margin = 0.25;///< labelling is trusted when the best colour match beats the next by this (0-1)
     double max_edge_rms_px = 0.45;  ///< an outline whose edge points lie farther than this (working px, RMS) from its
                                    ///< fitted sides is not the pad
@@ -58,9 +58,11 @@ struct PadObservation {
     bool from_prior = false;               ///< the outline came from the prior corners (the search was skipped)
 };
 
-/// Finds the pad's corners inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey.
-/// Throws std::invalid_argument for bad input (empty or wrong-typed image, box outside the image,
-/// invalid camera or pad); "no pad here" is found == false with a reason.
+/// Finds the pad's corners inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey, of the camera's
+/// size (cam.width x cam.height; Camera::scaled gives the camera at another resolution).
+/// Throws std::invalid_argument for bad input (empty or wrong-typed image, an image of another size than the
+/// camera's, a box outside the image or over kMaxBoxFactor times its size, an invalid camera or pad, an option
+/// out of its range); "no pad here" is found == false with a reason.
 /// prior_corners (a tracked frame: the last frame's four corners, any order): refined first, and when they
 /// give the whole labelled pad the outline search (Canny, Hough, candidates) is skipped; else it runs as
 /// without them. Four finite points or none, else std::invalid_argument.

@@ -7,7 +7,12 @@
 
 namespace padpose {
 
-/// Reads an image file as 8-bit BGR. Throws std::invalid_argument naming the path on failure.
+/// Longest image side the core accepts anywhere (cameras, resize and letterbox outputs), px.
+constexpr int kMaxImageSide = 16384;
+
+/// Reads an image file as 8-bit BGR. Throws std::invalid_argument naming the path on failure or for an image
+/// over kMaxImageSide a side. (OpenCV's own decoder limits, OPENCV_IO_MAX_IMAGE_WIDTH/HEIGHT/PIXELS, are read
+/// from the environment when its library loads; the Python package sets them to 16384 / 16384 / 2^26.)
 cv::Mat imread(const std::string& path);
 /// Decodes an encoded image (JPEG, PNG, ...) to 8-bit BGR. Throws on corrupt data.
 cv::Mat imdecode(const std::vector<unsigned char>& bytes);
@@ -24,12 +29,12 @@ struct Letterbox {
     double pad_x = 0;   ///< left padding, output pixels
     double pad_y = 0;   ///< top padding, output pixels
 };
-/// Resizes keeping the aspect ratio and pads to a width x height canvas (YOLO letterbox).
+/// Resizes keeping the aspect ratio and pads to a width x height canvas (YOLO letterbox); sizes 1..kMaxImageSide.
 Letterbox letterbox(const cv::Mat& img, int width, int height);
 cv::Mat resize(const cv::Mat& img, int width, int height);
-/// Gaussian blur with standard deviation sigma_px (no-op for sigma <= 0).
+/// Gaussian blur with standard deviation sigma_px (no-op for sigma <= 0; at most 200 px).
 cv::Mat gaussian_blur(const cv::Mat& img, double sigma_px);
-/// Linear motion blur along angle_deg over length_px.
+/// Linear motion blur along angle_deg over length_px (at most 200 px).
 cv::Mat motion_blur(const cv::Mat& img, double length_px, double angle_deg);
 cv::Mat to_gray(const cv::Mat& img);
 

@@ -26,6 +26,7 @@ namespace padpose {
 
 /// Vehicle attitude (radians), ZYX Euler of body FRD against local NED. Only roll and pitch
 /// constrain the pose (the pad is level); yaw against the pad is what vision measures.
+/// estimate_pose takes |roll| <= pi, |pitch| <= pi/2, |yaw| <= 2 pi.
 struct Attitude {
     double roll = 0.0;
     double pitch = 0.0;
@@ -43,7 +44,7 @@ struct PoseOptions {
     bool refine = true;                      ///< Levenberg-Marquardt on reprojection error (slides' nonlinear step)
     double attitude_sigma_deg = 1.0;         ///< 1-sigma of the autopilot's roll/pitch, degrees
     double pixel_sigma_floor = 0.15;         ///< lower bound on the corner noise used for the covariance, px
-    int max_iterations = 30;                 ///< LM iterations
+    int max_iterations = 30;                 ///< LM iterations (0 to 1000)
     double max_reprojection_px = 1.0;        ///< RMS reprojection error (weighted when point sigmas are given)
     double max_reprojection_frac = 0.005;    ///< above max(this, this frac x the points' extent) makes the pose not ok
     cv::Matx33d R_body_cam{0, -1, 0, 1, 0, 0, 0, 0, 1};  ///< mount: camera-frame vectors to body FRD
@@ -67,8 +68,11 @@ struct PoseEstimate {
     int solutions_tried = 0;
 };
 
+/// Most points estimate_pose takes (a pad gives 9).
+constexpr size_t kMaxPosePoints = 10000;
+
 /// Full pose: image points (distorted pixels) of model points (pad frame, z = 0).
-/// Needs at least 4 points. point_sigma_px (optional, one per point; PadObservation::point_sigma_px)
+/// Needs 4 to kMaxPosePoints points. point_sigma_px (optional, one per point; PadObservation::point_sigma_px)
 /// weighs the points by their relative noise; empty: all alike. Throws std::invalid_argument on bad input.
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::vector<cv::Point3d>& model,
                            const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,

@@ -32,23 +32,23 @@
 namespace padpose {
 
 struct SharpOptions {
-    double roi_scale = 1.5;         ///< searched region side / box side (as detect_corners); 1 = the box itself
+    double roi_scale = 1.5;         ///< searched region side / box side (as detect_corners); 1 = the box itself, at most kMaxBoxFactor
     double light_pct = 0.6;         ///< light threshold at min + light_pct * (max - min) grey (slides, thresholding)
     double dark_pct = 0.15;         ///< dark threshold on the same scale: only the darkest quadrant lies below it
     double hist_tail = 0.002;       ///< fraction of the histogram ignored at each end for min and max (noise, glints)
     int min_area_px = 25;           ///< smallest region kept, pixels
     double max_side_dev_px = 1.5;   ///< a region is a quadrilateral when 90 % of its boundary lies this close to its sides, px (plus 3 % of its size)
     bool subpixel = true;           ///< refine each side by the mid-level crossing along its normal and fit lines
-    double edge_radius_px = 3.0;    ///< half length of the normal profiles, px
+    double edge_radius_px = 3.0;    ///< half length of the normal profiles, px (1 to 20)
     double min_contrast = 15.0;     ///< grey step a profile needs to give an edge point
-    int refine_iterations = 2;      ///< profile / line-fit rounds
+    int refine_iterations = 2;      ///< profile / line-fit rounds (1 to 20)
     double min_box_iou = 0.5;       ///< the found pad outline's bounding box must overlap the given box this much
                                     ///< (IoU); a wrong segment (a shadow's edge, a lone quadrant mislabelled)
                                     ///< predicts a pad of another size or place. 0 turns the check off
 };
 
 /// Labelled corners of the pad inside roi_from_box(box, opt.roi_scale) by the Sharp et al. pipeline.
-/// img: 8-bit BGR or grey. Same value type and conventions as detect_corners: corners TL TR BR BL in
+/// img: 8-bit BGR or grey, of the camera's size. Same value type and conventions as detect_corners: corners TL TR BR BL in
 /// pad order (labelled == true), points/point_ids the measured PadPoints (distorted pixels, full image).
 /// Throws std::invalid_argument on bad input; "no pad" is found == false with a reason.
 PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
