@@ -405,16 +405,19 @@ def test_bad_config_is_a_clear_error(tmp_path, capsys):
 
 
 def test_flight_log_survives_a_power_cut(tmp_path):
-    """Records older than the flush interval are on disk even if the process dies without closing."""
+    """Each record reaches the operating system as it is made (a killed process loses none) and is fsync-ed
+    within the flush interval (a power cut loses at most that); a torn last line is skipped."""
     log = FlightLog(tmp_path / "log", flush_interval_s=0.2)
     for i in range(5):
         log.record({"index": i, "t_capture": float(i)})
+    assert log.n_synced == 0 and [r["index"] for r in read_records(tmp_path / "log")] == [0, 1, 2, 3, 4]
     time.sleep(0.25)
-    log.record({"index": 5, "t_capture": 5.0})  # this one triggers the flush of all six
-    log.record({"index": 6, "t_capture": 6.0})  # still buffered: lost in a power cut
+    log.record({"index": 5, "t_capture": 5.0})  # this one triggers the fsync of all six
+    log.record({"index": 6, "t_capture": 6.0})  # in the file, not yet fsync-ed: a power cut may lose it
+    assert log.n_synced == 6
     with open(tmp_path / "log" / "frames.jsonl", "a") as f:
         f.write('{"index": 7, "t_cap')          # a torn last line is skipped
-    assert [r["index"] for r in read_records(tmp_path / "log")] == [0, 1, 2, 3, 4, 5]
+    assert [r["index"] for r in read_records(tmp_path / "log")] == [0, 1, 2, 3, 4, 5, 6]
     log.close()
 
 

@@ -106,8 +106,8 @@ log:
   dir: null
   # also keep the frames: none, jpg or png (one file each; png replays exactly) or video (MJPG .avi)
   save_frames: "none"
-  # the log is flushed to disk at least this often, s (a power cut loses at most this much)
-  flush_s: 1.0
+  # the log is fsync-ed to disk at least this often, s (a power cut loses at most this much; a killed process loses nothing: each record reaches the operating system as it is made)
+  flush_s: 0.5
 
 # print one table row every N frames (0: none)
 print_every: 1

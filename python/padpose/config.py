@@ -75,7 +75,7 @@ SCHEMA: dict[str, Key] = {
     "filter.confirm": Key(2, "int", "measurements a new track needs before anything is sent", min=1, max=100),
     "log.dir": Key(None, "str?", "folder for flight logs (one sub-folder per run); null: no log"),
     "log.save_frames": Key("none", "choice", "also keep the frames: none, jpg or png (one file each; png replays exactly) or video (MJPG .avi)", choices=("none", "jpg", "png", "video")),
-    "log.flush_s": Key(1.0, "float", "the log is flushed to disk at least this often, s (a power cut loses at most this much)", min=0.05, max=10),
+    "log.flush_s": Key(0.5, "float", "the log is fsync-ed to disk at least this often, s (a power cut loses at most this much; a killed process loses nothing: each record reaches the operating system as it is made)", min=0.05, max=10),
     "print_every": Key(1, "int", "print one table row every N frames (0: none)", min=0),
 }
 

@@ -2,12 +2,15 @@
 
 ``meta.json``     the run's settings (camera, pad, source, autopilot, config), written at start.
 ``frames.jsonl``  one JSON record per frame (capture time, attitude used, detection, corners, pose,
-                  gate decisions, what was sent), buffered and flushed with ``fsync`` at least once a
-                  second, so a power cut loses at most the last second.
+                  gate decisions, what was sent), handed to the operating system as it is made (a
+                  killed process, ``kill -9``, loses none) and ``fsync``-ed at least every
+                  ``flush_interval_s`` (0.5 s), so a power cut loses at most that much.
 ``events.jsonl``  link lost / reconnected, source errors, start and stop (flushed at once).
 ``frames/``       optional: each frame as JPEG or PNG (lossless: replay reproduces the flight exactly), named ``frame<index>_<unix capture time>.jpg|png`` (the
                   image-folder source reads them back with their capture times), or ``frames.avi``
-                  (MJPG) when video is asked for.
+                  (MJPG) when video is asked for. A frame's file is written only after its record is
+                  on disk (``fsync``), and atomically (written as ``.NAME.part``, then renamed): the
+                  folder never holds an image without its record, nor a torn image under a frame's name.
 A truncated last line (power cut mid-write) is skipped by :func:`read_records`.
 """
 from __future__ import annotations
@@ -56,7 +59,7 @@ class FlightLog:
     """Writes one run's log folder (see the module docstring)."""
 
     def __init__(self, folder: str | os.PathLike, meta: dict | None = None, save_frames: str = "none",
-                 flush_interval_s: float = 1.0, jpeg_quality: int = 90, video_fps: float = 20.0):
+                 flush_interval_s: float = 0.5, jpeg_quality: int = 90, video_fps: float = 20.0):
         if save_frames not in ("none", "jpg", "png", "video"):
             raise ValueError(f"save_frames must be none, jpg, png or video, not {save_frames!r}")
         self.folder = Path(folder)
@@ -68,9 +71,10 @@ class FlightLog:
         self._video = None
         self._frames = open(self.folder / "frames.jsonl", "a", encoding="utf-8")
         self._events = open(self.folder / "events.jsonl", "a", encoding="utf-8")
-        self._buf: list[str] = []
+        self._pending: list[tuple[str, object]] = []  # frame images whose records are not yet fsync-ed
         self._last_flush = time.monotonic()
         self.n_records = 0
+        self.n_synced = 0  # records known to be on disk (fsync-ed)
         self._writer = None
         self.frame_write_errors = 0
         if save_frames in ("jpg", "png"):
@@ -91,11 +95,23 @@ class FlightLog:
 
     # ------------------------------------------------------------------ records
     def record(self, rec: dict, image=None) -> None:
-        """Appends one frame record; saves the frame when asked; flushes when a second has passed."""
-        if image is not None and self.save_frames != "none":
-            self._save_image(rec, image)
-        self._buf.append(json.dumps(_clean(rec), separators=(",", ":")))
+        """Appends one frame record (at once to the operating system); its frame, when asked, is written
+        after the record is on disk; fsync when flush_interval_s has passed."""
+        pending = None
+        if image is not None and self.save_frames in ("jpg", "png"):
+            name = (f"frame{int(rec.get('index', self.n_records)):06d}_{float(rec.get('t_capture', 0.0)):.6f}"
+                    f".{self.save_frames}")
+            rec["frame_file"] = f"frames/{name}"
+            pending = (str(self.folder / "frames" / name), image)
+        elif image is not None and self.save_frames == "video":
+            rec["video_frame"] = self._video_frames_written()
+        self._frames.write(json.dumps(_clean(rec), separators=(",", ":")) + "\n")
+        self._frames.flush()
         self.n_records += 1
+        if pending is not None:
+            self._pending.append(pending)
+        elif image is not None and self.save_frames == "video":
+            self._write_video(image)
         if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
@@ -107,48 +123,51 @@ class FlightLog:
         os.fsync(self._events.fileno())
 
     def flush(self) -> None:
-        if self._buf:
-            self._frames.write("\n".join(self._buf) + "\n")
-            self._buf.clear()
+        """fsync the records; then the frames of the records now on disk go to the writer thread."""
         self._frames.flush()
         os.fsync(self._frames.fileno())
+        self.n_synced = self.n_records
         self._last_flush = time.monotonic()
+        for item in self._pending:
+            self._queue.put(item)
+        self._pending.clear()
 
     def _write_frames(self) -> None:
-        import padpose
+        from padpose import _core
 
         while True:
             item = self._queue.get()
             if item is None:
                 return
-            try:
-                padpose.imwrite(item[0], item[1], self.jpeg_quality)
+            path, image = item
+            part = os.path.join(os.path.dirname(path), "." + os.path.basename(path) + ".part")
+            try:  # encoded, written beside, renamed: a frame's name never holds a torn file
+                data = _core.imencode(image, os.path.splitext(path)[1], self.jpeg_quality)
+                with open(part, "wb") as f:
+                    f.write(data)
+                os.replace(part, path)
             except (ValueError, OSError):
                 self.frame_write_errors += 1
 
-    def _save_image(self, rec: dict, image) -> None:
-        if self.save_frames in ("jpg", "png"):
-            name = (f"frame{int(rec.get('index', self.n_records)):06d}_{float(rec.get('t_capture', 0.0)):.6f}"
-                    f".{self.save_frames}")
-            self._queue.put((str(self.folder / "frames" / name), image))
-            rec["frame_file"] = f"frames/{name}"
-        else:
-            from padpose import _core
+    def _video_frames_written(self) -> int:
+        return int(self._video.frames_written) if self._video is not None else 0
 
-            if self._video is None:
-                h, w = image.shape[:2]
-                self._video = _core.VideoWriter(str(self.folder / "frames.avi"), self.video_fps, w, h, "MJPG")
-            self._video.write(image)
-            rec["video_frame"] = int(self._video.frames_written) - 1
+    def _write_video(self, image) -> None:
+        from padpose import _core
+
+        if self._video is None:
+            h, w = image.shape[:2]
+            self._video = _core.VideoWriter(str(self.folder / "frames.avi"), self.video_fps, w, h, "MJPG")
+        self._video.write(image)
 
     def close(self) -> None:
         if self._frames.closed:
             return
+        self.flush()
         if self._writer is not None:
             self._queue.put(None)
             self._writer.join()
             self._writer = None
-        self.flush()
         self.event("stop", records=self.n_records)
         self._frames.close()
         self._events.close()
