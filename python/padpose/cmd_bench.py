@@ -33,6 +33,8 @@ TAG_SIZE_M = 1.12  # the pad's height: AprilTag's tag size (black square) in met
 
 
 def register(subparsers):
+    from .cli import bounded
+
     p = subparsers.add_parser(
         "bench", help="speed and detection rate against AprilTag 3 on the same simulated frames, one thread",
         description="Renders the same poses with the pad and with an AprilTag 36h11 tag of the pad's size "
@@ -40,8 +42,8 @@ def register(subparsers):
                     "every frame when a model exists) and AprilTag 3 (decimate 2 and 1) on one thread, and "
                     "prints median/p95 ms per frame, detection rate against height and the ratio.",
         epilog="Example: padpose bench --per-bin 10 --repeat 3 --json")
-    p.add_argument("--per-bin", type=int, default=8, help="poses per 5 m height bin (default 8)")
-    p.add_argument("--repeat", type=int, default=3, help="timed runs per frame (default 3)")
+    p.add_argument("--per-bin", type=bounded(int, 1, 1000), default=8, help="poses per 5 m height bin, 1 to 1000 (default 8)")
+    p.add_argument("--repeat", type=bounded(int, 1, 100), default=3, help="timed runs per frame, 1 to 100 (default 3)")
     p.add_argument("--seed", type=int, default=5, help="seed of the poses and renders (default 5)")
     p.add_argument("--no-apriltag", action="store_true", help="time padpose only")
     p.add_argument("--out", default=None, help="also write bench.json and bench.md into this folder")

@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import glob
 import json
+import os
 import sys
 
 
 def register(subparsers):
+    from padpose.cli import bounded
+
     p = subparsers.add_parser(
         "calibrate", help="calibrate a camera from checkerboard photos -> OpenCV YAML",
         description="Finds the checkerboard's inner corners (sub-pixel) in each photo, calibrates the camera "
@@ -14,8 +17,9 @@ def register(subparsers):
                     "errors and flags the views to retake.",
         epilog="Example: padpose calibrate --images 'calib/*.jpg' --board 9x6 --square 0.025 -o camera.yaml")
     p.add_argument("--images", required=True, help="glob of the photos (quote it)")
-    p.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
-    p.add_argument("--square", type=float, default=0.025, help="square side, m (default 0.025)")
+    p.add_argument("--board", default="9x6", help="inner corners COLSxROWS, 3 to 100 each (default 9x6)")
+    p.add_argument("--square", type=bounded(float, 0, 10, lo_open=True), default=0.025,
+                   help="square side, m, above 0 and at most 10 (default 0.025)")
     p.add_argument("-o", "--output", help="camera YAML to write")
     p.add_argument("--fix-aspect", action="store_true", help="keep fx = fy (OpenCV sample's -a 1)")
     p.add_argument("--zero-tangent", action="store_true", help="p1 = p2 = 0")
@@ -31,9 +35,22 @@ def _board(text: str):
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError as exc:
         raise UsageError(f"--board {text!r}: expected COLSxROWS of inner corners, e.g. 9x6") from exc
-    if cols < 2 or rows < 2:
-        raise UsageError("--board: at least 2x2 inner corners")
+    if not (3 <= cols <= 100 and 3 <= rows <= 100):
+        raise UsageError(f"--board {text!r}: 3 to 100 inner corners a row and a column")
     return cols, rows
+
+
+def check_output(path: str) -> None:
+    """UsageError unless a file can be written at path (checked before the calibration's long work)."""
+    from padpose.cli import UsageError
+
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise UsageError(f"-o {path}: is a folder; give the camera YAML file to write")
+    if not os.path.isdir(folder):
+        raise UsageError(f"-o {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise UsageError(f"-o {path}: not writable")
 
 
 def calibrate_files(files, cols, rows, square, fix_aspect=False, zero_tangent=False, fix_k3=False, progress=True):
@@ -67,8 +84,8 @@ def run(args) -> int:
     from padpose.cli import UsageError
 
     cols, rows = _board(args.board)
-    if not args.square > 0:
-        raise UsageError("--square must be > 0 (metres)")
+    if args.output:
+        check_output(args.output)
     files = sorted(glob.glob(args.images))
     if not files:
         raise UsageError(f"--images {args.images!r}: no file matches")
@@ -80,7 +97,10 @@ def run(args) -> int:
     found = [f for f, v in zip(files, views) if v.found]
     missed = [(f, v.reason or "unreadable") for f, v in zip(files, views) if not v.found]
     if args.output:
-        _core.save_calibration(result, board, opt, args.output)
+        try:
+            _core.save_calibration(result, board, opt, args.output)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from exc
     c = result.camera
     per_view = [{"file": f, "rms_px": e, "retake": bool(r)} for f, e, r in zip(found, result.per_view_rms_px, result.retake)]
     if args.json:

@@ -25,6 +25,8 @@ NOTE_TRUTH_BOX = ("no bundled detector model: boxes come from the simulator's tr
 
 
 def register(subparsers):
+    from .cli import bounded
+
     p = subparsers.add_parser(
         "demo", help="render a simulated descent and run the whole pipeline on it",
         description="Renders a simulated descent from 30 m to touchdown (wind drift, attitude oscillation), runs "
@@ -32,12 +34,13 @@ def register(subparsers):
                     "position once a second, and writes an annotated video and a trajectory plot.",
         epilog="Example: padpose demo --out out/demo --seconds 12 --fps 10")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--seconds", type=float, default=12.0, help="length of the simulated descent, s (default 12)")
-    p.add_argument("--fps", type=float, default=10.0, help="frames per simulated second (default 10)")
-    p.add_argument("--frames", type=int, default=None, help="stop after this many frames (default: all)")
-    p.add_argument("--start-height", type=float, default=30.0, help="start height, m (default 30)")
+    p.add_argument("--seconds", type=bounded(float, 0, 600, lo_open=True), default=12.0,
+                   help="length of the simulated descent, s, at most 600 (default 12)")
+    p.add_argument("--fps", type=bounded(float, 0, 120, lo_open=True), default=10.0, help="frames per simulated second, at most 120 (default 10)")
+    p.add_argument("--frames", type=bounded(int, 1), default=None, help="stop after this many frames (default: all)")
+    p.add_argument("--start-height", type=bounded(float, 1, 100), default=30.0, help="start height, m, 1 to 100 (default 30)")
     p.add_argument("--seed", type=int, default=3, help="seed of the flight and the render (default 3)")
-    p.add_argument("--supersample", type=int, default=3, help="supersampling of the pad per axis (default 3)")
+    p.add_argument("--supersample", type=bounded(int, 1, 8), default=3, help="supersampling of the pad per axis, 1 to 8 (default 3)")
     p.add_argument("--no-detector", action="store_true", help="use the jittered truth box even if a model exists")
     p.add_argument("--no-video", action="store_true", help="write no annotated frames")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object instead of the table")

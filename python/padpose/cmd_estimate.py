@@ -13,10 +13,16 @@ from .resources import load_camera_arg, load_pad_arg
 
 EXAMPLE = """example:
   padpose estimate frame.jpg --camera rpi_v2_640x480 --pad paper --bbox 250,180,140,110 --attitude=2.5,-1.0 --json
-  (one JSON object a line, per image; --bbox skips the detector)"""
+  (one JSON object a line, per image; --bbox skips the detector)
+
+bad input: exit code 2 with one line on stderr. An image that cannot be read, is not of the camera's
+size or does not take the --bbox gets its own line ({"image": ..., "found": false, "error": ...} with
+--json) and a line on stderr; the other images are still estimated, and the exit code is 2."""
 
 
 def register(sub):
+    from .cli import bounded
+
     p = sub.add_parser("estimate", help="pad corners and camera pose for images",
                        description="Find the pad's corners in each image and solve the camera's pose.",
                        epilog=EXAMPLE, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
@@ -24,8 +30,10 @@ def register(sub):
     p.add_argument("--camera", default="rpi_v2_640x480", help="OpenCV calibration YAML or preset (default: %(default)s)")
     p.add_argument("--pad", default="paper", help="pad YAML or preset: paper, paper_quarter (default: %(default)s)")
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
-    p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED); write --attitude=-2,1 for negative values")
-    p.add_argument("--attitude-sigma", type=float, default=1.0, help="1-sigma of the attitude, degrees (default: %(default)s)")
+    p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED; roll within "
+                                      "+-180, pitch +-90, yaw +-360); write --attitude=-2,1 for negative values")
+    p.add_argument("--attitude-sigma", type=bounded(float, 0, 180, lo_open=True), default=1.0,
+                   help="1-sigma of the attitude, degrees, above 0 and at most 180 (default: %(default)s)")
     p.add_argument("--method", choices=["lines", "paper", "sharp"], default="lines",
                    help="corner method: lines (default: sub-pixel, colour-labelled), paper (the seed paper's "
                         "Canny+Hough+Harris), sharp (Sharp, Shakernia & Sastry: threshold, components, convex corners)")
@@ -43,6 +51,18 @@ def _floats(text, n_min, n_max, what):
     if not n_min <= len(vals) <= n_max or not all(math.isfinite(v) for v in vals):
         raise UsageError(f"{what} needs {n_min}{'-' + str(n_max) if n_max != n_min else ''} finite numbers, got '{text}'")
     return vals
+
+
+ATTITUDE_LIMITS_DEG = (180.0, 90.0, 360.0)  # |roll|, |pitch|, |yaw|: what a vehicle's attitude can be
+
+
+def attitude_arg(text):
+    """--attitude ROLL,PITCH[,YAW] (degrees) as a core Attitude (radians); UsageError outside the limits."""
+    a = _floats(text, 2, 3, "--attitude")
+    for v, lim, name in zip(a, ATTITUDE_LIMITS_DEG, ("roll", "pitch", "yaw")):
+        if abs(v) > lim:
+            raise UsageError(f"--attitude: {name} must be within +-{lim:g} degrees, got {v:g}")
+    return _core.Attitude(math.radians(a[0]), math.radians(a[1]), math.radians(a[2]) if len(a) > 2 else 0.0)
 
 
 def _detector(model):
@@ -65,22 +85,26 @@ def run(args) -> int:
     box = _floats(args.bbox, 4, 4, "--bbox") if args.bbox else None
     if box is not None and not (box[2] > 0 and box[3] > 0):
         raise UsageError("--bbox width and height must be positive")
-    attitude = None
-    if args.attitude:
-        a = _floats(args.attitude, 2, 3, "--attitude")
-        attitude = _core.Attitude(math.radians(a[0]), math.radians(a[1]), math.radians(a[2]) if len(a) > 2 else 0.0)
+    attitude = attitude_arg(args.attitude) if args.attitude else None
     copt = _core.CornerOptions()
     if args.method != "sharp":
         copt.method = getattr(_core.CornerMethod, args.method)
     popt = _core.PoseOptions()
     popt.method = getattr(_core.PoseMethod, args.pose)
-    if not args.attitude_sigma > 0:
-        raise UsageError("--attitude-sigma must be positive")
     popt.attitude_sigma_deg = args.attitude_sigma
     detector, why = (None, "") if box is not None else _detector(args.model)
-    n_found = 0
+    n_found = n_bad = 0
     for path in args.images:
-        res = _one(path, box, detector, why, camera, pad, attitude, copt, popt, args.method == "sharp")
+        try:
+            res = _one(path, box, detector, why, camera, pad, attitude, copt, popt, args.method == "sharp")
+        except ImageError as exc:
+            n_bad += 1
+            print(f"padpose estimate: {path}: {exc}", file=sys.stderr, flush=True)
+            if args.json:
+                print(json.dumps({"image": path, "found": False, "error": str(exc)}), flush=True)
+            else:
+                print(f"{path}: error ({exc})", flush=True)
+            continue
         n_found += res.found
         if args.json:
             print(json.dumps(res.to_json(path)), flush=True)
@@ -90,8 +114,24 @@ def run(args) -> int:
         else:
             print(f"{path}: not found ({res.reason})", flush=True)
     if not args.json:
-        print(f"{n_found}/{len(args.images)} images with a pose", file=sys.stderr)
-    return 0
+        print(f"padpose estimate: {n_found}/{len(args.images)} images with a pose", file=sys.stderr)
+    return 2 if n_bad else 0
+
+
+class ImageError(ValueError):
+    """This image cannot be used as asked (unreadable, another size than the camera's, a --bbox it does not take)."""
+
+
+def check_image_for(img, camera, box=None) -> None:
+    """ImageError unless img is of the camera's size and (given) the box is one the core takes in it."""
+    h, w = img.shape[:2]
+    if (w, h) != (camera.width, camera.height):
+        raise ImageError(f"the image is {w}x{h} but the camera is calibrated for {camera.width}x{camera.height}")
+    if box is not None:
+        try:
+            _core.roi_from_box(_core.Box(*box), 1.0, w, h)
+        except ValueError as exc:
+            raise ImageError(f"--bbox: {exc}") from None
 
 
 def _one(path, box, detector, why, camera, pad, attitude, copt, popt, sharp=False) -> FrameResult:
@@ -100,7 +140,8 @@ def _one(path, box, detector, why, camera, pad, attitude, copt, popt, sharp=Fals
     try:
         img = _core.imread(path)
     except ValueError as exc:
-        return FrameResult(False, str(exc))
+        raise ImageError(str(exc)) from None
+    check_image_for(img, camera, box)
     detect_ms = 0.0
     if box is None:
         if detector is None:

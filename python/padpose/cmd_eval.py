@@ -26,6 +26,8 @@ METHODS = ("lines", "paper", "sharp")
 
 
 def register(subparsers):
+    from .cli import bounded
+
     p = subparsers.add_parser(
         "eval", help="the paper's tables on rendered suites, beside the paper's numbers",
         description="Renders a suite (exact truth), runs the pipeline with a detector-like box, and prints "
@@ -39,7 +41,7 @@ def register(subparsers):
     p.add_argument("--compare", metavar="M1,M2",
                    help="instead of one suite: these methods side by side on the same frames (full pad and quarter "
                         "pad: --n each, default 100; hard: --n/5 per kind; the tripod poses), with the slides' results")
-    p.add_argument("--n", type=int, default=None,
+    p.add_argument("--n", type=bounded(int, 1, 100000), default=None,
                    help="frames per sample (paper: 48 per sample and 3 per Table 4 cell; full: 200; hard: 20 per "
                         "kind; negatives: 100)")
     p.add_argument("--seed", type=int, default=None, help="suite seed (default: the suite's own)")

@@ -4,9 +4,12 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 
 
 def register(subparsers):
+    from padpose.cli import bounded
+
     p = subparsers.add_parser(
         "run", help="fly: camera -> pad pose -> LANDING_TARGET to the autopilot, with a flight log",
         description="Runs the frame loop: frames stamped at capture, the pad's box, corners and pose with the "
@@ -19,8 +22,9 @@ def register(subparsers):
     p.add_argument("--source", help="picam, /dev/video0 or 0, a GStreamer pipeline, a video file or an image folder")
     p.add_argument("--fast", action="store_true", default=None, help="a file source plays as fast as it can")
     p.add_argument("--fps", type=float, help="camera rate to ask for, or an unstamped image folder's rate")
-    p.add_argument("--start-time", type=float, help="Unix time of a video file's or unstamped folder's first frame "
-                                                    "(default: now); a time in the future waits for it")
+    p.add_argument("--start-time", type=bounded(float, 0), help="Unix time of a video file's or unstamped folder's first "
+                                                               "frame (default: now); a time in the future (at most "
+                                                               f"{MAX_START_AHEAD_S:g} s) waits for it")
     p.add_argument("--camera", help="OpenCV calibration YAML or a camera preset")
     p.add_argument("--pad", help="pad YAML or a pad preset")
     p.add_argument("--mavlink", help="pymavlink URL (udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, "
@@ -39,10 +43,13 @@ def register(subparsers):
     p.add_argument("--log", help="flight log folder (a sub-folder per run)")
     p.add_argument("--save-frames", choices=("none", "jpg", "png", "video"),
                    help="keep the frames in the log (png: lossless, replay reproduces the flight exactly)")
-    p.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.add_argument("--max-frames", type=bounded(int, 1), help="stop after this many frames (at least 1)")
     p.add_argument("--quiet", action="store_true", help="no per-frame table")
     p.add_argument("--json", action="store_true", help="print the run's summary as JSON")
     p.set_defaults(func=run)
+
+
+MAX_START_AHEAD_S = 600.0  # --start-time may lie this far in the future, s (lining a replay up with a simulation)
 
 
 def overrides_from_args(args) -> dict:
@@ -136,6 +143,8 @@ def run(args) -> int:
         cfg = config_mod.load(args.config, overrides_from_args(args))
     except config_mod.ConfigError as exc:
         raise UsageError(str(exc)) from exc
+    if args.start_time is not None and args.start_time > time.time() + MAX_START_AHEAD_S:
+        raise UsageError(f"--start-time {args.start_time:.3f} is more than {MAX_START_AHEAD_S:g} s in the future")
     return run_config(cfg, start_time=args.start_time, max_frames=args.max_frames, as_json=args.json)
 
 
@@ -175,6 +184,10 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
         holder["loop"] = loop
         stats = loop.run(max_frames=max_frames)
         source.close()
+        if stats.frames == stats.bad_frames and source.kind in ("file", "folder"):
+            # A file or folder that opened but gave no readable frame (not a video or images OpenCV decodes): bad input.
+            raise UsageError(f"source {cfg['source']!r}: no frame could be read from it "
+                             "(a video or image folder OpenCV can decode?)")
     finally:
         if link is not None:
             link.close()

@@ -7,6 +7,8 @@ import sys
 
 
 def register(subparsers) -> None:
+    from .cli import bounded
+
     p = subparsers.add_parser(
         "train", help="train a pad detector (PyTorch) and export ONNX, or evaluate one (Table 2)",
         description="Train the project's small detector from scratch on your pad's labelled images "
@@ -20,16 +22,16 @@ def register(subparsers) -> None:
     p.add_argument("--data", default=None, help="DATA.yaml with train: and val: folders (YOLO layout)")
     p.add_argument("--out", default=None, help="the ONNX model to write")
     p.add_argument("--evaluate", default=None, metavar="MODEL.onnx", help="evaluate this model on the val folder")
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epochs", type=bounded(int, 1, 10000), default=30)
     p.add_argument("--imgsz", default="320x256", help="network input WxH or width (default 320x256)")
-    p.add_argument("--renders", type=int, default=0, help="simulator renders of the default pad to mix in")
-    p.add_argument("--batch", type=int, default=32)
-    p.add_argument("--lr", type=float, default=4e-3)
+    p.add_argument("--renders", type=bounded(int, 0, 1000000), default=0, help="simulator renders of the default pad to mix in")
+    p.add_argument("--batch", type=bounded(int, 1, 4096), default=32)
+    p.add_argument("--lr", type=bounded(float, 0, 10, lo_open=True), default=4e-3)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.add_argument("--threads", type=bounded(int, 1, 256), default=1, help="torch CPU threads, 1 to 256 (default 1)")
     p.add_argument("--crop", default="192x160", help="train on crops WxH of the canvas, or 'none' (default 192x160)")
     p.add_argument("--no-flip", action="store_true", help="no mirror images (for a chiral pad)")
-    p.add_argument("--score", type=float, default=None, help="score threshold for --evaluate")
+    p.add_argument("--score", type=bounded(float, 0, 1), default=None, help="score threshold for --evaluate")
     p.add_argument("--json", action="store_true", help="machine output")
     p.set_defaults(func=run)
 
@@ -100,6 +102,8 @@ def run(args) -> int:
         crop = None if str(args.crop).lower() == "none" else parse_imgsz(args.crop)
     except ValueError:
         raise UsageError(f"--crop {args.crop!r}: expected WxH or none") from None
+    if max(size) > 2048:
+        raise UsageError(f"--imgsz {args.imgsz!r}: at most 2048 px a side")
     if crop and (crop[0] > size[0] or crop[1] > size[1]):
         crop = None
     cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,

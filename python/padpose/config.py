@@ -150,6 +150,34 @@ def _check(name: str, k: Key, v):
     raise AssertionError(k.kind)  # pragma: no cover
 
 
+_NET_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+MAVLINK_URL_FORMS = "udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, /dev/DEVICE[,BAUD] or none"
+
+
+def check_mavlink_url(url: str) -> None:
+    """ConfigError unless url is a MAVLink connection padpose run can open: ``none``; ``udp``, ``udpin``,
+    ``udpout``, ``udpbcast``, ``tcp`` or ``tcpin`` with HOST:PORT (port 1-65535); or a serial device
+    ``/dev/...`` with an optional ``,BAUD`` (the device may appear later: the link retries)."""
+    def bad(why):
+        raise ConfigError(f"config key 'mavlink.url': {url!r} {why} (expected {MAVLINK_URL_FORMS})")
+
+    if url.lower() == "none":
+        return
+    if url.startswith("/dev/"):
+        dev, _, baud = url.partition(",")
+        if len(dev) <= len("/dev/") or any(c.isspace() for c in dev):
+            bad("is not a serial device")
+        if baud and not (baud.isdigit() and 50 <= int(baud) <= 10_000_000):
+            bad("has a bad baud rate")
+        return
+    scheme, sep, rest = url.partition(":")
+    if not sep or scheme.lower() not in _NET_SCHEMES:
+        bad("is not a MAVLink connection")
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or any(c.isspace() for c in host) or not (port.isdigit() and 1 <= int(port) <= 65535):
+        bad("needs HOST:PORT with a port 1-65535")
+
+
 def defaults() -> dict:
     return {name: k.default for name, k in SCHEMA.items()}
 
@@ -176,6 +204,7 @@ def validate(values: dict) -> dict:
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(f"config key '{name}': unknown{hint}; known keys: see `padpose run --help-config`")
         cfg[name] = _check(name, SCHEMA[name], v)
+    check_mavlink_url(cfg["mavlink.url"])
     if cfg["activation.mode"] in ("gps", "gps_or_mode") and cfg["activation.land_at"] is None:
         raise ConfigError("config key 'activation.land_at': needed when activation.mode is gps "
                           "(give [lat, lon] or --land-at LAT,LON)")
@@ -193,9 +222,15 @@ def load(path: str | os.PathLike | None, overrides: dict | None = None) -> dict:
                 data = yaml.safe_load(f)
         except FileNotFoundError as exc:
             raise ConfigError(f"config file {path}: not found") from exc
+        except (IsADirectoryError, PermissionError) as exc:
+            raise ConfigError(f"config file {path}: cannot be read ({exc.strerror})") from exc
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"config file {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
         except yaml.YAMLError as exc:
             first = str(exc).strip().splitlines()
             raise ConfigError(f"config file {path}: not valid YAML ({' '.join(first[:3])})") from exc
+        except RecursionError as exc:
+            raise ConfigError(f"config file {path}: nested too deeply") from exc
         if data is None:
             data = {}
         if not isinstance(data, dict):

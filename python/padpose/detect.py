@@ -223,11 +223,14 @@ class Detector:
         elif fixed:
             w, h = int(hw[1]), int(hw[0])
         elif "input_size" in meta:
-            w, h = (int(v) for v in meta["input_size"].lower().split("x"))
+            try:
+                w, h = (int(v) for v in meta["input_size"].lower().split("x"))
+            except ValueError:
+                raise ModelError(f"{self.path}: bad input_size metadata {meta['input_size']!r}") from None
         else:
             w, h = 640, 640
-        if w <= 0 or h <= 0:
-            raise ModelError(f"{self.path}: bad input size {w}x{h}")
+        if not (16 <= w <= 4096 and 16 <= h <= 4096):
+            raise ModelError(f"{self.path}: input size {w}x{h}: each side must be 16 to 4096 px")
         self.input_size = (w, h)
         self._anchors = list(anchors) if anchors is not None else None
         self.layout = self._guess_layout()
@@ -297,8 +300,15 @@ class Detector:
     def raw(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Candidate boxes before NMS: (xyxy in input pixels, scores, class ids)."""
         blob, *_ = self._prepare(image)
-        outs = self.session.run(None, {self._inputs[0].name: blob})
+        outs = self._run(blob)
         return self._decode(outs)
+
+    def _run(self, blob):
+        try:
+            return self.session.run(None, {self._inputs[0].name: blob})
+        except Exception as exc:  # onnxruntime's own exception types: the model cannot run on this input
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ModelError(f"{self.path}: the model failed on a {self.input_size[0]}x{self.input_size[1]} input ({first})") from exc
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         """Boxes in the image's pixels after NMS, best first."""
@@ -306,7 +316,7 @@ class Detector:
         t0 = time.perf_counter()
         blob, scale, pad_x, pad_y = self._prepare(image)
         t1 = time.perf_counter()
-        outs = self.session.run(None, {self._inputs[0].name: blob})
+        outs = self._run(blob)
         t2 = time.perf_counter()
         xyxy, scores, cls = self._decode(outs)
         dets: list[Detection] = []

@@ -170,6 +170,9 @@ class VideoSource(FrameSource):
         super().__init__(on_bad_frame)
         from padpose import _core
 
+        # ffmpeg's own log lines (a corrupt frame, a file it cannot demux) would repeat on stderr, in its words,
+        # what the source reports itself; OPENCV_FFMPEG_LOGLEVEL=16 (errors) brings them back.
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         self.source = str(source)
         kind = _core.video_source_kind(self.source) if hasattr(_core, "video_source_kind") else ""
         try:
@@ -317,5 +320,12 @@ def open_source(spec: str, fast: bool = False, start_time: float | None = None, 
     is_live = spec.isdigit() or spec.startswith("/dev/video") or "!" in spec
     if not is_live and not os.path.exists(spec):
         raise ValueError(f"source {spec!r}: no such file or folder (and not picam, a device or a pipeline)")
+    if not is_live and Path(spec).suffix.lower() in IMAGE_EXTS:
+        import padpose
+
+        try:  # one image file: say so here rather than let the video backend fail on it in its own words
+            padpose.imread(spec)
+        except ValueError as exc:
+            raise ValueError(f"source {spec!r}: {exc}") from None
     return VideoSource(spec, fast=fast, start_time=start_time, width=width, height=height, fps=fps,
                        on_bad_frame=on_bad_frame)
