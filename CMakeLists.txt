@@ -18,6 +18,7 @@ option(PADPOSE_BUILD_TESTS "Build the standalone C++ test binary padpose_selftes
 option(PADPOSE_BUILD_PYTHON "Build the Python module padpose._core" ON)
 option(PADPOSE_WERROR "Treat compiler warnings as errors" OFF)
 option(PADPOSE_ASAN "Build with AddressSanitizer and UBSan" OFF)
+option(PADPOSE_FUZZ "Build padpose_fuzz with libFuzzer (clang; with PADPOSE_ASAN); else it is a seeded random driver" OFF)
 set(PADPOSE_PYTHON_INSTALL_DIR "lib/python3/dist-packages" CACHE STRING
     "Where the plain CMake build installs the Python package (relative to the prefix)")
 
@@ -27,12 +28,14 @@ find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d imgcodecs video
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 function(padpose_set_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow=local -Wno-deprecated-enum-enum-conversion)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local>
+                         -Wno-deprecated-enum-enum-conversion)
   if(PADPOSE_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()
   if(PADPOSE_ASAN)
-    target_compile_options(${target} PRIVATE -fsanitize=address,undefined -fno-omit-frame-pointer)
+    # Every UBSan finding stops the run (a report that only scrolls by is no test).
+    target_compile_options(${target} PRIVATE -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
     target_link_options(${target} PRIVATE -fsanitize=address,undefined)
   endif()
 endfunction()
@@ -53,6 +56,9 @@ target_include_directories(padpose PUBLIC
 target_link_libraries(padpose PUBLIC ${PADPOSE_OPENCV_LIBS} PRIVATE Eigen3::Eigen)
 target_compile_definitions(padpose PRIVATE PADPOSE_VERSION_STRING="${PROJECT_VERSION}")
 padpose_set_warnings(padpose)
+if(PADPOSE_FUZZ)
+  target_compile_options(padpose PRIVATE -fsanitize=fuzzer-no-link)  # the core's coverage guides libFuzzer
+endif()
 
 # ---------------------------------------------------------------- Python module
 if(PADPOSE_BUILD_PYTHON OR SKBUILD)
@@ -110,6 +116,17 @@ if(PADPOSE_BUILD_TESTS AND NOT SKBUILD)
   target_link_libraries(padpose_selftest PRIVATE padpose Eigen3::Eigen)
   padpose_set_warnings(padpose_selftest)
   install(TARGETS padpose_selftest RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  # The fuzz target (cpp/fuzz/fuzz_core.cpp): libFuzzer with PADPOSE_FUZZ, else its seeded random driver;
+  # CTest runs it over the committed corpus and 2000 more inputs (tools/sanitize.sh: minutes under ASan + UBSan).
+  add_executable(padpose_fuzz ${CMAKE_CURRENT_SOURCE_DIR}/cpp/fuzz/fuzz_core.cpp)
+  target_link_libraries(padpose_fuzz PRIVATE padpose Eigen3::Eigen)
+  padpose_set_warnings(padpose_fuzz)
+  if(PADPOSE_FUZZ)
+    target_compile_options(padpose_fuzz PRIVATE -fsanitize=fuzzer)
+    target_link_options(padpose_fuzz PRIVATE -fsanitize=fuzzer)
+  else()
+    target_compile_definitions(padpose_fuzz PRIVATE PADPOSE_FUZZ_DRIVER)
+  endif()
   # One CTest test per concept: cpp/tests/test_<concept>.cpp holds TEST_CASE("<concept>/...").
   foreach(src ${PADPOSE_TEST_SOURCES})
     get_filename_component(stem ${src} NAME_WE)
@@ -117,6 +134,11 @@ if(PADPOSE_BUILD_TESTS AND NOT SKBUILD)
       add_test(NAME selftest_${CMAKE_MATCH_1} COMMAND padpose_selftest --filter ${CMAKE_MATCH_1}/ --require-some)
     endif()
   endforeach()
+  # The fuzz corpus: the hand-made seeds (cpp/fuzz/corpus, tools/make_fuzz_seeds.py) and the inputs libFuzzer found
+  # and kept (cpp/fuzz/found.tar.gz, unpacked here). libFuzzer writes new finds into its first folder: the build's.
+  file(ARCHIVE_EXTRACT INPUT ${CMAKE_CURRENT_SOURCE_DIR}/cpp/fuzz/found.tar.gz DESTINATION ${CMAKE_BINARY_DIR}/fuzz-found)
+  add_test(NAME fuzz_corpus COMMAND padpose_fuzz -runs=2000 -seed=1 -timeout=10 ${CMAKE_BINARY_DIR}/fuzz-found
+                                    ${CMAKE_CURRENT_SOURCE_DIR}/cpp/fuzz/corpus)
   if(PADPOSE_BUILD_PYTHON)
     add_test(NAME pytest
              COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests

@@ -9,12 +9,13 @@ JOBS ?= 2
 CMAKE ?= $(shell command -v /usr/bin/cmake || command -v cmake)
 APT_PACKAGES := $(shell grep -v '^\s*\#' requirements/apt.txt | xargs)
 
-.PHONY: all deps apt venv build test selftest pytest demo bench eval wheel deb clean help
+.PHONY: all deps apt venv build test selftest pytest sanitize demo bench eval wheel deb clean help
 
 all: build
 
 help:
 	@echo "make test   - install deps, build, run the C++ selftest and pytest (what CI runs)"
+	@echo "make sanitize - the core under ASan + UBSan: selftest, 60 s of fuzzing, bindings smoke test (CI too)"
 	@echo "make demo   - render a simulated descent and run the whole pipeline on it"
 	@echo "make bench  - speed benchmarks (corners + pose per frame, one thread)"
 	@echo "make wheel  - build the Python wheel with scikit-build-core"
@@ -57,6 +58,9 @@ test: build
 pytest: build
 	PYTHONPATH=$(BUILD)/python $(VPY) -m pytest -q tests
 
+sanitize: deps
+	PYTHON=$(abspath $(VPY)) JOBS=$(JOBS) tools/sanitize.sh 60
+
 demo: build
 	PYTHONPATH=$(BUILD)/python $(VPY) -m padpose demo --out out/demo
 
@@ -73,4 +77,4 @@ deb:
 	tools/build_deb.sh
 
 clean:
-	rm -rf $(BUILD) dist out
+	rm -rf $(BUILD) build-sanitize dist out
