@@ -27,8 +27,11 @@ def register(sub):
                        description="Find the pad's corners in each image and solve the camera's pose.",
                        epilog=EXAMPLE, formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("images", nargs="+", metavar="IMG")
-    p.add_argument("--camera", default="rpi_v2_640x480", help="OpenCV calibration YAML or preset (default: %(default)s)")
-    p.add_argument("--pad", default="paper", help="pad YAML or preset: paper, paper_quarter (default: %(default)s)")
+    p.add_argument("--camera", default="rpi_v2_640x480",
+                   help=f"OpenCV calibration YAML or a preset: {', '.join(_core.camera_preset_names())} "
+                        "(default: %(default)s)")
+    p.add_argument("--pad", default="paper",
+                   help=f"pad YAML or a preset: {', '.join(_core.pad_preset_names())} (default: %(default)s)")
     p.add_argument("--bbox", help="X,Y,W,H pad box in pixels (skips the detector)")
     p.add_argument("--attitude", help="ROLL,PITCH[,YAW] vehicle attitude in degrees (ZYX against NED; roll within "
                                       "+-180, pitch +-90, yaw +-360); write --attitude=-2,1 for negative values")
@@ -93,6 +96,8 @@ def run(args) -> int:
     popt.method = getattr(_core.PoseMethod, args.pose)
     popt.attitude_sigma_deg = args.attitude_sigma
     detector, why = (None, "") if box is not None else _detector(args.model)
+    if box is None and detector is None:  # every image would say the same: one line, exit 2
+        raise UsageError(f"{why}; --bbox X,Y,W,H estimates without the detector")
     n_found = n_bad = 0
     for path in args.images:
         try:

@@ -7,9 +7,9 @@ answers and sends TIMESYNC, sends a HEARTBEAT as an onboard computer once a seco
 connection when the link goes quiet (``link_timeout_s``) or fails.
 
 Clocks: the loop's clock is the Unix wall clock of this computer (frames are stamped on it).
-Autopilot messages carry ``time_boot_ms``; with a TIMESYNC estimate ``offset`` (autopilot boot
-time minus local Unix time, seconds) they are placed on the local clock exactly; before the first
-estimate the receive time stands in. Attitude and position at a frame's capture time are
+Autopilot messages carry ``time_boot_ms``; TIMESYNC round trips (twice a second) give the offset of
+the autopilot's boot clock from the local one and its drift (:class:`padpose.clocksync.ClockSync`),
+so they are placed on the local clock exactly; before the first round trip the receive time stands in. Attitude and position at a frame's capture time are
 interpolated between the two samples around it (yaw unwrapped), never just "the latest".
 
 LANDING_TARGET (:func:`landing_target_fields`):
@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .clocksync import ClockSync
 from .streams import StreamKeeper, default_needs, warning_text
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere: MAVLink 2 (signing, extensions)
@@ -117,7 +118,13 @@ class History:
                 if t == self.t[-1]:
                     self.v[-1] = v
                     return
-                # out of order: insert in place (rare; small deque)
+                # out of order: insert in place (rare; small deque). A full deque drops its oldest first
+                # (deque.insert raises on a full deque).
+                if len(self.t) == self.t.maxlen:
+                    self.t.popleft()
+                    self.v.popleft()
+                    if not self.t or t < self.t[0]:
+                        return  # older than everything kept
                 i = bisect.bisect(list(self.t), t)
                 self.t.insert(i, t)
                 self.v.insert(i, v)
@@ -249,7 +256,7 @@ class MavLink:
         self.local_pos = History(n)      # x y z vx vy vz (NED, m, m/s)
         self.global_pos = History(n)     # lat lon (deg) alt relative_alt (m)
         self.distance = History(n)       # metres
-        self.offset_s: float | None = None  # autopilot boot clock - local Unix clock
+        self.clock = ClockSync()          # autopilot boot clock against the local Unix clock (TIMESYNC)
         self.rtt_s: float | None = None
         self.mode = ""
         self._mode_changes: deque = deque(maxlen=64)  # (local time of the HEARTBEAT, new mode name)
@@ -267,7 +274,6 @@ class MavLink:
         self._last_boot_ms = -1
         self._last_rx = 0.0
         self._timesync_now = True
-        self._ts_samples: deque = deque(maxlen=16)
         self._conn = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -292,7 +298,16 @@ class MavLink:
             url, kwargs["baud"] = dev, int(baud)
         elif url.startswith("/dev/"):
             kwargs["baud"] = self.baud
+        elif url.startswith("tcp:"):
+            kwargs["retries"] = 0  # one try a call (this thread retries with back-off); pymavlink prints each retry
         conn = self.mavutil.mavlink_connection(url, **kwargs)
+        if hasattr(conn, "handle_eof"):
+            # A TCP peer that closes: an exception here (the link is lost and reopened), not pymavlink's
+            # "EOF on TCP socket" printed on every read until the link times out.
+            def closed(*_):
+                raise ConnectionError("the autopilot closed the TCP connection")
+            conn.handle_eof = closed
+            conn.handle_disconnect = closed
         if self.signing_key is not None:
             conn.setup_signing(self.signing_key, sign_outgoing=True)
         self._conn = conn
@@ -334,7 +349,7 @@ class MavLink:
                 if now >= next_ts or self._timesync_now:
                     self._timesync_now = False
                     self._send_timesync_request()
-                    next_ts = now + (0.1 if len(self._ts_samples) < 8 else 1.0)
+                    next_ts = now + (0.1 if len(self.clock.samples) < 8 else 0.5)
                 if self.connected:
                     self._keep_streams(now)
                 msg = self._conn.recv_match(blocking=True, timeout=0.05)
@@ -350,7 +365,12 @@ class MavLink:
                         self._stop.wait(backoff)
                         backoff = min(0.25, backoff * 2)
                 continue
-            self._handle(msg)
+            try:
+                self._handle(msg)
+            except Exception as exc:  # noqa: BLE001 - one message must never stop the link's thread
+                self.counts["handler_errors"] = self.counts.get("handler_errors", 0) + 1
+                if self.counts["handler_errors"] <= 3:
+                    self._event("message not handled", message=msg.get_type(), reason=f"{type(exc).__name__}: {exc}")
 
     def close(self) -> None:
         self._stop.set()
@@ -430,18 +450,23 @@ class MavLink:
             # The autopilot restarted: its clock began again, the histories and the offset are void.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
-            self.offset_s = None
-            self._ts_samples.clear()
+            self.clock.clear()
             self._timesync_now = True
             self._last_att_raw = None
             self.streams.restart("autopilot restarted")
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
 
+    @property
+    def offset_s(self) -> float | None:
+        """Autopilot boot time - local Unix time, now (None before the first TIMESYNC round trip)."""
+        return self.clock.offset_at(time.time())
+
     def _local_time(self, boot_ms: int, t_rx: float) -> float:
-        if self.offset_s is None:
+        off = self.clock.offset_at(t_rx)
+        if off is None:
             return t_rx
-        return boot_ms * 1e-3 - self.offset_s
+        return boot_ms * 1e-3 - off
 
     def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
         self._check_reboot(boot_ms)
@@ -466,22 +491,20 @@ class MavLink:
         rtt = (now_ns - msg.ts1) * 1e-9
         if not (0 <= rtt < 1.0):
             return
-        offset = msg.tc1 * 1e-9 - 0.5 * (msg.ts1 + now_ns) * 1e-9
+        t_mid = 0.5 * (msg.ts1 + now_ns) * 1e-9
+        offset = msg.tc1 * 1e-9 - t_mid
         self.counts["timesync"] += 1
-        if self.offset_s is not None and abs(offset - self.offset_s) > 0.5:
+        first = not self.clock.synced
+        if self.clock.add(t_mid, rtt, offset):
             # The autopilot's clock jumped: it restarted (its boot clock began again) or was reset.
             self._event("timesync offset jumped", offset_s=offset)
-            self._ts_samples.clear()
-            self.offset_s = None
             self._last_att_raw = None
             self.streams.restart("autopilot clock jumped")
-        if self.offset_s is None:
-            # Samples stamped on the receive clock before now would sit on a different clock: drop them.
+            first = True
+        if first:
+            # Samples stamped on the receive clock, or on the clock before the jump, sit on another clock.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
                 h.clear()
-        # NTP's rule: of the recent round trips, the shortest has the least asymmetric delay; use its offset.
-        self._ts_samples.append((rtt, offset))
-        self.offset_s = min(self._ts_samples)[1]
         self.rtt_s = rtt
 
     # ------------------------------------------------------------------ send
@@ -518,9 +541,22 @@ class MavLink:
             self._next_rates_event = now + 30.0
             self._event("stream rates", **self.streams.summary())
 
-    def stream_rates(self) -> dict[str, float]:
-        """Messages per second received over the last second, for each message the loop asks for."""
-        return self.streams.rates()
+    def send_target_relative(self, fields: dict) -> bool:
+        """Sends one TARGET_RELATIVE (fields from :func:`target_relative_fields`); False with no link."""
+        with self._send_lock:
+            if self._conn is None or not self.connected:
+                return False
+            try:
+                self._conn.mav.send(target_relative_class(self.mav)(**fields))
+            except Exception as exc:  # noqa: BLE001
+                self._event("send failed", reason=str(exc))
+                return False
+        self.counts["sent_target_relative"] = self.counts.get("sent_target_relative", 0) + 1
+        return True
+
+    def stream_rates(self, window_s: float = 1.0) -> dict[str, float]:
+        """Messages per second received over the last ``window_s`` seconds, for each message the loop asks for."""
+        return self.streams.rates(window_s)
 
     def send_landing_target(self, fields: dict) -> bool:
         """Sends one LANDING_TARGET (fields from :func:`landing_target_fields`); False with no link."""
@@ -538,9 +574,10 @@ class MavLink:
     # ------------------------------------------------------------------ queries
     def to_autopilot_us(self, t_local: float) -> int | None:
         """A local Unix time as the autopilot's boot time in microseconds (None before TIMESYNC)."""
-        if self.offset_s is None:
+        off = self.clock.offset_at(t_local)
+        if off is None:
             return None
-        return max(0, int(round((t_local + self.offset_s) * 1e6)))
+        return max(0, int(round((t_local + off) * 1e6)))
 
     def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None:
         """Attitude interpolated at local time t; waits up to wait_s for a sample after t."""
@@ -601,3 +638,100 @@ def landing_target_fields(mav, autopilot: str, t_body: np.ndarray, t_local: floa
     p = np.asarray(target_local_ned, dtype=float).reshape(3)
     return dict(time_usec=int(t_local * 1e6), frame=mav.MAV_FRAME_LOCAL_NED, x=float(p[0]), y=float(p[1]),
                 z=float(p[2]), **common)
+
+
+# ----------------------------------------------------------------------------- TARGET_RELATIVE (PX4's VTE)
+# The development dialect's TARGET_RELATIVE (id 511): the pad's position relative to the sensor, its
+# uncertainty and the sensor's attitude, for PX4's Vision Target Estimator. pymavlink's bundled development
+# dialect predates it, so the message is built here from its definition (fields in wire order: uint64
+# timestamp, float x y z, float pos_std[3], float yaw_std, float q_target[4], float q_sensor[4], uint8 id,
+# frame, type; CRC_EXTRA 28, 71 bytes). tests/test_target_relative.py decodes it with a dialect that
+# pymavlink's own generator (mavgen) builds from the XML definition.
+TARGET_RELATIVE_ID = 511
+TARGET_RELATIVE_CRC_EXTRA = 28
+TARGET_OBS_FRAME_LOCAL_NED, TARGET_OBS_FRAME_BODY_FRD, TARGET_OBS_FRAME_LOCAL_OFFSET_NED, TARGET_OBS_FRAME_OTHER = 0, 1, 2, 3
+POS_STD_FLOOR_M = 0.001  # a reported position sigma is never below 1 mm
+
+_TR_CLASSES: dict = {}
+
+
+def target_relative_class(mavlink_module):
+    """The TARGET_RELATIVE message class for a pymavlink dialect module (built once per module)."""
+    cls = _TR_CLASSES.get(id(mavlink_module))
+    if cls is not None:
+        return cls
+    import struct
+
+    base = mavlink_module.MAVLink_message
+
+    class MAVLink_target_relative_message(base):  # noqa: N801 - pymavlink's naming
+        id = TARGET_RELATIVE_ID
+        msgname = "TARGET_RELATIVE"
+        fieldnames = ["timestamp", "id", "frame", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "type"]
+        ordered_fieldnames = ["timestamp", "x", "y", "z", "pos_std", "yaw_std", "q_target", "q_sensor", "id", "frame", "type"]
+        fieldtypes = ["uint64_t", "uint8_t", "uint8_t", "float", "float", "float", "float", "float", "float", "float", "uint8_t"]
+        fielddisplays_by_name: dict = {}
+        fieldenums_by_name = {"frame": "TARGET_OBS_FRAME", "type": "LANDING_TARGET_TYPE"}
+        fieldunits_by_name = {"timestamp": "us", "x": "m", "y": "m", "z": "m", "pos_std": "m", "yaw_std": "rad"}
+        native_format = bytearray(b"<QfffffffBBB")
+        orders = [0, 8, 9, 1, 2, 3, 4, 5, 6, 7, 10]
+        lengths = [1, 1, 1, 1, 3, 1, 4, 4, 1, 1, 1]
+        array_lengths = [0, 0, 0, 0, 3, 0, 4, 4, 0, 0, 0]
+        crc_extra = TARGET_RELATIVE_CRC_EXTRA
+        unpacker = struct.Struct("<Qfff3ff4f4fBBB")
+        instance_field = None
+        instance_offset = -1
+
+        def __init__(self, timestamp, id, frame, x, y, z, pos_std, yaw_std, q_target, q_sensor, type):  # noqa: A002
+            base.__init__(self, TARGET_RELATIVE_ID, "TARGET_RELATIVE")
+            self._fieldnames = self.fieldnames
+            self._instance_field = None
+            self._instance_offset = -1
+            self.timestamp, self.id, self.frame, self.type = int(timestamp), int(id), int(frame), int(type)
+            self.x, self.y, self.z = float(x), float(y), float(z)
+            self.pos_std = [float(v) for v in pos_std]
+            self.yaw_std = float(yaw_std)
+            self.q_target = [float(v) for v in q_target]
+            self.q_sensor = [float(v) for v in q_sensor]
+
+        def pack(self, mav, force_mavlink1=False):
+            return self._pack(mav, self.crc_extra, self.unpacker.pack(
+                self.timestamp, self.x, self.y, self.z, *self.pos_std, self.yaw_std, *self.q_target, *self.q_sensor,
+                self.id, self.frame, self.type), force_mavlink1=force_mavlink1)
+
+    _TR_CLASSES[id(mavlink_module)] = MAVLink_target_relative_message
+    return MAVLink_target_relative_message
+
+
+def quaternion_of(R) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z; w >= 0) of a rotation matrix."""
+    R = np.asarray(R, float)
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = math.copysign(x, R[2, 1] - R[1, 2])
+    y = math.copysign(y, R[0, 2] - R[2, 0])
+    z = math.copysign(z, R[1, 0] - R[0, 1])
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def target_relative_fields(t_capture_local: float, t_cam_pad, t_cov, R_cam_pad, R_ned_cam, yaw_std_rad: float,
+                           target_id: int = 0) -> dict:
+    """TARGET_RELATIVE for one measurement, in the camera's frame (TARGET_OBS_FRAME_OTHER):
+
+    x, y, z: the pad's centre in the camera frame at capture (m); pos_std: the pose's 1-sigma per axis
+    (sqrt of the diagonal of its covariance, at least ``POS_STD_FLOOR_M``: tools/covariance_check.py measures
+    that this sigma is not under-reported); q_target: the pad frame to the camera frame; q_sensor: the
+    camera frame to the vehicle-carried NED frame at capture (the autopilot's attitude then and the mount),
+    so PX4 rotates the measurement with the attitude the image was taken at, not the one at reception;
+    timestamp: the capture time on this computer's Unix clock, microseconds (PX4 maps it with its
+    TIMESYNC estimate)."""
+    t = np.asarray(t_cam_pad, float).reshape(3)
+    sd = np.sqrt(np.clip(np.diag(np.asarray(t_cov, float).reshape(3, 3)), 0, None))
+    sd = np.maximum(sd, POS_STD_FLOOR_M)
+    return dict(timestamp=int(round(t_capture_local * 1e6)), id=int(target_id), frame=TARGET_OBS_FRAME_OTHER,
+                x=float(t[0]), y=float(t[1]), z=float(t[2]), pos_std=[float(v) for v in sd],
+                yaw_std=float(max(yaw_std_rad, 1e-3)), q_target=list(quaternion_of(R_cam_pad)),
+                q_sensor=list(quaternion_of(R_ned_cam)), type=2)  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
