@@ -184,5 +184,6 @@ def test_eval_cli_rejects_bad_method_lists(capsys):
     assert "--compare" in capsys.readouterr().err
     assert main(["eval", "--compare", "lines,hough"]) == 2
     assert main(["eval", "--compare", "lines,sharp", "--suite", "full"]) == 2
-    with pytest.raises(SystemExit):
-        main(["eval", "--suite", "full", "--method", "hough"])
+    capsys.readouterr()
+    assert main(["eval", "--suite", "full", "--method", "hough"]) == 2  # argparse's choice error, on one line
+    assert capsys.readouterr().err.count("\n") == 1
