@@ -237,3 +237,13 @@ def test_bundled_model_on_fresh_renders():
     # boxes that match are tight: mean IoU of the true positives
     ious = [max(iou_matrix(p, t)[:, 0]) for p, t in zip(preds, truths) if len(t) and len(p)]
     assert np.mean(ious) >= 0.8
+
+
+def test_options_that_size_time_are_bounded():
+    """(issue 15) onnxruntime would start a million threads; NMS would keep a million boxes."""
+    from padpose.detect import Detector
+
+    for kw, msg in (({"threads": 10**6}, "threads"), ({"threads": 0}, "threads"), ({"max_detections": 10**6}, "max_detections"),
+                    ({"iou_threshold": float("nan")}, "iou_threshold")):
+        with pytest.raises(ValueError, match=msg):
+            Detector(**kw)

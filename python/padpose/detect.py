@@ -76,12 +76,12 @@ class Detection:
 
 @dataclass
 class DetectorOptions:
-    threads: int = 1                    # onnxruntime intra-op threads (1: leave cores to the pipeline)
+    threads: int = 1                    # onnxruntime intra-op threads, 1-256 (1: leave cores to the pipeline)
     input_size: tuple[int, int] | None = None  # (width, height) of the network input; None: the model's own
     score_threshold: float | None = None  # minimum score kept (0..1); None: the model's own
     #                                       recommendation (metadata "score_threshold"), else 0.3
     iou_threshold: float = 0.45         # NMS: a box overlapping a better one by more than this is dropped
-    max_detections: int = 20            # boxes returned at most, best first
+    max_detections: int = 20            # boxes returned at most, best first (1-1000)
     class_id: int | None = None         # keep only this class (None: all classes)
 
 
@@ -192,6 +192,12 @@ class Detector:
             if not hasattr(opt, k):
                 raise TypeError(f"Detector: unknown option {k!r}")
             setattr(opt, k, v)
+        if not (isinstance(opt.threads, int) and 1 <= opt.threads <= 256):
+            raise ValueError(f"Detector: threads must be a whole number 1 to 256, not {opt.threads!r}")
+        if not (isinstance(opt.max_detections, int) and 1 <= opt.max_detections <= 1000):
+            raise ValueError(f"Detector: max_detections must be a whole number 1 to 1000, not {opt.max_detections!r}")
+        if not (0.0 <= float(opt.iou_threshold) <= 1.0):
+            raise ValueError(f"Detector: iou_threshold must be within 0 and 1, not {opt.iou_threshold!r}")
         self.options = opt
         self.path = Path(model) if model is not None else DEFAULT_MODEL
         if not self.path.is_file():
