@@ -4,6 +4,7 @@
 #   demo:       requirements/apt-build.txt + requirements/demo.txt (numpy, pyyaml, onnxruntime, pymavlink)
 #   test, deb:  + requirements/apt-test.txt + requirements/ci.txt (pytest, torch, onnx, MAVProxy, ...)
 #   cross:      + requirements/apt-cross.txt (mmdebstrap, qemu-user-static)
+#   sanitize:   + requirements/apt-sanitize.txt (clang, libclang-rt-14-dev: ASan, UBSan, libFuzzer)
 SHELL := /bin/bash
 PYTHON ?= /usr/bin/python3
 VENV := .venv
@@ -16,8 +17,8 @@ PYTEST := PYTHONPATH=$(BUILD)/python PADPOSE_BUILD_DIR=$(abspath $(BUILD)) $(VPY
 # pytest's own progress (a line per test file) and the slowest tests at the end
 PYTEST_SHOW := --durations=15 --durations-min=5
 
-.PHONY: all apt-build apt-test apt-cross venv-demo venv-test build build-core test test-slow test-all selftest \
-        pytest demo bench eval wheel deb cross clean help
+.PHONY: all apt-build apt-test apt-cross apt-sanitize venv-demo venv-test build build-core test test-slow test-all \
+        selftest pytest sanitize demo bench eval wheel deb cross clean help
 
 all: build
 
@@ -26,6 +27,7 @@ help:
 	@echo "make test       - build, run the C++ selftest and the Python tests (about 15 min on 2 cores)"
 	@echo "make test-slow  - the long accuracy and packaging tests (pytest -m slow; CI runs both)"
 	@echo "make test-all   - both"
+	@echo "make sanitize   - the core under ASan + UBSan: selftest, 60 s of libFuzzer, the bindings (CI runs it)"
 	@echo "make bench      - speed benchmarks (corners + pose per frame, one thread)"
 	@echo "make eval       - the paper's tables on rendered suites"
 	@echo "make wheel      - build the Python wheel with scikit-build-core"
@@ -51,6 +53,8 @@ apt-test: apt-build
 	$(call apt_install,test)
 apt-cross: apt-test
 	$(call apt_install,cross)
+apt-sanitize: apt-test
+	$(call apt_install,sanitize)
 
 $(VENV)/.demo-stamp: requirements/demo.txt | apt-build
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
@@ -99,6 +103,10 @@ test-all: selftest
 pytest: build
 	$(PYTEST) -q tests
 
+# tools/sanitize.sh: its own build folder (build-sanitize), then selftest, fuzzing and the bindings under ASan + UBSan.
+sanitize: apt-sanitize venv-test
+	PYTHON=$(abspath $(VPY)) JOBS=$(JOBS) tools/sanitize.sh 60
+
 demo: build-core
 	PYTHONPATH=$(BUILD)/python $(VPY) -m padpose demo --out out/demo
 
@@ -118,4 +126,4 @@ cross: apt-cross
 	env PATH=/usr/sbin:/usr/bin:/sbin:/bin tools/cross_build.sh arm64 armhf
 
 clean:
-	rm -rf $(BUILD) dist out
+	rm -rf $(BUILD) build-sanitize dist out
