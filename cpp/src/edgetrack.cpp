@@ -305,7 +305,7 @@ double total_cost(const std::vector<Match>& ms, const Pose& p, const Priors& pri
 
 /// Robust Gauss-Newton with Levenberg-Marquardt damping and Huber weights (scale re-estimated each
 /// iteration from the residuals' median, floored).
-void solve(const std::vector<Match>& ms, Pose& p, const Priors& pri, double sigma_floor, const EdgeTrackOptions& opt) {
+void solve(const std::vector<Match>& ms, Pose& p, const Priors& pri, double sigma_floor, double f_px, const EdgeTrackOptions& opt) {
     double lambda = 1e-4;
     std::vector<double> ar(ms.size()), rs(ms.size());
     std::vector<Row6> Js(ms.size());
@@ -342,8 +342,8 @@ void solve(const std::vector<Match>& ms, Pose& p, const Priors& pri, double sigm
                 p = q;
                 lambda = std::max(lambda / 10, 1e-9);
                 improved = true;
-                // Converged: the step moves the pad by under a thousandth of a pixel.
-                if (dx.head<3>().norm() < 1e-6 && dx.tail<3>().norm() < 1e-6 * std::max(p.t.norm(), 1e-3)) return;
+                // Converged: the step moves the pad by under a hundredth of a pixel.
+                if (f_px * std::max(dx.head<3>().norm(), dx.tail<3>().norm() / std::max(p.t.z(), 1e-6)) < 0.01) return;
                 break;
             }
             lambda *= 10;
@@ -499,8 +499,26 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
         const Vec3 Ct = -Rt * pose.t;  // camera centre, pad frame
         const int grid = std::clamp(static_cast<int>(quad_px(pose) / 6), 4, 32);
         const double reach = first_radius(pose);
-        for (int v = grid / 2; v < img.rows; v += grid)
-            for (int u = grid / 2; u < img.cols; u += grid) {
+        // Only the pixels inside the predicted pad's box (its corners through the lens, clipped to the image).
+        double bx0 = img.cols, by0 = img.rows, bx1 = 0, by1 = 0;
+        for (const auto& c : pad.corners()) {
+            const cv::Point2d q = project_ext(cam, pose.R * Vec3(c.x, c.y, c.z) + pose.t, rlim2);
+            if (!(std::isfinite(q.x) && std::isfinite(q.y))) {
+                bx0 = by0 = 0;
+                bx1 = img.cols;
+                by1 = img.rows;
+                break;
+            }
+            bx0 = std::min(bx0, q.x);
+            by0 = std::min(by0, q.y);
+            bx1 = std::max(bx1, q.x);
+            by1 = std::max(by1, q.y);
+        }
+        const int u0 = grid / 2 + grid * std::max(0, static_cast<int>(std::floor((bx0 - grid / 2) / grid)));
+        const int v0 = grid / 2 + grid * std::max(0, static_cast<int>(std::floor((by0 - grid / 2) / grid)));
+        const int u1 = static_cast<int>(std::min<double>(img.cols - 1, bx1)), v1 = static_cast<int>(std::min<double>(img.rows - 1, by1));
+        for (int v = v0; v <= v1; v += grid)
+            for (int u = u0; u <= u1; u += grid) {
                 const cv::Point2d xn = cam.undistort({static_cast<double>(u), static_cast<double>(v)});
                 if (!(xn.dot(xn) <= rlim2)) continue;
                 const Vec3 d = Rt * Vec3(xn.x, xn.y, 1.0);
@@ -663,7 +681,10 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
             }
             if (!(s1 > s0)) continue;
             const double seg_len = len * (s1 - s0) / std::max(static_cast<double>(k1 - k0) / (NP - 1), 1e-9);
-            const int ns = std::min(per_seg, static_cast<int>(std::floor((k1 > k0 ? seg_len : 0.0) / opt.sample_spacing_px)));
+            // The coarse first round takes every other sample: it only has to bring the pose within refine_search_px.
+            const int cap = round == 0 ? std::max(4, per_seg / 2) : per_seg;
+            const double spacing = round == 0 ? 2 * opt.sample_spacing_px : opt.sample_spacing_px;
+            const int ns = std::min(cap, static_cast<int>(std::floor((k1 > k0 ? seg_len : 0.0) / spacing)));
             if (ns < 1) continue;
             const Vec3 D = (sg.b - sg.a).normalized();
             for (int k = 0; k < ns; ++k) {
@@ -773,16 +794,26 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
         if (static_cast<int>(matches.size()) < 2 * opt.min_edge_points)
             return finish("too few of the pad's edges found where predicted (" + std::to_string(matches.size()) + " points of " +
                           std::to_string(out.samples) + " samples)");
+        // Without a range an outer side must be seen, else the distance is not fixed and the solve would drift.
+        if (!range) {
+            std::array<int, kNumPadEdges> per_edge{};
+            for (const auto& mt : matches) ++per_edge[static_cast<size_t>(mt.edge)];
+            bool outer = false;
+            const int need = round == 0 ? std::max(2, opt.min_edge_points / 2) : opt.min_edge_points;  // half the samples
+            for (int e = 0; e < kEdgeVertical; ++e) outer = outer || per_edge[static_cast<size_t>(e)] >= need;
+            if (!outer) return finish("no outer side of the pad in view and no range: the distance is not fixed");
+        }
         std::vector<int> seg_n(segs.size(), 0);
         for (const auto& mt : matches) ++seg_n[static_cast<size_t>(mt.seg)];
         for (auto& mt : matches) mt.seg_n = seg_n[static_cast<size_t>(mt.seg)];
         const Pose before = pose;
-        solve(matches, pose, pri, popt.pixel_sigma_floor, opt);
-        // Settled: the last solve moved the edges by under a twentieth of a pixel.
+        solve(matches, pose, pri, popt.pixel_sigma_floor, fmean, opt);
+        // Settled: a refining solve moved the edges by under half a pixel, so a new search within
+        // refine_search_px of them would find the same points.
         if (round > 0) {
             const double dth = Eigen::AngleAxisd(pose.R * before.R.transpose()).angle();
             const double dt = (pose.t - before.t).norm() / std::max(pose.t.z(), 1e-6);
-            if (fmean * std::max(dth, dt) < 0.05) break;
+            if (fmean * std::max(dth, dt) < 0.5) break;
         }
     }
 

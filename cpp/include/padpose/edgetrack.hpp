@@ -62,7 +62,7 @@ struct EdgeTrackOptions {
                                           ///< cannot reach an inner line, and searched in steps of max(1, reach / 40) px
     double refine_search_px = 4.0;        ///< later rounds, px, 1-20
     double sample_spacing_px = 8.0;       ///< spacing of the samples along a projected edge, px, 2-200
-    int max_samples_per_edge = 48;        ///< at most this many samples on each of the six edges, 4-400
+    int max_samples_per_edge = 32;        ///< at most this many samples on each of the six edges, 4-400
     double end_margin_px = 10.0;          ///< no samples this close to a corner or the centre junction, px, 0-100
     double plateau_px = 3.0;              ///< the colours either side of an edge are read this far from it, px, 1.5-8
                                           ///< (4:2:0 colour, upsampled, ramps over about 4 px)
