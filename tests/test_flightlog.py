@@ -2,6 +2,7 @@
 last 0.5 s of capture time, and its log folder never holds a frame image without its record."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -76,6 +77,13 @@ def test_kill_9_mid_flight_loses_at_most_half_a_second_and_no_image_is_without_i
     orphans = [n for n in images if n not in named]
     assert not orphans, orphans[:5]
     assert len(images) >= len(recs) - 2 * FPS  # and the images do follow their records (within the 1 s of flushes)
+    # The killed run's log replays: the frames written are compared, the few not yet written are counted.
+    r = subprocess.run([sys.executable, "-m", "padpose", "replay", str(folder), "--json"], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.splitlines()[-1])
+    assert summary["frames"] == len(named) and summary["missing_frame_files"] == len(named) - len(images)
+    assert summary["compared"] > 0
     print(f"kill -9 after {len(rows)} printed frames: {len(recs)} records (the last {lost_s:+.2f} s before the kill), "
           f"{len(images)} images, 0 without a record")
 

@@ -1,5 +1,5 @@
 """Hostile input through the command line (issue 15): a seeded set of 2,400 cases of bad images, boxes,
-camera and pad files, attitude flags, config files, MAVLink URLs, sources and argument soup, run through
+camera and pad files, attitude flags, config files, MAVLink URLs, sources, flight logs and argument soup, run through
 ``padpose.cli.main`` in worker processes with a per-case limit of 10 s, plus a sample run as real
 ``python -m padpose`` processes for their exit codes and signals. Each case must end in a result (exit 0,
 output on stdout) or a clean error (exit 2, every stderr line ``padpose COMMAND: ...``): no signal, no
@@ -204,7 +204,36 @@ def make_corpus(root: Path, rng: random.Random) -> dict:
             "udpout:127.0.0.1:70000", "udpin:0.0.0.0:-1", "tcp:127.0.0.1:abc", "tcp:127.0.0.1:1", "/dev/",
             "/dev/ttyNOPE,57600", "/dev/ttyNOPE,fast", "udp: 1.2.3.4:5", "http://example.com", "", "x" * 3000,
             "udpout:[::1]:14550", "serial:/dev/ttyS0", "udpout:256.256.256.256:14550"]
-    return {"images": images, "good": str(good), "cameras": cameras, "pads": pads, "configs": configs,
+    # Flight log folders as replay finds them: broken meta.json, records padpose run did not write.
+    logs = []
+    meta_ok = {"camera": {"fx": 499.0, "fy": 501.0, "cx": 323.0, "cy": 234.0, "dist": [0.17, -0.27, -0.0043, 0.0006, -0.2],
+                          "width": 640, "height": 480}, "pad": {"width_m": 1.42, "height_m": 1.12}, "config": {"pad": "paper"}}
+    (frames / ".." / "log_frames").mkdir()
+    pp.imwrite(str(frames / ".." / "log_frames" / "f0.jpg"), img, 90)
+    good_rec = {"index": 0, "t_capture": 1.0, "frame_file": "../log_frames/f0.jpg", "box": {"box": [221.9, 162.4, 142.8, 130.1]}}
+    recs_junk = [good_rec, [1, 2], 7, "x", {"frame_file": "../log_frames/f0.jpg", "box": {"box": "abc"}},
+                 {"frame_file": "../log_frames/f0.jpg", "box": {"box": [1e308, 1e308, 1e308, 1e308]}, "index": 1, "t_capture": 2},
+                 {"frame_file": "../log_frames/f0.jpg", "box": {"box": [1, 2, 3]}},
+                 {"frame_file": "../log_frames/f0.jpg", "box": {"box": [221, 162, 142, 130]}, "attitude": {"roll": "x"}},
+                 {"frame_file": "../log_frames/f0.jpg", "box": {"box": [221, 162, 142, 130]}, "attitude": {"roll": 1e30, "pitch": 0, "yaw": 0}},
+                 {"frame_file": "/nonexistent.jpg", "box": {"box": [221, 162, 142, 130]}},
+                 {"frame_file": "../notimage.jpg", "box": {"box": [221, 162, 142, 130]}, "index": 3, "t_capture": "t"},
+                 {"frame_file": "../log_frames/f0.jpg", "box": {"box": [221, 162, 142, 130], "prior": [[1, 2]]}},
+                 {"frame_file": "../log_frames/f0.jpg", "box": None, "pose": {"position_m": "abc"}}]
+    for name, meta_text, recs in (
+            ("log_meta_junk", "not json {", [good_rec]), ("log_meta_list", "[1, 2]", [good_rec]),
+            ("log_meta_nocam", json.dumps({"pad": {}}), [good_rec]),
+            ("log_meta_badcam", json.dumps({**meta_ok, "camera": {**meta_ok["camera"], "cx": 1e308}}), [good_rec]),
+            ("log_meta_strcam", json.dumps({**meta_ok, "camera": {**meta_ok["camera"], "fx": "x"}}), [good_rec]),
+            ("log_meta_mount", json.dumps({**meta_ok, "config": {"pad": "paper", "mount": [[1, 2], [3]]}}), [good_rec]),
+            ("log_meta_pad", json.dumps({**meta_ok, "config": {"pad": "nonexistent"}}), [good_rec]),
+            ("log_records_junk", json.dumps(meta_ok), recs_junk), ("log_empty", json.dumps(meta_ok), [])):
+        d = root / name
+        d.mkdir()
+        (d / "meta.json").write_text(meta_text)
+        (d / "frames.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs) + '{"index": 9, "t_cap')
+        logs.append(str(d))
+    return {"images": images, "good": str(good), "cameras": cameras, "pads": pads, "configs": configs, "logs": logs,
             "sources": sources, "urls": urls, "truth": [str(truth), str(bad_truth), str(root / "missing_truth")],
             "root": str(root), "frames": str(frames)}
 
@@ -354,7 +383,10 @@ def make_cases(c: dict, rng: random.Random, n: int) -> list[tuple[str, list[str]
             a = ["replay", pick([c["root"], c["frames"], "/nonexistent", c["good"], "/dev/null"])] + a[1:2]
         return a
 
-    kinds = [(estimate, 0.42), (detect, 0.1), (run, 0.28), (calibrate, 0.05), (soup, 0.15)]
+    def replay():
+        return ["replay", pick(c["logs"] + [c["frames"], c["good"], "/nonexistent"])] + (["--json"] if rng.random() < 0.5 else [])
+
+    kinds = [(estimate, 0.41), (detect, 0.1), (run, 0.27), (calibrate, 0.05), (replay, 0.03), (soup, 0.14)]
     for k in range(n):
         r, acc = rng.random(), 0.0
         for fn, w in kinds:

@@ -27,7 +27,6 @@ def run(args) -> int:
     import padpose
     from padpose.cli import UsageError
     from padpose.flightlog import read_meta, read_records
-    from padpose.loop import _estimate
 
     folder = Path(args.log)
     try:
@@ -35,48 +34,75 @@ def run(args) -> int:
         recs = read_records(folder)
     except (OSError, ValueError) as exc:
         raise UsageError(f"{folder}: not a padpose flight log ({exc})") from exc
-    cam_m, pad_m, cfg = meta.get("camera"), meta.get("pad"), meta.get("config") or {}
-    if not cam_m or not pad_m:
-        raise UsageError(f"{folder}/meta.json has no camera or pad")
-    cam = padpose.Camera(cam_m["fx"], cam_m["fy"], cam_m["cx"], cam_m["cy"], cam_m["dist"], cam_m["width"], cam_m["height"])
-    pad = padpose.load_pad(cfg["pad"]) if Path(str(cfg.get("pad", ""))).exists() else padpose.pad_preset(cfg.get("pad", "paper"))
-    opts = padpose.PoseOptions()
-    if cfg.get("mount"):
-        opts.R_body_cam = np.asarray(cfg["mount"], float)
-    with_frames = [r for r in recs if r.get("frame_file")]
+    try:  # meta.json as padpose run writes it; anything else is a log this cannot replay
+        cam_m, pad_m, cfg = meta.get("camera"), meta.get("pad"), meta.get("config") or {}
+        if not cam_m or not pad_m:
+            raise UsageError(f"{folder}/meta.json has no camera or pad")
+        cam = padpose.Camera(cam_m["fx"], cam_m["fy"], cam_m["cx"], cam_m["cy"], cam_m["dist"], cam_m["width"], cam_m["height"])
+        pad = padpose.load_pad(cfg["pad"]) if Path(str(cfg.get("pad", ""))).exists() else padpose.pad_preset(cfg.get("pad", "paper"))
+        opts = padpose.PoseOptions()
+        if cfg.get("mount"):
+            opts.R_body_cam = np.asarray(cfg["mount"], float)
+    except (AttributeError, KeyError, TypeError, ValueError) as exc:
+        raise UsageError(f"{folder}/meta.json: not the meta of a padpose flight log ({type(exc).__name__}: {exc})") from exc
+    with_frames = [r for r in recs if isinstance(r, dict) and r.get("frame_file")]
     if not with_frames:
         raise UsageError(f"{folder}: no saved frames in the log (fly with --save-frames png or jpg to replay)")
-    worst = 0.0
-    n = 0
+    out = {"n": 0, "worst": 0.0}
+    missing = bad = 0
     if not args.json:
         print(f"{'frame':>6} {'t_capture':>17} {'x_m':>7} {'y_m':>7} {'z_m':>7} {'rms_px':>6}  result")
     for r in with_frames:
-        box = (r.get("box") or {}).get("box")
-        if not box:
-            continue
-        img = padpose.imread(str(folder / r["frame_file"]))
-        a = r.get("attitude")
-        att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg.get("attitude.use_for_pose", True) else None
-        held = (r.get("box") or {}).get("prior")  # the tracked outline the flight refined first, if any
-        fr = _estimate(img, padpose.Box(*box), cam, pad, att, opts, cfg.get("method", "lines"), held)
-        pose = fr.pose if getattr(fr, "pose", None) is not None and fr.pose.ok else None
-        pos = np.asarray(pose.position_m) if pose is not None else np.full(3, np.nan)
-        logged = (r.get("pose") or {}).get("position_m")
-        d = float(np.linalg.norm(pos - np.asarray(logged))) if logged is not None and pose is not None else None
-        if d is not None:
-            worst = max(worst, d)
-            n += 1
-        if args.json:
-            print(json.dumps({"index": r["index"], "position_m": None if pose is None else pos.tolist(),
-                              "logged_position_m": logged, "difference_m": d}))
-        else:
-            what = "sent" if r.get("sent") else ("; ".join(r.get("gates") or []) or "-")
-            rms = pose.reprojection_rms_px if pose is not None else float("nan")
-            print(f"{r['index']:6d} {r['t_capture']:17.6f} {pos[0]:7.3f} {pos[1]:7.3f} {pos[2]:7.3f} {rms:6.2f}  {what}"
-                  + (f"  (replay differs by {d:.4f} m)" if d is not None and d > 1e-6 else ""))
-    summary = {"frames": len(with_frames), "compared": n, "max_difference_m": worst}
+        try:
+            if _replay_one(r, folder, cam, pad, opts, cfg, args.json, out) is None:
+                missing += 1
+        except (AttributeError, KeyError, TypeError, ValueError):  # a record padpose run did not write
+            bad += 1
+    n, worst = out["n"], out["worst"]
+    summary = {"frames": len(with_frames), "compared": n, "max_difference_m": worst, "missing_frame_files": missing,
+               "bad_records": bad}
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"padpose replay: {len(with_frames)} frames, {n} compared, largest difference {worst:.6f} m", file=sys.stderr)
+        print(f"padpose replay: {len(with_frames)} frames, {n} compared, largest difference {worst:.6f} m"
+              + (f", {missing} frame files missing or unreadable" if missing else "")
+              + (f", {bad} records it could not use" if bad else ""), file=sys.stderr)
     return 0
+
+
+def _replay_one(r, folder, cam, pad, opts, cfg, as_json, out):
+    """Re-estimates one record's frame and prints its row (out: the running count and largest difference).
+    None when its frame file is missing or unreadable: a run killed mid-flight may leave its last records'
+    frames unwritten (never a frame without its record)."""
+    import numpy as np
+
+    import padpose
+    from padpose.loop import _estimate
+
+    box = (r.get("box") or {}).get("box")
+    if not box:
+        return False
+    try:
+        img = padpose.imread(str(folder / r["frame_file"]))
+    except ValueError:
+        return None
+    a = r.get("attitude")
+    att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg.get("attitude.use_for_pose", True) else None
+    held = (r.get("box") or {}).get("prior")  # the tracked outline the flight refined first, if any
+    fr = _estimate(img, padpose.Box(*box), cam, pad, att, opts, cfg.get("method", "lines"), held)
+    pose = fr.pose if getattr(fr, "pose", None) is not None and fr.pose.ok else None
+    pos = np.asarray(pose.position_m) if pose is not None else np.full(3, np.nan)
+    logged = (r.get("pose") or {}).get("position_m")
+    d = float(np.linalg.norm(pos - np.asarray(logged))) if logged is not None and pose is not None else None
+    if d is not None:
+        out["worst"] = max(out["worst"], d)
+        out["n"] += 1
+    if as_json:
+        print(json.dumps({"index": r["index"], "position_m": None if pose is None else pos.tolist(),
+                          "logged_position_m": logged, "difference_m": d}))
+    else:
+        what = "sent" if r.get("sent") else ("; ".join(r.get("gates") or []) or "-")
+        rms = pose.reprojection_rms_px if pose is not None else float("nan")
+        print(f"{r['index']:6d} {r['t_capture']:17.6f} {pos[0]:7.3f} {pos[1]:7.3f} {pos[2]:7.3f} {rms:6.2f}  {what}"
+              + (f"  (replay differs by {d:.4f} m)" if d is not None and d > 1e-6 else ""))
+    return True
