@@ -17,6 +17,8 @@ def register(subparsers) -> None:
     import argparse
     import textwrap
 
+    from .cli import bounded
+
     p = subparsers.add_parser(
         "train", help="train a pad detector (PyTorch) and export ONNX, or evaluate one (Table 2)",
         description=textwrap.fill(DESCRIPTION, 78),
@@ -27,17 +29,17 @@ def register(subparsers) -> None:
     p.add_argument("--data", default=None, help="DATA.yaml with train: and val: folders (YOLO layout)")
     p.add_argument("--out", default=None, help="the ONNX model to write (a loss curve PNG is written beside it)")
     p.add_argument("--evaluate", default=None, metavar="MODEL.onnx", help="evaluate this model on the val folder")
-    p.add_argument("--epochs", type=int, default=30, help="passes over the training images (default 30)")
+    p.add_argument("--epochs", type=bounded(int, 1, 10000), default=30, help="passes over the training images, 1 to 10000 (default 30)")
     p.add_argument("--imgsz", default="320x256", help="network input WxH or width (default 320x256)")
-    p.add_argument("--renders", type=int, default=0,
+    p.add_argument("--renders", type=bounded(int, 0, 1000000), default=0,
                    help="simulator renders of the default pad to mix in (default 0; a tenth as many more for val)")
-    p.add_argument("--batch", type=int, default=32, help="images per optimiser step (default 32)")
-    p.add_argument("--lr", type=float, default=4e-3, help="peak learning rate (default 0.004)")
+    p.add_argument("--batch", type=bounded(int, 1, 4096), default=32, help="images per optimiser step, 1 to 4096 (default 32)")
+    p.add_argument("--lr", type=bounded(float, 0, 10, lo_open=True), default=4e-3, help="peak learning rate (default 0.004)")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, the augmentation and the renders (default 0)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.add_argument("--threads", type=bounded(int, 1, 256), default=1, help="torch CPU threads, 1 to 256 (default 1)")
     p.add_argument("--crop", default="192x160", help="train on crops WxH of the canvas, or 'none' (default 192x160)")
     p.add_argument("--no-flip", action="store_true", help="no mirror images (for a chiral pad)")
-    p.add_argument("--score", type=float, default=None,
+    p.add_argument("--score", type=bounded(float, 0, 1), default=None,
                    help="score threshold for --evaluate (default: the model's own recommendation)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
@@ -109,6 +111,8 @@ def run(args) -> int:
         crop = None if str(args.crop).lower() == "none" else parse_imgsz(args.crop)
     except ValueError:
         raise UsageError(f"--crop {args.crop!r}: expected WxH or none") from None
+    if max(size) > 2048:
+        raise UsageError(f"--imgsz {args.imgsz!r}: at most 2048 px a side")
     if crop and (crop[0] > size[0] or crop[1] > size[1]):
         crop = None
     cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
