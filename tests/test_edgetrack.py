@@ -156,6 +156,20 @@ def test_outer_sides_fix_the_distance_without_range(scenes):
     assert np.median(hz) <= 0.03, f"height median {np.median(hz):.2%}"
 
 
+def test_grey_frames(scenes):
+    """A grey camera: the quadrants are told apart by their luma alone."""
+    frames = landing_frames(scenes, 10, (0.6, 3.0), seed=8)
+    lat, hz = [], []
+    for f in frames:
+        grey = np.ascontiguousarray(_core.to_gray(f["img"]))
+        assert grey.ndim == 2
+        res = track_frame(grey, CAM, PAD, f["prior"], f["att"], f["range"])
+        assert res.found, res.reason
+        lat.append(errors(res, f)[0])
+        hz.append(errors(res, f)[1])
+    assert np.median(lat) <= 0.02 and np.median(hz) <= 0.03, (np.median(lat), np.median(hz))
+
+
 def test_refuses_pad_free_frames_and_far_priors(scenes):
     """It must not lock on ground texture: bare ground where the prior puts the pad, and priors turned by a
     quadrant or half a turn, or moved by half the pad or 30 % of the height, are refused on every frame. A prior

@@ -497,7 +497,7 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
         std::array<std::vector<cv::Vec3d>, 4> cols;
         const Mat3 Rt = pose.R.transpose();
         const Vec3 Ct = -Rt * pose.t;  // camera centre, pad frame
-        const int grid = std::clamp(static_cast<int>(quad_px(pose) / 6), 4, 32);
+        int grid = std::clamp(static_cast<int>(quad_px(pose) / 6), 4, 32);
         const double reach = first_radius(pose);
         // Only the pixels inside the predicted pad's box (its corners through the lens, clipped to the image).
         double bx0 = img.cols, by0 = img.rows, bx1 = 0, by1 = 0;
@@ -513,6 +513,16 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
             by0 = std::min(by0, q.y);
             bx1 = std::max(bx1, q.x);
             by1 = std::max(by1, q.y);
+        }
+        bx0 = std::clamp(bx0, 0.0, static_cast<double>(img.cols));
+        bx1 = std::clamp(bx1, 0.0, static_cast<double>(img.cols));
+        by0 = std::clamp(by0, 0.0, static_cast<double>(img.rows));
+        by1 = std::clamp(by1, 0.0, static_cast<double>(img.rows));
+        // At most about 4096 pixels are cast, whatever the image's size.
+        {
+            const double area = std::max(0.0, std::min<double>(img.cols, bx1) - std::max(0.0, bx0)) *
+                                std::max(0.0, std::min<double>(img.rows, by1) - std::max(0.0, by0));
+            grid = std::max(grid, static_cast<int>(std::ceil(std::sqrt(area / 4096.0))));
         }
         const int u0 = grid / 2 + grid * std::max(0, static_cast<int>(std::floor((bx0 - grid / 2) / grid)));
         const int v0 = grid / 2 + grid * std::max(0, static_cast<int>(std::floor((by0 - grid / 2) / grid)));
