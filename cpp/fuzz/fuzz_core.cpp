@@ -331,6 +331,11 @@ void fuzz_files(In& in) {
     std::fputs(openings[which % 5], f);
     std::fwrite(bytes.data(), 1, bytes.size(), f);
     std::fclose(f);
+    // Removed after each load (libFuzzer ends some runs without static destructors): no file is left behind.
+    struct Remove {
+        const std::string& p;
+        ~Remove() { std::remove(p.c_str()); }
+    } remove_after{path};
     if (which & 0x80) {
         const PadModel p = load_pad(path);
         require(std::isfinite(p.width_m) && p.width_m > 0, "a loaded pad is valid");
