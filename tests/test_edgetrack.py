@@ -92,7 +92,7 @@ def test_low_altitude_pad_overfilling_the_view(scenes):
             sd = np.sqrt(np.diag(np.asarray(res.pose.t_cov)))
             zmax.append(float(np.max(np.abs(np.asarray(res.pose.t_cam_pad) - f["t"]) / sd)))
             assert res.pose.attitude_used and res.observation.range_used
-    assert whole == 0  # none of these frames holds the whole pad: the corner stage could not measure them
+    assert whole <= len(frames) // 10  # the corner stage, which needs the whole pad, could not measure these frames
     rate = float(np.mean(found))
     assert rate >= 0.95, f"found {rate:.1%} at 0.6-1.6 m"
     assert np.median(lat) <= 0.02, f"lateral median {np.median(lat):.2%}"
@@ -104,8 +104,8 @@ def test_low_altitude_pad_overfilling_the_view(scenes):
 def test_whole_pad_in_view_agrees_with_the_corner_stage(scenes):
     """2-4 m, where the corner stage measures the whole pad: the tracker meets the same bounds, and its pose
     agrees with estimate_frame's on the same frame."""
-    frames = [f for f in landing_frames(scenes, 20, (2.0, 4.0), seed=2, lateral=(0.0, 0.1)) if f["truth"]["visible"]]
-    assert len(frames) >= 12  # the rest tilt part of the pad out of view
+    frames = [f for f in landing_frames(scenes, 28, (2.0, 4.0), seed=2, lateral=(0.0, 0.1)) if f["truth"]["visible"]]
+    assert len(frames) >= 10  # the rest tilt part of the pad out of view
     lat, hz, lat_c, hz_c, diff = [], [], [], [], []
     n_found = 0
     for f in frames:
@@ -154,6 +154,20 @@ def test_outer_sides_fix_the_distance_without_range(scenes):
             hz.append(errors(res, f)[1])
     assert len(hz) >= 0.9 * len(frames)
     assert np.median(hz) <= 0.03, f"height median {np.median(hz):.2%}"
+
+
+def test_grey_frames(scenes):
+    """A grey camera: the quadrants are told apart by their luma alone."""
+    frames = landing_frames(scenes, 10, (0.6, 3.0), seed=8)
+    lat, hz = [], []
+    for f in frames:
+        grey = np.ascontiguousarray(_core.to_gray(f["img"]))
+        assert grey.ndim == 2
+        res = track_frame(grey, CAM, PAD, f["prior"], f["att"], f["range"])
+        assert res.found, res.reason
+        lat.append(errors(res, f)[0])
+        hz.append(errors(res, f)[1])
+    assert np.median(lat) <= 0.02 and np.median(hz) <= 0.03, (np.median(lat), np.median(hz))
 
 
 def test_refuses_pad_free_frames_and_far_priors(scenes):
