@@ -6,11 +6,14 @@ LANDING_TARGET it receives (with its fields and receive time) as a JSON line to 
 a message its dialect does not know (TARGET_RELATIVE, of the development dialect) as its raw bytes.
 
     python tests/mavpeer.py --url udpin:127.0.0.1:PORT --t0 UNIX --out received.jsonl
-        [--duration S] [--bad-attitude A,B] [--mode LAND | --mode LOITER,1.2,LAND,2.0,LOITER] [--autopilot px4]
+        [--duration S] [--bad-attitude A,B[,nan|inf|huge]] [--faults] [--mode LAND | --mode LOITER,1.2,LAND,2.0,LOITER] [--autopilot px4]
         [--signing-key HEX]
 
 --t0: the Unix time of trajectory time 0 (frame 0's capture time).
---bad-attitude A,B: between trajectory times A and B the ATTITUDE stream carries NaN.
+--bad-attitude A,B[,KIND]: between trajectory times A and B the ATTITUDE stream carries NaN roll and pitch
+  (KIND nan, the default), an infinite roll (inf), a yaw of 1e30 with roll and pitch fine (huge).
+--faults: all along, garbage datagrams (random bytes) and ATTITUDE packets with a broken CRC between the
+  good ones, and every 0.5 s one ATTITUDE whose yaw jumps by 90 deg (a sample no vehicle can have).
 --mode M0[,T1,M1[,T2,M2...]]: the flight mode in the HEARTBEAT (M0, then M1 from trajectory time T1 on,
   ...; a change is announced at once). --autopilot: ardupilot (copter custom_mode numbers) or px4 (main/sub mode).
 --signing-key: the 32-byte key as 64 hex characters; outgoing messages are signed, unsigned or badly
@@ -76,6 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--bad-attitude", default="")
+    ap.add_argument("--faults", action="store_true")
     ap.add_argument("--mode", default="LAND")
     ap.add_argument("--signing-key", default="")
     ap.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
@@ -88,7 +92,11 @@ def main(argv=None) -> int:
     if a.signing_key:
         key = bytes.fromhex(a.signing_key.strip())
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
-    bad = [float(x) for x in a.bad_attitude.split(",")] if a.bad_attitude else None
+    bad_parts = a.bad_attitude.split(",") if a.bad_attitude else []
+    bad = [float(x) for x in bad_parts[:2]] if bad_parts else None
+    bad_kind = bad_parts[2] if len(bad_parts) > 2 else "nan"
+    rng = np.random.default_rng(1)
+    next_jump = 0.0
     sched = a.mode.split(",")  # M0[,T1,M1[,T2,M2 ...]]
     switches = [(float(sched[i]), sched[i + 1]) for i in range(1, len(sched) - 1, 2)]
 
@@ -117,6 +125,7 @@ def main(argv=None) -> int:
     next_att = next_hb = 0.0
     last_mode = None
     heard = False
+    synced = False
     end = time.time() + a.duration
     while time.time() < end:
         now = time.time()
@@ -130,7 +139,22 @@ def main(argv=None) -> int:
             tt = now - a.t0
             roll, pitch, yaw, pos, vel = truth_state(tt)
             if bad and bad[0] <= tt <= bad[1]:
-                roll = pitch = float("nan")
+                if bad_kind == "inf":
+                    roll = float("inf")
+                elif bad_kind == "huge":
+                    yaw = 1e30
+                else:
+                    roll = pitch = float("nan")
+            if a.faults:
+                conn.write(bytes(rng.integers(0, 256, int(rng.integers(1, 60)), dtype=np.uint8)))  # garbage
+                m = conn.mav.attitude_encode(boot_ms, 0.5, -0.5, 2.0, 0.0, 0.0, 0.0)  # wrong values, broken CRC
+                buf = bytearray(m.pack(conn.mav))
+                buf[-1] ^= 0x5A
+                conn.write(bytes(buf))
+                if now >= next_jump:
+                    next_jump = now + 0.5
+                    conn.mav.attitude_send(boot_ms, roll, pitch, yaw + math.pi / 2, 0.0, 0.0, 0.0)  # a 90 deg jump
+                    boot_ms += 1
             conn.mav.attitude_send(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
             fr = truth_frame(tt)
             v_ned = R_NED_PAD @ vel
@@ -150,6 +174,10 @@ def main(argv=None) -> int:
             t = msg.get_type()
             if t == "TIMESYNC" and msg.tc1 == 0:
                 conn.mav.timesync_send(int((time.time() - boot0) * 1e9), msg.ts1)
+                if not synced:
+                    synced = True
+                    out.write(json.dumps({"event": "first_timesync", "t": time.time()}) + "\n")
+                    out.flush()
             elif t == "LANDING_TARGET":
                 d = msg.to_dict()
                 d["q"] = list(d["q"])

@@ -210,3 +210,25 @@ def test_touchdown_point_and_target_relative():
     # LANDING_TARGET's absolute target is the touchdown point: 0.4 m east (pad +x) and 0.3 m south of the centre
     for f in link.sent:
         assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - np.array([-0.3, 0.4, 0.0])) < 0.05
+
+
+def test_a_closed_table_does_not_stop_the_loop():
+    """`padpose run | head`: the per-frame table's reader goes away; the loop goes on sending."""
+    class Closed:
+        def write(self, s):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    loop, link, clock, pipe = make(print_every=1)
+    loop.out = Closed()
+    recs = []
+    for i in range(10):
+        t = i / FPS
+        feed(link, t - 1.0 / FPS + 0.01, t + 0.03)
+        clock.t, pipe.t, pipe.index = t + 0.03, t, i
+        rec = loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json()
+        loop._print(rec)
+        recs.append(rec)
+    assert sum(1 for r in recs if r["sent"]) == 9

@@ -95,7 +95,7 @@ def start_peer(url, t0, out, *extra):
 
 def read_peer(path):
     lines = [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]
-    heads = [x for x in lines if "peer_boot0" in x]
+    heads = [x for x in lines if "peer_boot0" in x or x.get("event") == "first_timesync"]
     return heads, [x for x in lines if x.get("mavpackettype") == "LANDING_TARGET"]
 
 
@@ -245,6 +245,12 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     # when the loop lags under load, is rightly one of them)
     assert all(t0 + kill <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
                                                           round(r["t_start"] - t0, 3)) for r in dead]
+    # targets resume within 1 s of the new autopilot answering the loop's first TIMESYNC (its first
+    # HEARTBEAT goes out as soon as the loop connects: earlier still)
+    t_sync2 = next(h["t"] for h in heads2 if h.get("event") == "first_timesync")
+    resume = min(m["t_rx"] for m in got2) - t_sync2
+    print(f"targets resumed {resume:.2f} s after the new autopilot's first TIMESYNC")
+    assert resume <= 1.0, resume
     # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
     boot2 = heads2[0]["peer_boot0"]
     sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + kill + 0.1)
@@ -670,3 +676,24 @@ def test_unsigned_loop_is_refused_by_a_signing_autopilot(tmp_path, descent):
     assert stats is None  # wait_link never saw TIMESYNC replies: the loop did not start
     assert link.counts["received"] > 50 and len(link.attitude) > 0  # the peer's stream did arrive
     assert link.counts["timesync"] == 0 and got == []
+
+
+@needs_pymavlink
+@pytest.mark.parametrize("kind", ["huge", "inf"])
+def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
+    """Garbage datagrams, ATTITUDE packets with a broken CRC (their values far off) and single samples whose yaw
+    jumps 90 deg all along; between 1.2 and 1.8 s a yaw of 1e30 (roll and pitch fine) or an infinite roll. No
+    target comes from a refused sample: the frames in that window send nothing, every target sent matches
+    the truth, and the others are sent."""
+    stats, recs, got, boot0, t0, link = fly(tmp_path, descent, "ardupilot", ("--bad-attitude", f"1.2,1.8,{kind}",
+                                                                              "--faults"))
+    assert stats is not None, "the loop's link never came up against the peer"
+    recs = {r["index"]: r for r in recs}
+    bad_att = [i for i in range(N_FRAMES) if 1.2 + 0.1 < i / FPS < 1.8]
+    for i in bad_att:
+        assert not recs[i]["sent"], (i, recs[i]["gates"])
+    # every refused sample was counted: the window's (50 Hz for 0.6 s) and the jumps (two a second, and the
+    # sample after each, which jumps back)
+    assert link.counts["bad_attitude"] > 25, link.counts
+    assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6, (stats.sent, stats.reasons)
+    check_targets(got, [r for r in recs.values()], "ardupilot", boot0, t0)

@@ -142,6 +142,7 @@ class FlightLoop:
         self.autopilot = cfg["mavlink.autopilot"]
         self._was_active = False
         self._header_done = False
+        self._print_off = False
 
     @property
     def tracker(self):
@@ -150,8 +151,14 @@ class FlightLoop:
 
     def _print(self, rec):
         every = self.cfg["print_every"]
-        if not every or rec["index"] % every:
+        if not every or rec["index"] % every or self._print_off:
             return
+        try:
+            self._print_row(rec)
+        except (BrokenPipeError, OSError, ValueError):  # the table's reader went away: the loop flies on
+            self._print_off = True
+
+    def _print_row(self, rec):
         if not self._header_done:
             print(f"{'frame':>6} {'t_capture':>17} {'x_m':>7} {'y_m':>7} {'z_m':>7} {'rms_px':>6}  result", file=self.out)
             self._header_done = True
