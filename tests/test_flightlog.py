@@ -102,3 +102,35 @@ def test_a_frame_image_is_written_only_after_its_record_is_on_disk(tmp_path):
     names = sorted(p.name for p in (tmp_path / "log" / "frames").iterdir())
     assert names == [Path(r["frame_file"]).name for r in read_records(tmp_path / "log")]
     assert len(names) == 3 and log.n_synced == 3
+
+
+def test_several_pads_run_lands_on_the_one_in_view_and_replays(tmp_path):
+    """--pad sharp_squares,paper over frames of the paper pad: every result is of the paper pad, the log says
+    which pad the loop chose (once), and replay re-estimates each frame with that pad, to the micrometre."""
+    from padpose.sim.render import pose_from_attitude, render_frame
+
+    cam, pad = padpose.camera_preset("rpi_v2_640x480"), padpose.pad_preset("paper")
+    (tmp_path / "frames").mkdir()
+    t0, truth = 1700000000.0, {}
+    for i in range(10):
+        R, C = pose_from_attitude(5.0 - 0.1 * i, 0.3, -0.2, 0.4)
+        img, _ = render_frame(cam, pad, R, C, supersample=1, seed=i)
+        (tmp_path / "frames" / f"frame{i:05d}_{t0 + i / FPS:.6f}.png").write_bytes(padpose.imencode(img, ".png"))
+        truth[i] = 5.0 - 0.1 * i
+    r = subprocess.run([sys.executable, "-m", "padpose", "run", "--source", str(tmp_path / "frames"), "--mavlink", "none",
+                        "--no-attitude", "--pad", "sharp_squares,paper", "--log", str(tmp_path / "logs"),
+                        "--save-frames", "png", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    folder = next((tmp_path / "logs").iterdir())
+    recs = read_records(folder)
+    assert len(recs) == 10 and all(rec["pad"] == "paper" for rec in recs)
+    heights = [rec["pose"]["position_m"][2] for rec in recs]
+    assert max(abs(h - truth[rec["index"]]) for h, rec in zip(heights, recs)) < 0.02  # the right pad's size
+    events = [json.loads(line) for line in (folder / "events.jsonl").read_text().splitlines()]
+    assert [e["pad"] for e in events if e["event"] == "landing on pad"] == ["paper"]
+    assert sum(1 for rec in recs if rec.get("landing_on")) == 1
+    r = subprocess.run([sys.executable, "-m", "padpose", "replay", str(folder), "--json"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.splitlines()[-1])
+    assert summary["compared"] == 10 and summary["max_difference_m"] < 1e-5

@@ -232,3 +232,41 @@ def test_a_closed_table_does_not_stop_the_loop():
         loop._print(rec)
         recs.append(rec)
     assert sum(1 for r in recs if r["sent"]) == 9
+
+
+def test_several_pads_the_loop_lands_on_the_first_confirmed_and_never_switches():
+    """Two pads: the first is not in view, the second is; the loop confirms the second, reports it, and
+    then never takes the first even when only the first is found."""
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    a, b = padpose.pad_preset("paper_quarter"), padpose.pad_preset("paper")
+    cfg = config_mod.validate({"mavlink.autopilot": "ardupilot", "print_every": 0})
+    link = SimLink(boot_offset_s=BOOT)
+    clock = Clock()
+    loop = FlightLoop(cfg, [], cam, [a, b], link=link, clock=clock)
+    pa, pb = ExactPipeline(cam, a), ExactPipeline(cam, b)
+    seen = {"a": False}
+
+    def off(pipe, found_fn):
+        real = pipe.process
+
+        def process(image, attitude=None, box=None, prior=None, range_m=None):
+            res = real(image, attitude, box, prior, range_m)
+            if not found_fn():
+                res.found, res.reason = False, "not in view"
+            return res
+        pipe.process = process
+    off(pa, lambda: seen["a"])
+    off(pb, lambda: not seen["a"])
+    loop.pipelines = [pa, pb]
+    recs = []
+    for i in range(20):
+        t = i / FPS
+        seen["a"] = i >= 10  # from frame 10 on, only pad a is found
+        feed(link, t - 1.0 / FPS + 0.01, t + 0.03)
+        clock.t = t + 0.03
+        for p in (pa, pb):
+            p.t, p.index = t, i
+        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json())
+    assert recs[1]["landing_on"] == "paper" and all(r["pad"] == "paper" for r in recs)
+    assert all(r["sent"] for r in recs[1:10])
+    assert not any(r["sent"] for r in recs[10:])  # pad a is found there, and never used

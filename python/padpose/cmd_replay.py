@@ -40,13 +40,16 @@ def run(args) -> int:
         if not cam_m or not pad_m:
             raise UsageError(f"{folder}/meta.json has no camera or pad")
         cam = padpose.Camera(cam_m["fx"], cam_m["fy"], cam_m["cx"], cam_m["cy"], cam_m["dist"], cam_m["width"], cam_m["height"])
-        pad = padpose.load_pad(cfg["pad"]) if Path(str(cfg.get("pad", ""))).exists() else padpose.pad_preset(cfg.get("pad", "paper"))
+        names = [n.strip() for n in str(cfg.get("pad", "paper")).split(",") if n.strip()] or ["paper"]
+        pads = [padpose.load_pad(n) if Path(n).exists() else padpose.pad_preset(n) for n in names]
         opts = padpose.PoseOptions()
         if cfg.get("mount"):
             opts.R_body_cam = np.asarray(cfg["mount"], float)
         if cfg.get("attitude.sigma_deg"):
             opts.attitude_sigma_deg = float(cfg["attitude.sigma_deg"])
-        pipe = Pipeline(cam, pad, method=cfg.get("method", "lines"), pose_options=opts)  # boxes: the flight's
+        # A pipeline per pad (boxes: the flight's); a record of a several-pad flight names the pad it is of.
+        pipes = {p.name: Pipeline(cam, p, method=cfg.get("method", "lines"), pose_options=opts) for p in pads}
+        first = pipes[pads[0].name]
     except (AttributeError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"{folder}/meta.json: not the meta of a padpose flight log ({type(exc).__name__}: {exc})") from exc
     with_frames = [r for r in recs if isinstance(r, dict) and r.get("frame_file")]
@@ -58,7 +61,7 @@ def run(args) -> int:
         print(f"{'frame':>6} {'t_capture':>17} {'x_m':>7} {'y_m':>7} {'z_m':>7} {'rms_px':>6}  result")
     for r in with_frames:
         try:
-            if _replay_one(r, folder, pipe, cfg, args.json, out) is None:
+            if _replay_one(r, folder, pipes.get(r.get("pad"), first), cfg, args.json, out) is None:
                 missing += 1
         except (AttributeError, KeyError, TypeError, ValueError):  # a record padpose run did not write
             bad += 1

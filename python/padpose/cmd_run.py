@@ -77,11 +77,13 @@ def load_camera_pad(cfg):
         cam = padpose.load_camera(cfg["camera"]) if os.path.exists(cfg["camera"]) else padpose.camera_preset(cfg["camera"])
     except ValueError as exc:
         raise UsageError(f"camera {cfg['camera']!r}: {exc}") from exc
-    try:
-        pad = padpose.load_pad(cfg["pad"]) if os.path.exists(cfg["pad"]) else padpose.pad_preset(cfg["pad"])
-    except ValueError as exc:
-        raise UsageError(f"pad {cfg['pad']!r}: {exc}") from exc
-    return cam, pad
+    pads = []
+    for name in [p.strip() for p in str(cfg["pad"]).split(",") if p.strip()] or [""]:
+        try:
+            pads.append(padpose.load_pad(name) if os.path.exists(name) else padpose.pad_preset(name))
+        except ValueError as exc:
+            raise UsageError(f"pad {name!r}: {exc}") from exc
+    return cam, (pads[0] if len(pads) == 1 else pads)
 
 
 def open_link(cfg, log=None):
@@ -163,12 +165,13 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
     from padpose.sources import open_source
 
     cam, pad = load_camera_pad(cfg)
+    pads = [{"name": p.name, "width_m": p.width_m, "height_m": p.height_m} for p in (pad if isinstance(pad, list) else [pad])]
     log = None
     if cfg["log.dir"]:
         folder = flightlog.new_run_folder(cfg["log.dir"])
         log = flightlog.FlightLog(folder, meta={"config": cfg, "camera": {
             "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "dist": list(cam.dist), "width": cam.width,
-            "height": cam.height}, "pad": {"width_m": pad.width_m, "height_m": pad.height_m}},
+            "height": cam.height}, "pad": pads[0] if len(pads) == 1 else pads},
             save_frames=cfg["log.save_frames"], flush_interval_s=cfg["log.flush_s"])
         print(f"padpose run: flight log {folder}", file=sys.stderr)
     loop = None

@@ -89,6 +89,8 @@ class FrameRecord:
     sent_target_relative: dict | None = None  # the TARGET_RELATIVE fields sent
     frame_file: str | None = None         # the saved frame, relative to the log folder
     range_m: float | None = None          # the rangefinder's distance at capture, m (when fitted)
+    pad: str | None = None                # several pads: the one this frame's result is of
+    landing_on: str | None = None         # several pads: the frame the loop chose the pad it lands on
 
     _ALWAYS = ("index", "name", "t_capture", "gates", "sent")
 
@@ -106,12 +108,16 @@ class FlightLoop:
 
     def __init__(self, cfg: dict, source, camera, pad, link=None, log=None, box_source=None, out=None,
                  pipeline: Pipeline | None = None, clock=time.time):
+        """``pad``: one PadModel, or several: each is looked for in turn (a pipeline each, sharing the
+        detector) until the filter confirms a track on one; the loop then stays on that pad (never switching
+        mid-descent) until it leaves the active state. ``pipeline``: one pipeline (one pad) instead."""
         import padpose
 
         self.cfg = cfg
         self.source = source
         self.camera = camera
-        self.pad = pad
+        self.pads = list(pad) if isinstance(pad, (list, tuple)) else [pad]
+        self.pad = self.pads[0]
         self.link = link
         self.log = log
         self.out = out if out is not None else sys.stdout
@@ -129,14 +135,17 @@ class FlightLoop:
                 box_source, desc = make_box_source(cfg["detector.model"], cfg["detector.min_score"])
             else:
                 desc = type(box_source).__name__
-            pipeline = Pipeline(camera, pad, method=cfg["method"], detector=box_source,
-                                candidates=cfg["detector.candidates"], pose_options=self.pose_options,
-                                max_tracked=cfg["detector.max_tracked"],
-                                max_reprojection_px=self.gates.max_reprojection_px)
+            pipelines = [Pipeline(camera, p, method=cfg["method"], detector=box_source,
+                                  candidates=cfg["detector.candidates"], pose_options=self.pose_options,
+                                  max_tracked=cfg["detector.max_tracked"],
+                                  max_reprojection_px=self.gates.max_reprojection_px) for p in self.pads]
         else:
             desc = type(pipeline.detector).__name__
-        self.pipeline = pipeline
-        self.detector = pipeline.detector
+            pipelines = [pipeline]
+        self.pipelines = pipelines
+        self.pipeline = pipelines[0]
+        self.locked: int | None = None if len(pipelines) > 1 else 0  # the pad landed on (index), once confirmed
+        self.detector = self.pipeline.detector
         self.box_desc = desc
         self.stats = LoopStats()
         self.autopilot = cfg["mavlink.autopilot"]
@@ -198,7 +207,10 @@ class FlightLoop:
             if self._was_active:
                 # Left LAND/RTL: the old track and the held box are void when detection starts again.
                 self.kf.reset()
-                self.pipeline.reset()
+                for p in self.pipelines:
+                    p.reset()
+                if len(self.pipelines) > 1:
+                    self.locked = None
             self._was_active = False
             return rec
         if not self._was_active:
@@ -220,7 +232,19 @@ class FlightLoop:
         if rng is not None:
             rec.range_m = round(float(rng[0]), 4)
         t0 = time.perf_counter()
-        fr = self.pipeline.process(frame.image, prior, range_m=None if rng is None else range_reading(float(rng[0])))
+        rr = None if rng is None else range_reading(float(rng[0]))
+        k = self.locked if self.locked is not None else 0
+        fr = self.pipelines[k].process(frame.image, prior, range_m=rr)
+        if self.locked is None:  # several pads, none landed on yet: the first one found
+            for j in range(1, len(self.pipelines)):
+                if fr.found:
+                    break
+                k, fr = j, self.pipelines[j].process(frame.image, prior, range_m=rr)
+            if not fr.found:
+                k = 0
+        self.pipeline, self.pad = self.pipelines[k], self.pads[k]
+        if len(self.pipelines) > 1:
+            rec.pad = self.pad.name
         rec.box = fr.step.to_json()
         if fr.step.box is None and not fr.found:
             rec.gates = [fr.reason]
@@ -267,6 +291,11 @@ class FlightLoop:
         if not self.kf.confirmed:
             rec.gates = [f"confirming new track ({self.kf.n_updates}/{self.kf.opt.confirm})"]
             return rec
+        if self.locked is None:
+            self.locked = self.pads.index(self.pad)  # the pad to land on, from now on
+            rec.landing_on = self.pad.name
+            if self.log is not None:
+                self.log.event("landing on pad", pad=self.pad.name)
         if cfg["mavlink.target_relative"] and link is not None and m.R_nb is not None:
             # PX4's Vision Target Estimator takes the measurement itself, at its capture time.
             self._send_target_relative(rec, tc, pose, m.R_nb)
