@@ -52,7 +52,9 @@ enum PadEdge : int {
 
 /// Every option that sizes the time is bounded; track_edges throws std::invalid_argument outside the range.
 struct EdgeTrackOptions {
-    int rounds = 3;                       ///< search + solve rounds, 1-8: the first searches wide, the rest refine
+    int rounds = 3;                       ///< search + solve rounds, 1-8: the first searches wide on every other sample,
+                                          ///< the second refines; later ones run only while a refining solve still
+                                          ///< moves the edges by 0.5 px or more
     int solver_iterations = 8;            ///< Gauss-Newton / LM iterations per round, 1-50
     double search_m = 0.05;               ///< first round: the prediction's position error its search reaches, m on
                                           ///< the pad, 0-1 (a frame of a landing at 20 fps moves a few cm) ...
@@ -73,21 +75,23 @@ struct EdgeTrackOptions {
                                           ///< this, 0-4 (the red | blue line is mostly a colour edge)
     double colour_tolerance = 0.4;        ///< a side's colour must lie within this fraction of the edge's contrast
                                           ///< of the colour expected there, 0.05-1
-    double min_contrast = 20.0;           ///< outer sides: the ground must differ from the quadrant by this, levels
+    double min_contrast = 20.0;           ///< outer sides: the ground must differ from the quadrant by this, and two
+                                          ///< quadrants across an inner line from each other, 8-bit levels of the
+                                          ///< profile's colour space, 0-255
     double huber_k = 1.345;               ///< Huber threshold, in sigmas (95 % efficiency on Gaussian noise)
     double outlier_sigmas = 3.0;          ///< a matched point farther than this many sigmas (and 1 px) from its line
                                           ///< after the solve is an outlier: not counted, not in the RMS
     double edge_bias_px = 0.1;            ///< 1-sigma of an error shared by the points of one half-edge (4:2:0 colour,
                                           ///< demosaicing, a tone curve not quite the camera's), px, 0-10: the
                                           ///< weights and the covariance do not let many points average it away
-    int min_edge_points = 6;              ///< an edge counts as seen with this many inlier points
+    int min_edge_points = 6;              ///< an edge counts as seen with this many inlier points, 2-400
     double min_match_fraction = 0.5;      ///< of the samples searched in the last round, at least this fraction must
                                           ///< find their edge, else not ok (the prediction is not where the pad is)
     double max_position_sigma_frac = 0.05;///< the pad centre's 1-sigma (largest axis) over its distance, above which
                                           ///< the pose is not fixed by what was seen
     double max_rotation_sigma_deg = 3.0;  ///< the rotation's 1-sigma (largest axis) above which not fixed, degrees
-    double max_range_residual = 4.0;      ///< the edges' height against the range, in the range's sigmas (and the
-                                          ///< pose's own), beyond which they disagree and the result is not ok
+    double max_range_residual = 4.0;      ///< the solved pose's range against the reading, in the reading's sigmas,
+                                          ///< beyond which the edges and the range disagree and the result is not ok
     int min_quadrants = 2;                ///< quadrants whose colours must be seen where the prediction puts them, 1-4
     double max_colour_spread = 0.45;      ///< colour spread inside the quadrants / contrast between them (as
                                           ///< CornerOptions::max_colour_spread): ground texture is not a pad
