@@ -27,6 +27,7 @@ def run(args) -> int:
     import padpose
     from padpose.cli import UsageError
     from padpose.flightlog import read_meta, read_records
+    from padpose.pipeline import Pipeline
 
     folder = Path(args.log)
     try:
@@ -43,6 +44,9 @@ def run(args) -> int:
         opts = padpose.PoseOptions()
         if cfg.get("mount"):
             opts.R_body_cam = np.asarray(cfg["mount"], float)
+        if cfg.get("attitude.sigma_deg"):
+            opts.attitude_sigma_deg = float(cfg["attitude.sigma_deg"])
+        pipe = Pipeline(cam, pad, method=cfg.get("method", "lines"), pose_options=opts)  # boxes: the flight's
     except (AttributeError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"{folder}/meta.json: not the meta of a padpose flight log ({type(exc).__name__}: {exc})") from exc
     with_frames = [r for r in recs if isinstance(r, dict) and r.get("frame_file")]
@@ -54,7 +58,7 @@ def run(args) -> int:
         print(f"{'frame':>6} {'t_capture':>17} {'x_m':>7} {'y_m':>7} {'z_m':>7} {'rms_px':>6}  result")
     for r in with_frames:
         try:
-            if _replay_one(r, folder, cam, pad, opts, cfg, args.json, out) is None:
+            if _replay_one(r, folder, pipe, cfg, args.json, out) is None:
                 missing += 1
         except (AttributeError, KeyError, TypeError, ValueError):  # a record padpose run did not write
             bad += 1
@@ -70,14 +74,15 @@ def run(args) -> int:
     return 0
 
 
-def _replay_one(r, folder, cam, pad, opts, cfg, as_json, out):
-    """Re-estimates one record's frame and prints its row (out: the running count and largest difference).
-    None when its frame file is missing or unreadable: a run killed mid-flight may leave its last records'
-    frames unwritten (never a frame without its record)."""
+def _replay_one(r, folder, pipe, cfg, as_json, out):
+    """Re-estimates one record's frame through the pipeline with the flight's box and held outline, and prints
+    its row (out: the running count and largest difference). False for a record without a box (the edge
+    tracker's frames, which start from the last pose instead); None when its frame file is missing or
+    unreadable: a run killed mid-flight may leave its last records' frames unwritten (never a frame without
+    its record)."""
     import numpy as np
 
     import padpose
-    from padpose.loop import _estimate
 
     box = (r.get("box") or {}).get("box")
     if not box:
@@ -89,7 +94,7 @@ def _replay_one(r, folder, cam, pad, opts, cfg, as_json, out):
     a = r.get("attitude")
     att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg.get("attitude.use_for_pose", True) else None
     held = (r.get("box") or {}).get("prior")  # the tracked outline the flight refined first, if any
-    fr = _estimate(img, padpose.Box(*box), cam, pad, att, opts, cfg.get("method", "lines"), held)
+    fr = pipe.process(img, att, box=box, prior=held)
     pose = fr.pose if getattr(fr, "pose", None) is not None and fr.pose.ok else None
     pos = np.asarray(pose.position_m) if pose is not None else np.full(3, np.nan)
     logged = (r.get("pose") or {}).get("position_m")
