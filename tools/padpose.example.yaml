@@ -12,7 +12,7 @@ width: 0
 height: 0
 # camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name
 camera: "rpi_v2_640x480"
-# landing pad: a pad YAML file or a preset name
+# landing pad: a pad YAML file or a preset name; several, comma-separated, are looked for in turn until one is confirmed, and the loop then lands on that one (pads must differ in their colours or kind: two pads alike but for their size cannot be told apart)
 pad: "paper"
 # corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)
 method: "lines"
