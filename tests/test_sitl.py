@@ -313,3 +313,34 @@ def test_closed_loop_landing_on_a_touchdown_point_off_the_centre(tmp_path):
     assert r["touchdown"]["error_m"] <= 0.3                     # from the touchdown point
     # and so not on the centre (the touchdown point is at least 0.3 m from it)
     assert float(np.hypot(*r["touchdown"]["ne_from_pad_m"])) > float(np.hypot(*p.touchdown_xy)) - 0.2
+
+
+def test_closed_loop_landing_with_a_gimbal_camera_from_outside_the_fixed_view(tmp_path):
+    """The gimbal scenario: LAND from 12 m up and 16 m to the side. ArduPilot's mount library
+    (MNT1_TYPE 6) manages the simulated MAVLink gimbal (padpose.sitl.gimbal) on SERIAL2; padpose asks for its
+    attitude, points it (MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW) at the GPS landing point, then at the pad it
+    tracks, takes the camera's rotation at each capture from the relayed GIMBAL_DEVICE_ATTITUDE_STATUS, and
+    the vehicle lands on the pad."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["gimbal"], "padpose", 3)
+    # Where LAND starts, all of the pad is outside the fixed downward camera's view (beyond its half-diagonal).
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    true_start = np.asarray(p.start_ne_m) - np.asarray(p.gps_error_ne_m)
+    nearest = float(np.hypot(*(true_start - p.pad_ne_m))) - math.hypot(1.42, 1.12) / 2
+    off_nadir = math.degrees(math.atan2(nearest, p.scenario.start_alt_m))
+    half_diag = math.degrees(math.atan2(math.hypot(cam.width / 2, cam.height / 2), cam.fx))
+    assert off_nadir > half_diag + 3, (off_nadir, half_diag)
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "landing_time_s", "gimbal", "wall_s")})
+    print({k: v for k, v in r["vision"].items() if k != "target_error"})
+    assert r["failed"] is None
+    assert r["touchdown"]["error_m"] <= 0.15
+    v = r["vision"]
+    assert r["gimbal"]["set_attitude"] > 100 and r["gimbal"]["error"] is None  # ArduPilot drove the gimbal
+    assert v["gimbal"]["commands"] > 50
+    # The camera's rotation at capture (the relayed gimbal attitude and the EKF's) against the render's.
+    assert v["gimbal"]["mount_error_deg"]["median"] <= 0.5 and v["gimbal"]["mount_error_deg"]["p95"] <= 1.0
+    assert v["streams"]["reached_s"]["GIMBAL_DEVICE_ATTITUDE_STATUS"] <= 2.0
+    assert v["target_error_m"]["median"] < 0.1

@@ -21,6 +21,20 @@ mount: [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
 # camera centre relative to the vehicle's reference point in body FRD, m
 camera_offset_m: [0.0, 0.0, 0.0]
 
+gimbal:
+  # the camera is on a MAVLink gimbal (protocol v2): its rotation at each frame's capture time comes from GIMBAL_DEVICE_ATTITUDE_STATUS (asked for at 50 Hz), interpolated like the vehicle's attitude, instead of from `mount`; a frame without a fresh gimbal attitude sends nothing
+  enabled: false
+  # component whose GIMBAL_DEVICE_ATTITUDE_STATUS is used: 1 = the autopilot relaying its gimbal's (stamped on the autopilot's clock), 154 = a gimbal on this link itself (stamped on arrival)
+  component: 1
+  # the gimbal attitude describes this long before its timestamp, s (the gimbal's own reporting delay)
+  latency_s: 0.0
+  # a gimbal sample older than this before the capture time is stale, s
+  max_hold_s: 0.1
+  # off: someone else points the gimbal; track: padpose points it (MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW to the autopilot) at the pad it tracks, and before a track at activation.land_at when given
+  point: "off"
+  # how often padpose sends the gimbal a new pointing, Hz
+  point_hz: 10.0
+
 mavlink:
   # pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600
   url: "udpout:127.0.0.1:14550"

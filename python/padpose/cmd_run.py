@@ -116,7 +116,8 @@ def open_link(cfg, log=None):
                    source_component=cfg["mavlink.source_component"], target_system=cfg["mavlink.target_system"],
                    signing_key=key, link_timeout_s=cfg["mavlink.link_timeout_s"], on_event=on_event,
                    request_streams=cfg["mavlink.request_streams"], attitude_hz=cfg["mavlink.attitude_hz"],
-                   required_streams=required_streams(cfg))
+                   required_streams=required_streams(cfg), gimbal=cfg["gimbal.enabled"],
+                   gimbal_component=cfg["gimbal.component"], gimbal_latency_s=cfg["gimbal.latency_s"])
 
 
 def required_streams(cfg) -> tuple[str, ...]:

@@ -104,6 +104,7 @@ class LinkState:
         self.local_pos = History(maxlen)      # x y z vx vy vz (NED, m, m/s)
         self.global_pos = History(maxlen)     # lat lon (deg) alt relative_alt (m)
         self.distance = History(maxlen)       # metres
+        self.gimbal = History(maxlen)         # the camera gimbal's attitude: w x y z, yaw-in-earth-frame flag (0/1)
         self._mode_changes: deque = deque(maxlen=64)  # (time of the announcement, new mode name)
         self._mode_lock = threading.Lock()
 
@@ -115,6 +116,25 @@ class LinkState:
         """Attitude interpolated at time t (``MavLink`` can also wait for a sample after t)."""
         v = self.attitude.at(t, max_hold_s=max_hold_s)
         return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
+
+    def add_gimbal(self, t: float, q, yaw_in_earth: bool = False) -> None:
+        """One gimbal attitude sample (quaternion w, x, y, z; see ``padpose.gimbal``), kept on the same
+        hemisphere as the one before so that interpolation takes the short way."""
+        q = np.asarray(q, float).reshape(4)
+        q = q / np.linalg.norm(q)
+        _, last = self.gimbal.latest()
+        if last is not None and float(np.dot(last[:4], q)) < 0:
+            q = -q
+        self.gimbal.add(float(t), (*q, 1.0 if yaw_in_earth else 0.0))
+
+    def gimbal_at(self, t: float, max_hold_s: float = 0.1):
+        """(quaternion w x y z, yaw_in_earth) of the gimbal at time t, interpolated and normalised; None
+        outside the samples, or where the samples around t are more than 0.5 s apart."""
+        v = self.gimbal.at(t, max_hold_s=max_hold_s)
+        if v is None:
+            return None
+        q = v[:4] / np.linalg.norm(v[:4])
+        return q, bool(v[4] > 0.5)
 
     def mode_at(self, t: float) -> str:
         """The flight mode the autopilot had announced at time t ("" before its first announcement)."""
@@ -145,12 +165,33 @@ class AutopilotLink(Protocol):
     @property
     def offset_s(self) -> float | None: ...  # autopilot clock - loop clock, s
     def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None: ...
+    def add_gimbal(self, t: float, q, yaw_in_earth: bool = False) -> None:
+        """One gimbal attitude sample (quaternion w, x, y, z; see ``padpose.gimbal``), kept on the same
+        hemisphere as the one before so that interpolation takes the short way."""
+        q = np.asarray(q, float).reshape(4)
+        q = q / np.linalg.norm(q)
+        _, last = self.gimbal.latest()
+        if last is not None and float(np.dot(last[:4], q)) < 0:
+            q = -q
+        self.gimbal.add(float(t), (*q, 1.0 if yaw_in_earth else 0.0))
+
+    def gimbal_at(self, t: float, max_hold_s: float = 0.1):
+        """(quaternion w x y z, yaw_in_earth) of the gimbal at time t, interpolated and normalised; None
+        outside the samples, or where the samples around t are more than 0.5 s apart."""
+        v = self.gimbal.at(t, max_hold_s=max_hold_s)
+        if v is None:
+            return None
+        q = v[:4] / np.linalg.norm(v[:4])
+        return q, bool(v[4] > 0.5)
+
     def mode_at(self, t: float) -> str: ...
     def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None: ...
     def global_position_at(self, t: float, max_hold_s: float = 1.0): ...
     def to_autopilot_us(self, t_local: float) -> int | None: ...
     def send_landing_target(self, fields: dict) -> bool: ...
     def send_target_relative(self, fields: dict) -> bool: ...
+    def gimbal_at(self, t: float, max_hold_s: float = 0.1): ...
+    def send_gimbal_pitchyaw(self, pitch_deg: float, yaw_deg: float) -> bool: ...
 
 
 class SimLink(LinkState):
@@ -165,7 +206,8 @@ class SimLink(LinkState):
         self.boot_offset_s = float(boot_offset_s)
         self.sent: list[dict] = []
         self.sent_relative: list[dict] = []
-        self.counts = {"sent_targets": 0, "sent_target_relative": 0}
+        self.gimbal_commands: list[tuple[float, float]] = []  # (pitch, yaw) deg, as MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+        self.counts = {"sent_targets": 0, "sent_target_relative": 0, "gimbal_commands": 0}
 
     # ------------------------------------------------------------------ what the simulator feeds
     def feed_attitude(self, t: float, roll: float, pitch: float, yaw: float) -> None:
@@ -176,6 +218,9 @@ class SimLink(LinkState):
 
     def feed_global_position(self, t: float, lat: float, lon: float, alt: float = 0.0, rel_alt: float = 0.0) -> None:
         self.global_pos.add(float(t), (lat, lon, alt, rel_alt))
+
+    def feed_gimbal(self, t: float, q, yaw_in_earth: bool = False) -> None:
+        self.add_gimbal(t, q, yaw_in_earth)
 
     def set_mode(self, t: float, mode: str) -> None:
         self._mode_changed(float(t), mode)
@@ -201,6 +246,13 @@ class SimLink(LinkState):
             return False
         self.sent_relative.append(dict(fields))
         self.counts["sent_target_relative"] += 1
+        return True
+
+    def send_gimbal_pitchyaw(self, pitch_deg: float, yaw_deg: float) -> bool:
+        if not self.connected:
+            return False
+        self.gimbal_commands.append((float(pitch_deg), float(yaw_deg)))
+        self.counts["gimbal_commands"] += 1
         return True
 
     def close(self) -> None:

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import gimbal as gimbal_mod
 from . import targets
 from .activation import Activation, haversine_m  # noqa: F401 - the loop's activation
 from .filter import ConstantVelocityKF, FilterOptions
@@ -50,6 +51,7 @@ class LoopStats:
     sent: int = 0
     gated: int = 0
     bad_frames: int = 0
+    gimbal_commands: int = 0
     reasons: dict = field(default_factory=dict)
 
     def count(self, reasons):
@@ -91,6 +93,7 @@ class FrameRecord:
     range_m: float | None = None          # the rangefinder's distance at capture, m (when fitted)
     pad: str | None = None                # several pads: the one this frame's result is of
     landing_on: str | None = None         # several pads: the frame the loop chose the pad it lands on
+    gimbal_q: list | None = None          # a gimbal camera: the gimbal's attitude at capture (w, x, y, z)
 
     _ALWAYS = ("index", "name", "t_capture", "gates", "sent")
 
@@ -152,6 +155,8 @@ class FlightLoop:
         self._was_active = False
         self._header_done = False
         self._print_off = False
+        self._gimbal_sent_at = -math.inf
+        self._gimbal_yaw = 0.0
 
     @property
     def tracker(self):
@@ -225,6 +230,18 @@ class FlightLoop:
         att_reasons = attitude_gates(att, self.gates)
         att_ok = att is not None and not att_reasons
         prior = padpose.Attitude(att.roll, att.pitch, att.yaw) if att_ok and cfg["attitude.use_for_pose"] else None
+        # A camera on a gimbal: its rotation in the body frame at capture, from the gimbal's attitude then.
+        mount = self.mount
+        if cfg["gimbal.enabled"]:
+            self._point_gimbal(tc, att if att_ok else None)
+            g = link.gimbal_at(tc, max_hold_s=cfg["gimbal.max_hold_s"]) if link is not None else None
+            if g is None or not att_ok:
+                rec.gates = ["no gimbal attitude at capture time" if g is None else
+                             "no trusted attitude at capture time (the gimbal camera's rotation needs it)"]
+                return rec
+            mount = gimbal_mod.camera_mount(targets.rotation_zyx(att.yaw, att.pitch, att.roll), g[0], g[1])
+            rec.gimbal_q = [round(float(v), 6) for v in g[0]]
+        self.pose_options.R_body_cam = mount
         # Step 3: the pipeline: a box (held, or the detector's candidates, best first), corners and pose.
         if isinstance(self.detector, TruthBoxes):
             self.detector.set_frame(frame)
@@ -272,7 +289,7 @@ class FlightLoop:
             return rec
         # Step 4: the point to land on (the pad's centre, or its touchdown_m) into the filter's frame.
         pv = link.local_position_at(tc) if link is not None and self.autopilot == "px4" else None
-        m = targets.measurement(pose, self.pad, self.mount, att if att_ok else None, self.autopilot, self.cam_offset, pv,
+        m = targets.measurement(pose, self.pad, mount, att if att_ok else None, self.autopilot, self.cam_offset, pv,
                                 math.radians(cfg["attitude.sigma_deg"]))
         if isinstance(m, str):
             rec.gates = [m]
@@ -298,7 +315,7 @@ class FlightLoop:
                 self.log.event("landing on pad", pad=self.pad.name)
         if cfg["mavlink.target_relative"] and link is not None and m.R_nb is not None:
             # PX4's Vision Target Estimator takes the measurement itself, at its capture time.
-            self._send_target_relative(rec, tc, pose, m.R_nb)
+            self._send_target_relative(rec, tc, pose, m.R_nb, mount)
         # Step 5: predict to the send time; the message describes the target at that time.
         if link is None:
             rec.gates = ["no MAVLink link (nothing to send to)"]
@@ -341,16 +358,49 @@ class FlightLoop:
         else:
             rec.gates = ["link down: LANDING_TARGET not sent"]
 
-    def _send_target_relative(self, rec, tc, pose, R_nb) -> None:
+    def _send_target_relative(self, rec, tc, pose, R_nb, mount) -> None:
         corners = np.asarray(rec.corners or [], float).reshape(-1, 2)
         r_px = float(np.mean(np.linalg.norm(corners - corners.mean(0), axis=1))) if len(corners) >= 4 else 0.0
         # The pad's yaw in the image is fixed to about (corner noise) / (corner radius) radians; three times
         # that covers the rotation error of 90 % of the frames in tests/test_target_relative.py (once: 70 %).
         yaw_std = 3.0 * max(float(pose.pixel_sigma_px), 0.1) / r_px if r_px > 0 else math.pi
         fields = targets.target_relative_fields(tc, targets.touchdown_in_camera(pose, self.pad), pose.t_cov,
-                                                pose.R_cam_pad, R_nb @ self.mount, yaw_std)
+                                                pose.R_cam_pad, R_nb @ mount, yaw_std)
         if self.link.send_target_relative(fields):
             rec.sent_target_relative = fields
+
+    def _point_gimbal(self, tc: float, att) -> None:
+        """``gimbal.point: track``: at most ``gimbal.point_hz`` times a second, the pitch and yaw that centre
+        the tracked pad (the filter's prediction now), or before a track the landing point
+        (``activation.land_at``, from the vehicle's global position), go to the gimbal manager."""
+        cfg, link = self.cfg, self.link
+        if cfg["gimbal.point"] != "track" or link is None or att is None:
+            return
+        now = self.clock()
+        if now - self._gimbal_sent_at < 1.0 / cfg["gimbal.point_hz"]:
+            return
+        ned = None
+        if self.kf.confirmed and not self.kf.stale(now):
+            p, _ = self.kf.predicted(now)
+            if self.autopilot == "px4":
+                pv = link.local_position_at(tc)
+                ned = None if pv is None else np.asarray(p) - np.asarray(pv)
+            else:
+                ned = np.asarray(p)
+        elif cfg["activation.land_at"] is not None:
+            gp = link.global_position_at(tc)
+            if gp is not None:
+                lat, lon = cfg["activation.land_at"]
+                north = (lat - gp[0]) * 111319.5
+                east = (lon - gp[1]) * 111319.5 * math.cos(math.radians(0.5 * (lat + gp[0])))
+                ned = np.array([north, east, max(float(gp[3]), 0.5)])
+        if ned is None:
+            return
+        pitch, yaw = gimbal_mod.aim(ned, att.yaw, self._gimbal_yaw)
+        if link.send_gimbal_pitchyaw(pitch, yaw):
+            self._gimbal_sent_at = now
+            self._gimbal_yaw = yaw
+            self.stats.gimbal_commands += 1
 
     def run(self, max_frames: int | None = None) -> LoopStats:
         if isinstance(self.detector, NoDetector):

@@ -33,7 +33,10 @@ import numpy as np
 
 from .clocksync import ClockSync
 from .link import AttitudeSample, History, LinkState  # noqa: F401 - re-exported: the link's value types
+from .gimbal import FLAG_YAW_IN_EARTH_FRAME, quat_ok
 from .streams import StreamKeeper, default_needs, warning_text
+
+MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere: MAVLink 2 (signing, extensions)
 
@@ -152,7 +155,11 @@ class MavLink(LinkState):
                  source_component: int = 191, target_system: int = 1, baud: int = 921600,
                  signing_key: bytes | None = None, link_timeout_s: float = 3.0,
                  history_s: float = 3.0, on_event=None, request_streams: bool = True,
-                 attitude_hz: float = 100.0, required_streams: tuple[str, ...] | None = None):
+                 attitude_hz: float = 100.0, required_streams: tuple[str, ...] | None = None,
+                 gimbal: bool = False, gimbal_component: int = 1, gimbal_latency_s: float = 0.0):
+        """``gimbal``: the camera is on a MAVLink gimbal: GIMBAL_DEVICE_ATTITUDE_STATUS from
+        ``gimbal_component`` (1: the autopilot's relay) is asked for and kept (``gimbal_at``), stamped
+        ``gimbal_latency_s`` earlier than its time."""
         if autopilot not in ("ardupilot", "px4"):
             raise ValueError(f"autopilot must be ardupilot or px4, not {autopilot!r}")
         self.mavutil = _mavutil()
@@ -178,7 +185,12 @@ class MavLink(LinkState):
         # What the loop asks the autopilot to stream, and the rates that really arrive (padpose.streams).
         if required_streams is None:
             required_streams = ("ATTITUDE", "LOCAL_POSITION_NED") if autopilot == "px4" else ("ATTITUDE",)
-        self.streams = StreamKeeper(default_needs(attitude_hz, tuple(required_streams)), enabled=request_streams)
+        if gimbal and "GIMBAL_DEVICE_ATTITUDE_STATUS" not in required_streams:
+            required_streams = (*required_streams, "GIMBAL_DEVICE_ATTITUDE_STATUS")
+        self.gimbal_component = int(gimbal_component)
+        self.gimbal_latency_s = float(gimbal_latency_s)
+        self.streams = StreamKeeper(default_needs(attitude_hz, tuple(required_streams), gimbal=gimbal),
+                                    enabled=request_streams)
         self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE received
         self._next_rates_event = 0.0
         self._last_boot_ms = -1
@@ -350,14 +362,32 @@ class MavLink(LinkState):
                 self.global_pos.add(t, (lat, lon, msg.alt * 1e-3, msg.relative_alt * 1e-3))
             else:
                 self.counts["bad_position"] += 1
+        elif mtype == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            self._add_gimbal(msg, t_rx)
         elif mtype == "DISTANCE_SENSOR":
             if msg.min_distance <= msg.current_distance <= msg.max_distance:
                 self.distance.add(self._local_time(msg.time_boot_ms, t_rx), (msg.current_distance * 0.01,))
 
+    def _add_gimbal(self, msg, t_rx: float) -> None:
+        """The camera gimbal's attitude: the autopilot's relay (its boot clock) of the gimbal's report, or the
+        gimbal's own message (another component: its clock is its own, so the receive time stamps it)."""
+        if msg.get_srcComponent() != self.gimbal_component:
+            return
+        q = list(msg.q)
+        if not quat_ok(q):
+            self.counts["bad_gimbal"] = self.counts.get("bad_gimbal", 0) + 1
+            return
+        if msg.get_srcComponent() == 1:
+            self._check_reboot(msg.time_boot_ms)
+            t = self._local_time(msg.time_boot_ms, t_rx)
+        else:
+            t = t_rx
+        self.add_gimbal(t - self.gimbal_latency_s, q, bool(msg.flags & FLAG_YAW_IN_EARTH_FRAME))
+
     def _check_reboot(self, boot_ms: int) -> None:
         if self._last_boot_ms >= 0 and boot_ms + 1000 < self._last_boot_ms:
             # The autopilot restarted: its clock began again, the histories and the offset are void.
-            for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
+            for h in (self.attitude, self.local_pos, self.global_pos, self.distance, self.gimbal):
                 h.clear()
             self.clock.clear()
             self._timesync_now = True
@@ -412,7 +442,7 @@ class MavLink(LinkState):
             first = True
         if first:
             # Samples stamped on the receive clock, or on the clock before the jump, sit on another clock.
-            for h in (self.attitude, self.local_pos, self.global_pos, self.distance):
+            for h in (self.attitude, self.local_pos, self.global_pos, self.distance, self.gimbal):
                 h.clear()
         self.rtt_s = rtt
 
@@ -461,6 +491,22 @@ class MavLink(LinkState):
                 self._event("send failed", reason=str(exc))
                 return False
         self.counts["sent_target_relative"] = self.counts.get("sent_target_relative", 0) + 1
+        return True
+
+    def send_gimbal_pitchyaw(self, pitch_deg: float, yaw_deg: float) -> bool:
+        """MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW to the autopilot (the gimbal manager): pitch against the horizon
+        and yaw relative to the nose, degrees, every gimbal; False with no link."""
+        nan = float("nan")
+        with self._send_lock:
+            if self._conn is None or not self.connected:
+                return False
+            try:
+                self._conn.mav.command_long_send(self.target_system, 1, MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0,
+                                                 float(pitch_deg), float(yaw_deg), nan, nan, 0, 0, 0)
+            except Exception as exc:  # noqa: BLE001
+                self._event("send failed", reason=str(exc))
+                return False
+        self.counts["gimbal_commands"] = self.counts.get("gimbal_commands", 0) + 1
         return True
 
     def stream_rates(self, window_s: float = 1.0) -> dict[str, float]:

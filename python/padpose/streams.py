@@ -38,12 +38,14 @@ class StreamNeed:
     required: bool = False  #: this configuration cannot work without it: warned about when it stays low
 
 
-def default_needs(attitude_hz: float = 100.0, required: tuple[str, ...] = ("ATTITUDE",)) -> tuple[StreamNeed, ...]:
+def default_needs(attitude_hz: float = 100.0, required: tuple[str, ...] = ("ATTITUDE",),
+                  gimbal: bool = False) -> tuple[StreamNeed, ...]:
     """What the flight loop asks for: attitude to interpolate at each frame's capture time (at least 50 Hz:
     a frame is never more than 10 ms from a sample), positions for PX4's absolute target and for GPS
     activation, the rangefinder and the autopilot's clock when present. ``required``: the names this
     configuration cannot fly without (the flight loop adds LOCAL_POSITION_NED for PX4 and
-    GLOBAL_POSITION_INT for GPS activation)."""
+    GLOBAL_POSITION_INT for GPS activation). ``gimbal``: the camera's gimbal attitude too (50 Hz asked,
+    25 needed: the camera's rotation at each capture time)."""
     needs = (
         StreamNeed("ATTITUDE", 30, float(attitude_hz), 50.0, MAV_DATA_STREAM_EXTRA1,
                    "roll and pitch at each frame's capture time (the pose prior and the target's rotation)"),
@@ -54,6 +56,9 @@ def default_needs(attitude_hz: float = 100.0, required: tuple[str, ...] = ("ATTI
         StreamNeed("DISTANCE_SENSOR", 132, 20.0, 0.0, MAV_DATA_STREAM_EXTRA3, "the rangefinder, when fitted"),
         StreamNeed("SYSTEM_TIME", 2, 2.0, 0.0, MAV_DATA_STREAM_EXTRA3, "the autopilot's clock"),
     )
+    if gimbal:
+        needs = needs + (StreamNeed("GIMBAL_DEVICE_ATTITUDE_STATUS", 285, 50.0, 25.0, MAV_DATA_STREAM_EXTRA3,
+                                    "the camera gimbal's attitude at each frame's capture time"),)
     unknown = set(required) - {n.name for n in needs}
     if unknown:
         raise ValueError(f"unknown stream(s) {sorted(unknown)}: known {[n.name for n in needs]}")

@@ -71,7 +71,9 @@ class SimCamera(FrameSource):
 
     def __init__(self, gcs: GroundStation, site: PadSite, plane_camera: PlaneCamera, *, fps: float = 20.0,
                  latency_s: float = 0.04, exposure_s: float = 1 / 250, sensor: SensorModel | None = None,
-                 mount=DEFAULT_MOUNT, seed: int = 0, on_bad_frame=None):
+                 mount=DEFAULT_MOUNT, seed: int = 0, on_bad_frame=None, mount_at=None):
+        """``mount_at``: a camera on a gimbal: a function of the true state (a TruthSample) giving R_body_cam
+        then (None: no frame), instead of the fixed ``mount``."""
         super().__init__(on_bad_frame)
         if not fps > 0:
             raise ValueError("fps must be > 0")
@@ -83,6 +85,7 @@ class SimCamera(FrameSource):
         self.exposure_s = float(exposure_s)
         self.sensor = sensor or SensorModel()
         self.mount = np.asarray(mount, float)
+        self.mount_at = mount_at
         self.seed = int(seed)
         self.truth: dict[int, dict] = {}
         self.render_ms: list[float] = []
@@ -102,20 +105,29 @@ class SimCamera(FrameSource):
         if self._thread is not None:
             self._thread.join(timeout=5)
 
-    def _capture(self, s: TruthSample, index: int) -> Frame:
+    def mount_for(self, s: TruthSample):
+        """R_body_cam at the true state ``s`` (None: a gimbal without a true attitude then)."""
+        return self.mount if self.mount_at is None else self.mount_at(s)
+
+    def _capture(self, s: TruthSample, index: int) -> Frame | None:
         t0 = time.perf_counter()
-        R, C = self.site.camera_pose(s, self.mount)
+        mount = self.mount_for(s)
+        if mount is None:
+            return None
+        R, C = self.site.camera_pose(s, mount)
         model = self.sensor
         prev = self.gcs.truth_at(s.t - 0.02)
-        if prev is not None and self.exposure_s > 0:
-            R0, C0 = self.site.camera_pose(prev, self.mount)
+        mount0 = None if prev is None else self.mount_for(prev)
+        if prev is not None and mount0 is not None and self.exposure_s > 0:
+            R0, C0 = self.site.camera_pose(prev, mount0)
             length, angle = motion_blur_for(self.cam.camera, R0, C0, R, C, s.t - prev.t, self.exposure_s)
             model = replace(model, motion_blur_px=length, motion_angle_deg=angle)
         img, truth = self.cam.capture(R, C, seed=self.seed * 100003 + index, sensor=model)
         self.render_ms.append((time.perf_counter() - t0) * 1e3)
         self.truth[index] = {"t_capture": s.t, "height_m": float(C[2]), "position_m": [float(v) for v in C],
                              "visible": bool(truth["visible"]), "pad_px": float(truth["pad_px"]),
-                             "t_cam_pad": truth["t_cam_pad"], "bbox": truth["bbox"]}
+                             "t_cam_pad": truth["t_cam_pad"], "bbox": truth["bbox"],
+                             "mount": np.asarray(mount, float).round(7).tolist()}
         return Frame(img, s.t, index, "")
 
     def _run(self) -> None:
@@ -135,6 +147,8 @@ class SimCamera(FrameSource):
                     continue  # no new true state (SITL not streaming): no frame
                 last_t = s.t
                 frame = self._capture(s, index)
+                if frame is None:
+                    continue
                 index += 1
                 with self._cond:
                     if self._ready is not None:

@@ -186,6 +186,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
                             instance=inst, params=plan.params, cpus=opts.sitl_cpus))
     gcs = GroundStation(sitl.gcs_port, tlog=out_dir / f"landing_{index}.tlog", sitl=sitl)
     vision = None
+    gim = None
     t_land = None
     t_wall0 = time.time()
     try:
@@ -199,6 +200,13 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
                 gcs.set_param(k, v)
         say("reboot")
         gcs.reboot(opts.connect_timeout_s)
+        if plan.scenario.gimbal:
+            from .gimbal import SimGimbal
+
+            def true_yaw():
+                s = gcs.latest_truth()
+                return s.yaw if s is not None else 0.0
+            gim = SimGimbal(sitl.companion_port + 1, vehicle_yaw=true_yaw, seed=plan.seed).start(opts.connect_timeout_s)
         for mid, hz in ((MSG_SIM_STATE, 50), (MSG_GLOBAL_POSITION_INT, 10), (MSG_SYS_STATUS, 2), (MSG_SYSTEM_TIME, 5)):
             gcs.request_interval(mid, hz)
         gcs.arm(timeout_s=120.0 / max(1.0, opts.boot_speedup) + 60.0)
@@ -215,7 +223,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
             gcs.set_param("SIM_SPEEDUP", 1.0)
             time.sleep(0.5)
             say("camera on")
-            vision = _Vision(plan, gcs, sitl.companion_port, out_dir, index, opts)
+            vision = _Vision(plan, gcs, sitl.companion_port, out_dir, index, opts, gimbal=gim)
             vision.start()
             t_first = vision.wait_first_target(opts.wait_targets_s)
             if t_first is None:
@@ -249,6 +257,9 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
     finally:
         if vision is not None:
             report["vision"] = vision.stop(t_land)
+        if gim is not None:
+            report["gimbal"] = {**gim.counts, "error": gim.error}
+            gim.stop()
         gcs.close()
         sitl.stop()
         report["wall_s"] = round(time.time() - t_wall0, 1)
@@ -265,7 +276,8 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
 class _Vision:
     """The camera and padpose's flight loop, on a thread of their own."""
 
-    def __init__(self, plan: LandingPlan, gcs: GroundStation, port: int, out_dir: Path, index: int, opts: FlyOptions):
+    def __init__(self, plan: LandingPlan, gcs: GroundStation, port: int, out_dir: Path, index: int, opts: FlyOptions,
+                 gimbal=None):
         import padpose
         from padpose import config as config_mod
         from padpose.cmd_run import open_link
@@ -284,13 +296,22 @@ class _Vision:
         self.pad.touchdown_m = list(plan.touchdown_xy)
         seed = plan.seed if opts.ground_seed is None else opts.ground_seed
         scene = PlaneScene(self.pad, Ground("procedural", seed=seed), seed=seed)
+        self.gimbal = gimbal
+        mount_at = None
+        if gimbal is not None:
+            from .gimbal import true_mount
+
+            def mount_at(s):
+                g = gimbal.truth_at(s.t)
+                return None if g is None else true_mount((s.roll, s.pitch, s.yaw), g)
         self.source = SimCamera(gcs, self.site, PlaneCamera(self.camera, scene), fps=opts.fps,
-                                latency_s=opts.latency_s, seed=plan.seed)
+                                latency_s=opts.latency_s, seed=plan.seed, mount_at=mount_at)
         self.cfg = config_mod.validate({
             "mavlink.url": f"tcp:127.0.0.1:{port}", "mavlink.autopilot": "ardupilot",
             "camera": "rpi_v2_640x480", "pad": plan.scenario.pad,
             "activation.mode": "gps_or_mode", "activation.land_at": [plan.pad_lat, plan.pad_lon],
-            "activation.within_m": 15.0, "print_every": 0, "log.save_frames": opts.save_frames})
+            "activation.within_m": max(15.0, plan.scenario.start_offset_m + 10.0), "print_every": 0, "log.save_frames": opts.save_frames,
+            **({"gimbal.enabled": True, "gimbal.point": "track"} if gimbal is not None else {})})
         folder = out_dir / f"landing_{index}_log"
         if folder.exists():
             shutil.rmtree(folder)
@@ -337,8 +358,11 @@ class _Vision:
         s = self.gcs.truth_at(rec["t_ref"])
         if s is None:
             return None
-        R, C = self.site.camera_pose(s)
-        body = self.loop.mount @ (-np.asarray(R).T @ np.asarray(C))
+        mount = self.source.mount_for(s)
+        if mount is None:
+            return None
+        R, C = self.site.camera_pose(s, mount)
+        body = mount @ (-np.asarray(R).T @ np.asarray(C))
         sent = np.array([rec["sent"]["x"], rec["sent"]["y"], rec["sent"]["z"]])
         return float(np.linalg.norm(sent - body))
 
@@ -359,7 +383,26 @@ class _Vision:
                 e = np.asarray(p["t_cam_pad"]) - np.asarray(tr["t_cam_pad"])
                 perr.append(float(np.linalg.norm(e[:2]) / max(tr["height_m"], 1e-3)))
         stats = self.loop.stats
+        gimbal = None
+        if self.gimbal is not None:
+            from padpose.gimbal import angle_between, camera_mount
+            from padpose.targets import rotation_zyx
+
+            # The camera's rotation the loop used (the gimbal's reported attitude and the autopilot's, at
+            # capture) against the one the frame was rendered with.
+            errs = []
+            for r in recs:
+                tr = truth.get(r["index"])
+                a = r.get("attitude")
+                if tr and a and r.get("gimbal_q"):
+                    used = camera_mount(rotation_zyx(a["yaw"], a["pitch"], a["roll"]), r["gimbal_q"])
+                    errs.append(angle_between(used, tr["mount"]))
+            gimbal = {"commands": stats.gimbal_commands,
+                      "mount_error_deg": {"median": round(statistics.median(errs), 3),
+                                          "p95": round(float(np.percentile(errs, 95)), 3),
+                                          "max": round(max(errs), 3), "n": len(errs)} if errs else None}
         return {
+            "gimbal": gimbal,
             "frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
             "reasons": stats.reasons, "loop_error": self.error, "camera_error": self.source.error,
             "frames_dropped": self.source.stats.missing,

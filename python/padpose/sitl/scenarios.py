@@ -12,6 +12,10 @@ landing on. What differs:
 * ``quarter-pad``: the paper's 0.355 x 0.28 m pad, LAND from 10 m.
 * ``short``: the full pad, LAND from 10 m (the CI test's landing).
 * ``offset``: the same, the pad file naming a touchdown point 0.45 m right of and 0.35 m below its centre.
+* ``gimbal``: LAND from 12 m, 16 m to the side of the pad (53 deg off straight down, outside the fixed camera's
+  view), GPS off by 1-2 m, the camera on a simulated MAVLink gimbal (``padpose.sitl.gimbal``) that ArduPilot
+  manages (``MNT1_TYPE 6``, on SERIAL2) and padpose points: at the GPS landing point first, then at the pad.
+* ``far-start``: the same start with the fixed downward camera.
 
 Baselines, run on the same seeds: ``padpose`` (the camera and padpose's flight loop send LANDING_TARGET),
 ``perfect`` (SITL's own simulated precision-landing sensor, ``PLND_TYPE 4``, fed from the true state: the
@@ -41,6 +45,7 @@ class Scenario:
     wind_turbulence: float = 0.0
     pad_distance_m: float = 12.0     # the pad's distance from home
     touchdown_m: tuple = (0.0, 0.0)  # the pad file's touchdown_m: where to land in the pad frame (x, y)
+    gimbal: bool = False             # the camera is on a simulated MAVLink gimbal that padpose points
     description: str = ""
 
 
@@ -53,6 +58,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("short", start_alt_m=10.0, description="full pad, LAND from 10 m"),
     Scenario("offset", start_alt_m=10.0, touchdown_m=(0.45, -0.35),
              description="full pad from 10 m, landing on a point 0.57 m off its centre (touchdown_m)"),
+    Scenario("gimbal", start_alt_m=12.0, start_offset_m=16.0, gps_offset_m=(1.0, 2.0), gimbal=True,
+             description="LAND from 12 m and 16 m to the side (the pad 53 deg off straight down: outside a fixed "
+                         "camera's view), GPS off by 1-2 m; the camera on a MAVLink gimbal padpose points"),
+    Scenario("far-start", start_alt_m=12.0, start_offset_m=16.0, gps_offset_m=(1.0, 2.0),
+             description="the gimbal scenario's start with the fixed downward camera"),
 )}
 
 
@@ -194,6 +204,11 @@ def plan(scenario: Scenario, baseline: str, seed: int, plnd_lag_s: float = 0.05)
                            "SIM_PLD_ALT_LMT": 60, "SIM_PLD_DIST_LMT": 30})
     else:
         params["PLND_ENABLED"] = 0
+    if scenario.gimbal:
+        # ArduPilot manages a MAVLink gimbal v2 device on SERIAL2 (padpose.sitl.gimbal simulates it), pointing
+        # straight down (its neutral) until padpose asks for other angles.
+        params.update({"MNT1_TYPE": 6, "SERIAL2_PROTOCOL": 2, "MNT1_DEFLT_MODE": 1, "MNT1_NEUTRAL_Y": -90,
+                       "MNT1_PITCH_MIN": -90, "MNT1_PITCH_MAX": 0})
     if g > 0:
         lat0 = HOME[0]
         params["SIM_GPS1_GLTCH_X"] = gps_err[0] / EARTH_M_PER_DEG
