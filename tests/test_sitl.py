@@ -344,3 +344,49 @@ def test_closed_loop_landing_with_a_gimbal_camera_from_outside_the_fixed_view(tm
     assert v["gimbal"]["mount_error_deg"]["median"] <= 0.5 and v["gimbal"]["mount_error_deg"]["p95"] <= 1.0
     assert v["streams"]["reached_s"]["GIMBAL_DEVICE_ATTITUDE_STATUS"] <= 2.0
     assert v["target_error_m"]["median"] < 0.1
+
+
+def test_the_deck_moves_with_the_ships_reports():
+    """padpose.sitl.ship: the pad's position between the ship's 5 Hz reports is interpolated (and carried on
+    with the ship's velocity up to 0.5 s past the last), its yaw follows the ship's heading, and the camera's
+    pose over the deck is the fixed pad's at that point."""
+    from padpose.sitl.autopilot import TruthSample
+    from padpose.sitl.ship import DeckSite, ShipTruth
+
+    ship = ShipTruth()
+    lat0, lon0 = -35.36, 149.16
+    for k in range(6):  # 1.5 m/s north-east, heading 45 deg turning 1 deg/s
+        t = 100.0 + 0.2 * k
+        lat, lon = offset_latlon(lat0, lon0, 1.5 * 0.2 * k / math.sqrt(2), 1.5 * 0.2 * k / math.sqrt(2))
+        ship.samples.append((t, lat, lon, 45.0 + 0.2 * k, 1.5 / math.sqrt(2), 1.5 / math.sqrt(2)))
+    for t in (100.1, 100.5, 101.2, 101.4):  # between reports, and 0.2-0.4 s past the last
+        lat, lon, hdg, vn, ve = ship.at(t)
+        ne = ne_offset_m(lat0, lon0, lat, lon)
+        assert ne == pytest.approx([1.5 * (t - 100) / math.sqrt(2)] * 2, abs=1e-3)
+        assert hdg == pytest.approx(45.0 + min(t - 100.0, 1.0), abs=1e-6)
+    assert ship.at(99.0) is None and ship.at(102.0) is None
+    deck = DeckSite(ship, 584.0, yaw_offset_deg=30.0)
+    s = TruthSample(100.5, *offset_latlon(lat0, lon0, 2.0, -1.0), 594.0, 0.02, -0.01, 1.0, 1.5, 0.0, 0.3)
+    site = deck.at(100.5)
+    assert site.yaw_deg == pytest.approx(45.0 + 0.5 + 30.0)
+    R, C = deck.camera_pose(s)
+    R2, C2 = PadSite(site.lat, site.lon, 584.0, site.yaw_deg).camera_pose(s)
+    assert np.allclose(R, R2) and np.allclose(C, C2) and C[2] == pytest.approx(10.0)
+
+
+def test_closed_loop_landing_on_a_moving_deck(tmp_path):
+    """The pad on SITL's ship sailing at 1-2 m/s: the vehicle follows it, LANDs with AC_PrecLand's
+    moving-target option on padpose's targets, and touches down on the pad, on the deck."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["moving-deck"], "padpose", 3)
+    assert 1.0 <= p.params["SIM_SHIP_SPEED"] <= 2.0 and p.params["PLND_OPTIONS"] == 1
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "on_deck", "ship_speed_m_s", "landing_time_s", "wall_s")})
+    print({k: v for k, v in r["vision"].items() if k != "target_error"})
+    assert r["failed"] is None
+    assert r["on_deck"] is True
+    assert r["touchdown"]["error_m"] <= 0.3
+    assert "PrecLand: Init Complete" in r["precland_status"]
+    assert r["vision"]["sent"] > 100 and r["vision"]["target_error_m"]["median"] < 0.1

@@ -112,12 +112,14 @@ class SimCamera(FrameSource):
     def _capture(self, s: TruthSample, index: int) -> Frame | None:
         t0 = time.perf_counter()
         mount = self.mount_for(s)
-        if mount is None:
-            return None
+        if mount is None or (hasattr(self.site, "at") and self.site.at(s.t) is None):
+            return None  # a gimbal without its true attitude, a moving deck without its position then
         R, C = self.site.camera_pose(s, mount)
         model = self.sensor
         prev = self.gcs.truth_at(s.t - 0.02)
         mount0 = None if prev is None else self.mount_for(prev)
+        if prev is not None and hasattr(self.site, "at") and self.site.at(prev.t) is None:
+            mount0 = None
         if prev is not None and mount0 is not None and self.exposure_s > 0:
             R0, C0 = self.site.camera_pose(prev, mount0)
             length, angle = motion_blur_for(self.cam.camera, R0, C0, R, C, s.t - prev.t, self.exposure_s)

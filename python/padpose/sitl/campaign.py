@@ -24,7 +24,8 @@ from .scenarios import Scenario, plan
 
 TARGETS = {  # touchdown error bounds per scenario (the issue's): median, p95, max, m
     "calm": (0.10, 0.25, 0.5), "gps-offset": (0.10, 0.25, 0.5), "wind": (0.10, 0.25, 0.5), "high": (0.10, 0.25, 0.5),
-    "short": (0.10, 0.25, 0.5), "quarter-pad": (0.15, None, None),
+    "short": (0.10, 0.25, 0.5), "quarter-pad": (0.15, None, None), "moving-deck": (0.30, None, None),
+    "gimbal": (0.15, None, None),
 }
 
 
@@ -54,6 +55,8 @@ def summarise(reports: list[dict]) -> dict:
             "fps": _stats([v.get("fps") for v in vis]) if base == "padpose" else None,
             "failures": [r["failed"] for r in rs if r.get("failed")],
         }
+        if any("on_deck" in r for r in ok):
+            out[sc][base]["off_deck"] = sum(1 for r in ok if r.get("on_deck") is False)
     for sc, bases in out.items():
         p, q = bases.get("padpose"), bases.get("perfect")
         if p and q and p["touchdown_error_m"] and q["touchdown_error_m"]:
@@ -67,7 +70,7 @@ def summarise(reports: list[dict]) -> dict:
             med, p95, mx = bound
             bases["padpose_meets_targets"] = bool(
                 p["failed"] == 0 and t["median"] <= med and (p95 is None or t["p95"] <= p95)
-                and (mx is None or t["max"] <= mx))
+                and (mx is None or t["max"] <= mx) and not p.get("off_deck"))
     return out
 
 
@@ -97,6 +100,10 @@ def markdown(summary: dict, scenarios: dict[str, Scenario]) -> str:
             lines.append(f"padpose against the perfect sensor: median {vs['median_m_worse']:+.3f} m, landing time "
                          f"x{vs['landing_time_ratio']}" if vs["landing_time_ratio"] else
                          f"padpose against the perfect sensor: median {vs['median_m_worse']:+.3f} m")
+        decks = {b: bases[b]["off_deck"] for b in ("padpose", "perfect", "none") if b in bases and "off_deck" in bases[b]}
+        if decks:
+            lines.append("")
+            lines.append("landings off the deck: " + ", ".join(f"{b} {n}" for b, n in decks.items()))
         if "padpose_meets_targets" in bases:
             lines.append(f"targets met: {'yes' if bases['padpose_meets_targets'] else 'no'}")
         lines.append("")

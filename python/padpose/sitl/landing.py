@@ -141,7 +141,8 @@ def _wait_hover(gcs: GroundStation, lat: float, lon: float, alt_rel: float, home
     return gcs.wait(there, timeout_s, poll_s=0.1)
 
 
-def _track(gcs: GroundStation, plan: LandingPlan, t_land: float, t_down: float, speed: float, hz: float = 5.0) -> list:
+def _track(gcs: GroundStation, plan: LandingPlan, t_land: float, t_down: float, speed: float, hz: float = 5.0,
+           pad_at=None) -> list:
     """The vehicle's true path from 2 s before LAND to touchdown (local times) at ``hz`` of sim time: rows
     of (sim seconds from LAND, north and east of the pad m, height above the pad m)."""
     with gcs._truth_lock:  # noqa: SLF001 - the ground station's own history
@@ -152,9 +153,87 @@ def _track(gcs: GroundStation, plan: LandingPlan, t_land: float, t_down: float, 
         if sim_t - last < 1.0 / hz:
             continue
         last = sim_t
-        ne = ne_offset_m(plan.pad_lat, plan.pad_lon, s.lat, s.lon)
+        pad = pad_at(s.t) if pad_at is not None else (plan.pad_lat, plan.pad_lon)
+        if pad is None:
+            continue
+        ne = ne_offset_m(pad[0], pad[1], s.lat, s.lon)
         out.append([round(sim_t, 3), round(float(ne[0]), 4), round(float(ne[1]), 4), round(s.alt - plan.home[2], 3)])
     return out
+
+
+class _Contact:
+    """Whether the vehicle has rested on the ground or deck for ``hold_s`` (local seconds): its true height
+    above ``ground_alt`` under 0.15 m and its sink rate under 0.15 m/s; ``since``: when that began."""
+
+    def __init__(self, gcs: GroundStation, ground_alt: float, hold_s: float):
+        self.gcs, self.ground_alt, self.hold_s = gcs, ground_alt, hold_s
+        self.since: float | None = None
+
+    def __call__(self) -> bool:
+        s = self.gcs.latest_truth()
+        if s is None:
+            return False
+        if s.alt - self.ground_alt < 0.15 and abs(s.vd) < 0.15:
+            if self.since is None:
+                self.since = s.t
+            return s.t - self.since >= self.hold_s
+        self.since = None
+        return False
+
+
+class _ShipFollower:
+    """Keeps the vehicle (GUIDED) at ``offset_ne`` metres from SITL's ship, matching its velocity: a position
+    and velocity target 20 times a second (wall clock) until stopped."""
+
+    def __init__(self, gcs: GroundStation, ship, offset_ne, alt_rel_m: float):
+        self.gcs, self.ship = gcs, ship
+        self.offset = np.asarray(offset_ne, float)
+        self.alt = float(alt_rel_m)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="padpose-sitl-follow", daemon=True)
+
+    def start(self):
+        self.thread.start()
+
+    def stop(self):
+        self._stop.set()
+        if self.thread.is_alive() and threading.current_thread() is not self.thread:
+            self.thread.join(timeout=2)
+
+    def _point(self, t):
+        st = self.ship.at(t)
+        if st is None:
+            return None
+        lat, lon = offset_latlon(st[0], st[1], *self.offset)
+        return lat, lon, st[3], st[4]
+
+    def _run(self):
+        mav = self.gcs.mav
+        mask = 0b110111000000  # position and velocity; no acceleration, yaw or yaw rate
+        while not self._stop.is_set():
+            p = self._point(time.time())
+            if p is not None:
+                try:
+                    self.gcs.conn.mav.set_position_target_global_int_send(
+                        0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask, int(round(p[0] * 1e7)),
+                        int(round(p[1] * 1e7)), self.alt, p[2], p[3], 0, 0, 0, 0, 0, 0)
+                except Exception:  # noqa: BLE001 - the link closed: the landing reports it
+                    return
+            self._stop.wait(0.05)
+
+    def wait_settled(self, timeout_s: float) -> bool:
+        """Until the vehicle's true position is within 0.5 m of its place beside the ship, at the ship's speed
+        (within 0.3 m/s), and 1 m of the height."""
+        def settled():
+            s = self.gcs.latest_truth()
+            p = self._point(time.time())
+            g = self.gcs.gpi
+            if s is None or p is None or g is None:
+                return False
+            d = float(np.hypot(*ne_offset_m(p[0], p[1], s.lat, s.lon)))
+            dv = math.hypot(s.vn - p[2], s.ve - p[3])
+            return d < 0.5 and dv < 0.3 and abs(g.relative_alt * 1e-3 - self.alt) < 1.0
+        return self.gcs.wait(settled, timeout_s, poll_s=0.1)
 
 
 def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOptions | None = None,
@@ -181,15 +260,25 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         "start_alt_m": plan.scenario.start_alt_m, "params": plan.params, "failed": None,
     }
     tmp = Path(tempfile.mkdtemp(prefix="padpose-sitl-", dir=opts.work_root))
-    inst = free_instance(int(plan.seed) % 50)
+    ship = deck = None
+    if plan.scenario.ship_speed_m_s[1] > 0:
+        from .ship import DeckSite, ShipTruth
+
+        ship = ShipTruth()
+        deck = DeckSite(ship, home_alt, plan.pad_yaw_deg)
+    # Instance 0's SERIAL1 is TCP 5762, where SITL's ship reports: a ship landing never uses instance 0.
+    inst = free_instance(max(1, int(plan.seed) % 50) if ship is not None else int(plan.seed) % 50)
     sitl = Sitl(SitlOptions(binary=Path(binary), workdir=tmp, home=plan.home, speedup=opts.boot_speedup,
                             instance=inst, params=plan.params, cpus=opts.sitl_cpus))
     gcs = GroundStation(sitl.gcs_port, tlog=out_dir / f"landing_{index}.tlog", sitl=sitl)
     vision = None
     gim = None
+    follow = None
     t_land = None
     t_wall0 = time.time()
     try:
+        if ship is not None:
+            ship.start()
         sitl.start()
         say("boot")
         gcs.connect(opts.connect_timeout_s)
@@ -215,15 +304,22 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         gcs.takeoff(alt)
         if not gcs.wait(lambda: gcs.gpi is not None and gcs.gpi.relative_alt * 1e-3 > alt - 1.0, 120.0):
             raise SitlError(f"the take-off to {alt:g} m did not finish")
-        say("to the start point")
-        gcs.goto(start_lat, start_lon, alt)
-        if not _wait_hover(gcs, start_lat, start_lon, alt, home_alt, 120.0):
-            raise SitlError("the vehicle did not settle at the start point")
+        if ship is not None:
+            say("following the ship")
+            follow = _ShipFollower(gcs, ship, plan.start_ne_m, alt)
+            follow.start()
+            if not follow.wait_settled(120.0):
+                raise SitlError("the vehicle did not settle beside the ship")
+        else:
+            say("to the start point")
+            gcs.goto(start_lat, start_lon, alt)
+            if not _wait_hover(gcs, start_lat, start_lon, alt, home_alt, 120.0):
+                raise SitlError("the vehicle did not settle at the start point")
         if plan.baseline == "padpose":
             gcs.set_param("SIM_SPEEDUP", 1.0)
             time.sleep(0.5)
             say("camera on")
-            vision = _Vision(plan, gcs, sitl.companion_port, out_dir, index, opts, gimbal=gim)
+            vision = _Vision(plan, gcs, sitl.companion_port, out_dir, index, opts, gimbal=gim, deck=deck)
             vision.start()
             t_first = vision.wait_first_target(opts.wait_targets_s)
             if t_first is None:
@@ -236,15 +332,41 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         t_land = time.time()
         boot_land = gcs.boot_ms
         gcs.set_mode("LAND")
+        if follow is not None:
+            follow.stop()
         speed = 1.0 if plan.baseline == "padpose" else opts.baseline_speedup
-        if not gcs.wait(lambda: not gcs.armed, opts.land_timeout_s / speed, poll_s=0.1):
-            raise SitlError(f"no touchdown (still armed) {opts.land_timeout_s:g} s after LAND")
-        t_down = time.time()
+        if deck is None:
+            if not gcs.wait(lambda: not gcs.armed, opts.land_timeout_s / speed, poll_s=0.1):
+                raise SitlError(f"no touchdown (still armed) {opts.land_timeout_s:g} s after LAND")
+            t_down = time.time()
+        else:
+            # On a moving deck ArduPilot's land detector does not finish (the position controller keeps
+            # working against the deck that carries the vehicle), so the touchdown is the contact: the
+            # vehicle resting on the deck (its true height within 0.15 m, sinking under 0.15 m/s) for 0.5 s of
+            # sim time. The landing then ends with a disarm, as the pilot's would.
+            contact = _Contact(gcs, home_alt, 0.5 / speed)
+            if not gcs.wait(lambda: not gcs.armed or contact(), opts.land_timeout_s / speed, poll_s=0.05):
+                raise SitlError(f"no touchdown on the deck {opts.land_timeout_s:g} s after LAND")
+            t_down = contact.since or time.time()
+            gcs.command(gcs.mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196, timeout_s=2.0, tries=2)
         boot_down = gcs.boot_ms
-        report["track"] = _track(gcs, plan, t_land, t_down, speed)
+        pad_at = None
+        if deck is not None:
+            def pad_at(t):
+                site = deck.at(t)
+                return None if site is None else (site.lat, site.lon)
+        report["track"] = _track(gcs, plan, t_land, t_down, speed, pad_at=pad_at)
         s = gcs.truth_at(t_down) or gcs.latest_truth()
-        ne = ne_offset_m(pad_lat, pad_lon, s.lat, s.lon)
-        miss = ne_offset_m(plan.touchdown_lat, plan.touchdown_lon, s.lat, s.lon)  # from the point to land on
+        if deck is not None:  # from where the pad is on the ship at touchdown
+            where = pad_at(s.t) or pad_at(t_down)
+            if where is None:
+                raise SitlError("no report from SITL's ship at touchdown")
+            ne = miss = ne_offset_m(where[0], where[1], s.lat, s.lon)
+            report["on_deck"] = bool(np.hypot(*ne) <= plan.params.get("SIM_SHIP_DSIZE", 5.0))
+            report["ship_speed_m_s"] = plan.params["SIM_SHIP_SPEED"]
+        else:
+            ne = ne_offset_m(pad_lat, pad_lon, s.lat, s.lon)
+            miss = ne_offset_m(plan.touchdown_lat, plan.touchdown_lon, s.lat, s.lon)  # from the point to land on
         report["touchdown"] = {"lat": s.lat, "lon": s.lon, "alt_m": s.alt, "ne_from_pad_m": [float(ne[0]), float(ne[1])],
                                "error_m": float(np.hypot(*miss))}
         report["landing_time_s"] = (boot_down - boot_land) * 1e-3 if boot_land and boot_down else (t_down - t_land) * speed
@@ -260,6 +382,10 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
         if gim is not None:
             report["gimbal"] = {**gim.counts, "error": gim.error}
             gim.stop()
+        if follow is not None:
+            follow.stop()
+        if ship is not None:
+            ship.stop()
         gcs.close()
         sitl.stop()
         report["wall_s"] = round(time.time() - t_wall0, 1)
@@ -277,7 +403,7 @@ class _Vision:
     """The camera and padpose's flight loop, on a thread of their own."""
 
     def __init__(self, plan: LandingPlan, gcs: GroundStation, port: int, out_dir: Path, index: int, opts: FlyOptions,
-                 gimbal=None):
+                 gimbal=None, deck=None):
         import padpose
         from padpose import config as config_mod
         from padpose.cmd_run import open_link
@@ -290,7 +416,7 @@ class _Vision:
 
         self.plan = plan
         self.gcs = gcs
-        self.site = PadSite(plan.pad_lat, plan.pad_lon, plan.home[2], plan.pad_yaw_deg)
+        self.site = deck if deck is not None else PadSite(plan.pad_lat, plan.pad_lon, plan.home[2], plan.pad_yaw_deg)
         self.camera = padpose.camera_preset("rpi_v2_640x480")
         self.pad = padpose.pad_preset(plan.scenario.pad)
         self.pad.touchdown_m = list(plan.touchdown_xy)
@@ -311,7 +437,8 @@ class _Vision:
             "camera": "rpi_v2_640x480", "pad": plan.scenario.pad,
             "activation.mode": "gps_or_mode", "activation.land_at": [plan.pad_lat, plan.pad_lon],
             "activation.within_m": max(15.0, plan.scenario.start_offset_m + 10.0), "print_every": 0, "log.save_frames": opts.save_frames,
-            **({"gimbal.enabled": True, "gimbal.point": "track"} if gimbal is not None else {})})
+            **({"gimbal.enabled": True, "gimbal.point": "track"} if gimbal is not None else {}),
+            **({"activation.mode": "always", "activation.land_at": None} if deck is not None else {})})
         folder = out_dir / f"landing_{index}_log"
         if folder.exists():
             shutil.rmtree(folder)
@@ -359,7 +486,7 @@ class _Vision:
         if s is None:
             return None
         mount = self.source.mount_for(s)
-        if mount is None:
+        if mount is None or (hasattr(self.site, "at") and self.site.at(s.t) is None):
             return None
         R, C = self.site.camera_pose(s, mount)
         body = mount @ (-np.asarray(R).T @ np.asarray(C))

@@ -16,6 +16,10 @@ landing on. What differs:
   view), GPS off by 1-2 m, the camera on a simulated MAVLink gimbal (``padpose.sitl.gimbal``) that ArduPilot
   manages (``MNT1_TYPE 6``, on SERIAL2) and padpose points: at the GPS landing point first, then at the pad.
 * ``far-start``: the same start with the fixed downward camera.
+* ``moving-deck``: the full pad on the deck of SITL's simulated ship (``SIM_SHIP_*``; a 200 m circle at 1-2
+  m/s, a deck 5 m in radius), the vehicle following it 3 m off the pad, then LAND from 10 m with
+  AC_PrecLand's moving-target option (``PLND_OPTIONS`` 1); the touchdown error is from the pad where the
+  ship is at touchdown (``padpose.sitl.ship``).
 
 Baselines, run on the same seeds: ``padpose`` (the camera and padpose's flight loop send LANDING_TARGET),
 ``perfect`` (SITL's own simulated precision-landing sensor, ``PLND_TYPE 4``, fed from the true state: the
@@ -46,6 +50,7 @@ class Scenario:
     pad_distance_m: float = 12.0     # the pad's distance from home
     touchdown_m: tuple = (0.0, 0.0)  # the pad file's touchdown_m: where to land in the pad frame (x, y)
     gimbal: bool = False             # the camera is on a simulated MAVLink gimbal that padpose points
+    ship_speed_m_s: tuple = (0.0, 0.0)  # the moving deck: the pad on SITL's ship, sailing at a speed in this range
     description: str = ""
 
 
@@ -63,6 +68,9 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
                          "camera's view), GPS off by 1-2 m; the camera on a MAVLink gimbal padpose points"),
     Scenario("far-start", start_alt_m=12.0, start_offset_m=16.0, gps_offset_m=(1.0, 2.0),
              description="the gimbal scenario's start with the fixed downward camera"),
+    Scenario("moving-deck", start_alt_m=10.0, ship_speed_m_s=(1.0, 2.0),
+             description="the full pad on SITL's ship sailing at 1-2 m/s, LAND from 10 m following it "
+                         "(PLND_OPTIONS moving target)"),
 )}
 
 
@@ -204,6 +212,19 @@ def plan(scenario: Scenario, baseline: str, seed: int, plnd_lag_s: float = 0.05)
                            "SIM_PLD_ALT_LMT": 60, "SIM_PLD_DIST_LMT": 30})
     else:
         params["PLND_ENABLED"] = 0
+    if scenario.ship_speed_m_s[1] > 0:
+        # The ship starts at home with the vehicle on its deck; the pad is its centre (start_ne_m is then the
+        # vehicle's offset from the ship when LAND starts).
+        ship_speed = float(rng.uniform(*scenario.ship_speed_m_s))
+        params.update({"SIM_SHIP_ENABLE": 1, "SIM_SHIP_SPEED": ship_speed, "SIM_SHIP_PSIZE": 200,
+                       "SIM_SHIP_DSIZE": 5})
+        start = scenario.start_offset_m * np.array([math.cos(sb), math.sin(sb)])
+        if baseline in ("padpose", "perfect"):
+            params["PLND_OPTIONS"] = 1  # the target moves
+        if baseline == "perfect":
+            for k in ("SIM_PLD_LAT", "SIM_PLD_LON"):
+                params.pop(k, None)
+            params["SIM_PLD_SHIP"] = 1
     if scenario.gimbal:
         # ArduPilot manages a MAVLink gimbal v2 device on SERIAL2 (padpose.sitl.gimbal simulates it), pointing
         # straight down (its neutral) until padpose asks for other angles.
