@@ -24,7 +24,10 @@ set(PADPOSE_PYTHON_INSTALL_DIR "lib/python3/dist-packages" CACHE STRING
 
 include(GNUInstallDirs)
 
-find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d imgcodecs videoio)
+find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d imgcodecs videoio features2d aruco)
+# AprilTag pads decode through Debian's libapriltag (libapriltag-dev); without it they are refused.
+find_path(APRILTAG_INCLUDE_DIR apriltag/apriltag.h)
+find_library(APRILTAG_LIBRARY apriltag)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 function(padpose_set_warnings target)
@@ -41,7 +44,8 @@ function(padpose_set_warnings target)
 endfunction()
 
 file(GLOB PADPOSE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/*.cpp)
-set(PADPOSE_OPENCV_LIBS opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs opencv_videoio)
+set(PADPOSE_OPENCV_LIBS opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs opencv_videoio opencv_features2d
+    opencv_aruco)
 
 if(SKBUILD)
   add_library(padpose STATIC ${PADPOSE_SOURCES})
@@ -54,6 +58,14 @@ target_include_directories(padpose PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(padpose PUBLIC ${PADPOSE_OPENCV_LIBS} PRIVATE Eigen3::Eigen)
+if(APRILTAG_INCLUDE_DIR AND APRILTAG_LIBRARY)
+  message(STATUS "padpose: AprilTag pads through ${APRILTAG_LIBRARY}")
+  target_include_directories(padpose SYSTEM PRIVATE ${APRILTAG_INCLUDE_DIR})
+  target_link_libraries(padpose PRIVATE ${APRILTAG_LIBRARY})
+  target_compile_definitions(padpose PRIVATE PADPOSE_HAVE_APRILTAG)
+else()
+  message(STATUS "padpose: libapriltag not found; AprilTag pads are refused")
+endif()
 target_compile_definitions(padpose PRIVATE PADPOSE_VERSION_STRING="${PROJECT_VERSION}")
 padpose_set_warnings(padpose)
 if(PADPOSE_FUZZ)

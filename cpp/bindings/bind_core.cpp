@@ -60,7 +60,15 @@ void bind_core(py::module_& m) {
     m.def("camera_preset", &camera_preset, py::arg("name"));
     m.def("camera_preset_names", &camera_preset_names);
 
-    py::class_<PadModel>(m, "PadModel", "Landing pad: size (m) and quadrant colours TL, TR, BL, BR.")
+    py::enum_<PadKind>(m, "PadKind")
+        .value("quadrant", PadKind::Quadrant)
+        .value("aruco", PadKind::Aruco)
+        .value("apriltag", PadKind::AprilTag)
+        .value("template", PadKind::Template);
+    m.def("pad_kind_name", &pad_kind_name, py::arg("kind"));
+
+    py::class_<PadModel>(m, "PadModel", "Landing pad: size (m) and quadrant colours TL, TR, BL, BR; or a marker or "
+                                        "template pad (make_marker_pad, make_template_pad, load_pad).")
         .def(py::init([](double w, double h, std::vector<std::string> quadrants, std::string name) {
                  PadModel p;
                  p.width_m = w; p.height_m = h; p.quadrants = std::move(quadrants); p.name = std::move(name);
@@ -76,14 +84,35 @@ void bind_core(py::module_& m) {
         .def_property("touchdown_m", [](const PadModel& p) { return std::array<double, 2>{p.touchdown_m.x, p.touchdown_m.y}; },
                       [](PadModel& p, const std::array<double, 2>& v) { p.touchdown_m = {v[0], v[1]}; },
                       "where to land in the pad frame (x, y), m (default the centre)")
+        .def_readonly("kind", &PadModel::kind)
+        .def_readonly("dictionary", &PadModel::dictionary)
+        .def_readonly("marker_id", &PadModel::marker_id)
+        .def_readonly("image_path", &PadModel::image_path)
+        .def_property_readonly("image", [](const PadModel& p) { return to_array(p.image); },
+                               "templates: the pad straight on (H x W x 3 uint8 BGR); empty for other kinds")
         .def("validate", &PadModel::validate)
         .def("has_quadrants", &PadModel::has_quadrants)
+        .def("is_marker", &PadModel::is_marker)
         .def("points", [](const PadModel& p) { return to_array(p.points()); }, "9 x 3 model points: TL TR BR BL centre midTop midRight midBottom midLeft.")
         .def("corners", [](const PadModel& p) { return to_array(p.corners()); }, "4 x 3 corners TL TR BR BL.")
         .def("__repr__", [](const PadModel& p) {
             return "PadModel('" + p.name + "', " + std::to_string(p.width_m) + " x " + std::to_string(p.height_m) + " m)";
         });
     m.def("load_pad", &load_pad, py::arg("path"));
+    m.def("make_marker_pad", &make_marker_pad, py::arg("kind"), py::arg("dictionary"), py::arg("id"), py::arg("size_m"),
+          "A marker pad: kind aruco (dictionary DICT_4X4_50 ...) or apriltag (family tag36h11 ...), its id and the side "
+          "of its black square, m.");
+    m.def("make_template_pad", [](const py::handle& img, double w, double h, const std::string& path) {
+        return make_template_pad(mat_view(img).clone(), w, h, path);
+    }, py::arg("image"), py::arg("width_m"), py::arg("height_m"), py::arg("image_path") = "",
+       "A template pad: the pad's image straight on (uint8 grey or BGR) covering width_m x height_m.");
+    py::class_<PadArtwork>(m, "PadArtwork")
+        .def_property_readonly("image", [](const PadArtwork& a) { return to_array(a.image); })
+        .def_readonly("width_m", &PadArtwork::width_m)
+        .def_readonly("height_m", &PadArtwork::height_m);
+    m.def("pad_artwork", &pad_artwork, py::arg("pad"), py::arg("px_per_cell") = 16,
+          "What is printed: the pad straight on (BGR) and the extent it covers (m, centred on the pad); markers with "
+          "one white cell of quiet zone.");
     m.def("pad_preset", &pad_preset, py::arg("name"));
     m.def("pad_preset_names", &pad_preset_names);
     m.def("colour_bgr", [](const std::string& n) { return to_array(colour_bgr(n)); }, py::arg("name"));

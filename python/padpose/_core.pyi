@@ -213,6 +213,25 @@ class EdgeTrackOptions:
     tone: ToneCurve
 
 
+class MarkerOptions:
+    def __init__(self) -> None: ...
+    max_edge_rms_px: float
+    max_refine_shift_cells: float
+    min_decode_px: float
+    refine_edges: bool
+    roi_scale: float
+    tone: ToneCurve
+
+
+class PadArtwork:
+    @property
+    def height_m(self) -> float: ...
+    @property
+    def image(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def width_m(self) -> float: ...
+
+
 class PadEdge:
     top: ClassVar[PadEdge]
     right: ClassVar[PadEdge]
@@ -225,14 +244,35 @@ class PadEdge:
     def __int__(self) -> int: ...
 
 
+class PadKind:
+    quadrant: ClassVar[PadKind]
+    aruco: ClassVar[PadKind]
+    apriltag: ClassVar[PadKind]
+    template: ClassVar[PadKind]
+    value: int
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+
+
 class PadModel:
-    """Landing pad: size (m) and quadrant colours TL, TR, BL, BR."""
+    """Landing pad: size (m) and quadrant colours TL, TR, BL, BR; or a marker or template pad (make_marker_pad, make_template_pad, load_pad)."""
     def __init__(self, width_m: float, height_m: float, quadrants: list[str] = ..., name: str = ...) -> None: ...
     def __repr__(self) -> str: ...
     def corners(self) -> numpy.typing.NDArray[Any]:
         """4 x 3 corners TL TR BR BL."""
+    @property
+    def dictionary(self) -> str: ...
     def has_quadrants(self) -> bool: ...
     height_m: float
+    @property
+    def image(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def image_path(self) -> str: ...
+    def is_marker(self) -> bool: ...
+    @property
+    def kind(self) -> PadKind: ...
+    @property
+    def marker_id(self) -> int: ...
     name: str
     def points(self) -> numpy.typing.NDArray[Any]:
         """9 x 3 model points: TL TR BR BL centre midTop midRight midBottom midLeft."""
@@ -455,6 +495,9 @@ def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad:
 def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: SharpOptions = ...) -> PadObservation:
     """Sharp et al.: threshold, 4-connected components, convexity corners, angle-sign labels. Same PadObservation as detect_corners. Bad input raises ValueError; no pad is found=False."""
 
+def detect_marker(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: MarkerOptions = ..., prior_corners: numpy.typing.ArrayLike = ...) -> PadObservation:
+    """The marker pad's four corners (TL TR BR BL as printed) inside the box scaled by options.roi_scale: decoded by OpenCV's aruco or libapriltag, each side refined as a straight line. Bad input raises ValueError; no marker of the pad's id is found=False."""
+
 def distortion_max_radius2(camera: Camera) -> float:
     """Squared normalised radius where the camera's radial distortion stops growing (inf: never)."""
 
@@ -482,6 +525,9 @@ def gaussian_blur(image: numpy.typing.ArrayLike, a: float, b: float = ...) -> nu
 def get_num_threads() -> int:
     """OpenCV's current thread count."""
 
+def have_apriltag() -> bool:
+    """Whether this build decodes AprilTag pads (libapriltag)."""
+
 def imdecode(data: bytes) -> numpy.typing.NDArray[Any]: ...
 
 def imencode(image: numpy.typing.ArrayLike, ext: str = ..., quality: int = ...) -> bytes: ...
@@ -504,12 +550,25 @@ def load_camera(path: str) -> Camera:
 
 def load_pad(path: str) -> PadModel: ...
 
+def make_marker_pad(kind: PadKind, dictionary: str, id: int, size_m: float) -> PadModel:
+    """A marker pad: kind aruco (dictionary DICT_4X4_50 ...) or apriltag (family tag36h11 ...), its id and the side of its black square, m."""
+
+def make_template_pad(image: numpy.typing.ArrayLike, width_m: float, height_m: float, image_path: str = ...) -> PadModel:
+    """A template pad: the pad's image straight on (uint8 grey or BGR) covering width_m x height_m."""
+
+def marker_dictionaries(kind: PadKind) -> list[str]: ...
+
 def motion_blur(image: numpy.typing.ArrayLike, a: float, b: float = ...) -> numpy.typing.NDArray[Any]:
     """motion_blur(image, length_px, angle_deg)"""
 
 def order_clockwise(points: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
 
+def pad_artwork(pad: PadModel, px_per_cell: int = ...) -> PadArtwork:
+    """What is printed: the pad straight on (BGR) and the extent it covers (m, centred on the pad); markers with one white cell of quiet zone."""
+
 def pad_cam_from_attitude(attitude: Attitude, psi: float, R_body_cam: numpy.typing.ArrayLike) -> numpy.typing.NDArray[Any]: ...
+
+def pad_kind_name(kind: PadKind) -> str: ...
 
 def pad_preset(name: str) -> PadModel: ...
 

@@ -130,13 +130,41 @@ def _bbox(b):
     return list(b)
 
 
+def pad_options(pad, options=None):
+    """The options of the stage that finds ``pad``'s points: ``options`` when it is that stage's type, else the
+    stage's defaults (``_core.CornerOptions`` for a quadrant pad, ``MarkerOptions`` for an ArUco or AprilTag,
+    ``TemplateOptions`` for a template)."""
+    kind = pad.kind
+    if kind in (_core.PadKind.aruco, _core.PadKind.apriltag):
+        want = _core.MarkerOptions
+    elif kind == _core.PadKind.template:
+        want = _core.TemplateOptions
+    else:
+        want = _core.CornerOptions
+    return options if isinstance(options, want) else want()
+
+
+def observe_pad(image, box, camera, pad, options=None, prior_corners=None):
+    """``pad``'s image points inside ``box``: the stage its kind needs (``_core.detect_corners`` for the quadrant
+    pad, ``detect_marker`` for ArUco and AprilTag markers, ``detect_template`` for any other picture), each
+    giving a ``PadObservation`` (corners TL TR BR BL, points with their ids and 1-sigmas)."""
+    opt = pad_options(pad, options)
+    kind = pad.kind
+    if kind in (_core.PadKind.aruco, _core.PadKind.apriltag):
+        return _core.detect_marker(image, box, camera, pad, opt, prior_corners)
+    if kind == _core.PadKind.template:
+        return _core.detect_template(image, box, camera, pad, opt, prior_corners)
+    return _core.detect_corners(image, box, camera, pad, opt, prior_corners)
+
+
 SECOND_LOOK = 1.15  # a box the corner stage refuses is tried once more, grown this much about its centre,
 SECOND_LOOK_MIN_PX = 16.0  # when its longer side is at least this (the flight loop sends nothing smaller)
 
 
 def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, pose_options=None,
                    detect_ms=0.0, prior_corners=None, second_look: float | None = SECOND_LOOK) -> FrameResult:
-    """Corners inside ``box`` (x, y, w, h pixels) and the camera pose. ``attitude``: None or
+    """Corners inside ``box`` (x, y, w, h pixels) and the camera pose, for any pad kind (``observe_pad``;
+    ``corner_options``: that stage's options, see ``pad_options``). ``attitude``: None or
     ``_core.Attitude`` (radians). ``prior_corners``: a tracked frame's last outline (``TrackStep.prior``),
     refined first. Bad input raises ValueError; "no pad here" is ``found=False``.
 
@@ -147,14 +175,14 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
     and took 5 of them at 1.15x. The second result passes the same checks; its ``bbox`` is the grown
     box, and the same box in gives the same result out (replay). Smaller boxes get
     no second look: on 1000 pad-free test renders the one false pose it gave came from a 13 x 12 px box."""
-    copt = corner_options or _core.CornerOptions()
+    copt = pad_options(pad, corner_options)
     popt = pose_options or _core.PoseOptions()
     model = np.asarray(pad.points())
 
     def stages(b, ms):
         return run_stages(
             b,
-            lambda bb: _core.detect_corners(image, bb, camera, pad, copt, prior_corners),
+            lambda bb: observe_pad(image, bb, camera, pad, copt, prior_corners),
             lambda obs: _core.estimate_pose(obs.points, model[list(obs.point_ids)], camera, attitude, popt,
                                             list(obs.point_sigma_px) or None),
             ms)
@@ -308,7 +336,11 @@ class Pipeline:
         self.detector = detector
         self.candidates = CANDIDATES if candidates is None else max(1, int(candidates))
         self.pose_options = pose_options or _core.PoseOptions()
-        if corner_options is None and method != "sharp":
+        if pad.kind != _core.PadKind.quadrant:
+            if method == "sharp":
+                raise ValueError(f"method sharp finds quadrant pads only, not a {_core.pad_kind_name(pad.kind)} pad")
+            corner_options = pad_options(pad, corner_options)
+        elif corner_options is None and method != "sharp":
             corner_options = _core.CornerOptions()
             corner_options.method = getattr(_core.CornerMethod, method)
         self.corner_options = corner_options

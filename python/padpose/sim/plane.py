@@ -26,6 +26,7 @@ TEXELS = 512      # texels a side of each level (3 MB of float32: the levels sta
 FINEST_M = 0.0005 # the finest level's texel, m (a sample's footprint at 0.5 m of height)
 N_LEVELS = 9      # up to 128 mm a texel, 65 m across
 LOD_BIAS = -1.5   # read levels about 2.8x finer than a sample's footprint (see PlaneCamera)
+ARTWORK_PX_PER_CELL = 48  # a marker's cells drawn this many pixels a side (0.4 mm for a 0.15 m 4x4 ArUco's cell)
 
 
 def _coverage(centres, half_texel, a, b):
@@ -51,6 +52,12 @@ class PlaneScene:
             refs = np.clip(refs + rng.uniform(-colour_jitter, colour_jitter, refs.shape), 0, 255)
             self.colours = srgb_to_linear(refs)  # TL TR BL BR, linear
         self.draw_pad = draw_pad
+        # A marker or template pad: what is printed (the marker with its quiet zone, the pad's image), in linear
+        # light, painted over the ground by exact area coverage of its extent.
+        self.artwork = None
+        if pad.kind != _core.PadKind.quadrant:
+            art = _core.pad_artwork(pad, ARTWORK_PX_PER_CELL)
+            self.artwork = (np.asarray(art.image), float(art.width_m), float(art.height_m))
         self.texels = int(texels)
         images = [self._level_image(finest_m * 2 ** k) for k in range(n_levels)]
         self.levels = [_core.PlaneTexture(img, float(x0), float(y0), float(m)) for img, x0, y0, m in images]
@@ -90,7 +97,9 @@ class PlaneScene:
         x0 = -(n - 1) / 2 * m  # the pad's centre at the texture's centre
         y0 = (n - 1) / 2 * m
         img = self._ground_linear(m, x0, y0)
-        if self.draw_pad:
+        if self.draw_pad and self.artwork is not None:
+            self._paint_artwork(img, m, x0, y0)
+        elif self.draw_pad:
             W, H = self.pad.width_m / 2, self.pad.height_m / 2
             xs = x0 + np.arange(n) * m
             ys = y0 - np.arange(n) * m
@@ -112,6 +121,33 @@ class PlaneScene:
                     cover += w
                 img[sl] = patch * (1 - cover[..., None]) + paint
         return np.ascontiguousarray(img, np.float32), x0, y0, m
+
+    def _paint_artwork(self, img, m: float, x0: float, y0: float) -> None:
+        """The artwork over the level (in place): shrunk by area where a texel spans several of its pixels, read
+        bilinearly at each texel's centre, blended by the texel's exact coverage of the artwork's extent."""
+        art, aw, ah = self.artwork
+        n = self.texels
+        xs = x0 + np.arange(n) * m
+        ys = y0 - np.arange(n) * m
+        cx = _coverage(xs, m / 2, -aw / 2, aw / 2)
+        cy = _coverage(ys, m / 2, -ah / 2, ah / 2)
+        jx, iy = np.nonzero(cx)[0], np.nonzero(cy)[0]
+        if not (len(jx) and len(iy)):
+            return
+        mpp = aw / art.shape[1]  # metres a pixel of the artwork
+        if m / mpp > 1.5:
+            w = max(2, int(round(art.shape[1] * mpp / m)))
+            h = max(2, int(round(art.shape[0] * mpp / m)))
+            art = np.asarray(_core.resize(np.ascontiguousarray(art, np.uint8), w, h))
+            mpp = aw / art.shape[1]
+        lin = np.ascontiguousarray(srgb_to_linear(art), np.float32)
+        sl = (slice(iy[0], iy[-1] + 1), slice(jx[0], jx[-1] + 1))
+        # Artwork pixel (col, row) centre at X = -aw/2 + (col + 0.5) mpp, Y = ah/2 - (row + 0.5) mpp.
+        ox, oy = xs[jx[0]], ys[iy[0]]
+        A = np.array([[m / mpp, 0.0, (ox + aw / 2) / mpp - 0.5], [0.0, m / mpp, (ah / 2 - oy) / mpp - 0.5]])
+        paint = np.asarray(_core.resample_affine(lin, A, jx[-1] - jx[0] + 1, iy[-1] - iy[0] + 1, _core.Border.reflect))
+        cover = np.outer(cy[sl[0]], cx[sl[1]]).astype(np.float32)[..., None]
+        img[sl] = img[sl] * (1 - cover) + paint * cover
 
 
 class PlaneCamera:
