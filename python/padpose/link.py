@@ -165,25 +165,6 @@ class AutopilotLink(Protocol):
     @property
     def offset_s(self) -> float | None: ...  # autopilot clock - loop clock, s
     def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None: ...
-    def add_gimbal(self, t: float, q, yaw_in_earth: bool = False) -> None:
-        """One gimbal attitude sample (quaternion w, x, y, z; see ``padpose.gimbal``), kept on the same
-        hemisphere as the one before so that interpolation takes the short way."""
-        q = np.asarray(q, float).reshape(4)
-        q = q / np.linalg.norm(q)
-        _, last = self.gimbal.latest()
-        if last is not None and float(np.dot(last[:4], q)) < 0:
-            q = -q
-        self.gimbal.add(float(t), (*q, 1.0 if yaw_in_earth else 0.0))
-
-    def gimbal_at(self, t: float, max_hold_s: float = 0.1):
-        """(quaternion w x y z, yaw_in_earth) of the gimbal at time t, interpolated and normalised; None
-        outside the samples, or where the samples around t are more than 0.5 s apart."""
-        v = self.gimbal.at(t, max_hold_s=max_hold_s)
-        if v is None:
-            return None
-        q = v[:4] / np.linalg.norm(v[:4])
-        return q, bool(v[4] > 0.5)
-
     def mode_at(self, t: float) -> str: ...
     def local_position_at(self, t: float, max_hold_s: float = 0.3) -> np.ndarray | None: ...
     def global_position_at(self, t: float, max_hold_s: float = 1.0): ...
