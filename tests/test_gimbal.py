@@ -271,3 +271,29 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
     finally:
         link.close()
         peer.close()
+
+
+def test_a_frame_taken_while_the_gimbal_slews_sends_nothing(monkeypatch):
+    """A gimbal turning at 60 deg/s between 1.0 and 1.3 s: those frames are gated (the camera's rotation at
+    capture is then only as good as the timing), the others sent."""
+    import sys
+
+    slow = vehicle
+
+    def slewing(t):
+        tr = slow(t)
+        extra = math.radians(60.0) * min(max(t - 1.0, 0.0), 0.3)
+        gim = (tr["gimbal"][0], tr["gimbal"][1], tr["gimbal"][2] + extra)
+        mount = true_mount(tr["rpy"], gim)
+        h, x, y = 10.0 - 0.5 * t, -4.0 + 0.2 * t, -4.5 + 0.2 * t
+        R, C = pose_from_attitude(h, x, y, tr["rpy"][2], tr["rpy"][1], tr["rpy"][0], mount)
+        return {**tr, "gimbal": gim, "mount": mount, "R": R, "C": C}
+    monkeypatch.setattr(sys.modules[__name__], "vehicle", slewing)
+    loop, link, clock, pipe = _gimbal_loop()
+    recs = _fly(loop, link, clock, pipe, 40)
+    during = [r for r in recs if 1.05 <= r["t_capture"] <= 1.25]
+    assert during and all(r["gates"][0].startswith("gimbal slewing (") and not r["sent"] for r in during)
+    # 60 deg/s asked, less the 2.9 deg/s the gimbal's yaw turns the other way meanwhile
+    assert all(56 <= float(r["gates"][0].split("(")[1].split()[0]) <= 58 for r in during)
+    assert all(r["sent"] for r in recs if r["t_capture"] < 0.95 and r["index"] > 1)
+    assert all(r["sent"] for r in recs if r["t_capture"] > 1.4)

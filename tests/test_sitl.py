@@ -340,8 +340,10 @@ def test_closed_loop_landing_with_a_gimbal_camera_from_outside_the_fixed_view(tm
     v = r["vision"]
     assert r["gimbal"]["set_attitude"] > 100 and r["gimbal"]["error"] is None  # ArduPilot drove the gimbal
     assert v["gimbal"]["commands"] > 50
-    # The camera's rotation at capture (the relayed gimbal attitude and the EKF's) against the render's.
-    assert v["gimbal"]["mount_error_deg"]["median"] <= 0.5 and v["gimbal"]["mount_error_deg"]["p95"] <= 1.0
+    # The camera's rotation at capture (the relayed gimbal attitude and the EKF's) against the render's, on
+    # the frames whose pose the loop used (those taken while the gimbal slewed are gated).
+    used = v["gimbal"]["mount_error_used_deg"]
+    assert used["n"] > 200 and used["median"] <= 0.5 and used["p95"] <= 1.0
     assert v["streams"]["reached_s"]["GIMBAL_DEVICE_ATTITUDE_STATUS"] <= 2.0
     assert v["target_error_m"]["median"] < 0.1
 

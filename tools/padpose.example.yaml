@@ -30,6 +30,8 @@ gimbal:
   latency_s: 0.0
   # a gimbal sample older than this before the capture time is stale, s
   max_hold_s: 0.1
+  # a frame taken while the gimbal turns faster than this sends nothing, deg/s (its rotation at capture is then only as good as the timing: 10 ms at 90 deg/s is 0.9 deg)
+  max_rate_dps: 30.0
   # off: someone else points the gimbal; track: padpose points it (MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW to the autopilot) at the pad it tracks, and before a track at activation.land_at when given
   point: "off"
   # how often padpose sends the gimbal a new pointing, Hz

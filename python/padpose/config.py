@@ -50,6 +50,7 @@ SCHEMA: dict[str, Key] = {
     "gimbal.component": Key(1, "int", "component whose GIMBAL_DEVICE_ATTITUDE_STATUS is used: 1 = the autopilot relaying its gimbal's (stamped on the autopilot's clock), 154 = a gimbal on this link itself (stamped on arrival)", min=1, max=255),
     "gimbal.latency_s": Key(0.0, "float", "the gimbal attitude describes this long before its timestamp, s (the gimbal's own reporting delay)", min=0, max=0.5),
     "gimbal.max_hold_s": Key(0.1, "float", "a gimbal sample older than this before the capture time is stale, s", min=0.001, max=2),
+    "gimbal.max_rate_dps": Key(30.0, "float", "a frame taken while the gimbal turns faster than this sends nothing, deg/s (its rotation at capture is then only as good as the timing: 10 ms at 90 deg/s is 0.9 deg)", min=1, max=1000),
     "gimbal.point": Key("off", "choice", "off: someone else points the gimbal; track: padpose points it (MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW to the autopilot) at the pad it tracks, and before a track at activation.land_at when given", choices=("off", "track")),
     "gimbal.point_hz": Key(10.0, "float", "how often padpose sends the gimbal a new pointing, Hz", min=0.5, max=50),
     "mavlink.url": Key("udpout:127.0.0.1:14550", "str", "pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600"),

@@ -136,6 +136,16 @@ class LinkState:
         q = v[:4] / np.linalg.norm(v[:4])
         return q, bool(v[4] > 0.5)
 
+    def gimbal_rate_at(self, t: float, span_s: float = 0.04) -> float | None:
+        """How fast the gimbal turns around time t, deg/s: the rotation between its attitudes ``span_s``
+        apart, centred on t where samples allow (None without two)."""
+        a = self.gimbal_at(t - span_s / 2, max_hold_s=0.0) or self.gimbal_at(t - span_s, max_hold_s=0.0)
+        b = self.gimbal_at(t + span_s / 2, max_hold_s=0.0) or self.gimbal_at(t, max_hold_s=0.1)
+        if a is None or b is None:
+            return None
+        d = abs(float(np.dot(a[0], b[0])))
+        return math.degrees(2.0 * math.acos(min(1.0, d))) / span_s
+
     def mode_at(self, t: float) -> str:
         """The flight mode the autopilot had announced at time t ("" before its first announcement)."""
         with self._mode_lock:

@@ -241,6 +241,11 @@ class FlightLoop:
                 return rec
             mount = gimbal_mod.camera_mount(targets.rotation_zyx(att.yaw, att.pitch, att.roll), g[0], g[1])
             rec.gimbal_q = [round(float(v), 6) for v in g[0]]
+            rate = link.gimbal_rate_at(tc)
+            if rate is not None and rate > cfg["gimbal.max_rate_dps"]:
+                rec.gates = [f"gimbal slewing ({rate:.0f} deg/s > {cfg['gimbal.max_rate_dps']:g} deg/s: its rotation "
+                             "at capture is uncertain)"]
+                return rec
         self.pose_options.R_body_cam = mount
         # Step 3: the pipeline: a box (held, or the detector's candidates, best first), corners and pose.
         if isinstance(self.detector, TruthBoxes):

@@ -48,6 +48,7 @@ class FlyOptions:
     keep_sitl_dir: bool = False
     sitl_cpus: tuple | None = None      # pin SITL to these CPUs (padpose sitl --pin)
     work_root: Path | None = None       # where SITL's own folder goes (default: the system's temporary folder)
+    ship_port_wait_s: float = 300.0     # a moving deck waits this long for TCP 5762 while another ship landing holds it
 
 
 class _Recorder:
@@ -278,7 +279,7 @@ def fly(plan: LandingPlan, binary: Path, out_dir: Path, index: int, opts: FlyOpt
     t_wall0 = time.time()
     try:
         if ship is not None:
-            ship.start()
+            ship.start(wait_s=opts.ship_port_wait_s, progress=say)
         sitl.start()
         say("boot")
         gcs.connect(opts.connect_timeout_s)
@@ -517,17 +518,21 @@ class _Vision:
 
             # The camera's rotation the loop used (the gimbal's reported attitude and the autopilot's, at
             # capture) against the one the frame was rendered with.
-            errs = []
+            def stats_of(e):
+                return {"median": round(statistics.median(e), 3), "p95": round(float(np.percentile(e, 95)), 3),
+                        "max": round(max(e), 3), "n": len(e)} if e else None
+            errs, used_errs = [], []
             for r in recs:
                 tr = truth.get(r["index"])
                 a = r.get("attitude")
                 if tr and a and r.get("gimbal_q"):
                     used = camera_mount(rotation_zyx(a["yaw"], a["pitch"], a["roll"]), r["gimbal_q"])
                     errs.append(angle_between(used, tr["mount"]))
-            gimbal = {"commands": stats.gimbal_commands,
-                      "mount_error_deg": {"median": round(statistics.median(errs), 3),
-                                          "p95": round(float(np.percentile(errs, 95)), 3),
-                                          "max": round(max(errs), 3), "n": len(errs)} if errs else None}
+                    if r.get("pose") and not any(g.startswith("gimbal slewing") for g in r.get("gates") or []):
+                        used_errs.append(errs[-1])
+            # every frame with a gimbal attitude, and the frames whose pose the loop used
+            gimbal = {"commands": stats.gimbal_commands, "mount_error_deg": stats_of(errs),
+                      "mount_error_used_deg": stats_of(used_errs)}
         return {
             "gimbal": gimbal,
             "frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,

@@ -38,15 +38,26 @@ class ShipTruth:
         self._thread = None
         self.error: str | None = None
 
-    def start(self) -> "ShipTruth":
-        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            srv.bind(("127.0.0.1", self.port))
-        except OSError as exc:
-            srv.close()
-            raise SitlError(f"the moving deck needs TCP port {self.port} free (SITL's ship reports there; another "
-                            f"SITL of instance 0 or another ship landing holds it): {exc}") from exc
+    def start(self, wait_s: float = 0.0, progress=None) -> "ShipTruth":
+        """Listens on the ship's port; while another ship landing holds it, waits up to ``wait_s`` for it
+        (``progress``, when given, is told once)."""
+        end = time.time() + wait_s
+        told = False
+        while True:
+            srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                srv.bind(("127.0.0.1", self.port))
+                break
+            except OSError as exc:
+                srv.close()
+                if time.time() >= end:
+                    raise SitlError(f"the moving deck needs TCP port {self.port} free (SITL's ship reports there; "
+                                    f"another SITL of instance 0 or another ship landing holds it): {exc}") from exc
+                if progress is not None and not told:
+                    progress(f"waiting for TCP port {self.port} (another ship landing holds it)")
+                    told = True
+                time.sleep(1.0)
         srv.listen(1)
         srv.settimeout(0.2)
         self._srv = srv
