@@ -352,3 +352,134 @@ def test_time_limit_stops_training_and_anneals_the_schedule():
     assert 1 <= hist["steps"] < 400
     assert hist["train_seconds"] < 30
     assert len(hist["train_loss"]) == len(hist["epoch"]) >= 1
+
+
+def test_group_key_and_per_group_table():
+    from padpose.train.dataset import group_key
+    from padpose.train.evaluate import per_group
+
+    assert group_key("/d/helipad-frames/images/20190926_125935_00000030.jpg") == "helipad-frames/20190926_125935"
+    assert group_key("/d/helipad-photos/images/img_161.jpg") == "helipad-photos/img"
+    assert group_key("/d/chessboard-left/left07.jpg") == "chessboard-left/left"
+    truth = [np.array([[0, 0, 10, 10]]), np.array([[0, 0, 10, 10]]), np.zeros((0, 4))]
+    pred = [np.array([[0, 0, 10, 10]]), np.zeros((0, 4)), np.array([[1, 1, 5, 5]])]
+    g = per_group(pred, truth, ["a", "a", "b"])
+    assert list(g) == ["a", "b"]
+    assert (g["a"]["images"], g["a"]["pads"], g["a"]["tp"], g["a"]["fp"], g["a"]["fn"]) == (2, 2, 1, 0, 1)
+    assert g["a"]["precision"] == 1.0 and g["a"]["recall"] == 0.5 and g["a"]["f1"] == pytest.approx(2 / 3, abs=1e-4)
+    assert (g["b"]["pads"], g["b"]["fp"]) == (0, 1)
+
+
+def test_background_windows_keep_clear_of_the_pads():
+    from padpose.train.mining import background_windows
+
+    rng = np.random.default_rng(0)
+    box = np.array([[200.0, 100.0, 120.0, 80.0]])  # x y w h
+    wins = background_windows(600, 400, box, rng, 30, frac=(0.3, 0.5), grow=0.15)
+    assert len(wins) == 30
+    gx0, gy0, gx1, gy1 = 200 - 18, 100 - 12, 320 + 18, 180 + 12
+    for x0, y0, x1, y1 in wins:
+        assert 0 <= x0 < x1 <= 600 and 0 <= y0 < y1 <= 400
+        assert abs((x1 - x0) / (y1 - y0) - 1.5) < 0.05  # the image's aspect
+        assert 0.29 * 600 <= x1 - x0 <= 0.51 * 600
+        assert x1 <= gx0 or x0 >= gx1 or y1 <= gy0 or y0 >= gy1  # no overlap with the grown box
+    # a pad filling the image leaves no room
+    assert background_windows(600, 400, np.array([[0.0, 0.0, 600.0, 400.0]]), rng, 5) == []
+
+
+@needs_torch
+def test_copy_paste_puts_the_pad_and_its_box_together():
+    """A pasted pad: its box is added where its pixels went, at the drawn scale, clear of the pads
+    already there; the image outside the patch is untouched."""
+    import torch
+
+    from padpose.train.loop import Item
+    from padpose.train.mining import PatchBank
+
+    canvas = np.zeros((128, 160, 3), np.uint8)
+    canvas[40:60, 50:80] = 255  # a white "pad" 30 x 20 px, box x 50..80, y 40..60
+    bank = PatchBank([Item(canvas, np.array([[50.0, 40.0, 80.0, 60.0]], np.float32))], margin=0.25)
+    assert len(bank) == 1 and bank.patches[0].shape == (3, 30, 46)
+    g = torch.Generator().manual_seed(5)
+    for _ in range(20):
+        img = torch.zeros(3, 256, 320)
+        old = torch.tensor([[0.0, 0.0, 40.0, 40.0]])
+        boxes = bank.paste(img, old, g, side=(0.1, 0.3))
+        if len(boxes) == 1:
+            continue  # no room found: nothing pasted
+        assert len(boxes) == 2 and torch.equal(boxes[0], old[0])
+        x1, y1, x2, y2 = boxes[1].tolist()
+        assert 0.1 * 256 - 1 <= max(x2 - x1, y2 - y1) <= 0.3 * 256 + 1
+        assert x1 >= 40 or y1 >= 40  # clear of the pad already there
+        inside = img[0, int(y1) + 2:int(y2) - 1, int(x1) + 2:int(x2) - 1]
+        assert float(inside.min()) > 0.55  # the white pad, at full weight (maybe matched to the dark ground)
+        far = torch.ones(256, 320, dtype=torch.bool)  # outside the box and its margin (a quarter of a side)
+        bw, bh = x2 - x1, y2 - y1
+        far[max(0, int(y1 - 0.3 * bh)):int(y2 + 0.3 * bh) + 2, max(0, int(x1 - 0.3 * bw)):int(x2 + 0.3 * bw) + 2] = False
+        assert float(img[:, far].abs().max()) == 0.0
+        ys, xs = torch.nonzero(img[0] > 0.3, as_tuple=True)
+        assert abs(float(xs.float().mean()) + 0.5 - (x1 + x2) / 2) < 1.5
+        assert abs(float(ys.float().mean()) + 0.5 - (y1 + y2) / 2) < 1.5
+        break
+    else:
+        pytest.fail("never pasted")
+
+
+@needs_torch
+def test_negative_pool_draws_the_hard_negatives_most():
+    import torch
+
+    from padpose.train.mining import NegativePool
+
+    class Net(torch.nn.Module):  # scores a canvas by its brightness: the bright ones are "hard"
+        def forward(self, x):
+            return (x.mean(dim=1, keepdim=True) * 20 - 10).repeat(1, 5, 1, 1)[:, :, ::8, ::8]
+
+    canvases = [np.full((32, 32, 3), v, np.uint8) for v in (0, 0, 0, 255)]
+    pool = NegativePool(canvases, floor=0.05)
+    rng = np.random.default_rng(0)
+    first = np.bincount(pool.draw(4000, rng), minlength=4)
+    assert np.all(np.abs(first / 4000 - 0.25) < 0.03)  # uniform before any mining
+    h = pool.rescore(Net())
+    assert h[3] > 0.99 and np.all(h[:3] < 1e-4)
+    after = np.bincount(pool.draw(4000, rng), minlength=4)
+    assert after[3] / 4000 > 0.85  # 1.05 / (1.05 + 3 * 0.05) = 0.875
+
+
+HELIPAD_CHECK = Path(__file__).resolve().parents[1] / "tools" / "helipad_check" / "data.yaml"
+SHORT_EPOCHS = 12  # the short schedule of the test below (the default: 120 epochs or 1020 s)
+SHORT_F1 = 0.40  # measured: 0.496 (29 TP, 6 FP, 53 FN), load 5, 252 steps in 172 s
+SHORT_FP_PER_1000 = 40.0  # measured: 19.3 (15 in 776)
+
+
+@needs_torch
+@pytest.mark.skipif(not (HELIPAD_CHECK.parent / "../../../shared/data/helipad-frames/images").is_dir(),
+                    reason="../shared/data/helipad-frames not found beside the repository (tools/helipad_check "
+                           "lists its images from there)")
+def test_short_schedule_generalises_to_the_held_out_video(tmp_path):
+    """`padpose train` with its defaults but a short schedule, on tools/helipad_check/data.yaml (split
+    by video/scene: train photos img_001-160 + video 125848, threshold on photos img_161-229), then
+    `--evaluate` on video 20190926_125935, which nothing was trained or tuned on, and on the pad-free
+    chessboard photos and windows of the test frames clear of the pad."""
+    import json
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    model = tmp_path / "helipad.onnx"
+    r = subprocess.run([sys.executable, "-m", "padpose", "train", "--data", str(HELIPAD_CHECK), "--out", str(model),
+                        "--epochs", str(SHORT_EPOCHS), "--time-limit", "0", "--json"],
+                       capture_output=True, text=True, timeout=900, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    trained = json.loads(r.stdout)
+    r = subprocess.run([sys.executable, "-m", "padpose", "train", "--evaluate", str(model), "--data", str(HELIPAD_CHECK),
+                        "--json"], capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(r.stdout)
+    video = res["groups"]["helipad-frames/20190926_125935"]
+    print(json.dumps({"trained": trained, "video": video, "pad_free": res["pad_free"]}))
+    assert video["images"] == 82 and video["pads"] == 82
+    assert res["groups"]["chessboard-left/left"]["pads"] == 0
+    assert res["pad_free"]["frames"] >= 700
+    assert video["f1"] >= SHORT_F1, video
+    assert res["pad_free"]["fp_per_1000"] <= SHORT_FP_PER_1000, res["pad_free"]

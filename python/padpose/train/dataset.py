@@ -4,7 +4,10 @@ A data set folder holds ``images/`` beside ``labels/``; each image ``images/NAME
 ``labels/NAME.txt`` with one line per object, ``class cx cy w h`` as fractions of the image size
 (pixel-edge coordinates: 0 is the left edge of the first pixel). An image without a label file,
 or with an empty one, has no objects. ``DATA.yaml`` names the ``train`` and ``val`` folders (or
-image-list .txt files), relative to its own folder or to its ``path:`` key, as darknet/ultralytics do.
+image-list .txt files), relative to its own folder or to its ``path:`` key, as darknet/ultralytics do;
+optional keys: ``test`` (what ``padpose train --evaluate`` reports; val when absent) and ``negatives``
+(pad-free images for training: folders, lists or images without labels). Keep the splits by video
+or scene, never by frame: neighbouring frames of one video are nearly the same image.
 
 Corner labels from ``tools/label_corners.py`` sit in ``corners/NAME.txt`` beside ``labels/``, in
 ultralytics' oriented-box format: ``class x1 y1 x2 y2 x3 y3 x4 y4`` as fractions, corners in the
@@ -160,7 +163,8 @@ def load_samples(source, images: list[Path] | None = None, with_corners: bool = 
 def load_data_yaml(path: str | os.PathLike) -> dict:
     """The data file: returns ``{"train": [...], "val": [...], "names": [...]}`` with resolved paths.
 
-    ``train``/``val`` may each be a folder, an image-list .txt, or a list of those.
+    ``train``/``val`` (and the optional ``test`` and ``negatives``) may each be a folder, an image-list
+    .txt, or a list of those; a missing key gives an empty list.
     """
     import yaml
 
@@ -177,7 +181,7 @@ def load_data_yaml(path: str | os.PathLike) -> dict:
     if not root.is_absolute():
         root = p.parent / root
     out: dict = {"names": d.get("names", ["pad"])}
-    for key in ("train", "val"):
+    for key in ("train", "val", "test", "negatives"):
         v = d.get(key)
         if v is None:
             out[key] = []
@@ -193,3 +197,13 @@ def scene_split(paths: list[Path], key, test_keys) -> tuple[list[Path], list[Pat
     train = [p for p in paths if key(p) not in test_keys]
     test = [p for p in paths if key(p) in test_keys]
     return train, test
+
+
+def group_key(path: str | os.PathLike) -> str:
+    """The video or folder an image belongs to, for per-video figures and splits: the data set folder
+    (the one holding ``images/``, else the image's own) and the file name without its trailing frame
+    number, e.g. ``helipad-frames/20190926_125935`` for ``.../helipad-frames/images/20190926_125935_00000030.jpg``."""
+    p = Path(path)
+    folder = p.parent.parent.name if p.parent.name == "images" else p.parent.name
+    stem = p.stem.rstrip("0123456789").rstrip("_-. ") or p.stem
+    return f"{folder}/{stem}"

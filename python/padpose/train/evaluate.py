@@ -96,10 +96,60 @@ def table2(predictions: list[np.ndarray], truths: list[np.ndarray], thresholds=T
 
 def format_table2(rows: list[Row], title: str = "") -> str:
     lines = [title] if title else []
-    lines.append(f"{'IoU thr':>8} {'avg IoU %':>10} {'TP':>5} {'FP':>5} {'FN':>5} {'F1':>7}")
+    lines.append(f"{'IoU thr':>8} {'avg IoU %':>10} {'TP':>5} {'FP':>5} {'FN':>5} {'precision':>9} {'recall':>7} {'F1':>7}")
     for r in rows:
-        lines.append(f"{r.threshold:8.2f} {100 * r.average_iou:10.2f} {r.tp:5d} {r.fp:5d} {r.fn:5d} {r.f1:7.3f}")
+        lines.append(f"{r.threshold:8.2f} {100 * r.average_iou:10.2f} {r.tp:5d} {r.fp:5d} {r.fn:5d} "
+                     f"{r.precision:9.3f} {r.recall:7.3f} {r.f1:7.3f}")
     return "\n".join(lines)
+
+
+def per_group(predictions, truths, keys, threshold: float = 0.5) -> dict:
+    """Table 2 at one IoU threshold for each group of images (video or folder: ``dataset.group_key``),
+    in first-seen order: {key: {"images", "pads", "tp", "fp", "fn", "precision", "recall", "f1"}}."""
+    order: dict = {}
+    for i, k in enumerate(keys):
+        order.setdefault(k, []).append(i)
+    out = {}
+    for k, idx in order.items():
+        r = table2([predictions[i] for i in idx], [truths[i] for i in idx], (threshold,))[0]
+        pads = int(sum(len(np.asarray(truths[i]).reshape(-1, 4)) for i in idx))
+        out[k] = {"images": len(idx), "pads": pads, **{key: v for key, v in r.as_dict().items()
+                                                         if key not in ("threshold", "average_iou")}}
+    return out
+
+
+def format_groups(groups: dict, threshold: float = 0.5) -> str:
+    w = max([len("video / folder")] + [len(k) for k in groups])
+    lines = [f"per video / folder at IoU {threshold:g}:",
+             f"{'video / folder':<{w}} {'images':>6} {'pads':>5} {'TP':>5} {'FP':>5} {'FN':>5} {'precision':>9} {'recall':>7} {'F1':>7}"]
+    for k, g in groups.items():
+        lines.append(f"{k:<{w}} {g['images']:6d} {g['pads']:5d} {g['tp']:5d} {g['fp']:5d} {g['fn']:5d} "
+                     f"{g['precision']:9.3f} {g['recall']:7.3f} {g['f1']:7.3f}")
+    return "\n".join(lines)
+
+
+def pad_free_frames(samples, per_image: int, seed: int = 0, frac=(0.3, 0.7)) -> list[np.ndarray]:
+    """Pad-free frames from a set of labelled samples: the images without labels, whole, and
+    ``per_image`` windows of every image that keep clear of its pads (``mining.background_windows``;
+    for the images without labels too)."""
+    import padpose
+
+    from .mining import background_crops
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in samples:
+        img = padpose.imread(str(s.image_path))
+        if not len(s.boxes):
+            out.append(img)
+        out += background_crops(img, s.boxes, rng, per_image, frac=frac)
+    return out
+
+
+def false_positives(detector, frames) -> tuple[int, int]:
+    """(boxes the detector gives on these pad-free frames, frames)."""
+    n = sum(len(detector.detect(f)) for f in frames)
+    return int(n), len(frames)
 
 
 def predict_boxes(detector, images) -> list[np.ndarray]:

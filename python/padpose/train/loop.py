@@ -45,6 +45,10 @@ class TrainConfig:
     stem: str = "s2"                 # "s2": half-resolution input, stride 8; "s4": full resolution, stride 16
     ignore_cut: bool = True          # pads the crop cuts are left out of the background term, not taught as it
     iou_ignore: float = 0.6          # non-positive cells predicting a target at this IoU are not background
+    neg_fraction: float = 0.0        # share of each batch drawn from the pad-free pool (``negatives``), by hardness
+    mine_every: int = 150            # steps between rescoring the pad-free pool with the network (hard-negative mining)
+    paste_p: float = 0.0             # probability that an image gets a training pad pasted onto it (copy-paste)
+    paste_side: tuple[float, float] = (0.08, 0.6)  # the pasted pad's longer side, fraction of the input height
     augment: AugmentOptions = field(default_factory=AugmentOptions)
 
 
@@ -110,17 +114,28 @@ def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64, iou_ignore: f
 
 
 def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, progress: bool = True,
-          log=None) -> tuple[PadNet, dict]:
-    """Trains a PadNet; returns it and the history (per-epoch train and val loss, timings)."""
+          log=None, negatives: list[np.ndarray] | None = None) -> tuple[PadNet, dict]:
+    """Trains a PadNet; returns it and the history (per-epoch train and val loss, timings).
+
+    ``negatives``: pad-free canvases at the input size (``padpose.train.mining``); with
+    ``cfg.neg_fraction`` > 0 that share of every batch comes from them, drawn by how high the
+    network scores them (rescored every ``cfg.mine_every`` steps). With ``cfg.paste_p`` > 0 the
+    training pads are pasted onto other images and negatives (``mining.PatchBank``)."""
     if not train_items:
         raise ValueError("train: no training images")
+    from .mining import NegativePool, PatchBank
+
+    pool = NegativePool(list(negatives)) if negatives is not None and len(negatives) and cfg.neg_fraction > 0 else None
+    n_neg = min(cfg.batch - 1, int(round(cfg.batch * cfg.neg_fraction))) if pool else 0
+    n_pos = cfg.batch - n_neg
+    bank = PatchBank(train_items) if cfg.paste_p > 0 else None
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
     g = torch.Generator().manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     net = PadNet(cfg.widths, cfg.stem).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps_per_epoch = max(cfg.min_steps_per_epoch, int(math.ceil(len(train_items) / cfg.batch)))
+    steps_per_epoch = max(cfg.min_steps_per_epoch, int(math.ceil(len(train_items) / n_pos)))
     total = steps_per_epoch * cfg.epochs
     t0 = time.monotonic()
 
@@ -133,7 +148,8 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)) * 0.5 * (1 + math.cos(math.pi * progress_fraction(s))))
     hist: dict = {"epoch": [], "train_loss": [], "val_loss": [], "step_loss": [], "config": _config_dict(cfg),
-                  "parameters": count_parameters(net), "train_images": len(train_items), "val_images": len(val_items)}
+                  "parameters": count_parameters(net), "train_images": len(train_items), "val_images": len(val_items),
+                  "negatives": len(pool) if pool else 0, "pasteable_pads": len(bank) if bank else 0, "mining_rounds": 0}
     bar = Progress(total, "train") if progress else None
     order = rng.permutation(len(train_items))
     pos = 0
@@ -145,12 +161,27 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
         for _ in range(steps_per_epoch):
             if progress_fraction(step) >= 1.0:
                 break
-            if pos + cfg.batch > len(order):
+            if pos + n_pos > len(order):
                 order = rng.permutation(len(train_items))
                 pos = 0
-            idx = order[pos:pos + cfg.batch] if len(order) >= cfg.batch else rng.integers(0, len(order), cfg.batch)
-            pos += cfg.batch
-            imgs, boxes, corners = _batch_tensors([train_items[i] for i in idx])
+            idx = order[pos:pos + n_pos] if len(order) >= n_pos else rng.integers(0, len(order), n_pos)
+            pos += n_pos
+            if pool and step and step % max(1, cfg.mine_every) == 0:
+                pool.rescore(net)
+                hist["mining_rounds"] += 1
+                if log:
+                    log(f"step {step}: mined {len(pool)} negatives, best score {pool.hardness.max():.3f}, "
+                        f"{int((pool.hardness > 0.5).sum())} above 0.5")
+            batch_items = [train_items[i] for i in idx]
+            if n_neg:
+                batch_items += [Item(pool.canvases[j], np.zeros((0, 4), np.float32)) for j in pool.draw(n_neg, rng)]
+            imgs, boxes, corners = _batch_tensors(batch_items)
+            if bank:
+                r = torch.rand(len(batch_items), generator=g)
+                for i in torch.nonzero(r < cfg.paste_p).flatten().tolist():
+                    nb = bank.paste(imgs[i], boxes[i], g, cfg.paste_side)
+                    if len(nb) != len(boxes[i]):
+                        boxes[i], corners[i] = nb, None
             cut: list = []
             imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop, ignore=cut)
             loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes, net.stride,
@@ -164,8 +195,9 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
             done += 1
             ep_loss += float(loss.detach())
             hist["step_loss"].append(float(loss.detach()))
-            if bar:
-                bar.update(1, f"ep {ep + 1}/{cfg.epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
+            if bar:  # the bar follows whichever of the steps and the clock is further along
+                bar.update(max(1, int(progress_fraction(step) * total) - bar.n),
+                           f"ep {ep + 1}/{cfg.epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
         if done == 0:
             break
         val = evaluate_loss(net, val_items, iou_ignore=cfg.iou_ignore)
@@ -179,6 +211,9 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
         bar.close()
     hist["train_seconds"] = round(time.monotonic() - t0, 1)
     hist["steps"] = step
+    if pool:
+        hist["final_negative_hardness"] = {"max": round(float(pool.hardness.max()), 4),
+                                           "above_0.5": int((pool.hardness > 0.5).sum())}
     net.eval()
     return net, hist
 
@@ -187,6 +222,7 @@ def _config_dict(cfg: TrainConfig) -> dict:
     d = asdict(cfg)
     d["input_size"] = list(cfg.input_size)
     d["crop"] = list(cfg.crop) if cfg.crop else None
+    d["paste_side"] = list(cfg.paste_side)
     return d
 
 
