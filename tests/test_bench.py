@@ -10,6 +10,7 @@ from padpose import _core
 from padpose.cli import main
 from padpose.sim.composite import render_composite, tag_target
 from padpose.sim.render import Ground, pose_from_attitude, project_points
+from padpose.sim.sensor import SensorModel
 
 apriltag = pytest.importorskip("padpose.eval.apriltag")
 try:
@@ -28,12 +29,16 @@ def test_tag36h11_bits_have_the_family_layout():
 
 @pytest.mark.parametrize("decimate", [1.0, 2.0])
 def test_rendered_tag_is_read_at_its_true_corners(decimate):
+    # Through a camera with a linear response (and no colour filter array) AprilTag's edges, fitted on the
+    # levels it is given, are the light's: the tag lands where the truth says. (Through the sRGB curve the
+    # same tag reads 0.52 px off at decimate 2: a blurred edge is antisymmetric only in linear light.)
     cam = _core.camera_preset("rpi_v2_640x480")
     grid, wb, _ = apriltag.tag36h11_bits(0)
     size = 1.12
     R, C = pose_from_attitude(8.0, 0.4, -0.3, math.radians(35), math.radians(4), math.radians(-3))
+    linear = SensorModel(blur_sigma_px=0.5, full_well_e=4000.0, read_noise_e=0.0, bayer="none", tone="linear", chroma="444")
     img = render_composite(cam, R, C, tag_target(grid, size / wb), ground=Ground(seed=3), supersample=3, seed=3,
-                           noise_sigma=1.0, blur_sigma=0.5)
+                           sensor=linear)
     det = apriltag.AprilTagDetector(quad_decimate=decimate, nthreads=1)
     found = det.detect(_core.to_gray(img))
     assert [d.id for d in found] == [0]

@@ -68,9 +68,10 @@ def test_a_bad_box_does_not_stop_the_search(scene):
 
 
 def test_a_refused_box_gets_a_second_look_grown(monkeypatch):
-    """The bench frame the full pipeline once missed: 30 m, a 25 x 28 px pad, the detector's box (score 1.0,
-    within a pixel of the truth; its numbers here, so the test needs no model). The corner stage refuses
-    that box and takes it grown 1.15x: the pad is found, with the corners on the truth."""
+    """A bench frame at 30 m, a 25 x 28 px pad. The detector's box (score 1.0, within a pixel of the truth; its
+    numbers here, so the test needs no model) is found at once; the same box cut short (0.85x its size, 10 %
+    of its width to the left, as a worse detector would give) is refused, and the second look, the box grown
+    1.15x, finds the pad with the corners on the truth."""
     from padpose import pipeline
     from padpose.sim.composite import pad_target, render_composite
     from padpose.sim.render import pad_truth
@@ -85,12 +86,14 @@ def test_a_refused_box_gets_a_second_look_grown(monkeypatch):
     img = render_composite(cam, R, C, pad_target(pad, seed=s), ground=Ground("procedural", seed=s % 1000),
                            supersample=3, seed=s, noise_sigma=1.5, blur_sigma=0.6, jpeg_quality=90)
     truth = pad_truth(cam, pad, R, C)
-    box = [244.3366105238335, 217.29098472574978, 25.33085383546947, 28.206809536987947]
+    det = [244.3366105238335, 217.29098472574978, 25.33085383546947, 28.206809536987947]
+    assert estimate_frame(img, det, cam, pad, second_look=None).found
+    box = [det[0] + 0.075 * det[2] - 0.1 * det[2], det[1] + 0.075 * det[3], 0.85 * det[2], 0.85 * det[3]]
     first = estimate_frame(img, box, cam, pad, second_look=None)
     assert not first.found and first.reason == "pad edges not found around the outline"
     res = estimate_frame(img, box, cam, pad)
     assert res.found and res.second_look
-    assert _corner_err(res, truth) < 0.5  # 0.22 px: a 25 px pad at 30 m, JPEG 90
+    assert _corner_err(res, truth) < 0.5  # a 25 px pad at 30 m, JPEG 90
     g = _core.roi_from_box(_core.Box(*box), pipeline.SECOND_LOOK, 640, 480)
     assert res.bbox == pytest.approx([g.x, g.y, g.w, g.h])
     assert g.w == pytest.approx(1.15 * box[2]) and g.x + g.w / 2 == pytest.approx(box[0] + box[2] / 2)

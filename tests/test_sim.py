@@ -1,8 +1,9 @@
-"""The simulator's truth is exact: a noiseless, high-contrast pad lands where the truth says.
+"""The simulator's truth is exact: a high-contrast pad's radiance lands where the truth says.
 
 A plain white pad on a black ground is rendered through the camera's distortion; along the normal
 of the true (distorted) projected edge at many points of each side, the 50 % crossing of the
-rendered intensity must lie on the true edge to within 0.05 px.
+rendered linear-light radiance must lie on the true edge to within 0.05 px. (The camera's frame of it
+is not symmetric about the edge: the tone curve comes after the optics; tests/test_sensor.py.)
 """
 import math
 
@@ -11,12 +12,14 @@ import pytest
 
 import padpose
 from padpose import _core
-from padpose.sim.composite import pad_target, render_composite
-from padpose.sim.render import Ground, max_radius2, pad_truth, pose_from_attitude, project_points, render_frame
+from padpose.sim.composite import composite_radiance, pad_target, render_composite
+from padpose.sim.render import (Ground, max_radius2, pad_truth, pose_from_attitude, project_points, render_frame,
+                                render_radiance)
+from padpose.sim.sensor import SensorModel, srgb_to_linear
 from padpose.sim.trajectory import DescentOptions, descent, read_truth, write_descent
 
 BLACK = Ground("photo", photo=np.zeros((4, 4, 3), np.uint8))
-LEVEL_IN, LEVEL_OUT = 235.0, 0.0
+LEVEL_IN, LEVEL_OUT = float(srgb_to_linear(235.0)), 0.0  # linear light
 
 
 def _bilinear(img, u, v):
@@ -64,12 +67,29 @@ def test_render_frame_edges_land_on_the_truth(plain_pad):
     # A quarter-size camera keeps the full supersampled render cheap; the distortion is the paper's.
     cam = _core.camera_preset("rpi_v2_640x480").scaled(0.25)
     R, C = pose_from_attitude(2.6, 0.3, -0.2, math.radians(27), math.radians(6), math.radians(-4))
-    img, truth = render_frame(cam, plain_pad, R, C, ground=BLACK, supersample=8, colour_jitter=0.0)
-    assert truth["visible"]
-    grey = img[..., 1].astype(float)
-    for offs in edge_offsets(grey, cam, plain_pad, R, C):
+    rad, truth = render_radiance(cam, plain_pad, R, C, ground=BLACK, supersample=8, colour_jitter=0.0)
+    assert truth["visible"] and rad.dtype == np.float32
+    for offs in edge_offsets(rad[..., 1].astype(float), cam, plain_pad, R, C):
         assert abs(offs.mean()) < 0.05, offs.mean()
         assert np.sqrt(np.mean(offs ** 2)) < 0.1
+    # The same scene through a camera with a linear response, no CFA, no noise and full colour: the frame's
+    # edges are the radiance's.
+    linear = SensorModel(blur_sigma_px=0.0, full_well_e=math.inf, read_noise_e=0.0, bayer="none", tone="linear",
+                         chroma="444")
+    img, _ = render_frame(cam, plain_pad, R, C, ground=BLACK, supersample=8, colour_jitter=0.0, sensor=linear)
+    for offs in edge_offsets(img[..., 1].astype(float) / 255.0, cam, plain_pad, R, C):
+        assert abs(offs.mean()) < 0.05, offs.mean()
+
+
+def test_render_frame_takes_a_sensor_or_the_effect_keywords(plain_pad):
+    cam = _core.camera_preset("rpi_v2_640x480").scaled(0.25)
+    R, C = pose_from_attitude(2.6, 0.3, -0.2, 0.4)
+    a, _ = render_frame(cam, plain_pad, R, C, supersample=1, seed=4, blur_sigma=0.5, noise_sigma=2.0)
+    b, _ = render_frame(cam, plain_pad, R, C, supersample=1, seed=4, blur_sigma=0.5, noise_sigma=2.0)
+    np.testing.assert_array_equal(a, b)
+    assert a.dtype == np.uint8 and a.flags["C_CONTIGUOUS"]
+    with pytest.raises(ValueError):
+        render_frame(cam, plain_pad, R, C, supersample=1, blur_sigma=0.5, sensor=SensorModel())
 
 
 def test_composite_edges_land_on_the_truth_near_the_corner_of_the_image(plain_pad):
@@ -78,9 +98,8 @@ def test_composite_edges_land_on_the_truth_near_the_corner_of_the_image(plain_pa
     R, C = pose_from_attitude(5.0, 2.0, 1.2, math.radians(-50), math.radians(5), math.radians(3))
     truth = pad_truth(cam, plain_pad, R, C)
     assert truth["visible"]
-    img = render_composite(cam, R, C, pad_target(plain_pad), ground=BLACK, supersample=8)
-    grey = img[..., 1].astype(float)
-    for offs in edge_offsets(grey, cam, plain_pad, R, C):
+    rad = composite_radiance(cam, R, C, pad_target(plain_pad), ground=BLACK, supersample=8)
+    for offs in edge_offsets(rad[..., 1].astype(float), cam, plain_pad, R, C):
         assert abs(offs.mean()) < 0.05, offs.mean()
         assert np.sqrt(np.mean(offs ** 2)) < 0.1
 

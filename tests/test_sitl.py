@@ -82,42 +82,32 @@ def test_scenarios_plan_the_same_pad_for_every_baseline():
 
 
 def test_plane_render_corners_are_where_the_truth_says():
-    """The closed loop's renderer (sim.plane) against the analytic truth: with the texture averaged in
-    encoded values (what the corner stage's equal-area locator assumes), the corners are found within a
-    tenth of a pixel on 10 views at 3-25 m; in linear light, as a camera forms them, further (the tone
-    curve's asymmetric edge: issue 14)."""
-    from padpose import _core
+    """The closed loop's renderer (sim.plane) against the analytic truth: the scene in linear light, a 0.5 px
+    optics blur on that light, then the sRGB curve (sensor.expose, the camera's order): the corner stage,
+    which undoes the camera's response before it locates edges, finds the corners 0.032 px from the truth
+    (mean; worst view 0.068 px) on 10 views at 3-25 m."""
     from padpose.pipeline import estimate_frame
     from padpose.sim.plane import PlaneCamera, PlaneScene
-    from padpose.sim.render import Ground, apply_camera_effects, pad_truth, pose_from_attitude
-    from padpose.sim.sensor import linear_to_srgb
+    from padpose.sim.render import Ground, pose_from_attitude
+    from padpose.sim.sensor import model_from_effects
 
     cam = padpose.camera_preset("rpi_v2_640x480")
     pad = padpose.pad_preset("paper")
     scene = PlaneScene(pad, Ground("procedural", seed=5), seed=2, colour_jitter=0.0)
     pc = PlaneCamera(cam, scene)
-    enc = [_core.PlaneTexture(np.ascontiguousarray(linear_to_srgb(_lv_image(scene, k)) / 255.0, np.float32),
-                              lv.x0_m, lv.y0_m, lv.metres_per_texel) for k, lv in enumerate(scene.levels)]
+    model = model_from_effects(blur_sigma=0.5)
     rng = np.random.default_rng(11)
     errs = []
-    for _ in range(10):
+    for k in range(10):
         h = rng.uniform(3, 25)
         R, C = pose_from_attitude(h, rng.uniform(-.2, .2) * h, rng.uniform(-.15, .15) * h, rng.uniform(-3, 3),
                                   rng.uniform(-.2, .2), rng.uniform(-.2, .2))
-        img = apply_camera_effects(pc.renderer.render(enc, R, list(C)) * 255.0, cam, rng, blur_sigma=0.5)
-        tr = pad_truth(cam, pad, R, C)
+        img, tr = pc.capture(R, C, seed=k, sensor=model)
         assert tr["visible"]
         r = estimate_frame(img, tr["bbox"], cam, pad)
         assert r.found, r.reason
         errs.append(np.linalg.norm(np.asarray(r.observation.corners) - np.asarray(tr["corners_px"]), axis=1).mean())
-    assert np.mean(errs) < 0.1, errs
-
-
-def _lv_image(scene, k):
-    # The level's linear image, rebuilt from the scene's own recipe (PlaneTexture keeps only a copy in C++).
-    m = scene.levels[k].metres_per_texel
-    img, _, _, _ = scene._level_image(m)  # noqa: SLF001
-    return img
+    assert np.mean(errs) < 0.05 and max(errs) < 0.1, errs
 
 
 # ----------------------------------------------------------------------------- bad input, CLI

@@ -167,7 +167,7 @@ def test_gstreamer_decodes_a_rendered_video(tmp_path):
     w = _core.VideoWriter(str(clip), 10.0, cam.width, cam.height, "MJPG")
     for i in range(5):
         pos = np.array([0.2 - 0.05 * i, -0.1, 6.0 - 0.4 * i])
-        img, truth = render.render_frame(cam, pad, R, pos, supersample=1, seed=i, noise_sigma=1.0)
+        img, truth = render.render_frame(cam, pad, R, pos, supersample=2, seed=i, noise_sigma=1.0)  # area-sampled
         w.write(img)
         truths.append((pos, truth))
     w.release()

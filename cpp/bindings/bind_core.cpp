@@ -1,4 +1,4 @@
-// Bindings for camera, pad, roi, image and version: type conversion only.
+// Bindings for camera (and its tone curve), pad, roi, image and version: type conversion only.
 #include <cstring>
 
 #include <pybind11/stl.h>
@@ -8,6 +8,7 @@
 #include "padpose/image.hpp"
 #include "padpose/pad.hpp"
 #include "padpose/roi.hpp"
+#include "padpose/tone.hpp"
 #include "padpose/version.hpp"
 
 namespace py = pybind11;
@@ -17,6 +18,17 @@ using padpose::py_detail::to_array;
 
 void bind_core(py::module_& m) {
     m.def("version", &padpose::version, "Library version string.");
+
+    py::class_<ToneCurve>(m, "ToneCurve", "A camera's tone curve: linear light [0, 1] <-> encoded level [0, 1].")
+        .def(py::init([](const std::string& text) { return parse_tone(text); }), py::arg("text") = "srgb",
+             "From 'srgb', 'gamma:G' or 'linear'.")
+        .def("encode", &ToneCurve::encode, py::arg("linear"))
+        .def("decode", &ToneCurve::decode, py::arg("encoded"))
+        .def_property_readonly("name", &ToneCurve::name)
+        .def_property_readonly("table", [](const ToneCurve& t) { return t.table; })
+        .def("__repr__", [](const ToneCurve& t) { return "ToneCurve('" + t.name() + "')"; });
+    m.def("tone_table", &tone_table, py::arg("encoded"),
+          "A table tone curve: encoded levels (0-1) at evenly spaced linear values 0 .. 1, strictly increasing.");
 
     py::class_<Camera>(m, "Camera", "Pinhole camera with OpenCV k1 k2 p1 p2 k3 distortion; pixels, origin at the top-left pixel's centre.")
         .def(py::init<>())
@@ -36,6 +48,12 @@ void bind_core(py::module_& m) {
         .def_readwrite("width", &Camera::width)
         .def_readwrite("height", &Camera::height)
         .def_readwrite("name", &Camera::name)
+        .def_property("response", [](const Camera& c) { return c.response; },
+                      [](Camera& c, const py::object& v) {
+                          if (py::isinstance<py::str>(v)) c.response = parse_tone(v.cast<std::string>());
+                          else c.response = v.cast<ToneCurve>();
+                      },
+                      "The camera's tone curve (a ToneCurve, or set from 'srgb', 'gamma:G', 'linear'); the corner stage undoes it.")
         .def("validate", &Camera::validate)
         .def("project", [](const Camera& c, const std::array<double, 3>& p) {
             const auto u = c.project({p[0], p[1], p[2]});

@@ -26,6 +26,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("max_colour_spread", &CornerOptions::max_colour_spread)
         .def_readwrite("edge_chroma_weight", &CornerOptions::edge_chroma_weight)
         .def_readwrite("edge_chroma_reach_px", &CornerOptions::edge_chroma_reach_px)
+        .def_readwrite("max_side_kink_px", &CornerOptions::max_side_kink_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
 

@@ -1,9 +1,8 @@
-// Bindings for the sensor model and tone curves: type conversion only.
+// Bindings for the sensor model: type conversion only (ToneCurve is bound with the camera, bind_core.cpp).
 #include <pybind11/stl.h>
 
 #include "numpy_cv.hpp"
 #include "padpose/sensor.hpp"
-#include "padpose/tone.hpp"
 
 namespace py = pybind11;
 using namespace padpose;
@@ -11,17 +10,6 @@ using padpose::py_detail::mat_view_f32c3;
 using padpose::py_detail::to_array;
 
 void bind_sensor(py::module_& m) {
-    py::class_<ToneCurve>(m, "ToneCurve", "A camera's tone curve: linear light [0, 1] <-> encoded level [0, 1].")
-        .def(py::init([](const std::string& text) { return parse_tone(text); }), py::arg("text") = "srgb",
-             "From 'srgb', 'gamma:G' or 'linear'.")
-        .def("encode", &ToneCurve::encode, py::arg("linear"))
-        .def("decode", &ToneCurve::decode, py::arg("encoded"))
-        .def_property_readonly("name", &ToneCurve::name)
-        .def_property_readonly("table", [](const ToneCurve& t) { return t.table; })
-        .def("__repr__", [](const ToneCurve& t) { return "ToneCurve('" + t.name() + "')"; });
-    m.def("tone_table", &tone_table, py::arg("encoded"),
-          "A table tone curve: encoded levels (0-1) at evenly spaced linear values 0 .. 1, strictly increasing.");
-
     py::class_<SensorModel>(m, "SensorModel",
                             "Optics, sensor and ISP of one camera (defaults: Raspberry Pi camera v2 at 640x480).")
         .def(py::init<>())

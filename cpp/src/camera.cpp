@@ -35,6 +35,7 @@ void Camera::validate() const {
     for (double d : dist)
         if (!finite(d)) throw std::invalid_argument("camera: distortion coefficients must be finite");
     if (width <= 0 || height <= 0) throw std::invalid_argument("camera: image_width and image_height must be positive");
+    response.validate();
     // What a real camera can have (each bound far outside any lens a pinhole + 5-coefficient model describes,
     // and tight enough that no pixel arithmetic downstream overflows).
     if (width > kMaxImageSide || height > kMaxImageSide)
@@ -150,8 +151,21 @@ Camera load_camera(const std::string& path) {
                                             std::to_string(kMaxImageSide) + ", got " + num(v));
             *out = static_cast<int>(v);
         }
-    } catch (const std::invalid_argument&) {
-        throw;
+        const cv::FileNode resp = fs["response"];
+        if (!resp.empty()) {
+            if (!resp.isString()) throw std::invalid_argument("camera file '" + path + "': response must be srgb, gamma:G, linear or table");
+            const std::string r = resp.string();
+            if (r == "table") {
+                std::vector<double> t;
+                fs["response_table"] >> t;
+                c.response = tone_table(t);
+            } else {
+                c.response = parse_tone(r);
+            }
+        }
+    } catch (const std::invalid_argument& e) {
+        const std::string what = e.what();
+        throw std::invalid_argument(what.rfind("camera file", 0) == 0 ? what : "camera file '" + path + "': " + what);
     } catch (const cv::Exception& e) {
         throw std::invalid_argument("camera file '" + path + "': " + reason(e));
     } catch (const std::exception& e) {
@@ -193,6 +207,8 @@ void save_camera(const Camera& cam, const std::string& path) {
     cv::Mat D(1, 5, CV_64F);
     for (int i = 0; i < 5; ++i) D.at<double>(0, i) = cam.dist[static_cast<size_t>(i)];
     fs << "distortion_coefficients" << D;
+    fs << "response" << cam.response.name();
+    if (cam.response.kind == ToneCurve::Kind::Table) fs << "response_table" << cam.response.table;
 }
 
 Camera camera_preset(const std::string& name) {

@@ -104,6 +104,119 @@ Line fit_line(const std::vector<cv::Point2d>& pts, double* rms = nullptr) {
     return L;
 }
 
+/// An outer side of a quadrant pad: its two halves run along two quadrants, whose different contrasts with
+/// the ground can move their edges by different amounts (a blur, a response not quite the camera's), so the
+/// side is fitted as one direction with two offsets, a kink rather than a reason to refuse. Each corner is
+/// then measured on its own quadrant's half.
+struct SplitLine {
+    Line a, b;        ///< the halves at the side's first and second corner
+    Line full;        ///< the same direction at the halves' weighted mean offset (where the inner line meets it)
+    bool a_lost = false, b_lost = false;  ///< that half had too few points or disagreed: the other one extended
+    bool ok = false;
+};
+
+/// Weighted total-least-squares fit of one direction and two offsets to the points of two halves, Huber
+/// re-weighted (4 rounds) on the residuals about each half's own line. A half with fewer than 3 points, or
+/// (with both) one whose offset differs from the other's by more than max_kink (the units of the points),
+/// is replaced by the other half's line (the weaker one: the fewer weighted points); rms: of the residuals.
+SplitLine fit_split_line(const std::vector<cv::Point2d>& pa, const std::vector<cv::Point2d>& pb, double max_kink,
+                         double* rms = nullptr) {
+    SplitLine S;
+    const size_t na = pa.size(), nb = pb.size();
+    bool use_a = na >= 3, use_b = nb >= 3;
+    if (!use_a && !use_b) return S;
+    std::vector<double> wa(na, 1.0), wb(nb, 1.0);
+    double a = 0, b = 1, da = 0, db = 0;
+    cv::Point2d ma, mb;
+    for (int round = 0; round < 5; ++round) {
+        auto mean = [](const std::vector<cv::Point2d>& p, const std::vector<double>& w, double* sw) {
+            cv::Point2d m(0, 0);
+            double t = 0;
+            for (size_t i = 0; i < p.size(); ++i) {
+                m += w[i] * p[i];
+                t += w[i];
+            }
+            *sw = t;
+            return t > 0 ? m * (1.0 / t) : m;
+        };
+        double swa = 0, swb = 0;
+        ma = mean(pa, wa, &swa);
+        mb = mean(pb, wb, &swb);
+        double sxx = 0, sxy = 0, syy = 0;
+        auto scatter = [&](const std::vector<cv::Point2d>& p, const std::vector<double>& w, const cv::Point2d& m) {
+            for (size_t i = 0; i < p.size(); ++i) {
+                const double dx = p[i].x - m.x, dy = p[i].y - m.y;
+                sxx += w[i] * dx * dx;
+                sxy += w[i] * dx * dy;
+                syy += w[i] * dy * dy;
+            }
+        };
+        if (use_a) scatter(pa, wa, ma);
+        if (use_b) scatter(pb, wb, mb);
+        const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);
+        a = -std::sin(th);
+        b = std::cos(th);
+        da = a * ma.x + b * ma.y;
+        db = a * mb.x + b * mb.y;
+        // Both halves: their offsets must agree to within a kink; the weaker half goes otherwise (re-fitted
+        // from the next round on the other alone).
+        if (use_a && use_b && std::abs(da - db) > max_kink) {
+            if (swa < swb) use_a = false;
+            else use_b = false;
+            round = -1;
+            std::fill(wa.begin(), wa.end(), 1.0);
+            std::fill(wb.begin(), wb.end(), 1.0);
+            continue;
+        }
+        if (!use_a) da = db;
+        if (!use_b) db = da;
+        std::vector<double> r;
+        r.reserve(na + nb);
+        if (use_a)
+            for (const auto& p : pa) r.push_back(std::abs(a * p.x + b * p.y - da));
+        if (use_b)
+            for (const auto& p : pb) r.push_back(std::abs(a * p.x + b * p.y - db));
+        std::vector<double> rs = r;
+        std::nth_element(rs.begin(), rs.begin() + static_cast<long>(rs.size() / 2), rs.end());
+        const double k = 1.5 * std::max(rs[rs.size() / 2] * 1.4826, 1e-12);
+        double ss = 0, wr2 = 0, ws2 = 0, sw = 0;
+        size_t j = 0;
+        auto reweight = [&](const std::vector<cv::Point2d>& p, std::vector<double>& w, const cv::Point2d& m) {
+            for (size_t i = 0; i < p.size(); ++i, ++j) {
+                const double sl = (p[i].x - m.x) * b - (p[i].y - m.y) * a;
+                wr2 += w[i] * r[j] * r[j];
+                ws2 += w[i] * sl * sl;
+                sw += w[i];
+                ss += r[j] * r[j];
+                w[i] = r[j] <= k ? 1.0 : k / r[j];
+            }
+        };
+        if (use_a) reweight(pa, wa, ma);
+        if (use_b) reweight(pb, wb, mb);
+        const double var = wr2 / std::max(sw - 3.0, 1.0);
+        auto make = [&](double d, const cv::Point2d& centre, double swh) {
+            Line L;
+            L.l = Vec3(a, b, -d);
+            L.ok = true;
+            L.centre = centre;
+            L.dir = {b, -a};
+            L.var_off = var / std::max(swh, 1e-9);
+            L.var_ang = var / std::max(ws2, 1e-18);
+            return L;
+        };
+        S.a = use_a ? make(da, ma, swa) : make(da, mb, swb);
+        S.b = use_b ? make(db, mb, swb) : make(db, ma, swa);
+        const double tw = (use_a ? swa : 0) + (use_b ? swb : 0);
+        const cv::Point2d mc = ((use_a ? swa : 0) * ma + (use_b ? swb : 0) * mb) * (1.0 / std::max(tw, 1e-12));
+        S.full = make(a * mc.x + b * mc.y, mc, tw);
+        if (rms) *rms = std::sqrt(ss / static_cast<double>(std::max<size_t>(r.size(), 1)));
+    }
+    S.a_lost = !use_a;
+    S.b_lost = !use_b;
+    S.ok = true;
+    return S;
+}
+
 /// Least-squares plane homography src -> dst (normalised DLT: each set moved to its centroid and
 /// scaled to a mean distance of sqrt 2, the smallest eigenvector of A^T A). False when degenerate.
 /// A tenth of cv::findHomography's cost on nine points, which also refines the result (not needed here).
@@ -433,50 +546,112 @@ bool sample(const cv::Mat& f, double x, double y, float* out) {
     return true;
 }
 
-/// Edge points along the straight segment a-b (normalised coords) found by searching +-radius px
-/// along the image normal for the colour-gradient maximum, then locating the 50 % crossing between
-/// the colours on either side (unbiased for any symmetric blur). f: float image whose origin is `org`
-/// in the full image: one channel, or luma and two colour differences. The colour differences' plateaus
-/// are read chroma_reach px from the peak (luma's at 2-2.5 px): 4:2:0 colour, upsampled, ramps over
-/// about 4 px, and a plateau read inside the ramp moves its edge with the edge's phase on the colour grid.
+using Response = ToneLut;
+
+/// The patch in linear light (8-bit levels through resp.decode, 0-255 scale), as CV_32F with the patch's
+/// channels, averaged over kf x kf blocks: output pixel j covers input pixels [j kf, (j + 1) kf) (the last,
+/// partial block what is there). Averaging after decoding is what a lens and a larger pixel do.
+cv::Mat linear_patch(const cv::Mat& src, const Response& resp, int kf) {
+    const int nc = src.channels();
+    const int ow = (src.cols + kf - 1) / kf, oh = (src.rows + kf - 1) / kf;
+    cv::Mat out(oh, ow, CV_32FC(nc));
+    const float* dec = resp.decode.data();
+    if (kf == 1) {
+        for (int y = 0; y < src.rows; ++y) {
+            const uchar* a = src.ptr<uchar>(y);
+            float* o = out.ptr<float>(y);
+            for (int i = 0; i < src.cols * nc; ++i) o[i] = dec[a[i]];
+        }
+        return out;
+    }
+    std::vector<float> acc(static_cast<size_t>(ow * nc));
+    std::vector<int> col(static_cast<size_t>(src.cols));
+    for (int x = 0; x < src.cols; ++x) col[static_cast<size_t>(x)] = (x / kf) * nc;
+    for (int oy = 0; oy < oh; ++oy) {
+        std::fill(acc.begin(), acc.end(), 0.0f);
+        const int y0 = oy * kf, y1 = std::min(src.rows, y0 + kf);
+        for (int y = y0; y < y1; ++y) {
+            const uchar* a = src.ptr<uchar>(y);
+            for (int x = 0; x < src.cols; ++x)
+                for (int c = 0; c < nc; ++c) acc[static_cast<size_t>(col[static_cast<size_t>(x)] + c)] += dec[a[x * nc + c]];
+        }
+        float* o = out.ptr<float>(oy);
+        const int ny = y1 - y0;
+        for (int ox = 0; ox < ow; ++ox) {
+            const int nx = std::min(src.cols, (ox + 1) * kf) - ox * kf;
+            const float inv = 1.0f / static_cast<float>(nx * ny);
+            for (int c = 0; c < nc; ++c) o[ox * nc + c] = acc[static_cast<size_t>(ox * nc + c)] * inv;
+        }
+    }
+    return out;
+}
+
+/// Edge points along the straight segment a-b (normalised coords) found by searching +-radius px along the
+/// image normal for the colour-gradient maximum, then locating the edge as the step with the same area under
+/// the profile normalised between the colours on either side (unbiased for any symmetric blur of light).
+/// f: the patch in linear light (one channel, or B G R), whose origin is `org` in the full image.
+///
+/// A lens blurs light, and the camera encodes the blurred light through its response (resp) per channel:
+/// across an edge between colours A and B (linear) the camera's luma is Y'(x) = F(s(x)), F(s) = sum_c w_c
+/// enc(A_c + (B_c - A_c) s), where s is the blurred step (0 to 1). Luma is read through F^-1, built from the
+/// colours either side, which gives s itself, whatever the two colours. The colour differences (B' - Y',
+/// R' - Y', weighted by chroma_weight) are read as the camera's levels: 4:2:0 colour (JPEG, the camera's
+/// YUV) is subsampled there, at half resolution, and its plateaus are read chroma_reach px from the peak
+/// (luma's at 2-2.5 px): upsampled, it ramps over about 4 px, and a plateau read inside the ramp moves its
+/// edge with the edge's phase on the colour grid.
 std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
                                      const cv::Point2d& b, double t0, double t1, double radius, int nsamples,
-                                     double chroma_reach = 2.5) {
+                                     double chroma_reach, double chroma_weight, const Response& resp,
+                                     const double* inside_colour = nullptr, bool colour_fine = false) {
     std::vector<cv::Point2d> out;
     const int c = f.channels();
     const double step = 0.5;
     const int m = clamp_int(std::ceil(radius / step), 1, 1024);  // search half-width, samples
-    const int gl = 5;                                           // luma: plateaus 2-2.5 px beyond the peak
+    constexpr int gl = 5;                                        // luma: plateaus 2-2.5 px beyond the peak
     const int gc = c == 3 ? std::max(gl, static_cast<int>(std::lround(chroma_reach / step))) : gl;
     const int guard = std::max(gl, gc);                         // samples beyond the search for the plateaus
     const int total = 2 * (m + guard) + 1;
-    std::vector<float> prof(static_cast<size_t>(total * c));
+    const double w2 = chroma_weight * chroma_weight;
+    constexpr double kb = 0.114, kg = 0.587, kr = 0.299;        // BT.601 luma from B, G, R (what YUV and JPEG use)
+    std::vector<float> lin(static_cast<size_t>(total * c));     // linear samples
+    std::vector<float> rt(static_cast<size_t>(total * c));      // their square roots (the peak search)
+    std::vector<double> prof(static_cast<size_t>(total * c));   // the camera's levels: Y', B' - Y', R' - Y'
+    std::vector<char> have(static_cast<size_t>(total));         // prof is filled (on first use) for that sample
     std::vector<double> mag(static_cast<size_t>(total));
     std::vector<double> strengths;
     std::vector<cv::Point2d> cand;
-    auto P = [&](int i, int ch) { return static_cast<double>(prof[static_cast<size_t>(i * c + ch)]); };
-    // The edge offset (samples from the peak, as a step of the same area under the normalised profile
-    // would give) read on channels [c0, c1) with plateaus g-1..g samples either side; and the squared
-    // contrast between the plateaus.
-    auto area_edge = [&](int best, int c0, int c1, int g, double* dd_out) {
-        double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-        for (int i = g - 1; i <= g; ++i)
-            for (int ch = c0; ch < c1; ++ch) {
-                lo[ch] += P(best - i, ch) / 2;
-                hi[ch] += P(best + i, ch) / 2;
+    auto P = [&](int i, int ch) {
+        double* q = &prof[static_cast<size_t>(i * c)];
+        if (!have[static_cast<size_t>(i)]) {
+            have[static_cast<size_t>(i)] = 1;
+            const float* l = &lin[static_cast<size_t>(i * c)];
+            if (c == 1) {
+                q[0] = resp.to_levels(l[0]);
+            } else {
+                const double B = resp.to_levels(l[0]), G = resp.to_levels(l[1]), R = resp.to_levels(l[2]);
+                const double y = kb * B + kg * G + kr * R;
+                q[0] = y;
+                q[1] = B - y;
+                q[2] = R - y;
             }
-        double dd = 0;
-        for (int ch = c0; ch < c1; ++ch) dd += (hi[ch] - lo[ch]) * (hi[ch] - lo[ch]);
-        *dd_out = dd;
-        if (dd < 1e-6) return 0.0;
-        double area = 0;
-        for (int i = best - g; i <= best + g; ++i) {
-            double s = 0;
-            for (int ch = c0; ch < c1; ++ch) s += (P(i, ch) - lo[ch]) * (hi[ch] - lo[ch]);
-            area += (i == best - g || i == best + g ? 0.5 : 1.0) * s / dd;
         }
-        return g - area;
+        return q[ch];
     };
+    // Linear colour (B G R or grey) from the camera's levels Y', B' - Y', R' - Y'.
+    auto to_linear = [&](double y, double db, double dr, double* col) {
+        if (c == 1) {
+            col[0] = resp.to_linear(y);
+            return;
+        }
+        const double B = y + db, R = y + dr, G = (y - kb * B - kr * R) / kg;
+        col[0] = resp.to_linear(B);
+        col[1] = resp.to_linear(G);
+        col[2] = resp.to_linear(R);
+    };
+    constexpr int nF = 16;
+    std::array<double, nF + 1> F{};
+    constexpr double min_luma_step = 8.0;  // levels: below, luma gives no usable s for the colour correction
+    constexpr double colour_blur_px = 1.0; // a colour-only edge's assumed blur at full resolution (optics + smoothing)
     for (int k = 0; k < nsamples; ++k) {
         const double t = t0 + (t1 - t0) * (k + 0.5) / nsamples;
         const cv::Point2d xn = a + t * (b - a);
@@ -498,35 +673,188 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
             if (inside) break;
         }
         if (!inside) continue;
+        std::fill(have.begin(), have.end(), 0);
         for (int i = 0; i < total; ++i) {
             const int off = i - m - guard;
+            float* l = &lin[static_cast<size_t>(i * c)];
             if (std::abs(off) > mm + guard) {
-                std::fill_n(&prof[static_cast<size_t>(i * c)], c, 0.0f);
+                std::fill_n(l, c, 0.0f);
                 continue;
             }
             const double o = off * step;
-            sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, &prof[static_cast<size_t>(i * c)]);
+            sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, l);
+            for (int ch = 0; ch < c; ++ch) rt[static_cast<size_t>(i * c + ch)] = std::sqrt(std::max(0.0f, l[ch]));
         }
+        // The gradient's peak, on the light's square root (about the camera's levels' spacing, without a table):
+        // luma and the weighted colour differences.
         int best = -1;
+        auto root = [&](int i, int ch) { return static_cast<double>(rt[static_cast<size_t>(i * c + ch)]); };
         for (int i = m - mm + guard; i < total - guard - (m - mm); ++i) {
-            double s = 0;
-            for (int ch = 0; ch < c; ++ch) {
-                const double d = P(i + 1, ch) - P(i - 1, ch);
-                s += d * d;
+            double s;
+            if (c == 1) {
+                const double d = root(i + 1, 0) - root(i - 1, 0);
+                s = d * d;
+            } else {
+                double d3[3];
+                for (int ch = 0; ch < 3; ++ch) d3[ch] = root(i + 1, ch) - root(i - 1, ch);
+                const double dy = kb * d3[0] + kg * d3[1] + kr * d3[2];
+                s = dy * dy + w2 * ((d3[0] - dy) * (d3[0] - dy) + (d3[2] - dy) * (d3[2] - dy));
             }
             mag[static_cast<size_t>(i)] = s;
             if (best < 0 || s > mag[static_cast<size_t>(best)]) best = i;
         }
         if (best <= guard + (m - mm) || best >= total - guard - 1 - (m - mm)) continue;
-        // Luma and colour each give an edge; they are combined by their squared contrast (what one
-        // projection of all channels onto the contrast direction would weigh them by).
-        double ddl = 0, ddc = 0;
-        const double ol = area_edge(best, 0, 1, gl, &ddl);
-        const double oc = c == 3 ? area_edge(best, 1, 3, gc, &ddc) : 0.0;
+        // The edge as seen from a window centred on sample `centre`: the plateaus g_l - 1 .. g_l samples from
+        // it (luma) and g_c - 1 .. g_c (colour differences), luma through F^-1, colour as the camera's levels.
+        double ddl = 0, ol = 0, ddc = 0, oc = 0;
+        double A[3] = {0, 0, 0}, Bc[3] = {0, 0, 0};  // the colours outside and inside (linear light)
+        auto locate = [&](int centre) {
+            ddl = ol = ddc = oc = 0;
+            // The plateaus: luma g_l - 1 .. g_l samples from the peak, colour differences g_c - 1 .. g_c.
+            double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+            for (int ch = 0; ch < c; ++ch) {
+                const int g = ch == 0 ? gl : gc;
+                for (int i = g - 1; i <= g; ++i) {
+                    lo[ch] += P(centre - i, ch) / 2;
+                    hi[ch] += P(centre + i, ch) / 2;
+                }
+            }
+            // Luma through F^-1: the colours either side in linear light, F at nF + 1 steps of s.
+            to_linear(lo[0], c == 3 ? lo[1] : 0, c == 3 ? lo[2] : 0, A);
+            to_linear(hi[0], c == 3 ? hi[1] : 0, c == 3 ? hi[2] : 0, Bc);
+            std::array<std::array<double, 3>, nF + 1> lev{};  // the camera's levels of the colours along the step
+            for (int j = 0; j <= nF; ++j) {
+                const double sj = static_cast<double>(j) / nF;
+                for (int ch = 0; ch < c; ++ch) lev[static_cast<size_t>(j)][static_cast<size_t>(ch)] = resp.to_levels(A[ch] + (Bc[ch] - A[ch]) * sj);
+                const auto& v = lev[static_cast<size_t>(j)];
+                F[static_cast<size_t>(j)] = c == 1 ? v[0] : kb * v[0] + kg * v[1] + kr * v[2];
+            }
+            const double Fd = F[nF] - F[0];
+            bool monotone = std::abs(Fd) > 1e-6;
+            std::array<double, 2 * gl + 1> sv{};  // s along the luma window
+            for (int j = 0; j < nF && monotone; ++j) monotone = (F[static_cast<size_t>(j) + 1] - F[static_cast<size_t>(j)]) * Fd > 0;
+            if (monotone) {
+                ddl = Fd * Fd;
+                // s of a luma value: piecewise linear in F, extended beyond the ends with the end segments' slopes
+                // (noise past a plateau stays unbiased).
+                auto s_of = [&](double y) {
+                    int j = 0;
+                    if (Fd > 0) {
+                        while (j < nF - 1 && y > F[static_cast<size_t>(j) + 1]) ++j;
+                    } else {
+                        while (j < nF - 1 && y < F[static_cast<size_t>(j) + 1]) ++j;
+                    }
+                    const double f0 = F[static_cast<size_t>(j)], f1 = F[static_cast<size_t>(j) + 1];
+                    return (j + (y - f0) / (f1 - f0)) / nF;
+                };
+                double area = 0;
+                for (int i = centre - gl; i <= centre + gl; ++i) {
+                    const double si = s_of(P(i, 0));
+                    sv[static_cast<size_t>(i - centre + gl)] = si;
+                    area += (i == centre - gl || i == centre + gl ? 0.5 : 1.0) * si;
+                }
+                ol = gl - area;
+            }
+            // The colour differences, in the camera's levels.
+            if (c == 3 && w2 > 0) {
+                double dd = 0;
+                for (int ch = 1; ch < 3; ++ch) dd += (hi[ch] - lo[ch]) * (hi[ch] - lo[ch]);
+                if (dd > 1e-6) {
+                    double area = 0;
+                    for (int i = centre - gc; i <= centre + gc; ++i) {
+                        double s = 0;
+                        for (int ch = 1; ch < 3; ++ch) s += (P(i, ch) - lo[ch]) * (hi[ch] - lo[ch]);
+                        area += (i == centre - gc || i == centre + gc ? 0.5 : 1.0) * s / dd;
+                    }
+                    oc = gc - area;
+                    ddc = w2 * dd;
+                    // The colour differences are the camera's levels, not linear light: along the step their
+                    // projection is Gn(s), not s, and their equal-area edge moves by the sum of s - Gn(s) over the
+                    // profile (a symmetric 4:2:0 smear keeps that sum). Where luma gives s, that s is used.
+                    // Where it does not (a quadrant of the ground's luma), s is the step seen through Gn^-1 on a
+                    // patch of block means (their colour is finer than the patch), or a blurred step
+                    // (sigma colour_blur_px, about a small camera's optics plus the patch's smoothing) centred on
+                    // the colour edge at full resolution, where 4:2:0 has smeared the colour.
+                    std::array<double, nF + 1> Gn{};
+                    for (int j = 0; j <= nF; ++j) {
+                        const auto& v = lev[static_cast<size_t>(j)];
+                        const double y = F[static_cast<size_t>(j)];
+                        Gn[static_cast<size_t>(j)] = ((v[0] - y - lo[1]) * (hi[1] - lo[1]) + (v[2] - y - lo[2]) * (hi[2] - lo[2])) / dd;
+                    }
+                    auto gn = [&](double si) {  // beyond the plateaus (noise) Gn goes on along its end segments
+                        const double x = si * nF;
+                        const int j = clamp_int(std::floor(x), 0, nF - 1);
+                        return Gn[static_cast<size_t>(j)] + (x - j) * (Gn[static_cast<size_t>(j) + 1] - Gn[static_cast<size_t>(j)]);
+                    };
+                    bool gmono = std::abs(Gn[nF] - Gn[0]) > 1e-6;
+                    for (int j = 0; j < nF && gmono; ++j) gmono = (Gn[static_cast<size_t>(j) + 1] - Gn[static_cast<size_t>(j)]) * (Gn[nF] - Gn[0]) > 0;
+                    if (monotone && std::abs(Fd) >= min_luma_step) {
+                        double delta = 0;
+                        for (int i = 0; i <= 2 * gl; ++i) {
+                            const double si = sv[static_cast<size_t>(i)];
+                            delta += (i == 0 || i == 2 * gl ? 0.5 : 1.0) * (si - gn(si));
+                        }
+                        oc -= delta;
+                    } else if (gmono && colour_fine) {
+                        auto s_of_c = [&](double g) {
+                            int j = 0;
+                            const bool up = Gn[nF] > Gn[0];
+                            if (up) {
+                                while (j < nF - 1 && g > Gn[static_cast<size_t>(j) + 1]) ++j;
+                            } else {
+                                while (j < nF - 1 && g < Gn[static_cast<size_t>(j) + 1]) ++j;
+                            }
+                            const double g0 = Gn[static_cast<size_t>(j)], g1 = Gn[static_cast<size_t>(j) + 1];
+                            return (j + (g - g0) / (g1 - g0)) / nF;
+                        };
+                        double sarea = 0;
+                        for (int i = centre - gc; i <= centre + gc; ++i) {
+                            double cn = 0;
+                            for (int ch = 1; ch < 3; ++ch) cn += (P(i, ch) - lo[ch]) * (hi[ch] - lo[ch]);
+                            sarea += (i == centre - gc || i == centre + gc ? 0.5 : 1.0) * s_of_c(cn / dd);
+                        }
+                        oc = gc - sarea;
+                    } else if (gmono) {
+                        double delta = 0;
+                        const double sg = colour_blur_px / step;  // samples
+                        for (int i = -gc; i <= gc; ++i) {
+                            const double si = 0.5 * std::erfc(-(i - oc) / (sg * std::sqrt(2.0)));
+                            delta += (i == -gc || i == gc ? 0.5 : 1.0) * (si - gn(si));
+                        }
+                        oc -= delta;
+                    }
+                }
+            }
+        };
+        // The window is centred on the gradient's peak first, then on the edge it found: a profile whose sides
+        // are not yet flat at the plateaus gives an unbiased edge only from a window centred on it (and the peak
+        // of a blurred step in the camera's levels lies on its dark side).
+        locate(best);
+        for (int round = 0; round < 2; ++round) {
+            const double dd0 = ddl + ddc;
+            if (dd0 < 1e-6) break;
+            const int centre = best + static_cast<int>(std::lround((ddl * ol + ddc * oc) / dd0));
+            if (centre == best || centre <= guard + (m - mm) || centre >= total - guard - 1 - (m - mm)) break;
+            best = centre;
+            locate(best);
+        }
+        // Luma and colour each give an edge; they are combined by their squared contrast (what one projection
+        // of all channels onto the contrast direction would weigh them by).
         const double dd = ddl + ddc;
         if (dd < 1e-6) continue;
         const double o = (best - m - guard + (ddl * ol + ddc * oc) / dd) * step;
         if (std::abs(o - (best - m - guard) * step) > 1.0) continue;
+        // The edge of the quadrant it belongs to: its inside (the normal points inward) shows that quadrant's
+        // colour, not a line of the ground beside the pad (a painted line, a joint, a texture edge).
+        if (inside_colour) {
+            double din = 0, dacross = 0;
+            for (int ch = 0; ch < c; ++ch) {
+                const double li = resp.to_levels(Bc[ch]), le = resp.to_levels(inside_colour[ch]), lx = resp.to_levels(A[ch]);
+                din += (li - le) * (li - le);
+                dacross += (li - lx) * (li - lx);
+            }
+            if (std::sqrt(din) > 0.75 * std::sqrt(dacross) + 12.0) continue;
+        }
         cand.push_back(cam.undistort(p + o * nrm));
         strengths.push_back(dd);
     }
@@ -642,6 +970,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         throw std::invalid_argument("corners: edge_chroma_weight must be in [0, 4]");
     if (!(opt.edge_chroma_reach_px >= 2.5 && opt.edge_chroma_reach_px <= 8.0))
         throw std::invalid_argument("corners: edge_chroma_reach_px must be in [2.5, 8]");
+    if (!(opt.max_side_kink_px > 0.0 && opt.max_side_kink_px <= 10.0))
+        throw std::invalid_argument("corners: max_side_kink_px must be in (0, 10]");
     PadObservation head;
     head.bbox = box;
     head.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
@@ -669,54 +999,50 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     const Camera camr = kf > 1 ? cam.scaled(r) : cam;
     const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
     auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
-    cv::Mat small = img(frect);
-    if (kf > 1) cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
+    // Step 0: linear light. The camera's tone curve (cam.response) is undone before the patch is averaged,
+    // smoothed or an edge located: a lens and a pixel blur and sample light, and only in linear light is a
+    // blurred edge's profile antisymmetric about the edge. Through an sRGB curve the same profile moves a
+    // bright quadrant's edge outward and a dark one's inward by up to 0.7 px at the blur of a small camera.
+    const Response resp(cam.response);
+    // The refinement reads the linear patch as float: a full-resolution patch smoothed (sigma 0.7 px), a
+    // shrunk one as kf x kf block means.
+    cv::Mat f = linear_patch(img(frect), resp, kf);
+    if (kf == 1) cv::GaussianBlur(f, f, {0, 0}, 0.7);
 
-    // Step 1: the initial quad, searched on the same patch (cropped to the ROI), or on the ROI
-    // upsampled 2x for small pads.
+    // Step 1: the initial quad, searched on the patch shrunk by kf (cropped to the ROI), or on the ROI
+    // upsampled 2x for small pads, in the camera's levels (built only when a search is needed).
     double s = r;
-    cv::Mat search;
     cv::Point2d sorg;  // full-image position of the search image's origin: full = (p + 0.5) / s - 0.5 + sorg
+    cv::Rect srect;
     if (maxside < 48) {
         s = 2.0;
-        cv::resize(roi_img, search, {}, s, s, cv::INTER_LINEAR);
         sorg = cv::Point2d(rect.x, rect.y);
     } else {
         const int ox = (rect.x - frect.x) / kf, oy = (rect.y - frect.y) / kf;
-        const cv::Rect srect = cv::Rect(ox, oy, (rect.width + kf - 1) / kf, (rect.height + kf - 1) / kf) & cv::Rect(0, 0, small.cols, small.rows);
-        search = small(srect);
+        srect = cv::Rect(ox, oy, (rect.width + kf - 1) / kf, (rect.height + kf - 1) / kf);
         sorg = cv::Point2d(frect.x + ox * kf, frect.y + oy * kf);
     }
-    if (search.channels() == 1) cv::cvtColor(search, search, cv::COLOR_GRAY2BGR);
+    auto make_search = [&]() {
+        cv::Mat search;
+        if (maxside < 48) {
+            cv::resize(roi_img, search, {}, s, s, cv::INTER_LINEAR);
+        } else {
+            cv::Mat small = img(frect);
+            if (kf > 1) cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
+            search = small(srect & cv::Rect(0, 0, small.cols, small.rows));
+        }
+        if (search.channels() == 1) cv::cvtColor(search, search, cv::COLOR_GRAY2BGR);
+        return search;
+    };
     auto to_search = [&](double u, double v) { return cv::Point2d((u - sorg.x + 0.5) * s - 0.5, (v - sorg.y + 0.5) * s - 0.5); };
     const cv::Point2d b0 = to_search(box.x - 0.5, box.y - 0.5);
     const Box box_s{b0.x, b0.y, box.w * s, box.h * s};
     const double aspect = pad.width_m / pad.height_m;
-    // The refinement reads the patch as float. A full-resolution patch is smoothed first (while
-    // still 8-bit: OpenCV's fixed-point path); a shrunk one is already a kf x kf block mean.
-    cv::Mat f;
-    if (kf > 1) {
-        small.convertTo(f, CV_32F);
-    } else {
-        cv::Mat smooth;
-        cv::GaussianBlur(small, smooth, {0, 0}, 0.7);
-        smooth.convertTo(f, CV_32F);
-    }
-    // Sub-pixel edges are read on luma plus down-weighted colour differences (fe); the labelling and the
-    // colour checks read the colours as they are (f). 4:2:0 colour (JPEG, the camera's YUV) is half
-    // resolution and shifted: on plain BGR the red and blue quadrants' outer corners came out 0.13 px off
-    // on JPEG frames. A lower weight helps there more but loses to luma texture on real ground: 0.5.
-    cv::Mat fe;  // a new buffer: cv::transform into a header of f would overwrite f
-    if (f.channels() != 3) {
-        fe = f;
-    } else {
-        const float w = static_cast<float>(opt.edge_chroma_weight);
-        const float kb = 0.114f, kg = 0.587f, kr = 0.299f;  // BT.601 luma from B, G, R
-        const cv::Matx33f M(kb, kg, kr,                                 // Y
-                            w * (1 - kb), -w * kg, -w * kr,             // w (B - Y)
-                            -w * kb, -w * kg, w * (1 - kr));            // w (R - Y)
-        cv::transform(f, fe, M);
-    }
+    // Sub-pixel edges are read on luma (through the response, see edge_points) plus down-weighted colour
+    // differences: 4:2:0 colour (JPEG, the camera's YUV) is half resolution and shifted: on plain BGR the red
+    // and blue quadrants' outer corners came out 0.13 px off on JPEG frames. A lower weight helps there more
+    // but loses to luma texture on real ground: 0.5. The labelling and the colour checks read the colours in
+    // the camera's levels (f's samples encoded again).
 
     // At full resolution the colour differences ramp over about 4 px (4:2:0); a shrunk patch's colour is
     // already a block mean over the colour grid, and its plateaus stay at luma's. On a small pad a plateau
@@ -732,7 +1058,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
         std::array<cv::Point2d, 4> cn;  // corners, normalised
         for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
-        std::array<Line, 4> sides;
+        std::array<SplitLine, 4> sides;
+        const bool split = pad.has_quadrants();
         double edge_ss = 0;
         int edge_n = 0;
         const double fmean = 0.5 * (cam.fx + cam.fy);
@@ -740,7 +1067,47 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         for (int it = 0; it < rounds; ++it) {
             edge_ss = 0;
             edge_n = 0;
-            std::array<Line, 4> fitted;
+            std::array<SplitLine, 4> fitted;
+            // Where each side's two halves meet: the image of the model side's midpoint, through the homography
+            // of the current corners (a quadrant pad; a plain pad's sides are one line).
+            std::array<double, 4> t_mid{0.5, 0.5, 0.5, 0.5};
+            if (split) {
+                std::vector<cv::Point2f> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}}, qn;
+                for (size_t i = 0; i < 4; ++i) qn.emplace_back(cv::Point2f(cn[i]));
+                const cv::Matx33d Hq(cv::getPerspectiveTransform(sq, qn));
+                const std::array<cv::Point2d, 4> mids{{{0.5, 0}, {1, 0.5}, {0.5, 1}, {0, 0.5}}};
+                for (size_t i = 0; i < 4; ++i) {
+                    const cv::Vec3d h = Hq * cv::Vec3d(mids[i].x, mids[i].y, 1.0);
+                    const cv::Point2d mp(h[0] / h[2], h[1] / h[2]), d = cn[(i + 1) % 4] - cn[i];
+                    const double t = (mp - cn[i]).dot(d) / std::max(d.dot(d), 1e-30);
+                    if (std::isfinite(t)) t_mid[i] = std::clamp(t, 0.2, 0.8);
+                }
+            }
+            // Each corner's quadrant colour (linear light), from the current outline: what the inside of that
+            // corner's two half-sides must show.
+            std::array<std::array<double, 3>, 4> qcol{};
+            std::array<bool, 4> qok{};
+            if (split) {
+                std::vector<cv::Point2f> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}}, qn;
+                for (size_t i = 0; i < 4; ++i) qn.emplace_back(cv::Point2f(cn[i]));
+                const cv::Matx33d Hq(cv::getPerspectiveTransform(sq, qn));
+                const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
+                for (size_t i = 0; i < 4; ++i) {
+                    int cnt = 0;
+                    for (int da = -1; da <= 1; ++da)
+                        for (int db = -1; db <= 1; ++db) {
+                            const cv::Vec3d h = Hq * cv::Vec3d(qc[i].x + 0.08 * da, qc[i].y + 0.08 * db, 1.0);
+                            const cv::Point2d pr = camr.distort({h[0] / h[2], h[1] / h[2]});
+                            float v[3] = {0, 0, 0};
+                            if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
+                                for (int ch = 0; ch < f.channels(); ++ch) qcol[i][static_cast<size_t>(ch)] += v[ch];
+                                ++cnt;
+                            }
+                        }
+                    qok[i] = cnt > 0;
+                    for (auto& v : qcol[i]) v /= std::max(cnt, 1);
+                }
+            }
             bool all = true;
             for (size_t i = 0; i < 4; ++i) {
                 const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
@@ -753,22 +1120,42 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                 const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
                 const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
                 const int ns = clamp_int(len, 8, 60);
-                const auto pts = edge_points(fe, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach);
                 double rms = 0;
-                fitted[i] = fit_line(pts, &rms);
-                if (!fitted[i].ok || pts.size() < 4) {
+                size_t npts = 0;
+                if (split) {
+                    // The two halves, kept off the junction with the inner line (its edge crosses the side there).
+                    const double gap = std::min(0.1, std::max(1.5, 0.06 * len) / std::max(len, 1e-9));
+                    const double tm = t_mid[i];
+                    const int nh = std::max(4, ns / 2);
+                    const auto ea = edge_points(f, forg, camr, a, b, margin, std::max(margin + 0.05, tm - gap), radius, nh,
+                                                chroma_reach, opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1);
+                    const size_t j = (i + 1) % 4;
+                    const auto eb = edge_points(f, forg, camr, a, b, std::min(1 - margin - 0.05, tm + gap), 1 - margin, radius, nh,
+                                                chroma_reach, opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1);
+                    fitted[i] = fit_split_line(ea, eb, opt.max_side_kink_px / fmean * kf, &rms);
+                    npts = ea.size() + eb.size();
+                } else {
+                    const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach,
+                                                 opt.edge_chroma_weight, resp, nullptr, kf > 1);
+                    const Line L = fit_line(pts, &rms);
+                    fitted[i].a = fitted[i].b = fitted[i].full = L;
+                    fitted[i].ok = L.ok;
+                    npts = pts.size();
+                }
+                if (!fitted[i].ok || npts < 4) {
                     all = false;
                     break;
                 }
-                edge_ss += rms * rms * static_cast<double>(pts.size());
-                edge_n += static_cast<int>(pts.size());
+                edge_ss += rms * rms * static_cast<double>(npts);
+                edge_n += static_cast<int>(npts);
             }
             if (!all) {
                 obs.reason = "pad edges not found around the outline";
                 return obs;
             }
+            // Corner i ends side i - 1 (its second half) and starts side i (its first half).
             std::array<cv::Point2d, 4> nc;
-            for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4], fitted[i]);
+            for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4].b, fitted[i].a);
             for (const auto& p : nc)
                 if (!std::isfinite(p.x) || !std::isfinite(p.y)) {
                     obs.reason = "pad sides do not meet";
@@ -821,6 +1208,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                     float v[3] = {0, 0, 0};
                     const cv::Point2d pr = to_patch_scale(p);
                     if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
+                        for (int ch = 0; ch < (grey ? 1 : 3); ++ch) v[ch] = static_cast<float>(resp.to_levels(v[ch]));
                         const cv::Vec3d c = grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
                         acc += c;
                         acc2 += c.dot(c);
@@ -892,10 +1280,10 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (start + j) % 4;
         }
         std::array<cv::Point2d, 4> ocn;
-        std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners)
+        std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners): whole sides
         for (size_t j = 0; j < 4; ++j) {
             ocn[j] = cn[static_cast<size_t>(order[j])];
-            osides[j] = sides[static_cast<size_t>(order[j])];
+            osides[j] = sides[static_cast<size_t>(order[j])].full;
         }
         // A half or a quarter of the pad is a rectangle too: its aspect gives it away. Perspective
         // within the tilts a landing sees changes the apparent aspect by well under 1.6x.
@@ -916,7 +1304,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             obs.points.push_back(obs.corners.back());
             obs.point_ids.push_back(static_cast<int>(j));
             const size_t o = static_cast<size_t>(order[j]);
-            obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4], sides[o], cn[o])) * fmean);
+            obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4].b, sides[o].a, cn[o])) * fmean);
         }
 
         // Step 4: inner points (quadrant pad): the two lines between the quadrants, their crossing
@@ -943,8 +1331,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                     const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
                     const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
                     const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                    const auto e = edge_points(fe, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
-                                               chroma_reach);
+                    const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
+                                               chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1);
                     pts.insert(pts.end(), e.begin(), e.end());
                 }
                 return pts.size() >= 6 ? fit_line(pts) : Line{};
@@ -1019,7 +1407,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         const bool whole = !pad.has_quadrants() || !opt.label || (res.labelled && res.points.size() == kNumPadPoints);
         if (res.found && whole && fits_pose(res)) return res;
     }
-    const auto cands = initial_quads(search, box_s, aspect, 4);
+    const auto cands = initial_quads(make_search(), box_s, aspect, 4);
     if (cands.empty()) {
         head.reason = "no pad outline (too few straight edges in the region)";
         return head;

@@ -250,25 +250,57 @@ cv::Point2d intersect(const LineFit& a, const LineFit& b, bool& ok) {
     return a.c + s * a.d;
 }
 
-/// Sub-pixel sides of a quadrilateral segment: along each side, the crossing of the mid grey level on
-/// profiles normal to it; the crossings (undistorted) fitted with straight lines, which intersect in
-/// the corners. q: local pixels, cyclic. Returns false when a side has too few edge points.
-bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, const SharpOptions& opt,
+/// The region's colours in linear light (the camera's response undone), float B G R on the 0-255 scale (a grey
+/// region repeated in three channels): profiles are interpolated between pixels as light, then read as levels.
+cv::Mat linear_colours(const cv::Mat& region, const ToneLut& lut) {
+    cv::Mat bgr = region, out;
+    if (region.channels() == 1) cv::cvtColor(region, bgr, cv::COLOR_GRAY2BGR);
+    cv::Mat table(1, 256, CV_32F);
+    for (int i = 0; i < 256; ++i) table.at<float>(0, i) = lut.decode[static_cast<size_t>(i)];
+    cv::LUT(bgr, table, out);
+    return out;
+}
+
+/// Bilinear sample of the three channels of a CV_32FC3 image; false outside.
+bool bilinear3(const cv::Mat& g, double x, double y, double* v) {
+    // The bounds test on the doubles first: a NaN or huge coordinate must not reach the int cast.
+    if (!(x >= 0 && y >= 0 && x < g.cols - 1 && y < g.rows - 1)) return false;
+    const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+    const double fx = x - x0, fy = y - y0;
+    const float* r0 = g.ptr<float>(y0) + 3 * x0;
+    const float* r1 = g.ptr<float>(y0 + 1) + 3 * x0;
+    for (int c = 0; c < 3; ++c)
+        v[c] = (1 - fy) * ((1 - fx) * r0[c] + fx * r0[c + 3]) + fy * ((1 - fx) * r1[c] + fx * r1[c + 3]);
+    return true;
+}
+
+/// Sub-pixel sides of a quadrilateral segment: along each side, on profiles normal to it, the point where
+/// the blurred step is half-way in linear light. A lens blurs light and the camera encodes it through its
+/// response (cam.response) per channel, so between colours A and B (linear) its luma is F(s) = sum_c w_c
+/// enc(A_c + (B_c - A_c) s) along the step s: the crossing of luma at F(1/2) is the edge, whatever the two
+/// colours (col: linear_colours of the region, read back as levels after interpolation). A step too small in luma (a red quadrant on grey ground) is
+/// read on the colour difference (B' - Y' or R' - Y') that steps most, at its own level half-way in linear
+/// light. The crossings (undistorted) are fitted with straight lines, which intersect in the corners.
+/// q: local pixels, cyclic. Returns false when a side has too few edge points.
+bool refine_quad(const cv::Mat& col, const cv::Point2d& org, const Camera& cam, const SharpOptions& opt,
                  std::vector<cv::Point2d>& q, double& ss_px, int& n_px, double min_coverage = 0.0,
                  double max_rms_px = std::numeric_limits<double>::infinity()) {
     const double step = 0.25;
-    std::vector<double> f;
+    std::vector<double> f3, f;
     std::array<LineFit, 4> lines;
+    const ToneCurve& rc = cam.response;
+    const ToneLut lut(rc);
     for (int it = 0; it < std::max(1, opt.refine_iterations); ++it) {
         for (int i = 0; i < 4; ++i) {
             const cv::Point2d a = q[static_cast<size_t>(i)], b = q[static_cast<size_t>((i + 1) % 4)];
             const double L = cv::norm(b - a);
-            if (!(L >= 3 && L <= 2.0 * (g.cols + g.rows))) return false;  // also NaN: no side of a region in g
+            if (!(L >= 3 && L <= 2.0 * (col.cols + col.rows))) return false;  // also NaN: no side of a region in col
             // Short sides (small pads): shorter profiles, kept off the corners by less, sampled more
             // densely, so a side of ~10 px still gives enough edge points for a line.
             const double r = std::min(opt.edge_radius_px, std::max(1.5, 0.25 * L));
             const int ns = static_cast<int>(std::lround(2 * r / step)) + 1;
             const int nend = std::max(2, ns / 6);
+            f3.resize(static_cast<size_t>(3 * ns));
             f.resize(static_cast<size_t>(ns));
             const cv::Point2d d = (b - a) * (1.0 / L), n(-d.y, d.x);
             const double margin = std::min(std::max(r + 1.0, 0.08 * L), 0.3 * L);
@@ -281,15 +313,38 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
                 bool inside = true;
                 for (int k = 0; k < ns && inside; ++k) {
                     const cv::Point2d s = p + (-r + k * step) * n;
-                    f[static_cast<size_t>(k)] = bilinear(g, s.x, s.y);
-                    inside = std::isfinite(f[static_cast<size_t>(k)]);
+                    double* v = &f3[static_cast<size_t>(3 * k)];
+                    inside = bilinear3(col, s.x, s.y, v);
+                    for (int c = 0; c < 3 && inside; ++c) v[c] = lut.to_levels(v[c]);
                 }
                 if (!inside) continue;
-                double lo = 0, hi = 0;
-                for (int k = 0; k < nend; ++k) lo += f[static_cast<size_t>(k)], hi += f[static_cast<size_t>(ns - 1 - k)];
-                lo /= nend, hi /= nend;
-                if (std::abs(hi - lo) < opt.min_contrast) continue;
-                const double level = 0.5 * (lo + hi);
+                // The plateaus' colours, in levels and in linear light, and the colour half-way between in linear
+                // light, in levels.
+                constexpr double kb = 0.114, kg = 0.587, kr = 0.299;
+                double l3[3] = {0, 0, 0}, h3[3] = {0, 0, 0}, mid[3];
+                for (int c = 0; c < 3; ++c) {
+                    for (int k = 0; k < nend; ++k) l3[c] += f3[static_cast<size_t>(3 * k + c)], h3[c] += f3[static_cast<size_t>(3 * (ns - 1 - k) + c)];
+                    l3[c] /= nend, h3[c] /= nend;
+                    mid[c] = 255.0 * rc.encode(0.5 * (rc.decode(l3[c] / 255.0) + rc.decode(h3[c] / 255.0)));
+                }
+                auto luma = [&](const double* v) { return kb * v[0] + kg * v[1] + kr * v[2]; };
+                double lo = luma(l3), hi = luma(h3), level = luma(mid);
+                int ch = -1;  // -1: luma; 0 or 2: B' - Y' or R' - Y'
+                // Luma down to half the contrast a profile needs (the camera's full-resolution channel, a crossing on
+                // it good to a fraction of a pixel); below, the colour difference that steps most (4:2:0 colour is
+                // half resolution).
+                if (std::abs(hi - lo) < 0.5 * opt.min_contrast) {
+                    const double db = std::abs((h3[0] - hi) - (l3[0] - lo)), dr = std::abs((h3[2] - hi) - (l3[2] - lo));
+                    ch = db >= dr ? 0 : 2;
+                    lo = l3[ch] - lo;
+                    hi = h3[ch] - hi;
+                    level = mid[ch] - level;
+                    if (std::abs(hi - lo) < opt.min_contrast) continue;
+                }
+                for (int k = 0; k < ns; ++k) {
+                    const double* v = &f3[static_cast<size_t>(3 * k)];
+                    f[static_cast<size_t>(k)] = ch < 0 ? luma(v) : v[ch] - luma(v);
+                }
                 double best = std::numeric_limits<double>::infinity();
                 for (int k = 0; k + 1 < ns; ++k) {
                     const double f0 = f[static_cast<size_t>(k)] - level, f1 = f[static_cast<size_t>(k + 1)] - level;
@@ -319,7 +374,7 @@ bool refine_quad(const cv::Mat& g, const cv::Point2d& org, const Camera& cam, co
             q[static_cast<size_t>(i)] = cam.distort(xn) - org;
             // A refined corner far outside the work image is no corner of a region in it.
             const cv::Point2d& c = q[static_cast<size_t>(i)];
-            if (!(c.x >= -g.cols && c.y >= -g.rows && c.x <= 2.0 * g.cols && c.y <= 2.0 * g.rows)) return false;
+            if (!(c.x >= -col.cols && c.y >= -col.rows && c.x <= 2.0 * col.cols && c.y <= 2.0 * col.rows)) return false;
         }
     }
     ss_px = 0;
@@ -646,7 +701,9 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
         }
     }
 
-    // Step 6: sub-pixel sides; the measured points are the labelled corners of the segments.
+    // Step 6: sub-pixel sides, each edge where its step is half-way in linear light; the measured points are the
+    // labelled corners of the segments.
+    const cv::Mat col = opt.subpixel ? linear_colours(img(rect), ToneLut(cam.response)) : cv::Mat();
     const cv::Point2d org(rect.x, rect.y);
     double ss = 0;
     int nn = 0;
@@ -654,7 +711,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
         for (size_t c = 0; c < chosen.size(); ++c) {
             double s1 = 0;
             int n1 = 0;
-            if (!refine_quad(g, org, cam, opt, chosen[c].first, s1, n1)) {
+            if (!refine_quad(col, org, cam, opt, chosen[c].first, s1, n1)) {
                 if (c < n_required) {
                     obs.reason = "a region's sides have too few edge points";
                     return obs;
@@ -714,7 +771,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
                 std::vector<cv::Point2d> q = pred;
                 double s1 = 0;
                 int n1 = 0;
-                if (!refine_quad(g, org, cam, opt, q, s1, n1, 0.6, 0.5)) continue;
+                if (!refine_quad(col, org, cam, opt, q, s1, n1, 0.6, 0.5)) continue;
                 bool close = true;
                 for (int i = 0; i < 4; ++i) close = close && cv::norm(q[static_cast<size_t>(i)] - pred[static_cast<size_t>(i)]) <= tol;
                 if (!close) continue;
@@ -821,14 +878,13 @@ std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const
     const double t_dark = gmin + opt.dark_pct * (gmax - gmin);
     if (gmax - gmin < 2 * opt.min_contrast) return out;
     const cv::Mat mask = light ? cv::Mat(gray8 > t_light) : cv::Mat(gray8 < t_dark);
-    cv::Mat g;
-    gray8.convertTo(g, CV_32F);
+    const cv::Mat col = opt.subpixel ? linear_colours(img(rect), ToneLut(cam.response)) : cv::Mat();
     const cv::Point2d org(rect.x, rect.y);
     for (const auto& s : quad_segments(mask, light, opt, std::numeric_limits<size_t>::max())) {
         std::vector<cv::Point2d> q = s.corners;
         double ss = 0;
         int n = 0;
-        if (opt.subpixel && !refine_quad(g, org, cam, opt, q, ss, n)) continue;
+        if (opt.subpixel && !refine_quad(col, org, cam, opt, q, ss, n)) continue;
         for (auto& p : q) p += org;
         out.push_back(q);
     }

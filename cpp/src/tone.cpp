@@ -80,6 +80,11 @@ std::string ToneCurve::name() const {
     return "srgb";
 }
 
+ToneLut::ToneLut(const ToneCurve& t) {
+    for (int i = 0; i < 256; ++i) decode[static_cast<size_t>(i)] = static_cast<float>(255.0 * t.decode(i / 255.0));
+    for (int i = 0; i <= 1024; ++i) encode[static_cast<size_t>(i)] = static_cast<float>(255.0 * t.encode(i / 1024.0));
+}
+
 ToneCurve parse_tone(const std::string& text) {
     ToneCurve t;
     if (text == "srgb") return t;

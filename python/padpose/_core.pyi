@@ -114,6 +114,7 @@ class Camera:
     name: str
     def project(self, arg0: Sequence[float]) -> Sequence[float]:
         """Camera-frame point (m) to distorted pixel (u, v)."""
+    response: ToneCurve
     def scaled(self, s: float) -> Camera: ...
     def undistort(self, arg0: Sequence[float]) -> Sequence[float]:
         """Distorted pixel (u, v) to normalised undistorted (x, y)."""
@@ -138,6 +139,7 @@ class CornerOptions:
     label: bool
     max_colour_spread: float
     max_edge_rms_px: float
+    max_side_kink_px: float
     method: CornerMethod
     min_label_margin: float
     refine_iterations: int

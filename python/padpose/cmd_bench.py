@@ -104,6 +104,7 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
     from .pipeline import Pipeline
     from .sim.composite import pad_target, render_composite, tag_target
     from .sim.render import Ground, pad_truth, project_points
+    from .sim.sensor import SensorModel
     from .train.progress import Progress
 
     threads = single_thread()
@@ -141,7 +142,7 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
     rows = []
     for h, R, C, s in poses:
         ground = Ground("procedural", seed=s % 1000)
-        fx = dict(ground=ground, supersample=3, seed=s, noise_sigma=1.5, blur_sigma=0.6, jpeg_quality=90)
+        fx = dict(ground=ground, supersample=3, seed=s, sensor=SensorModel(jpeg_quality=90))
         img = render_composite(camera, R, C, pad_target(pad, seed=s), **fx)
         truth = pad_truth(camera, pad, R, C)
         tc = np.asarray(truth["corners_px"])

@@ -9,6 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "padpose/image.hpp"
+#include "padpose/tone.hpp"
 
 namespace padpose {
 
@@ -21,6 +22,10 @@ struct Camera {
     int width = 0;                          ///< image width the calibration belongs to, pixels
     int height = 0;                         ///< image height, pixels
     std::string name;                       ///< preset name or file it came from (informational)
+    ToneCurve response;                     ///< how the camera encodes linear light into its 8-bit levels (its
+                                            ///< tone curve); the corner stage undoes it before locating edges.
+                                            ///< Default sRGB: what the Raspberry Pi cameras' ISP and most
+                                            ///< webcams output
 
     /// Throws std::invalid_argument unless every value is finite and what a real camera can have: width and
     /// height 1..kMaxImageSide, fx and fy within 0.1 and 100 times the longer side and within 2x of each
@@ -41,12 +46,13 @@ struct Camera {
 };
 
 /// Reads an OpenCV FileStorage YAML/XML as written by OpenCV's calibration (camera_matrix,
-/// distortion_coefficients, image_width, image_height). Throws std::invalid_argument with the
-/// path and the missing or bad field.
+/// distortion_coefficients, image_width, image_height), plus the optional `response`: srgb (the default),
+/// gamma:G, linear, or table with `response_table` (encoded levels 0-1 at evenly spaced linear light).
+/// Throws std::invalid_argument with the path and the missing or bad field.
 Camera load_camera(const std::string& path);
 /// Writes the same format load_camera() reads.
 void save_camera(const Camera& cam, const std::string& path);
-/// Named presets: "rpi_v2_640x480" (the paper's calibrated Raspberry Pi camera v2.1, section 5.5).
+/// Named presets: "rpi_v2_640x480" (the paper's calibrated Raspberry Pi camera v2.1, section 5.5; response srgb).
 Camera camera_preset(const std::string& name);
 std::vector<std::string> camera_preset_names();
 

@@ -37,6 +37,9 @@ struct CornerOptions {
                                    ///< which moves a colour edge by up to 0.2 px with its phase on the colour grid
     double edge_chroma_reach_px = 4.5; ///< the colour differences' plateaus are read this far from an edge (luma's:
                                    ///< 2.5 px) on full-resolution patches: upsampled 4:2:0 colour ramps over ~4 px
+    double max_side_kink_px = 1.0;  ///< quadrant pads: the two halves of an outer side (two quadrants, two contrasts
+                                   ///< with the ground) may be offset by up to this (working px); a half farther off is
+                                   ///< not its side (ground texture, a same-coloured ground) and the other half is extended
 };
 
 /// What the corner stage saw. Points are distorted pixels in the full image.

@@ -1,13 +1,20 @@
 """Scenario suites of rendered frames with exact truth, and the pose/corner error metrics.
 
-A suite is a list of ``Case``: a pose, render settings and truth. ``run_case`` renders it, runs the
-pipeline on a detector-like box (the truth box with seeded jitter), and returns the errors.
+A suite is a list of ``Case``: a pose, render settings (a randomised camera, ``sensor.sample_model``:
+optics blur 0.3-1.2 px, motion blur up to 4 px, shot and read noise, the Pi camera's colour filter array,
+demosaic, sRGB curve and 4:2:0, JPEG 70-95; a cast shadow on some), a ground and truth. ``run_case``
+renders it, runs the pipeline on a detector-like box (the truth box with seeded jitter), and returns the
+errors. Grounds (``make_ground``): smooth procedural noise, real photos at their true scale
+(``render.true_scale_photos``), and busy ones at true scale: brick, gravel, tarmac with painted lines.
 Errors follow the README's definitions:
   height error   |z_est - z_true| / z_true of position_m (camera height above the pad plane);
   lateral error  |(t_x, t_y)_est - (t_x, t_y)_true| / z_true, t = pad centre in the camera frame
                  (what LANDING_TARGET carries), as a fraction of the height;
   rotation error angle of R_est^T R_true, degrees;
-  corner error   mean distance of the four corners to the truth, pixels.
+  corner error   mean distance of the four corners to the truth, pixels;
+  corner shift   each corner's signed error along its diagonal, outward positive, split by whether its
+                 quadrant is brighter than the ground beside it ("bright") or darker ("dark"): an edge
+                 located on gamma-encoded levels moves bright corners out and dark ones in.
 Every scoring call takes ``method``: ``lines`` (the default corner method), ``paper`` (the seed
 paper's Canny + Hough + Harris) or ``sharp`` (Sharp, Shakernia & Sastry: ``padpose.sharp``).
 """
@@ -20,7 +27,8 @@ import numpy as np
 
 from .. import _core
 from ..pipeline import METHODS, Pipeline
-from ..sim.render import Ground, photo_grounds, pose_from_attitude, render_frame
+from ..sim.render import Ground, pose_from_attitude, render_frame, true_scale_photos
+from ..sim.sensor import sample_model
 
 
 @dataclass
@@ -35,15 +43,15 @@ class Case:
     seed: int = 0
     render: dict = field(default_factory=dict)
     attitude_noise_deg: float | None = None  # None: no attitude given
+    ground: str | None = None  # the ground kind of this case (GROUND_KINDS); None: the caller's
 
 
 
 
 def frame_estimator(method="lines", corner_options=None):
     """The frame + box -> pose call of one method, as ``fn(img, box, camera, pad, attitude, pose_options)
-    -> FrameResult``: ``pipeline.estimate_frame`` with ``CornerOptions.method`` set (lines, paper), or
-    ``sharp.estimate_frame_sharp`` (sharp). ``corner_options``, when given, is used as it is (lines and
-    paper only). An unknown method raises ValueError."""
+    -> FrameResult``: the one ``pipeline.Pipeline`` of that method, given the box. ``corner_options``,
+    when given, is used as it is (lines and paper only). An unknown method raises ValueError."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
     copt = corner_options if method != "sharp" else None
@@ -51,10 +59,16 @@ def frame_estimator(method="lines", corner_options=None):
         camera, pad, method=method, corner_options=copt, pose_options=popt).process(img, att, box=box)
 
 
-def _sample_cases(n, seed, pad, h_range, tilt_deg, attitude_noise_deg, effects, camera):
+GROUND_KINDS = ("procedural", "photo", "brick", "gravel", "tarmac")
+GROUND_SETS = {"procedural": ("procedural",), "photo": ("photo",), "busy": ("brick", "gravel", "tarmac"),
+               "mixed": ("photo", "brick", "procedural", "gravel", "photo", "tarmac")}
+
+
+def _sample_cases(n, seed, pad, h_range, tilt_deg, attitude_noise_deg, effects, camera, grounds="mixed"):
     rng = np.random.default_rng(seed)
     cases = []
     padm = _core.pad_preset(pad)
+    kinds = GROUND_SETS[grounds]
     tries = 0
     while len(cases) < n and tries < 50 * n:
         tries += 1
@@ -72,37 +86,65 @@ def _sample_cases(n, seed, pad, h_range, tilt_deg, attitude_noise_deg, effects, 
             continue
         render = {}
         if effects:
-            render = dict(blur_sigma=float(rng.uniform(0.3, 0.9)), noise_sigma=float(rng.uniform(1, 3)),
-                          jpeg_quality=int(rng.integers(75, 95)), exposure=float(rng.uniform(0.8, 1.15)),
-                          white_balance=tuple(rng.uniform(0.92, 1.08, 3)), vignette=float(rng.uniform(0, 0.25)))
-        cases.append(Case(h, x, y, yaw, pitch, roll, pad, int(rng.integers(1 << 30)), render, attitude_noise_deg))
+            render = {"sensor": sample_model(rng)}
+            if rng.random() < 0.3:  # a cast shadow across the pad: skylight only, its edge blurred by the sun's disc
+                ext = max(padm.width_m, padm.height_m) / 2
+                render["shadow"] = (float(rng.uniform(0.4, 0.7)), float(rng.uniform(-0.6, 0.6) * ext),
+                                    float(rng.uniform(0, 360)), float(rng.uniform(0.01, 0.08)))
+        cases.append(Case(h, x, y, yaw, pitch, roll, pad, int(rng.integers(1 << 30)), render, attitude_noise_deg,
+                          kinds[len(cases) % len(kinds)]))
     return cases
 
 
-def full_suite(n, seed=1, camera=None, effects=True):
+def full_suite(n, seed=1, camera=None, effects=True, grounds="mixed"):
     """The full pad at 2-30 m, any yaw, roll and pitch within 15 deg, no attitude."""
     camera = camera or _core.camera_preset("rpi_v2_640x480")
-    return _sample_cases(n, seed, "paper", (2.0, 30.0), 15.0, None, effects, camera)
+    return _sample_cases(n, seed, "paper", (2.0, 30.0), 15.0, None, effects, camera, grounds)
 
 
-def quarter_suite(n, seed=2, camera=None, effects=True, attitude_noise_deg=0.5):
+def quarter_suite(n, seed=2, camera=None, effects=True, attitude_noise_deg=0.5, grounds="mixed"):
     """The paper's quarter pad at 6.65-16.1 m with the attitude given (0.5 deg noise)."""
     camera = camera or _core.camera_preset("rpi_v2_640x480")
-    return _sample_cases(n, seed, "paper_quarter", (6.65, 16.1), 15.0, attitude_noise_deg, effects, camera)
+    return _sample_cases(n, seed, "paper_quarter", (6.65, 16.1), 15.0, attitude_noise_deg, effects, camera, grounds)
+
+
+_PHOTOS: dict = {}
+
+
+def suite_photos(limit=48):
+    """The true-scale ground photos the suites draw from (cached; empty without ../shared/data)."""
+    if limit not in _PHOTOS:
+        _PHOTOS[limit] = true_scale_photos(limit=limit)
+    return _PHOTOS[limit]
 
 
 def make_ground(kind, seed, photos=None):
-    if kind == "photo" and photos:
-        return Ground("photo", seed=seed, photo=photos[seed % len(photos)], metres_per_texel=0.004 + 0.004 * (seed % 3))
+    """The ground of a case: kind one of GROUND_KINDS ("photo" falls back to "brick" without photos; photos:
+    a true_scale_photos list, default suite_photos()). Busy textures are turned by a seeded angle, a quarter
+    of them not at all (a course or a painted line along the pad's sides)."""
+    rng = np.random.default_rng(seed)
+    angle = 0.0 if rng.random() < 0.25 else float(rng.uniform(0, 180))
+    offset = tuple(float(v) for v in rng.uniform(-1, 1, 2))
+    if kind == "photo":
+        photos = suite_photos() if photos is None else photos
+        if photos:
+            name, img, mpt = photos[seed % len(photos)]
+            return Ground("photo", seed=seed, photo=img, metres_per_texel=mpt, angle_deg=float(rng.uniform(0, 360)),
+                          offset_m=offset)
+        kind = "brick"
+    if kind in ("brick", "gravel", "tarmac"):
+        return Ground(kind, seed=seed, angle_deg=angle, offset_m=offset)
     return Ground("procedural", seed=seed)
 
 
-def run_case(case: Case, camera=None, ground="procedural", photos=None, supersample=3, box_jitter=0.05,
+def run_case(case: Case, camera=None, ground=None, photos=None, supersample=3, box_jitter=0.05,
              corner_options=None, pose_options=None, method="lines"):
+    """Renders a case (on its own ground kind, or ``ground`` when given) and scores it (``score_frame``)."""
     camera = camera or _core.camera_preset("rpi_v2_640x480")
     pad = _core.pad_preset(case.pad)
     R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
-    img, truth = render_frame(camera, pad, R, C, ground=make_ground(ground, case.seed, photos), supersample=supersample,
+    kind = ground or case.ground or "procedural"
+    img, truth = render_frame(camera, pad, R, C, ground=make_ground(kind, case.seed, photos), supersample=supersample,
                               seed=case.seed, **case.render)
     out, _ = score_frame(case, img, truth, pad, R, C, camera, box_jitter, corner_options, pose_options, method)
     return out
@@ -116,7 +158,8 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
     same box and attitude. Returns (scores dict, FrameResult or None)."""
     estimate = frame_estimator(method, corner_options)
     base = {"height": case.height, "yaw_deg": math.degrees(case.yaw), "pad_px": truth["pad_px"],
-            "attitude": case.attitude_noise_deg is not None}
+            "attitude": case.attitude_noise_deg is not None, "ground": case.ground,
+            "shadow": "shadow" in case.render}
     if truth.get("bbox") is None or not truth.get("visible"):
         return {**base, "found": False, "reason": "pad not fully in view", "ms": {}}, None
     rng = np.random.default_rng(case.seed + 7)
@@ -135,7 +178,10 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
     if not res.found:
         return out, res
     tc = np.asarray(truth["corners_px"])
-    out["corner_err_px"] = float(np.mean(np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1)))
+    ec = np.linalg.norm(np.asarray(res.observation.corners) - tc, axis=1)
+    out["corner_err_px"] = float(np.mean(ec))
+    out["corner_errs_px"] = ec.tolist()
+    out["corner_shift"] = corner_shifts(img, truth, np.asarray(res.observation.corners))
     p = res.pose
     pos = np.asarray(p.position_m)
     C = np.asarray(C, float)
@@ -154,26 +200,81 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
     return out, res
 
 
+def corner_shifts(img, truth, corners):
+    """Each corner's signed error along its diagonal (outward positive, px) with whether its quadrant is
+    brighter than the ground just outside it: [(shift, bright bool)]. The brightness is the frame's luma
+    1.5-3.5 px inside and outside the corner along the diagonal."""
+    tc = np.asarray(truth["corners_px"], float)
+    centre = np.asarray(truth["points_px"], float)[4]
+    g = img.astype(float) @ np.array([0.114, 0.587, 0.299]) if img.ndim == 3 else img.astype(float)
+    out = []
+    for k in range(4):
+        d = tc[k] - centre
+        d /= np.linalg.norm(d)
+
+        def luma(t):
+            vals = []
+            for s_ in t:
+                u, v = tc[k] + s_ * d
+                iu, iv = int(round(u)), int(round(v))
+                if 0 <= iu < g.shape[1] and 0 <= iv < g.shape[0]:
+                    vals.append(g[iv, iu])
+            return float(np.mean(vals)) if vals else float("nan")
+        inside, outside = luma((-1.5, -2.5, -3.5)), luma((1.5, 2.5, 3.5))
+        out.append((float((corners[k] - tc[k]) @ d), bool(inside > outside)))
+    return out
+
+
 def summarise(results):
     ok = [r for r in results if r["found"]]
     def stat(key, q):
         v = [r[key] for r in ok]
         return float(np.percentile(v, q)) if v else float("nan")
+    allc = [e for r in ok for e in r.get("corner_errs_px", [])]
+    shifts = [s_ for r in ok for s_ in r.get("corner_shift", [])]
+    bright = [v for v, b in shifts if b]
+    dark = [v for v, b in shifts if not b]
+    nan = float("nan")
     return {
         "n": len(results), "found": len(ok), "found_rate": len(ok) / max(1, len(results)),
         "height_med": stat("height_err", 50), "height_p95": stat("height_err", 95),
         "lateral_med": stat("lateral_err", 50), "lateral_pad_med": stat("lateral_pad_err", 50),
-        "rot_med_deg": stat("rot_err_deg", 50), "corner_mean_px": float(np.mean([r["corner_err_px"] for r in ok])) if ok else float("nan"),
+        "rot_med_deg": stat("rot_err_deg", 50), "corner_mean_px": float(np.mean([r["corner_err_px"] for r in ok])) if ok else nan,
+        "corner_p95_px": float(np.percentile(allc, 95)) if allc else nan,
+        "corner_max_px": float(np.max(allc)) if allc else nan,
+        "shift_bright_px": float(np.mean(bright)) if bright else nan,
+        "shift_dark_px": float(np.mean(dark)) if dark else nan,
+        "systematic_px": float(np.mean(bright) - np.mean(dark)) if bright and dark else nan,
     }
 
 
-__all__ = ["Case", "METHODS", "frame_estimator", "full_suite", "quarter_suite", "run_case", "summarise", "photo_grounds"]
+def by_group(results, key):
+    """summarise() of the results split by a function of each result: {group: summary}."""
+    groups: dict = {}
+    for r in results:
+        groups.setdefault(key(r), []).append(r)
+    return {g: summarise(v) for g, v in sorted(groups.items(), key=lambda kv: str(kv[0]))}
+
+
+SIZE_BINS = ((0, 30), (30, 60), (60, 120), (120, 10000))
+
+
+def size_bin(r):
+    """The pad-size bin (px across) of a result, e.g. '30-60 px'."""
+    for lo, hi in SIZE_BINS:
+        if lo <= r["pad_px"] < hi:
+            return f"{lo}-{hi} px" if hi < 10000 else f">= {lo} px"
+    return "?"
+
+
+__all__ = ["Case", "GROUND_KINDS", "METHODS", "by_group", "corner_shifts", "frame_estimator", "full_suite", "make_ground",
+           "quarter_suite", "run_case", "size_bin", "summarise", "suite_photos"]
 
 
 def main(argv=None):
-    """Prints the core's accuracy on the two suites the tests assert (a benchmark, not a test):
-    python -m padpose.eval.suites [--method lines|paper|sharp] [--n-full 40] [--n-quarter 24] [--seed-full 101]
-    [--seed-quarter 102]"""
+    """Prints the core's accuracy on the two suites the tests assert (a benchmark, not a test), overall, by
+    ground and by pad size: python -m padpose.eval.suites [--method lines|paper|sharp] [--n-full 40]
+    [--n-quarter 24] [--seed-full 101] [--seed-quarter 102] [--grounds mixed|procedural|photo|busy] [--json]"""
     import argparse
     import json
 
@@ -183,25 +284,41 @@ def main(argv=None):
     ap.add_argument("--n-quarter", type=int, default=24)
     ap.add_argument("--seed-full", type=int, default=101)
     ap.add_argument("--seed-quarter", type=int, default=102)
-    ap.add_argument("--supersample", type=int, default=4)
-    ap.add_argument("--ground", choices=["procedural", "photo"], default="procedural",
-                    help="procedural (what the tests assert) or real photos from ../shared/data")
+    ap.add_argument("--supersample", type=int, default=3)
+    ap.add_argument("--grounds", choices=sorted(GROUND_SETS), default="mixed",
+                    help="mixed (photos at true scale, brick, gravel, tarmac, procedural: what the tests assert), or one set")
+    ap.add_argument("--json", action="store_true", help="one JSON object per suite")
     a = ap.parse_args(argv)
-    photos = photo_grounds(limit=12) if a.ground == "photo" else []
-    if a.ground == "photo" and not photos:
-        raise SystemExit("no ground photos: ../shared/data (or $PADPOSE_DATA) is absent")
-    ground = a.ground
     out = {}
-    for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full)),
-                        ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter))):
-        res = [run_case(c, ground=ground, photos=photos, supersample=a.supersample, method=a.method) for c in cases]
-        s = summarise(res)
-        errs = [r["corner_err_px"] for r in res if r["found"] and r["pad_px"] >= 20]
-        s["corner_median_px"] = float(np.median(errs)) if errs else float("nan")
-        s["ms_corners_median"] = float(np.median([r["ms"].get("corners", np.nan) for r in res if r["found"]]))
-        out[name] = {"method": a.method, **{k: round(v, 4) if isinstance(v, float) else v for k, v in s.items()}}
-        print(name, json.dumps(out[name]), flush=True)
+    for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full, grounds=a.grounds)),
+                        ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter, grounds=a.grounds))):
+        res = [run_case(c, supersample=a.supersample, method=a.method) for c in cases]
+        rnd = lambda d: {k: round(v, 4) if isinstance(v, float) else v for k, v in d.items()}  # noqa: E731
+        s_ = {"method": a.method, **rnd(summarise(res)),
+              "by_ground": {g: rnd(v) for g, v in by_group(res, lambda r: r["ground"]).items()},
+              "by_size": {g: rnd(v) for g, v in by_group(res, size_bin).items()}}
+        s_["ms_corners_median"] = round(float(np.median([r["ms"].get("corners", np.nan) for r in res if r["found"]])), 3)
+        out[name] = s_
+        if a.json:
+            print(name, json.dumps(s_), flush=True)
+        else:
+            print(format_summary(name, s_), flush=True)
     return 0
+
+
+def format_summary(name, s):
+    """A markdown table of one suite's summary: overall, by ground, by pad size."""
+    head = ("| set | frames | found | corner mean / p95 / max px | bright / dark shift px | height med / p95 | "
+            "lateral med | rotation med |\n|---|---:|---:|---:|---:|---:|---:|---:|")
+    def row(label, v):
+        return (f"| {label} | {v['n']} | {100 * v['found_rate']:.0f} % | {v['corner_mean_px']:.3f} / {v['corner_p95_px']:.2f} / "
+                f"{v['corner_max_px']:.2f} | {v['shift_bright_px']:+.3f} / {v['shift_dark_px']:+.3f} | "
+                f"{100 * v['height_med']:.2f} % / {100 * v['height_p95']:.2f} % | {100 * v['lateral_med']:.2f} % | "
+                f"{v['rot_med_deg']:.2f} deg |")
+    lines = [f"### {name}", "", head, row("all", s)]
+    lines += [row(f"ground {g}", v) for g, v in s["by_ground"].items()]
+    lines += [row(f"pad {g}", v) for g, v in s["by_size"].items()]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -5,30 +5,33 @@ its exact sub-pixel coverage. Rays, distortion and truth are ``padpose.sim.rende
 edges land exactly where ``pad_truth`` says; only the ground texture loses its anti-aliasing.
 
 A target is a function ``colour_at(X, Y) -> (inside bool array, BGR float array)`` over pad-frame
-coordinates (metres) plus its half extents, e.g. ``pad_target(pad)`` or ``tag_target(...)``.
+coordinates (metres) plus its half extents, e.g. ``pad_target(pad)`` or ``tag_target(...)``; the colours
+are linear-light reflectances (1.0 = white), blended as light is. The camera (``sensor.expose``) comes last.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .. import _core
-from .render import Ground, apply_camera_effects, project_points, rays_for, render_frame
+from .render import Ground, _effects_model, project_points, rays_for, render_radiance, shadow_factor
+from .sensor import SensorModel, expose, srgb_to_linear
 
 
 def pad_target(pad, colour_jitter=12.0, seed=0):
-    """The quadrant pad (or a plain white rectangle) as a target."""
+    """The quadrant pad (or a plain white rectangle) as a target; colour_jitter in sRGB levels."""
     W, H = pad.width_m / 2, pad.height_m / 2
     rng = np.random.default_rng(seed)
     if pad.has_quadrants():
         refs = np.array([np.asarray(_core.colour_bgr(c)) for c in pad.quadrants], float)
-        refs = np.clip(refs + rng.uniform(-colour_jitter, colour_jitter, refs.shape), 0, 255)
+        refs = srgb_to_linear(np.clip(refs + rng.uniform(-colour_jitter, colour_jitter, refs.shape), 0, 255))
     else:
         refs = None
+    white = float(srgb_to_linear(235.0))
 
     def colour_at(X, Y):
         inside = (np.abs(X) <= W) & (np.abs(Y) <= H)
         if refs is None:
-            return inside, np.full(X.shape + (3,), 235.0)
+            return inside, np.full(X.shape + (3,), white)
         q = np.where(Y > 0, 0, 2) + np.where(X > 0, 1, 0)  # TL TR BL BR
         return inside, refs[q]
 
@@ -37,8 +40,9 @@ def pad_target(pad, colour_jitter=12.0, seed=0):
 
 def tag_target(bits, cell_m, dark=30.0, light=230.0):
     """A square binary marker: ``bits`` is an N x N bool grid (True = light), row 0 at the top (+y),
-    column 0 at the left (-x); each cell ``cell_m`` metres."""
+    column 0 at the left (-x); each cell ``cell_m`` metres; dark and light in sRGB levels."""
     bits = np.asarray(bits, bool)
+    dark, light = float(srgb_to_linear(dark)), float(srgb_to_linear(light))
     n = bits.shape[0]
     half = n * cell_m / 2
 
@@ -74,14 +78,27 @@ def target_box(camera, R_pad_cam, position_m, half, margin=2):
 
 def render_composite(camera, R_pad_cam, position_m, target, *, ground: Ground | None = None, supersample=3, seed=0,
                      blur_sigma=0.0, motion_blur_px=0.0, motion_angle_deg=0.0, noise_sigma=0.0, jpeg_quality=None,
-                     exposure=1.0, white_balance=(1.0, 1.0, 1.0), vignette=0.0, shadow=None):
-    """Renders the ground plus ``target`` (a ``(colour_at, half)`` pair). Returns the BGR image; get the
-    truth from ``render.pad_truth`` (the pad) or ``project_points`` (any target's corners)."""
+                     exposure=1.0, white_balance=(1.0, 1.0, 1.0), vignette=0.0, shadow=None,
+                     sensor: SensorModel | None = None):
+    """Renders the ground plus ``target`` (a ``(colour_at, half)`` pair) through the camera: ``sensor``, or
+    the effect keywords as in ``render.render_frame``. Returns the BGR image; get the truth from
+    ``render.pad_truth`` (the pad) or ``project_points`` (any target's corners)."""
+    model = _effects_model(sensor, dict(blur_sigma=blur_sigma, motion_blur_px=motion_blur_px,
+                                        motion_angle_deg=motion_angle_deg, noise_sigma=noise_sigma,
+                                        jpeg_quality=jpeg_quality, exposure=exposure, white_balance=white_balance,
+                                        vignette=vignette))
+    return expose(composite_radiance(camera, R_pad_cam, position_m, target, ground=ground, supersample=supersample,
+                                     seed=seed, shadow=shadow), model, seed + 1)
+
+
+def composite_radiance(camera, R_pad_cam, position_m, target, *, ground: Ground | None = None, supersample=3, seed=0,
+                       shadow=None):
+    """The linear-light radiance (H x W x 3 float32 BGR) of the ground plus ``target``, before the camera."""
     colour_at, half = target
     R = np.asarray(R_pad_cam, float)
     C = np.asarray(position_m, float)
-    base, _ = render_frame(camera, _core.pad_preset("paper"), R, C, ground=ground or Ground(seed=seed), supersample=1,
-                           seed=seed, draw_pad=False, shadow=shadow)
+    base, _ = render_radiance(camera, _core.pad_preset("paper"), R, C, ground=ground or Ground(seed=seed), supersample=1,
+                              seed=seed, draw_pad=False, shadow=shadow)
     img = base.astype(np.float64)
     win = target_box(camera, R, C, half)
     if win is not None:
@@ -96,18 +113,13 @@ def render_composite(camera, R_pad_cam, position_m, target, *, ground: Ground | 
         Y = C[1] + lam * d[..., 1]
         inside, col = colour_at(X, Y)
         inside &= hit
-        if shadow is not None:  # the same straight-edged shadow render_frame casts, over the target too
-            strength, offset, angle = shadow
-            a = np.deg2rad(angle)
-            col = np.where(((np.cos(a) * X + np.sin(a) * Y) > offset)[..., None], col * (1.0 - strength), col)
+        if shadow is not None:  # the same shadow render_radiance casts, over the target too
+            col = col * shadow_factor(shadow, X, Y)[..., None]
         cover = inside.mean(axis=(2, 3))
         tcol = (col * inside[..., None]).sum(axis=(2, 3)) / np.maximum(inside.sum(axis=(2, 3)), 1)[..., None]
         patch = img[y0:y1, x0:x1]
         img[y0:y1, x0:x1] = patch * (1 - cover[..., None]) + tcol * cover[..., None]
-    return apply_camera_effects(img, camera, np.random.default_rng(seed + 1), exposure=exposure,
-                                white_balance=white_balance, vignette=vignette, blur_sigma=blur_sigma,
-                                motion_blur_px=motion_blur_px, motion_angle_deg=motion_angle_deg,
-                                noise_sigma=noise_sigma, jpeg_quality=jpeg_quality)
+    return np.ascontiguousarray(img, dtype=np.float32)
 
 
-__all__ = ["pad_target", "tag_target", "target_box", "render_composite"]
+__all__ = ["pad_target", "tag_target", "target_box", "render_composite", "composite_radiance"]

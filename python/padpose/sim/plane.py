@@ -121,9 +121,9 @@ class PlaneCamera:
     def __init__(self, camera, scene: PlaneScene, supersample: int = 1, lod_bias: float = LOD_BIAS):
         """``supersample`` 1 and ``lod_bias`` -1.5 (levels 2.8x finer than the footprint): on 12 views at
         3-25 m (procedural ground, a texture averaged in encoded levels and a 0.5 px blur after it, the
-        geometry alone) the corner stage is 0.064 px from the truth, against 0.032 px at supersample 2 and
+        geometry alone; in linear light with the blur before the sRGB curve, 0.032 px) the corner stage is 0.064 px from the truth, against 0.032 px at supersample 2 and
         0.027 px for ``render_composite``'s 3 x 3 supersampling, in a third of supersample 2's time (16 against
-        56 ms of CPU a 640 x 480 frame; tests/test_sitl.py asserts below 0.1 px)."""
+        56 ms of CPU a 640 x 480 frame; tests/test_sitl.py asserts the linear-light mean below 0.05 px)."""
         self.camera = camera
         self.scene = scene
         self.renderer = _core.PlaneRenderer(camera, supersample)

@@ -173,9 +173,12 @@ _SRGB_SLOPE_20 = 1.055 / 2.4 * 0.2 ** (1 / 2.4 - 1)
 
 def model_from_effects(*, blur_sigma=0.0, motion_blur_px=0.0, motion_angle_deg=0.0, noise_sigma=0.0, jpeg_quality=None,
                        exposure=1.0, white_balance=(1.0, 1.0, 1.0), vignette=0.0) -> SensorModel:
-    """The renderers' effect keywords as a ``SensorModel`` (the Pi camera's CFA, demosaic, tone curve and
-    4:2:0 otherwise): ``noise_sigma`` (8-bit levels) becomes the shot noise that gives that many levels at
-    20 % grey after the sRGB curve (0: no noise); motion below 1 px is none, as before."""
+    """The renderers' effect keywords as a ``SensorModel``: those effects and no others, in the camera's
+    order. Blur and motion blur act on linear light, then the sRGB curve; colour stays at full resolution
+    unless ``jpeg_quality`` is given (JPEG is 4:2:0), and there is no colour filter array (the keywords never
+    had one; ``SensorModel()`` is the whole Pi camera). ``noise_sigma`` (8-bit levels) becomes the shot
+    noise that gives that many levels at 20 % grey after the sRGB curve (0: no noise); motion below 1 px is
+    none, as before."""
     if noise_sigma and noise_sigma > 0:
         fw = 0.2 * (255.0 * _SRGB_SLOPE_20 / float(noise_sigma)) ** 2
         noise = dict(full_well_e=fw, read_noise_e=0.0)
@@ -183,8 +186,9 @@ def model_from_effects(*, blur_sigma=0.0, motion_blur_px=0.0, motion_angle_deg=0
         noise = dict(full_well_e=math.inf, read_noise_e=0.0)
     return SensorModel(blur_sigma_px=float(blur_sigma), motion_blur_px=float(motion_blur_px) if motion_blur_px >= 1 else 0.0,
                        motion_angle_deg=float(motion_angle_deg), exposure=float(exposure),
-                       white_balance=tuple(float(v) for v in white_balance), vignette=float(vignette),
-                       jpeg_quality=int(jpeg_quality) if jpeg_quality else None, **noise)
+                       white_balance=tuple(float(v) for v in white_balance), vignette=float(vignette), bayer="none",
+                       chroma="420" if jpeg_quality else "444", jpeg_quality=int(jpeg_quality) if jpeg_quality else None,
+                       **noise)
 
 
 __all__ = ["SensorModel", "SAMPLE_RANGES", "expose", "linear_to_srgb", "model_from_effects", "sample_model",

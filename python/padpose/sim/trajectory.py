@@ -19,6 +19,7 @@ The motion model (all seeded):
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -123,10 +124,12 @@ def _truth_record(state: DescentState, truth: dict) -> dict:
 
 
 def render_descent(states, camera=None, pad=None, *, ground=None, supersample=3, noise_sigma=1.5, blur_sigma=0.5,
-                   jpeg_quality=None, exposure_s=1.0 / 250, fast=True):
+                   jpeg_quality=None, exposure_s=1.0 / 250, fast=True, sensor=None):
     """Yields ``(image, truth record)`` for each state. Motion blur follows the pad centre's image speed
     times the exposure time. ``fast``: ``composite.render_composite`` (ground at one sample per pixel,
-    the pad supersampled) instead of ``render.render_frame`` (everything supersampled)."""
+    the pad supersampled) instead of ``render.render_frame`` (everything supersampled). ``sensor``: the
+    camera's ``SensorModel`` (its motion blur set per frame); without it, noise_sigma, blur_sigma and
+    jpeg_quality in the camera's order (``sensor.model_from_effects``)."""
     camera = camera or _core.camera_preset("rpi_v2_640x480")
     pad = pad or _core.pad_preset("paper")
     ground = ground or Ground("procedural", seed=7)
@@ -142,8 +145,12 @@ def render_descent(states, camera=None, pad=None, *, ground=None, supersample=3,
             mb_len = float(np.hypot(*d))
             mb_ang = math.degrees(math.atan2(d[1], d[0]))
         prev_c, prev_t = c, st.t
-        fx = dict(seed=1000 + st.index, noise_sigma=noise_sigma, blur_sigma=blur_sigma,
-                  motion_blur_px=mb_len if mb_len >= 1 else 0.0, motion_angle_deg=mb_ang, jpeg_quality=jpeg_quality)
+        if sensor is not None:
+            fx = dict(seed=1000 + st.index, sensor=dataclasses.replace(sensor, motion_blur_px=mb_len,
+                                                                       motion_angle_deg=mb_ang))
+        else:
+            fx = dict(seed=1000 + st.index, noise_sigma=noise_sigma, blur_sigma=blur_sigma,
+                      motion_blur_px=mb_len if mb_len >= 1 else 0.0, motion_angle_deg=mb_ang, jpeg_quality=jpeg_quality)
         if fast:
             img = render_composite(camera, st.R_pad_cam, st.position_m, pad_target(pad, seed=st.index), ground=ground,
                                    supersample=supersample, **fx)
