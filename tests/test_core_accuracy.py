@@ -5,110 +5,176 @@ The renders (``padpose.eval.suites``) form the camera's image in the order physi
 camera's colour filter array and demosaic, shot and read noise, the sRGB curve, 4:2:0 and JPEG 70-95, a
 cast shadow on 30 % of the frames; grounds mixed: real photos at their true scale (../shared/data; brick in
 their place when absent), brick, gravel, tarmac with painted lines, procedural. Seeds the tuning never saw
-(101, 102; the tuning used 5 and 6). Each box is the truth box with every edge moved by up to 5 %.
+(101, 102; the tuning used 5 and 6). Every frame is scored twice: given the truth box, and given the truth
+box with every edge moved by up to 5 % (what a detector gives).
 
 A target the core does not meet yet is asserted as it stands in the issue and marked xfail (strict: the
-day it passes, the mark must go), with the figure measured on these frames in its reason; beside it a
-regression bound at about what the core reaches now, so a step back fails.
+day it passes, the mark must go), with the figure measured on these frames in its reason; beside it a bound
+at what the core reaches now (a step back fails), named ``..._as_reached``. The figures in the comments are
+those of ``python -m padpose.eval.suites --json --box-jitter 0`` and ``--box-jitter 0.05``.
 The suites take minutes to render: marked slow (`make test-slow`, which CI runs after `make test`).
 """
 
 import numpy as np
 import pytest
 
-from padpose.eval.suites import full_suite, quarter_suite, run_case, summarise
+from padpose.eval.suites import full_suite, quarter_suite, run_case_boxes, summarise
 
 pytestmark = pytest.mark.slow
 
 SS = 3  # supersamples per pixel side
+BOXES = {"truth": 0.0, "jitter": 0.05}  # box_jitter of each scoring
 
 
 @pytest.fixture(scope="module")
-def full_results():
-    return [run_case(c, supersample=SS) for c in full_suite(40, seed=101)]
+def full_by_box():
+    res = [run_case_boxes(c, tuple(BOXES.values()), supersample=SS) for c in full_suite(40, seed=101)]
+    return {name: [r[k] for r in res] for k, name in enumerate(BOXES)}
 
 
 @pytest.fixture(scope="module")
-def quarter_results():
-    return [run_case(c, supersample=SS) for c in quarter_suite(24, seed=102)]
+def quarter_by_box():
+    res = [run_case_boxes(c, tuple(BOXES.values()), supersample=SS) for c in quarter_suite(24, seed=102)]
+    return {name: [r[k] for r in res] for k, name in enumerate(BOXES)}
 
 
 @pytest.fixture(scope="module")
-def full(full_results):
-    return summarise(full_results)
+def full_results(full_by_box):
+    return full_by_box["jitter"]
 
 
 @pytest.fixture(scope="module")
-def quarter(quarter_results):
-    return summarise(quarter_results)
+def full(full_by_box):
+    return summarise(full_by_box["jitter"])
+
+
+@pytest.fixture(scope="module")
+def full_truth(full_by_box):
+    return summarise(full_by_box["truth"])
+
+
+@pytest.fixture(scope="module")
+def quarter(quarter_by_box):
+    return summarise(quarter_by_box["jitter"])
+
+
+@pytest.fixture(scope="module")
+def quarter_truth(quarter_by_box):
+    return summarise(quarter_by_box["truth"])
 
 
 # ----------------------------------------------------------------------------- the issue's targets
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 97.5 % (39 of 40): a 36 px pad on a photo ground, edges not found")
+def test_full_pad_found_99_percent_given_the_truth_box(full_truth):
+    assert full_truth["found_rate"] >= 0.99  # measured 40 of 40
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 97.5 % (39 of 40): a 37 px pad at 28 m on a "
+                          "photo of white dots under blur 1.1 px, pad edges not found around the outline (given the "
+                          "truth box, an outline turned by 30 deg is found there)")
 def test_full_pad_found_99_percent(full_results, full):
     assert full["found_rate"] >= 0.99, [r["reason"] for r in full_results if not r["found"]]
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured mean 0.48 px, p95 1.30 px, max 3.5 px (procedural "
-                          "ground 0.20 px; brick, gravel, tarmac, photos 0.5-0.6 px)")
-def test_full_pad_corner_error_targets(full):
-    assert full["corner_mean_px"] <= 0.25
-    assert full["corner_p95_px"] <= 0.6
-    assert full["corner_max_px"] <= 2.0
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured mean 0.48 / 0.71 px, p95 1.30 / 1.82 px, max 3.5 / "
+                          "12.4 px (5 % jitter / truth box; procedural ground 0.20 px, brick, gravel, tarmac, photos "
+                          "0.4-1.2 px; the 12.4 px: a 37 px pad at 28 m on a photo of white dots, an outline turned "
+                          "by 30 deg)")
+@pytest.mark.parametrize("box", BOXES)
+def test_full_pad_corner_error_targets(full_by_box, box):
+    s = summarise(full_by_box[box])
+    assert s["corner_mean_px"] <= 0.25
+    assert s["corner_p95_px"] <= 0.6
+    assert s["corner_max_px"] <= 2.0
 
 
-def test_full_pad_height_median_target(full):
-    assert full["height_med"] <= 0.005  # measured 0.38 %
+@pytest.mark.parametrize("box", BOXES)
+def test_full_pad_height_median_target(full_by_box, box):
+    assert summarise(full_by_box[box])["height_med"] <= 0.005  # measured 0.48 % (truth box), 0.38 % (jitter)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured p95 2.25 %")
-def test_full_pad_height_p95_target(full):
-    assert full["height_p95"] <= 0.02
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured p95 3.32 % (truth box), 2.25 % (jitter)")
+@pytest.mark.parametrize("box", BOXES)
+def test_full_pad_height_p95_target(full_by_box, box):
+    assert summarise(full_by_box[box])["height_p95"] <= 0.02
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured median 2.44 deg (no attitude; 30-60 px pads on busy ground)")
-def test_full_pad_rotation_target(full):
-    assert full["rot_med_deg"] <= 1.0
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured median 2.33 deg (truth box), 2.44 deg (jitter): "
+                          "no attitude, 30-60 px pads on busy ground")
+@pytest.mark.parametrize("box", BOXES)
+def test_full_pad_rotation_target(full_by_box, box):
+    assert summarise(full_by_box[box])["rot_med_deg"] <= 1.0
 
 
-def test_full_pad_lateral_target(full):
-    assert full["lateral_med"] <= 0.015  # the pad's x, y in the camera frame / height (LANDING_TARGET)
+@pytest.mark.parametrize("box", BOXES)
+def test_full_pad_lateral_target(full_by_box, box):
+    # the pad's x, y in the camera frame / height (LANDING_TARGET): measured 0.06 % both ways
+    assert summarise(full_by_box[box])["lateral_med"] <= 0.015
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured +0.12 px bright against -0.05 px dark: 0.17 px")
-def test_bright_and_dark_corners_are_not_moved_apart(full):
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured bright +0.048 / dark +0.117 px: -0.069 px (truth "
+                          "box); +0.120 / -0.048 px: +0.168 px (jitter)")
+@pytest.mark.parametrize("box", BOXES)
+def test_bright_and_dark_corners_are_not_moved_apart(full_by_box, box):
     # Each corner's signed shift along its diagonal (outward +), bright-on-dark against dark-on-bright.
-    assert abs(full["systematic_px"]) <= 0.05
+    assert abs(summarise(full_by_box[box])["systematic_px"]) <= 0.05
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 50 % (12 of 24): 9-31 px pads under blur, motion up to 4 px "
-                          "and JPEG 70; refused as edges not found or a pose that does not fit")
-def test_quarter_pad_found_97_percent(quarter):
-    assert quarter["found_rate"] >= 0.97
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 54 % (13 of 24, truth box), 50 % (12 of 24, "
+                          "jitter): 12-23 px pads under blur, motion up to 4 px and JPEG 70, none on tarmac; refused "
+                          "as pad edges not found (5), a pose that does not fit the points (4) or the outline "
+                          "(2), quadrants not uniform colours (2)")
+@pytest.mark.parametrize("box", BOXES)
+def test_quarter_pad_found_97_percent(quarter_by_box, box):
+    assert summarise(quarter_by_box[box])["found_rate"] >= 0.97
 
 
-def test_quarter_pad_with_attitude_height_and_lateral(quarter):
-    assert quarter["found"] >= 12
-    assert quarter["height_med"] <= 0.015
-    assert quarter["lateral_med"] <= 0.02
+@pytest.mark.parametrize("box", BOXES)
+def test_quarter_pad_with_attitude_height_and_lateral_targets(quarter_by_box, box):
+    # measured height median 1.17 % / 1.01 %, lateral 0.30 % / 0.21 % (truth box / jitter)
+    s = summarise(quarter_by_box[box])
+    assert s["height_med"] <= 0.015
+    assert s["lateral_med"] <= 0.02
 
 
-# ----------------------------------------------------------------------------- regression bounds (today's level)
-def test_full_pad_regression_bounds(full):
-    """About what the core reaches on these frames now (found 97.5 %, corners 0.48 px, bright +0.12 / dark
-    -0.05 px, height 0.38 % / 2.25 %, rotation 2.44 deg); the corner stage before it worked in linear light
-    gave 82 %, 0.87 px, +0.57 / -0.47 px, 1.18 % / 8.4 %, 6.3 deg on the same frames."""
-    assert full["found_rate"] >= 0.95
-    assert full["corner_mean_px"] <= 0.6
-    assert abs(full["systematic_px"]) <= 0.3
-    assert full["height_p95"] <= 0.04
-    assert full["rot_med_deg"] <= 3.5
+# ----------------------------------------------------------------------------- as reached (a step back fails)
+def test_full_pad_as_reached_with_box_jitter(full):
+    """Measured: found 39 of 40, corners mean 0.478 / p95 1.30 / max 3.48 px, bright +0.120 / dark -0.048 px,
+    height median 0.38 % / p95 2.25 %, rotation median 2.44 deg, lateral 0.06 %."""
+    assert full["found"] >= 39
+    assert full["corner_mean_px"] <= 0.53
+    assert full["corner_p95_px"] <= 1.45
+    assert full["corner_max_px"] <= 4.0
+    assert abs(full["systematic_px"]) <= 0.19
+    assert full["height_med"] <= 0.0043
+    assert full["height_p95"] <= 0.025
+    assert full["rot_med_deg"] <= 2.7
+    assert full["lateral_med"] <= 0.001
 
 
-def test_quarter_pad_regression_bounds(quarter):
-    """Found 50 %, corners 0.62 px (the corner stage before linear light: 58 %, 0.87 px)."""
-    assert quarter["found_rate"] >= 0.45
-    assert quarter["corner_mean_px"] <= 0.8
+def test_full_pad_as_reached_given_the_truth_box(full_by_box, full_truth):
+    """Measured: found 40 of 40, corners mean 0.706 / p95 1.82 / max 12.4 px (one outline turned on a
+    dotted photo ground; four more frames with a corner 2.2-2.9 px off), bright +0.048 / dark +0.117 px,
+    height median 0.48 % / p95 3.32 %, rotation median 2.33 deg, lateral 0.06 %."""
+    s = full_truth
+    assert s["found"] == 40
+    assert s["corner_mean_px"] <= 0.78
+    assert s["corner_p95_px"] <= 2.0
+    assert s["corner_max_px"] <= 13.5
+    assert sum(max(r["corner_errs_px"]) > 2.0 for r in full_by_box["truth"] if r["found"]) <= 5
+    assert abs(s["systematic_px"]) <= 0.08
+    assert s["height_med"] <= 0.0053
+    assert s["height_p95"] <= 0.036
+    assert s["rot_med_deg"] <= 2.6
+    assert s["lateral_med"] <= 0.001
+
+
+def test_quarter_pad_as_reached(quarter, quarter_truth):
+    """Measured (jitter / truth box): found 12 / 13 of 24, corners mean 0.62 / 0.66 px, height median
+    1.01 / 1.17 %, lateral 0.21 / 0.30 %."""
+    assert quarter["found"] >= 12 and quarter_truth["found"] >= 13
+    assert quarter["corner_mean_px"] <= 0.68 and quarter_truth["corner_mean_px"] <= 0.73
+    assert quarter["height_med"] <= 0.011 and quarter_truth["height_med"] <= 0.013
+    assert quarter["lateral_med"] <= 0.0025 and quarter_truth["lateral_med"] <= 0.0035
 
 
 def test_full_pad_error_does_not_depend_on_yaw(full_results):

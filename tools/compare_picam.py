@@ -257,16 +257,14 @@ def render_frames(n, model, seed=11):
 
 
 def format_report(real, ren, real_sampling):
-    def nrow(name, key):
-        r = " | ".join(f"{s:.2f}" if math.isfinite(s) else "-" for _, s, _ in real["noise"][key])
-        s = " | ".join(f"{v:.2f}" if math.isfinite(v) else "-" for _, v, _ in ren["noise"][key])
-        return r, s
+    def cells(m, key):
+        return " | ".join(f"{v:.2f}" if math.isfinite(v) else "-" for _, v, _ in m["noise"][key])
 
-    bins = " | ".join(f"{lo}-{hi}" for lo, hi in LEVEL_BINS)
-    lines = [f"| luma noise sigma, levels, at luma {bins} | real Pi frames | renders |", "|---|---|---|"]
+    bins = " | ".join(f"luma {lo}-{hi}" for lo, hi in LEVEL_BINS)
+    lines = [f"| luma noise sigma, levels | {bins} |", "|---|" + "---:|" * len(LEVEL_BINS)]
     for key in ("1px", "2x2"):
-        r, s = nrow(key, key)
-        lines.append(f"| {key} | {r} | {s} |")
+        lines.append(f"| real Pi frames, {key} | {cells(real, key)} |")
+        lines.append(f"| renders, {key} | {cells(ren, key)} |")
     lines += ["", "| | real Pi frames | renders |", "|---|---:|---:|",
               f"| frames | {real['frames']} | {ren['frames']} |",
               "| edge 10-90 % rise, px: per-frame 10th percentile, min / lower quartile / median | "

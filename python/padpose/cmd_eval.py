@@ -23,6 +23,8 @@ from .cli import UsageError
 from .pipeline import METHODS
 
 SUITES = ("paper", "full", "hard", "negatives", "tripod")
+GROUND_NOTE = ", brick, gravel, tarmac with painted lines and real photos from ../shared/data at their true scale"
+NO_DATA_NOTE = " (../shared/data absent: brick in place of photos)"
 
 
 def register(subparsers):
@@ -47,8 +49,8 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=None, help="suite seed (default: the suite's own)")
     p.add_argument("--out", default="out/eval", help="folder for the report and plots (default out/eval)")
     p.add_argument("--no-photos", action="store_true",
-                   help="procedural grounds only (default: every other frame on a real photo from ../shared/data "
-                        "when present), so the numbers do not depend on that folder")
+                   help="procedural grounds only (default: the suites' mix of real photos from ../shared/data at "
+                        "their true scale, brick, gravel, tarmac and procedural), so the numbers do not depend on that folder")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.set_defaults(func=run)
     return p
@@ -82,9 +84,10 @@ def evaluate(suite, n=None, seed=None, out_dir=None, progress=True, method="line
         raise ValueError(f"unknown method {method!r}")
     md = [f"# padpose eval --suite {suite} --method {method}", "",
           f"Camera: the paper's Raspberry Pi v2.1 at 640x480 (rpi_v2_640x480). Boxes: the truth box with each edge "
-          f"moved by up to 5 % (a detector's error). Grounds: procedural"
-          f"{' and real photos from ../shared/data' if grounds.photos and suite != 'tripod' else ''}"
-          f"{' (../shared/data absent: no photos)' if not grounds.photos and photos and suite != 'tripod' else ''}."]
+          f"moved by up to 5 % (a detector's error). Renders in the camera's order (padpose.sim.sensor: optics and "
+          f"motion blur on linear light, the Pi camera's colour filter array, noise, demosaic, sRGB curve, 4:2:0, "
+          f"JPEG). Grounds: procedural{GROUND_NOTE if grounds.kinds and suite != 'tripod' else ''}"
+          f"{NO_DATA_NOTE if not grounds.photos and photos and suite != 'tripod' else ''}."]
     res: dict = {"suite": suite, "method": method}
     groups = []
     bars = []
@@ -234,8 +237,8 @@ def compare(methods, n=None, seed=None, out_dir=None, progress=True, photos=True
            + ("" if photos else " --no-photos"))
     md = [f"# {cmd}", "",
           f"Each frame rendered once and given to every method with the same box (the truth box, each edge moved by up "
-          f"to 5 %) and attitude. Camera rpi_v2_640x480. Grounds: procedural"
-          f"{' and real photos from ../shared/data' if grounds.photos else (' (../shared/data absent: no photos)' if photos else '')}. "
+          f"to 5 %) and attitude. Camera rpi_v2_640x480. Grounds: procedural{GROUND_NOTE if grounds.kinds else ''}"
+          f"{NO_DATA_NOTE if not grounds.photos and photos else ''}. "
           "Height and lateral errors in % of the height; rotation = angle of R_est^T R_true.", "",
           R.md_compare(sets, tri, methods)]
     res = {"methods": list(methods), "n": k,

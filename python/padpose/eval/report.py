@@ -15,8 +15,8 @@ import numpy as np
 
 from .. import _core
 from ..sim.composite import pad_target, render_composite
-from ..sim.render import Ground, find_data_dir, pad_truth, photo_grounds, pose_from_attitude, render_frame
-from .suites import Case, frame_estimator, full_suite, quarter_suite, score_frame, summarise
+from ..sim.render import Ground, pad_truth, pose_from_attitude, render_frame
+from .suites import Case, frame_estimator, full_suite, make_ground, quarter_suite, score_frame, suite_photos, summarise
 
 # ----------------------------------------------------------------------------- the paper's numbers
 PAPER_TABLE2 = [  # threshold, average IoU %, TP, FP, FN, F1 (YOLOv3, 38 test images)
@@ -68,16 +68,21 @@ def score(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, method="li
 
 
 class Grounds:
-    """Ground per case: procedural, or (every other case) a real photo from ../shared/data when present."""
+    """Ground per case. With photos (the default): the case's own ground kind when it has one (the full and
+    quarter suites mix real photos at their true scale from ../shared/data, brick, gravel, tarmac with painted
+    lines and procedural ground: ``suites.make_ground``), otherwise every other case a true-scale photo and the
+    rest procedural. ``photos=False``: procedural ground only, so the numbers do not depend on that folder."""
 
     def __init__(self, photos=True):
-        self.photos = photo_grounds(find_data_dir(), limit=8) if photos else []
+        self.photos = suite_photos() if photos else []
+        self.kinds = photos
 
-    def __call__(self, seed):
-        if self.photos and seed % 2:
-            return Ground("photo", seed=seed, photo=self.photos[seed % len(self.photos)],
-                          metres_per_texel=0.004 + 0.004 * (seed % 3))
-        return Ground("procedural", seed=seed)
+    def __call__(self, seed, kind=None):
+        if not self.kinds:
+            return Ground("procedural", seed=seed)
+        if kind is None:
+            kind = "photo" if self.photos and seed % 2 else "procedural"
+        return make_ground(kind, seed, self.photos)
 
 
 def run_cases(cases, camera, grounds, progress=None, method="lines"):
@@ -90,7 +95,7 @@ def run_cases_methods(cases, camera, grounds, methods, progress=None):
     attitude): {method: list of score dicts}."""
     out = {m: [] for m in methods}
     for c in cases:
-        img, truth, pad, R, C = render_case(c, camera, grounds(c.seed))
+        img, truth, pad, R, C = render_case(c, camera, grounds(c.seed, c.ground))
         for m in methods:
             out[m].append(score(c, img, truth, pad, R, C, camera, method=m)[0])
         if progress:
@@ -286,7 +291,7 @@ def run_table2(n, camera, detector, seed=80, grounds=None, progress=None):
     grounds = grounds or Grounds()
     preds, truths, ms = [], [], []
     for c in full_suite(n, seed=seed, camera=camera):
-        img, truth, *_ = render_case(c, camera, grounds(c.seed))
+        img, truth, *_ = render_case(c, camera, grounds(c.seed, c.ground))
         t0 = time.perf_counter()
         dets = detector.detect(img)
         ms.append(1e3 * (time.perf_counter() - t0))

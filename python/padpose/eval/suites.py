@@ -150,6 +150,20 @@ def run_case(case: Case, camera=None, ground=None, photos=None, supersample=3, b
     return out
 
 
+def run_case_boxes(case: Case, box_jitters=(0.0, 0.05), camera=None, ground=None, photos=None, supersample=3,
+                   corner_options=None, pose_options=None, method="lines"):
+    """``run_case`` scored once per box jitter on the same rendered frame (0: the truth box): a list of
+    score dicts in the order of ``box_jitters``."""
+    camera = camera or _core.camera_preset("rpi_v2_640x480")
+    pad = _core.pad_preset(case.pad)
+    R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
+    kind = ground or case.ground or "procedural"
+    img, truth = render_frame(camera, pad, R, C, ground=make_ground(kind, case.seed, photos), supersample=supersample,
+                              seed=case.seed, **case.render)
+    return [score_frame(case, img, truth, pad, R, C, camera, j, corner_options, pose_options, method)[0]
+            for j in box_jitters]
+
+
 def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corner_options=None, pose_options=None,
                 method="lines"):
     """Runs the pipeline of ``method`` (see ``frame_estimator``) on one rendered frame of ``case`` and
@@ -268,13 +282,14 @@ def size_bin(r):
 
 
 __all__ = ["Case", "GROUND_KINDS", "METHODS", "by_group", "corner_shifts", "frame_estimator", "full_suite", "make_ground",
-           "quarter_suite", "run_case", "size_bin", "summarise", "suite_photos"]
+           "quarter_suite", "run_case", "run_case_boxes", "size_bin", "summarise", "suite_photos"]
 
 
 def main(argv=None):
     """Prints the core's accuracy on the two suites the tests assert (a benchmark, not a test), overall, by
     ground and by pad size: python -m padpose.eval.suites [--method lines|paper|sharp] [--n-full 40]
-    [--n-quarter 24] [--seed-full 101] [--seed-quarter 102] [--grounds mixed|procedural|photo|busy] [--json]"""
+    [--n-quarter 24] [--seed-full 101] [--seed-quarter 102] [--grounds mixed|procedural|photo|busy]
+    [--box-jitter 0.05] [--json]"""
     import argparse
     import json
 
@@ -285,6 +300,8 @@ def main(argv=None):
     ap.add_argument("--seed-full", type=int, default=101)
     ap.add_argument("--seed-quarter", type=int, default=102)
     ap.add_argument("--supersample", type=int, default=3)
+    ap.add_argument("--box-jitter", type=float, default=0.05,
+                    help="each box edge moved by up to this fraction of the box (default 0.05; 0: the truth box)")
     ap.add_argument("--grounds", choices=sorted(GROUND_SETS), default="mixed",
                     help="mixed (photos at true scale, brick, gravel, tarmac, procedural: what the tests assert), or one set")
     ap.add_argument("--json", action="store_true", help="one JSON object per suite")
@@ -292,9 +309,9 @@ def main(argv=None):
     out = {}
     for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full, grounds=a.grounds)),
                         ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter, grounds=a.grounds))):
-        res = [run_case(c, supersample=a.supersample, method=a.method) for c in cases]
+        res = [run_case(c, supersample=a.supersample, method=a.method, box_jitter=a.box_jitter) for c in cases]
         rnd = lambda d: {k: round(v, 4) if isinstance(v, float) else v for k, v in d.items()}  # noqa: E731
-        s_ = {"method": a.method, **rnd(summarise(res)),
+        s_ = {"method": a.method, "box_jitter": a.box_jitter, **rnd(summarise(res)),
               "by_ground": {g: rnd(v) for g, v in by_group(res, lambda r: r["ground"]).items()},
               "by_size": {g: rnd(v) for g, v in by_group(res, size_bin).items()}}
         s_["ms_corners_median"] = round(float(np.median([r["ms"].get("corners", np.nan) for r in res if r["found"]])), 3)
@@ -311,6 +328,8 @@ def format_summary(name, s):
     head = ("| set | frames | found | corner mean / p95 / max px | bright / dark shift px | height med / p95 | "
             "lateral med | rotation med |\n|---|---:|---:|---:|---:|---:|---:|---:|")
     def row(label, v):
+        if not v["found"]:
+            return f"| {label} | {v['n']} | 0 % | - | - | - | - | - |"
         return (f"| {label} | {v['n']} | {100 * v['found_rate']:.0f} % | {v['corner_mean_px']:.3f} / {v['corner_p95_px']:.2f} / "
                 f"{v['corner_max_px']:.2f} | {v['shift_bright_px']:+.3f} / {v['shift_dark_px']:+.3f} | "
                 f"{100 * v['height_med']:.2f} % / {100 * v['height_p95']:.2f} % | {100 * v['lateral_med']:.2f} % | "
