@@ -210,3 +210,63 @@ def test_touchdown_point_and_target_relative():
     # LANDING_TARGET's absolute target is the touchdown point: 0.4 m east (pad +x) and 0.3 m south of the centre
     for f in link.sent:
         assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - np.array([-0.3, 0.4, 0.0])) < 0.05
+
+
+def test_a_closed_table_does_not_stop_the_loop():
+    """`padpose run | head`: the per-frame table's reader goes away; the loop goes on sending."""
+    class Closed:
+        def write(self, s):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    loop, link, clock, pipe = make(print_every=1)
+    loop.out = Closed()
+    recs = []
+    for i in range(10):
+        t = i / FPS
+        feed(link, t - 1.0 / FPS + 0.01, t + 0.03)
+        clock.t, pipe.t, pipe.index = t + 0.03, t, i
+        rec = loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json()
+        loop._print(rec)
+        recs.append(rec)
+    assert sum(1 for r in recs if r["sent"]) == 9
+
+
+def test_several_pads_the_loop_lands_on_the_first_confirmed_and_never_switches():
+    """Two pads: the first is not in view, the second is; the loop confirms the second, reports it, and
+    then never takes the first even when only the first is found."""
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    a, b = padpose.pad_preset("paper_quarter"), padpose.pad_preset("paper")
+    cfg = config_mod.validate({"mavlink.autopilot": "ardupilot", "print_every": 0})
+    link = SimLink(boot_offset_s=BOOT)
+    clock = Clock()
+    loop = FlightLoop(cfg, [], cam, [a, b], link=link, clock=clock)
+    pa, pb = ExactPipeline(cam, a), ExactPipeline(cam, b)
+    seen = {"a": False}
+
+    def off(pipe, found_fn):
+        real = pipe.process
+
+        def process(image, attitude=None, box=None, prior=None, range_m=None):
+            res = real(image, attitude, box, prior, range_m)
+            if not found_fn():
+                res.found, res.reason = False, "not in view"
+            return res
+        pipe.process = process
+    off(pa, lambda: seen["a"])
+    off(pb, lambda: not seen["a"])
+    loop.pipelines = [pa, pb]
+    recs = []
+    for i in range(20):
+        t = i / FPS
+        seen["a"] = i >= 10  # from frame 10 on, only pad a is found
+        feed(link, t - 1.0 / FPS + 0.01, t + 0.03)
+        clock.t = t + 0.03
+        for p in (pa, pb):
+            p.t, p.index = t, i
+        recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json())
+    assert recs[1]["landing_on"] == "paper" and all(r["pad"] == "paper" for r in recs)
+    assert all(r["sent"] for r in recs[1:10])
+    assert not any(r["sent"] for r in recs[10:])  # pad a is found there, and never used

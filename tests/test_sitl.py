@@ -82,42 +82,32 @@ def test_scenarios_plan_the_same_pad_for_every_baseline():
 
 
 def test_plane_render_corners_are_where_the_truth_says():
-    """The closed loop's renderer (sim.plane) against the analytic truth: with the texture averaged in
-    encoded values (what the corner stage's equal-area locator assumes), the corners are found within a
-    tenth of a pixel on 10 views at 3-25 m; in linear light, as a camera forms them, further (the tone
-    curve's asymmetric edge: issue 14)."""
-    from padpose import _core
+    """The closed loop's renderer (sim.plane) against the analytic truth: the scene in linear light, a 0.5 px
+    optics blur on that light, then the sRGB curve (sensor.expose, the camera's order): the corner stage,
+    which undoes the camera's response before it locates edges, finds the corners 0.032 px from the truth
+    (mean; worst view 0.068 px) on 10 views at 3-25 m."""
     from padpose.pipeline import estimate_frame
     from padpose.sim.plane import PlaneCamera, PlaneScene
-    from padpose.sim.render import Ground, apply_camera_effects, pad_truth, pose_from_attitude
-    from padpose.sim.sensor import linear_to_srgb
+    from padpose.sim.render import Ground, pose_from_attitude
+    from padpose.sim.sensor import model_from_effects
 
     cam = padpose.camera_preset("rpi_v2_640x480")
     pad = padpose.pad_preset("paper")
     scene = PlaneScene(pad, Ground("procedural", seed=5), seed=2, colour_jitter=0.0)
     pc = PlaneCamera(cam, scene)
-    enc = [_core.PlaneTexture(np.ascontiguousarray(linear_to_srgb(_lv_image(scene, k)) / 255.0, np.float32),
-                              lv.x0_m, lv.y0_m, lv.metres_per_texel) for k, lv in enumerate(scene.levels)]
+    model = model_from_effects(blur_sigma=0.5)
     rng = np.random.default_rng(11)
     errs = []
-    for _ in range(10):
+    for k in range(10):
         h = rng.uniform(3, 25)
         R, C = pose_from_attitude(h, rng.uniform(-.2, .2) * h, rng.uniform(-.15, .15) * h, rng.uniform(-3, 3),
                                   rng.uniform(-.2, .2), rng.uniform(-.2, .2))
-        img = apply_camera_effects(pc.renderer.render(enc, R, list(C)) * 255.0, cam, rng, blur_sigma=0.5)
-        tr = pad_truth(cam, pad, R, C)
+        img, tr = pc.capture(R, C, seed=k, sensor=model)
         assert tr["visible"]
         r = estimate_frame(img, tr["bbox"], cam, pad)
         assert r.found, r.reason
         errs.append(np.linalg.norm(np.asarray(r.observation.corners) - np.asarray(tr["corners_px"]), axis=1).mean())
-    assert np.mean(errs) < 0.1, errs
-
-
-def _lv_image(scene, k):
-    # The level's linear image, rebuilt from the scene's own recipe (PlaneTexture keeps only a copy in C++).
-    m = scene.levels[k].metres_per_texel
-    img, _, _, _ = scene._level_image(m)  # noqa: SLF001
-    return img
+    assert np.mean(errs) < 0.05 and max(errs) < 0.1, errs
 
 
 # ----------------------------------------------------------------------------- bad input, CLI
@@ -313,3 +303,80 @@ def test_closed_loop_landing_on_a_touchdown_point_off_the_centre(tmp_path):
     assert r["touchdown"]["error_m"] <= 0.3                     # from the touchdown point
     # and so not on the centre (the touchdown point is at least 0.3 m from it)
     assert float(np.hypot(*r["touchdown"]["ne_from_pad_m"])) > float(np.hypot(*p.touchdown_xy)) - 0.2
+
+
+def test_closed_loop_landing_with_a_gimbal_camera_from_outside_the_fixed_view(tmp_path):
+    """The gimbal scenario: LAND from 12 m up and 16 m to the side. ArduPilot's mount library
+    (MNT1_TYPE 6) manages the simulated MAVLink gimbal (padpose.sitl.gimbal) on SERIAL2; padpose asks for its
+    attitude, points it (MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW) at the GPS landing point, then at the pad it
+    tracks, takes the camera's rotation at each capture from the relayed GIMBAL_DEVICE_ATTITUDE_STATUS, and
+    the vehicle lands on the pad."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["gimbal"], "padpose", 3)
+    # Where LAND starts, all of the pad is outside the fixed downward camera's view (beyond its half-diagonal).
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    true_start = np.asarray(p.start_ne_m) - np.asarray(p.gps_error_ne_m)
+    nearest = float(np.hypot(*(true_start - p.pad_ne_m))) - math.hypot(1.42, 1.12) / 2
+    off_nadir = math.degrees(math.atan2(nearest, p.scenario.start_alt_m))
+    half_diag = math.degrees(math.atan2(math.hypot(cam.width / 2, cam.height / 2), cam.fx))
+    assert off_nadir > half_diag + 3, (off_nadir, half_diag)
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "landing_time_s", "gimbal", "wall_s")})
+    print({k: v for k, v in r["vision"].items() if k != "target_error"})
+    assert r["failed"] is None
+    assert r["touchdown"]["error_m"] <= 0.15
+    v = r["vision"]
+    assert r["gimbal"]["set_attitude"] > 100 and r["gimbal"]["error"] is None  # ArduPilot drove the gimbal
+    assert v["gimbal"]["commands"] > 50
+    # The camera's rotation at capture (the relayed gimbal attitude and the EKF's) against the render's.
+    assert v["gimbal"]["mount_error_deg"]["median"] <= 0.5 and v["gimbal"]["mount_error_deg"]["p95"] <= 1.0
+    assert v["streams"]["reached_s"]["GIMBAL_DEVICE_ATTITUDE_STATUS"] <= 2.0
+    assert v["target_error_m"]["median"] < 0.1
+
+
+def test_the_deck_moves_with_the_ships_reports():
+    """padpose.sitl.ship: the pad's position between the ship's 5 Hz reports is interpolated (and carried on
+    with the ship's velocity up to 0.5 s past the last), its yaw follows the ship's heading, and the camera's
+    pose over the deck is the fixed pad's at that point."""
+    from padpose.sitl.autopilot import TruthSample
+    from padpose.sitl.ship import DeckSite, ShipTruth
+
+    ship = ShipTruth()
+    lat0, lon0 = -35.36, 149.16
+    for k in range(6):  # 1.5 m/s north-east, heading 45 deg turning 1 deg/s
+        t = 100.0 + 0.2 * k
+        lat, lon = offset_latlon(lat0, lon0, 1.5 * 0.2 * k / math.sqrt(2), 1.5 * 0.2 * k / math.sqrt(2))
+        ship.samples.append((t, lat, lon, 45.0 + 0.2 * k, 1.5 / math.sqrt(2), 1.5 / math.sqrt(2)))
+    for t in (100.1, 100.5, 101.2, 101.4):  # between reports, and 0.2-0.4 s past the last
+        lat, lon, hdg, vn, ve = ship.at(t)
+        ne = ne_offset_m(lat0, lon0, lat, lon)
+        assert ne == pytest.approx([1.5 * (t - 100) / math.sqrt(2)] * 2, abs=1e-3)
+        assert hdg == pytest.approx(45.0 + min(t - 100.0, 1.0), abs=1e-6)
+    assert ship.at(99.0) is None and ship.at(102.0) is None
+    deck = DeckSite(ship, 584.0, yaw_offset_deg=30.0)
+    s = TruthSample(100.5, *offset_latlon(lat0, lon0, 2.0, -1.0), 594.0, 0.02, -0.01, 1.0, 1.5, 0.0, 0.3)
+    site = deck.at(100.5)
+    assert site.yaw_deg == pytest.approx(45.0 + 0.5 + 30.0)
+    R, C = deck.camera_pose(s)
+    R2, C2 = PadSite(site.lat, site.lon, 584.0, site.yaw_deg).camera_pose(s)
+    assert np.allclose(R, R2) and np.allclose(C, C2) and C[2] == pytest.approx(10.0)
+
+
+def test_closed_loop_landing_on_a_moving_deck(tmp_path):
+    """The pad on SITL's ship sailing at 1-2 m/s: the vehicle follows it, LANDs with AC_PrecLand's
+    moving-target option on padpose's targets, and touches down on the pad, on the deck."""
+    binary = _sitl_or_skip()
+    from padpose.sitl.landing import FlyOptions, fly
+
+    p = plan(SCENARIOS["moving-deck"], "padpose", 3)
+    assert 1.0 <= p.params["SIM_SHIP_SPEED"] <= 2.0 and p.params["PLND_OPTIONS"] == 1
+    r = fly(p, binary, tmp_path, 0, FlyOptions())
+    print({k: r.get(k) for k in ("failed", "touchdown", "on_deck", "ship_speed_m_s", "landing_time_s", "wall_s")})
+    print({k: v for k, v in r["vision"].items() if k != "target_error"})
+    assert r["failed"] is None
+    assert r["on_deck"] is True
+    assert r["touchdown"]["error_m"] <= 0.3
+    assert "PrecLand: Init Complete" in r["precland_status"]
+    assert r["vision"]["sent"] > 100 and r["vision"]["target_error_m"]["median"] < 0.1
