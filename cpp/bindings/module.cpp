@@ -15,6 +15,7 @@ void bind_threads(py::module_& m);
 void bind_plane(py::module_& m);
 void bind_edgetrack(py::module_& m);
 void bind_marker(py::module_& m);
+void bind_template(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
     m.doc() = "padpose C++ core: image I/O, ROI, pad corners, camera pose";
@@ -31,4 +32,5 @@ PYBIND11_MODULE(_core, m) {
     bind_plane(m);
     bind_edgetrack(m);
     bind_marker(m);
+    bind_template(m);
 }

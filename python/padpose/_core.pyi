@@ -438,6 +438,39 @@ class SharpOptions:
     subpixel: bool
 
 
+class TemplateMatch:
+    @property
+    def H_norm_pad(self) -> numpy.typing.NDArray[Any]: ...
+    @property
+    def gain(self) -> float: ...
+    @property
+    def ncc(self) -> float: ...
+    @property
+    def obs(self) -> PadObservation: ...
+    @property
+    def offset(self) -> float: ...
+    @property
+    def residual_rms(self) -> float: ...
+    @property
+    def samples(self) -> int: ...
+    @property
+    def start(self) -> str: ...
+
+
+class TemplateOptions:
+    def __init__(self) -> None: ...
+    blur_sigma_px: float
+    features: bool
+    headings: int
+    iterations: int
+    max_samples: int
+    max_shift_px: float
+    max_work_px: float
+    min_ncc: float
+    roi_scale: float
+    tone: ToneCurve
+
+
 class ToneCurve:
     """A camera's tone curve: linear light [0, 1] <-> encoded level [0, 1]."""
     def __init__(self, text: str = ...) -> None:
@@ -497,6 +530,9 @@ def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera
 
 def detect_marker(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: MarkerOptions = ..., prior_corners: numpy.typing.ArrayLike = ...) -> PadObservation:
     """The marker pad's four corners (TL TR BR BL as printed) inside the box scaled by options.roi_scale: decoded by OpenCV's aruco or libapriltag, each side refined as a straight line. Bad input raises ValueError; no marker of the pad's id is found=False."""
+
+def detect_template(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: TemplateOptions = ..., prior_corners: numpy.typing.ArrayLike = ...) -> PadObservation:
+    """match_template(...).obs: the pad's points for the pose stage."""
 
 def distortion_max_radius2(camera: Camera) -> float:
     """Squared normalised radius where the camera's radial distortion stops growing (inf: never)."""
@@ -558,6 +594,9 @@ def make_template_pad(image: numpy.typing.ArrayLike, width_m: float, height_m: f
 
 def marker_dictionaries(kind: PadKind) -> list[str]: ...
 
+def match_template(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: TemplateOptions = ..., prior_corners: numpy.typing.ArrayLike = ...) -> TemplateMatch:
+    """The template pad aligned inside the box scaled by options.roi_scale: homography, correlation, and the observation (corners TL TR BR BL and the 9 pad points with 1-sigmas). Bad input raises ValueError."""
+
 def motion_blur(image: numpy.typing.ArrayLike, a: float, b: float = ...) -> numpy.typing.NDArray[Any]:
     """motion_blur(image, length_px, angle_deg)"""
 
@@ -573,6 +612,9 @@ def pad_kind_name(kind: PadKind) -> str: ...
 def pad_preset(name: str) -> PadModel: ...
 
 def pad_preset_names() -> list[str]: ...
+
+def rectify_quad(photo: numpy.typing.ArrayLike, corners: numpy.typing.ArrayLike, width_px: int, height_px: int) -> numpy.typing.NDArray[Any]:
+    """The pad straight on: the photo's quadrilateral corners (TL TR BR BL) mapped onto width_px x height_px."""
 
 def resample_affine(src: numpy.ndarray, A: numpy.typing.ArrayLike, width: int, height: int, border: Border = ...) -> numpy.ndarray:
     """dst(v, u) = src(A @ (u, v, 1)), bilinear: A (2x3) maps destination pixels to source pixels."""

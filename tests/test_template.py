@@ -1,0 +1,118 @@
+"""Template pads (any flat picture of known printed size): pad files, and the H helipad's points and height on
+renders with known truth (the sim's plane renderer through the Pi camera's sensor chain) through the one
+pipeline, from the detector's box and from a tracked outline; a pad-free box is refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from padpose import _core
+from padpose.pipeline import Pipeline
+from padpose.sim.helipad import h_pad, h_pad_image
+from padpose.sim.plane import PlaneCamera, PlaneScene
+from padpose.sim.render import pose_from_attitude
+from padpose.sim.sensor import SensorModel
+
+
+def test_template_pad_files(tmp_path):
+    _core.imwrite(str(tmp_path / "h.png"), h_pad_image(128), 95)
+    f = tmp_path / "pad.yaml"
+    f.write_text("kind: template\nimage: h.png\nwidth_m: 0.4\nheight_m: 0.4\n")
+    p = _core.load_pad(str(f))  # the image is found beside the pad file
+    assert p.kind == _core.PadKind.template and np.asarray(p.image).shape == (128, 128, 3)
+    assert not p.has_quadrants()
+    bad = {
+        "kind: template\nwidth_m: 0.4\nheight_m: 0.4\n": "needs image",
+        "kind: template\nimage: nothere.png\nwidth_m: 0.4\nheight_m: 0.4\n": "cannot be read",
+        "kind: template\nimage: h.png\nwidth_m: 0.4\nheight_m: 0.3\n": "must agree within 3 %",
+        "kind: template\nimage: h.png\nsize_m: 0.4\n": "size_m is only for marker pads",
+        "kind: template\nimage: h.png\nwidth_m: 0.4\n": "required",
+        "image: h.png\nwidth_m: 0.4\nheight_m: 0.4\n": "image is only for kind template",
+    }
+    for text, why in bad.items():
+        f.write_text(text)
+        with pytest.raises(ValueError, match=why):
+            _core.load_pad(str(f))
+    (tmp_path / "junk.png").write_bytes(b"not an image")
+    f.write_text("kind: template\nimage: junk.png\nwidth_m: 0.4\nheight_m: 0.4\n")
+    with pytest.raises(ValueError, match="cannot be read"):
+        _core.load_pad(str(f))
+
+
+def _views(seed, n, h_lo, h_hi):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        h = rng.uniform(h_lo, h_hi)
+        yield pose_from_attitude(h, rng.uniform(-0.3, 0.3) * h, rng.uniform(-0.2, 0.2) * h, rng.uniform(-3.1, 3.1),
+                                 rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    pad = h_pad()
+    return pad, PlaneScene(pad, seed=7)
+
+
+def test_rendered_h_pad_points_and_height(scene, camera):
+    """20 views of the 0.40 m H pad at 0.8-5 m (60-300 px across), heading all round, tilt to 11 deg, the Pi
+    camera's sensor chain: found on every view in full sight, its nine points within 0.3 px (mean; reached: about
+    0.05 px, asserted <= 0.12) and the height within 1 % (median; reached: about 0.2 %, asserted <= 0.5 %), from
+    the detector's box and again from the last outline moved 1.5 px (a tracked frame). Seed 301 (the options were
+    set on seed 5)."""
+    pad, sc = scene
+    pc = PlaneCamera(camera, sc)
+    pipe = Pipeline(camera, pad)
+    errs, dh, tracked_errs, n, found = [], [], [], 0, 0
+    for k, (R, C) in enumerate(_views(301, 20, 0.8, 5.0)):
+        img, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
+        if not truth["visible"]:
+            continue
+        n += 1
+        res = pipe.process(img, box=truth["bbox"])
+        if not res.found:
+            continue
+        found += 1
+        pts = np.asarray(truth["points_px"])[list(res.observation.point_ids)]
+        errs += list(np.linalg.norm(np.asarray(res.observation.points) - pts, axis=1))
+        dh.append(abs(res.pose.position_m[2] - C[2]) / C[2])
+        prior = np.asarray(res.observation.corners) + [1.5, -1.0]
+        again = pipe.process(img, box=truth["bbox"], prior=prior.tolist())
+        assert again.found and again.observation.from_prior
+        tracked_errs += list(np.linalg.norm(np.asarray(again.observation.points) - pts, axis=1))
+    print(f"H pad: found {found}/{n}, point error mean {np.mean(errs):.3f} px (tracked {np.mean(tracked_errs):.3f}), "
+          f"height error median {100 * np.median(dh):.2f} %")
+    assert n >= 12 and found == n
+    assert np.mean(errs) <= 0.12 and np.mean(tracked_errs) <= 0.12
+    assert np.median(dh) <= 0.005
+
+
+def test_pad_free_box_is_refused(camera):
+    """The H pad's template in boxes of bare ground (the same renderer without the pad): never found."""
+    pad = h_pad()
+    pc = PlaneCamera(camera, PlaneScene(pad, seed=8, draw_pad=False))
+    pipe = Pipeline(camera, pad)
+    rng = np.random.default_rng(9)
+    for k in range(6):
+        R, C = pose_from_attitude(rng.uniform(1, 4), 0.0, 0.0, rng.uniform(-3, 3))
+        img, _ = pc.capture(R, C, seed=k, sensor=SensorModel())
+        x, y = rng.uniform(50, 450), rng.uniform(50, 300)
+        res = pipe.process(img, box=[x, y, 100, 100])
+        assert not res.found, res.reason
+
+
+def test_template_bad_input(camera):
+    pad = h_pad(128)
+    img = np.zeros((camera.height, camera.width, 3), np.uint8)
+    with pytest.raises(ValueError, match="not a template pad"):
+        _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, _core.pad_preset("paper"))
+    with pytest.raises(ValueError, match="camera is calibrated"):
+        _core.detect_template(np.zeros((100, 100, 3), np.uint8), _core.Box(10, 10, 50, 50), camera, pad)
+    with pytest.raises(ValueError, match="prior_corners"):
+        _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, pad, _core.TemplateOptions(), [[1, 2], [3, 4]])
+    opt = _core.TemplateOptions()
+    opt.max_samples = 10
+    with pytest.raises(ValueError, match="max_samples"):
+        _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, pad, opt)
+    assert not _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, pad).found
+    with pytest.raises(ValueError, match="aspect"):
+        _core.make_template_pad(h_pad_image(64), 0.4, 0.2)
