@@ -52,15 +52,18 @@ void bind_template(py::module_& m) {
         return detect_template(mm, box, cam, pad, opt, pc);
     }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = TemplateOptions{},
        py::arg("prior_corners") = py::none(), "match_template(...).obs: the pad's points for the pose stage.");
-    m.def("rectify_quad", [](const py::handle& photo, const py::handle& corners, int w, int h) {
+    m.def("rectify_quad", [](const py::handle& photo, const py::handle& corners, int w, int h, const py::handle& cam) {
         const cv::Mat mm = mat_view(photo, "photo");
         const auto c = padpose::py_detail::points2_in(corners, "corners");
+        const bool with_cam = !cam.is_none();
+        const Camera camera = with_cam ? cam.cast<Camera>() : Camera{};
         cv::Mat out;
         {
             py::gil_scoped_release nogil;
-            out = rectify_quad(mm, c, w, h);
+            out = with_cam ? rectify_quad(mm, c, w, h, camera) : rectify_quad(mm, c, w, h);
         }
         return to_array(out);
-    }, py::arg("photo"), py::arg("corners"), py::arg("width_px"), py::arg("height_px"),
-       "The pad straight on: the photo's quadrilateral corners (TL TR BR BL) mapped onto width_px x height_px.");
+    }, py::arg("photo"), py::arg("corners"), py::arg("width_px"), py::arg("height_px"), py::arg("camera") = py::none(),
+       "The pad straight on: the photo's quadrilateral corners (TL TR BR BL) mapped onto width_px x height_px; with "
+       "the photo's camera, its lens distortion undone first.");
 }

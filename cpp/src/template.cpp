@@ -439,19 +439,18 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
     const cv::Point2d bc = 0.5 * (b0 + b1);
     const double bw = std::max(4.0, b1.x - b0.x), bh = std::max(4.0, b1.y - b0.y);
     if (starts.empty() && opt.features) {
-        // ORB on the template at about the box's size and on the level-0 grid (8-bit, the frame's own levels).
-        cv::Mat g8_work;
-        cv::remap(grey8, g8_work, mapx, mapy, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-        const double side = std::clamp(std::max(bw, bh), 64.0, 640.0);
+        // ORB on the frame's own pixels (the ROI, 8-bit) and on the template at about half the box's size (ORB's
+        // scale pyramid spans 3.6x); the matched points go onto the level-0 grid through the camera model.
+        const double side = std::clamp(0.6 * std::max(box.w, box.h), 64.0, 480.0);
         const int tw = static_cast<int>(std::lround(aspect >= 1 ? side : side * aspect));
         const int th = static_cast<int>(std::lround(aspect >= 1 ? side / aspect : side));
-        cv::Mat t8, tg = to_gray(pad.image);
-        cv::resize(tg, t8, cv::Size(std::max(tw, 16), std::max(th, 16)), 0, 0, cv::INTER_AREA);
-        auto orb = cv::ORB::create(800, 1.2f, 8, 15, 0, 2, cv::ORB::HARRIS_SCORE, 15);
+        cv::Mat t8;
+        cv::resize(to_gray(pad.image), t8, cv::Size(std::max(tw, 16), std::max(th, 16)), 0, 0, cv::INTER_AREA);
+        auto orb = cv::ORB::create(1000, 1.2f, 8, 15, 0, 2, cv::ORB::HARRIS_SCORE, 15);
         std::vector<cv::KeyPoint> kt, kf;
         cv::Mat dt, df;
         orb->detectAndCompute(t8, cv::noArray(), kt, dt);
-        orb->detectAndCompute(g8_work, cv::noArray(), kf, df);
+        orb->detectAndCompute(grey8, cv::noArray(), kf, df);
         if (kt.size() >= 8 && kf.size() >= 8) {
             cv::BFMatcher bf(cv::NORM_HAMMING);
             std::vector<std::vector<cv::DMatch>> knn;
@@ -460,11 +459,13 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
             for (const auto& m : knn)
                 if (m.size() == 2 && m[0].distance < 0.8f * m[1].distance) {
                     src.push_back(kt[m[0].queryIdx].pt);
-                    dst.push_back(kf[m[0].trainIdx].pt);
+                    const cv::Point2d w = to_work({kf[m[0].trainIdx].pt.x + rect.x, kf[m[0].trainIdx].pt.y + rect.y});
+                    dst.emplace_back(static_cast<float>(w.x), static_cast<float>(w.y));
                 }
             if (src.size() >= 8) {
                 std::vector<unsigned char> inl;
-                const cv::Mat Hf = cv::findHomography(src, dst, cv::RANSAC, 3.0, inl, 2000, 0.995);
+                const double thr = std::max(1.0, 3.0 * work_scale);
+                const cv::Mat Hf = cv::findHomography(src, dst, cv::RANSAC, thr, inl, 2000, 0.995);
                 if (!Hf.empty() && cv::countNonZero(inl) >= 8) {
                     const double cw = t8.cols - 0.5, ch = t8.rows - 0.5;
                     const std::vector<cv::Point2d> tc{{-0.5, -0.5}, {cw, -0.5}, {cw, ch}, {-0.5, ch}};
@@ -569,6 +570,7 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
     obs.points.clear();
     obs.point_ids.clear();
     obs.point_sigma_px.clear();
+    obs.corners.clear();
     for (size_t k = 0; k < pts.size(); ++k) {
         const double X = 2 * pts[k].x / pad.width_m, Y = 2 * pts[k].y / pad.height_m;
         double u = 0, v = 0, D = 1;
@@ -580,11 +582,18 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         J.row(0) << X / D, Y / D, 1 / D, 0, 0, 0, -u * X / D, -u * Y / D;
         J.row(1) << 0, 0, 0, X / D, Y / D, 1 / D, -v * X / D, -v * Y / D;
         const Eigen::Matrix2d C = J * Ch * J.transpose() / (work_scale * work_scale);  // grid px -> image px
-        obs.points.push_back(cam.distort({xmin + u / f0, ymin + v / f0}));
+        const cv::Point2d px = cam.distort({xmin + u / f0, ymin + v / f0});
+        if (k < 4) obs.corners.push_back(px);
+        // A point outside the view is left to the others: the lens model is not valid out there.
+        if (px.x < -0.5 || px.y < -0.5 || px.x > img.cols - 0.5 || px.y > img.rows - 0.5) continue;
+        obs.points.push_back(px);
         obs.point_ids.push_back(static_cast<int>(k));
         obs.point_sigma_px.push_back(std::sqrt(std::max(0.5 * C.trace(), 1e-8)));
     }
-    obs.corners.assign(obs.points.begin(), obs.points.begin() + 4);
+    if (obs.points.size() < 4) {
+        obs.reason = "the template pad is mostly out of view (" + std::to_string(obs.points.size()) + " of its 9 points in the image)";
+        return out;
+    }
     // H: pad metres -> normalised: (x, y) = (xmin, ymin) + work px / f0; work px = h(2X / W, 2Y / H).
     const cv::Matx33d Hw(h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), 1.0);
     const cv::Matx33d Tn(1 / f0, 0, xmin, 0, 1 / f0, ymin, 0, 0, 1);
@@ -602,6 +611,57 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
 PadObservation detect_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                                const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
     return match_template(img, box, cam, pad, opt, prior_corners).obs;
+}
+
+cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px,
+                     const Camera& cam) {
+    check_image(photo, "photo");
+    cam.validate();
+    if (photo.cols != cam.width || photo.rows != cam.height)
+        throw std::invalid_argument("rectify_quad: the photo is " + std::to_string(photo.cols) + "x" + std::to_string(photo.rows) +
+                                    " but the camera is calibrated for " + std::to_string(cam.width) + "x" + std::to_string(cam.height));
+    if (corners.size() != 4) throw std::invalid_argument("rectify_quad: needs the pad's 4 corners (TL TR BR BL)");
+    for (const auto& p : corners)
+        if (!(std::isfinite(p.x) && std::isfinite(p.y) && p.x >= -0.5 && p.y >= -0.5 && p.x <= photo.cols - 0.5 &&
+              p.y <= photo.rows - 0.5))
+            throw std::invalid_argument("rectify_quad: every corner must lie inside the " + std::to_string(photo.cols) + "x" +
+                                        std::to_string(photo.rows) + " photo");
+    Quad q, qn;
+    for (int k = 0; k < 4; ++k) q[k] = corners[k];
+    if (!quad_ok(q, 4.0))
+        throw std::invalid_argument("rectify_quad: the corners must go TL, TR, BR, BL around a convex quadrilateral with sides of "
+                                    "at least 4 px (clockwise in the photo)");
+    if (width_px < 16 || height_px < 16 || width_px > 8192 || height_px > 8192)
+        throw std::invalid_argument("rectify_quad: the output must be 16 to 8192 px a side");
+    // The plane's homography holds in undistorted coordinates: output pixel -> (Xn, Yn) -> normalised -> distorted px.
+    for (int k = 0; k < 4; ++k) {
+        const cv::Point2d x = cam.undistort(corners[k]);
+        qn[k] = {x.x * cam.fx, x.y * cam.fy};
+    }
+    Vec8 h;
+    if (!homography_from_quad(qn, h)) throw std::invalid_argument("rectify_quad: degenerate corners");
+    cv::Mat mapx(height_px, width_px, CV_32F), mapy(height_px, width_px, CV_32F);
+    for (int i = 0; i < height_px; ++i)
+        for (int j = 0; j < width_px; ++j) {
+            const double X = -1.0 + (2.0 * j + 1.0) / width_px, Y = 1.0 - (2.0 * i + 1.0) / height_px;
+            double u = 0, v = 0, D = 1;
+            if (!warp(h, X, Y, u, v, D)) {
+                mapx.at<float>(i, j) = mapy.at<float>(i, j) = -1.f;
+                continue;
+            }
+            const cv::Point2d px = cam.distort({u / cam.fx, v / cam.fy});
+            mapx.at<float>(i, j) = static_cast<float>(px.x);
+            mapy.at<float>(i, j) = static_cast<float>(px.y);
+        }
+    // Where the photo is finer than the output, blur it first (about the output's pixel) so bilinear reads do not alias.
+    double side = 0;
+    for (int k = 0; k < 4; ++k) side = std::max(side, cv::norm(corners[k] - corners[(k + 1) % 4]));
+    const double f = side / std::max(width_px, height_px);
+    cv::Mat src = photo;
+    if (f > 1.5) cv::GaussianBlur(photo, src, cv::Size(0, 0), 0.5 * f);
+    cv::Mat out;
+    cv::remap(src, out, mapx, mapy, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    return out;
 }
 
 cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px) {

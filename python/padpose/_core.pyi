@@ -613,8 +613,8 @@ def pad_preset(name: str) -> PadModel: ...
 
 def pad_preset_names() -> list[str]: ...
 
-def rectify_quad(photo: numpy.typing.ArrayLike, corners: numpy.typing.ArrayLike, width_px: int, height_px: int) -> numpy.typing.NDArray[Any]:
-    """The pad straight on: the photo's quadrilateral corners (TL TR BR BL) mapped onto width_px x height_px."""
+def rectify_quad(photo: numpy.typing.ArrayLike, corners: numpy.typing.ArrayLike, width_px: int, height_px: int, camera: numpy.typing.ArrayLike = ...) -> numpy.typing.NDArray[Any]:
+    """The pad straight on: the photo's quadrilateral corners (TL TR BR BL) mapped onto width_px x height_px; with the photo's camera, its lens distortion undone first."""
 
 def resample_affine(src: numpy.ndarray, A: numpy.typing.ArrayLike, width: int, height: int, border: Border = ...) -> numpy.ndarray:
     """dst(v, u) = src(A @ (u, v, 1)), bilinear: A (2x3) maps destination pixels to source pixels."""

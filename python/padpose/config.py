@@ -66,7 +66,7 @@ SCHEMA: dict[str, Key] = {
     "activation.land_at": Key(None, "latlon?", "landing point [lat, lon] in degrees for activation.mode gps"),
     "activation.within_m": Key(20.0, "float", "horizontal distance to land_at that starts detection, m", min=0.1, max=100000),
     "activation.modes": Key(["LAND", "RTL"], "list[str]", "flight modes that start detection: LAND, RTL (ArduPilot copter custom_mode 9, 6; PX4 AUTO.LAND, AUTO.RTL) or other names padpose.mavlink.flight_mode_name gives"),
-    "detector.model": Key(None, "str?", "ONNX detector model (null: the bundled one); truth:FILE takes boxes from a simulator truth file (tests)"),
+    "detector.model": Key(None, "str?", "ONNX detector model (null: the bundled one); whole-frame: no detector, the pad stage searches the whole frame and the tracker holds the pad (a template or marker pad without a trained detector); truth:FILE takes boxes from a simulator truth file (tests)"),
     "detector.min_score": Key(CANDIDATE_SCORE, "float", "boxes the detector scores at least this (or the model's own threshold, when lower) are candidates; the corner stage verifies each (uniform quadrant colours, straight sides, reprojection) and refuses pad-free ones (1.0: the model's threshold only)", min=0.01, max=1.0),
     "detector.candidates": Key(CANDIDATES, "int", "candidate boxes a frame the corner stage tries at most, best score first, until one is a pad", min=1, max=20),
     "detector.max_tracked": Key(0, "int", "run the detector at least every N frames while the pad is held (0: only when lost)", min=0, max=10000),

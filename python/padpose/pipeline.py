@@ -290,12 +290,25 @@ class NoDetector:
         return []
 
 
+class WholeFrame:
+    """A "detector" whose one box is the whole frame: for a pad no detector was trained on (a template or a
+    marker), the pad stage searches the frame, and the tracker then holds the pad's own box."""
+
+    def detect(self, image):
+        from .detect import Detection
+
+        h, w = np.asarray(image).shape[:2]
+        return [Detection(0.0, 0.0, float(w), float(h), 1.0)]
+
+
 def make_box_source(model: str | None, min_score: float | None = None):
-    """(box provider, description). ``truth:FILE`` -> TruthBoxes; otherwise the ONNX detector with its
+    """(box provider, description). ``truth:FILE`` -> TruthBoxes; ``whole-frame`` -> WholeFrame; otherwise the ONNX detector with its
     threshold lowered to ``min_score`` (default ``padpose.detect.CANDIDATE_SCORE``: its boxes are candidates
     the corner stage verifies), or NoDetector with the reason when it cannot be loaded."""
     if model and model.startswith("truth:"):
         return TruthBoxes(model[len("truth:"):]), "truth boxes " + model[len("truth:"):]
+    if model == "whole-frame":
+        return WholeFrame(), "the whole frame (no detector)"
     try:
         from padpose import detect  # noqa: PLC0415 - optional: needs onnxruntime and a model
     except ImportError as exc:

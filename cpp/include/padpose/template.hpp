@@ -40,7 +40,8 @@ struct TemplateOptions {
 
 /// The template's alignment: the homography, its quality, and the points it gives.
 struct TemplateMatch {
-    PadObservation obs;                        ///< corners TL TR BR BL, the 9 pad points (PadPoint order), 1-sigmas
+    PadObservation obs;                        ///< corners TL TR BR BL (also outside the image), the pad points
+                                               ///< (PadPoint ids) that lie in the image, 1-sigmas
     cv::Matx33d H_norm_pad = cv::Matx33d::eye(); ///< pad-frame (X, Y, 1), metres, to normalised undistorted image coordinates
     double ncc = 0.0;                          ///< normalised correlation of the aligned template with the frame (-1..1)
     double gain = 0.0, offset = 0.0;           ///< frame = gain * template + offset, linear light (0-1)
@@ -65,5 +66,9 @@ PadObservation detect_template(const cv::Mat& img, const Box& box, const Camera&
 /// std::invalid_argument for an empty photo, corners outside it, a folded or degenerate quadrilateral, or a size
 /// outside 16-8192 px.
 cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px);
+/// The same through the photo's camera: its lens distortion undone (the plane maps by one homography only in
+/// undistorted coordinates), the photo of the camera's size.
+cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px,
+                     const Camera& cam);
 
 }  // namespace padpose
