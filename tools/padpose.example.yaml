@@ -68,7 +68,7 @@ activation:
   modes: ["LAND", "RTL"]
 
 detector:
-  # ONNX detector model (null: the bundled one); truth:FILE takes boxes from a simulator truth file (tests)
+  # ONNX detector model (null: the bundled one); whole-frame: no detector, the pad stage searches the whole frame and the tracker holds the pad (a template or marker pad without a trained detector); truth:FILE takes boxes from a simulator truth file (tests)
   model: null
   # boxes the detector scores at least this (or the model's own threshold, when lower) are candidates; the corner stage verifies each (uniform quadrant colours, straight sides, reprojection) and refuses pad-free ones (1.0: the model's threshold only)
   min_score: 0.4
