@@ -5,7 +5,7 @@ truth box here, as a held box gives it), libapriltag decoding the box's ROI, sid
 libapriltag on the whole frame (quad_decimate 2, its default, and 1). Frames: the plane renderer through the
 Pi camera's sensor chain, 640x480, heights 0.5-6 m, yaw all round, tilt to 6 deg.
 
-    PYTHONPATH=build/python nice -n 10 .venv/bin/python tools/bench_markers.py [--per-bin 6] [--repeat 3]
+    PYTHONPATH=build/python nice -n 10 .venv/bin/python tools/bench_markers.py [--per-bin 6] [--repeat 3] [--template]
 
 Prints, per height bin, each method's found rate, mean corner error (px; AprilTag's moved to padpose's pixel
 convention) and CPU ms a frame, and the ratio of AprilTag's time to padpose's measured in the same run.
@@ -28,6 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--per-bin", type=int, default=6, help="frames a height bin (default 6)")
     ap.add_argument("--repeat", type=int, default=3, help="timing repeats a frame, the fastest kept (default 3)")
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--template", action="store_true", help="also time the H template pad against the quadrant pad")
     args = ap.parse_args(argv)
 
     from padpose import _core
@@ -87,7 +88,50 @@ def main(argv=None) -> int:
         print(f"{lo:4.1f}-{hi:<4.1f} {np.mean(pxs) if pxs else 0:5.0f} " + " ".join(f"{c:>28}" for c in cells))
     for m in ats:
         print(f"CPU time {m} / padpose: {total[m] / max(total['padpose'], 1e-9):.2f}")
+    if args.template:
+        template_bench(args, cam, rng)
     return 0
+
+
+def template_bench(args, cam, rng):
+    """The H template pad through the pipeline, tracked (the last outline, 1 px off) and from the box, against the
+    quadrant pad (paper_quarter) in a box on the same poses: CPU ms a frame and the ratios."""
+    from padpose import _core
+    from padpose.pipeline import Pipeline
+    from padpose.sim.helipad import h_pad
+    from padpose.sim.plane import PlaneCamera, PlaneScene
+    from padpose.sim.render import pose_from_attitude
+    from padpose.sim.sensor import SensorModel
+
+    pads = {"template": h_pad(), "quadrant": _core.pad_preset("paper_quarter")}
+    cams = {k: PlaneCamera(cam, PlaneScene(p, seed=args.seed)) for k, p in pads.items()}
+    pipes = {k: Pipeline(cam, p) for k, p in pads.items()}
+    ms = {"template tracked": [], "template from box": [], "quadrant in box": []}
+    found = {k: 0 for k in ms}
+    n = 0
+    for _ in range(5 * args.per_bin):
+        h = rng.uniform(1.2, 5.0)
+        R, C = pose_from_attitude(h, rng.uniform(-0.2, 0.2) * h, rng.uniform(-0.15, 0.15) * h, rng.uniform(-3.1, 3.1),
+                                  rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1))
+        frames = {k: cams[k].capture(R, C, seed=int(rng.integers(1 << 30)), sensor=SensorModel()) for k in pads}
+        if not all(t["visible"] for _, t in frames.values()):
+            continue
+        n += 1
+        for name, (k, prior) in {"template tracked": ("template", True), "template from box": ("template", False),
+                                 "quadrant in box": ("quadrant", False)}.items():
+            img, t = frames[k]
+            pr = (np.asarray(t["corners_px"]) + [1.0, -0.7]).tolist() if prior else None
+            best = float("inf")
+            for _r in range(args.repeat):
+                c0 = time.process_time()
+                res = pipes[k].process(img, box=t["bbox"], prior=pr)
+                best = min(best, (time.process_time() - c0) * 1e3)
+            ms[name].append(best)
+            found[name] += bool(res.found)
+    peer = np.mean(ms["quadrant in box"])
+    for name, v in ms.items():
+        print(f"{name:>18}: found {found[name]}/{n}, {np.mean(v):6.2f} ms a frame (CPU, mean), "
+              f"{np.mean(v) / peer:.2f}x the quadrant pad's corners + pose in a box")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,197 @@
+"""The H helipad on real Raspberry Pi frames (``../shared/data/helipad-picam``): its template pad made from one
+frame by ``padpose pad-from-photo``, every frame through the one pipeline (no detector was trained on this pad:
+the whole frame is searched, then the tracker holds the pad), and vision's pad-plane roll and pitch against the
+IMU's after fitting one mount rotation and one clock offset (``padpose.eval.attitude``)."""
+from __future__ import annotations
+
+import glob
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _core
+from .attitude import AttitudeFit, capture_time, fit_mount_and_clock, read_imu
+
+# The template: frame 26 (among the sharpest), the printed sheet's corners read off it by eye (px, TL TR BR BL of
+# the sheet as it lies in that frame), an A4 sheet landscape. Its size does not change roll and pitch.
+TEMPLATE_FRAME = 26
+TEMPLATE_CORNERS = [[289.0, 203.0], [563.0, 152.0], [557.0, 298.0], [318.0, 337.0]]
+SHEET_M = (0.297, 0.210)
+# Frames with the whole sheet in view, judged by eye on contact sheets of all 180 frames (frames 36-89 have it cut
+# by the image's edge in many frames and were not judged one by one; 0-8 have it cut).
+IN_VIEW = [(9, 35), (90, 179)]
+
+
+@dataclass
+class PicamResult:
+    frames: int                 # frames in the folder
+    found: int                  # frames the pad was found in
+    in_view: int                # frames judged to have the pad fully in view (IN_VIEW)
+    found_in_view: int          # of those, found
+    fit: AttitudeFit
+    ms_median: float            # the pipeline's time a frame, ms (median)
+    names: list
+    found_flags: list
+
+    def summary(self) -> str:
+        f = self.fit
+        return (f"frames {self.frames}, found {self.found}; pad fully in view {self.in_view}, found "
+                f"{self.found_in_view} ({100 * self.found_in_view / max(self.in_view, 1):.1f} %); clock offset "
+                f"{f.clock_offset_s * 1e3:+.0f} ms (IMU minus frame), mount {f.mount_deg:.1f} deg from the body axes; "
+                f"vision vs IMU on {f.used} frames: tilt angle median {np.median(f.angle_deg):.2f} deg, "
+                f"|roll| median {np.median(np.abs(f.d_roll_deg)):.2f} deg, |pitch| median "
+                f"{np.median(np.abs(f.d_pitch_deg)):.2f} deg, p90 {np.percentile(f.angle_deg, 90):.2f} deg; "
+                f"{self.ms_median:.1f} ms a frame (median)")
+
+
+def _pad_from_photo(data_dir, out, corners) -> str:
+    import contextlib
+    import io
+
+    from ..cli import main
+
+    folder = os.path.join(str(data_dir), "helipad-picam")
+    frames = sorted(glob.glob(os.path.join(folder, "*.jpg")))
+    c = ",".join(f"{v:.3f}" for p in corners for v in p)
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["pad-from-photo", frames[TEMPLATE_FRAME], "--corners", c, "--width-m", str(SHEET_M[0]),
+                   "--height-m", str(SHEET_M[1]), "--out", out, "--px", "400", "--camera",
+                   os.path.join(folder, "camera.yaml")])
+    if rc != 0:
+        raise RuntimeError(f"pad-from-photo failed ({rc})")
+    return out
+
+
+def _square_h(q):
+    """Homography (3 x 3) taking the template's (Xn, Yn) square corners to the quad q (4 x 2: TL TR BR BL)."""
+    sq = np.array([[-1, 1], [1, 1], [1, -1], [-1, -1]], float)
+    A = []
+    b = []
+    for (X, Y), (u, v) in zip(sq, q):
+        A.append([X, Y, 1, 0, 0, 0, -u * X, -u * Y])
+        A.append([0, 0, 0, X, Y, 1, -v * X, -v * Y])
+        b += [u, v]
+    h = np.linalg.solve(np.array(A), np.array(b))
+    return np.append(h, 1.0).reshape(3, 3)
+
+
+def _rigidity(H):
+    """How far a plane-to-normalised-image homography (of metric plane coordinates) is from a rigid pose's:
+    its first two columns' cosine and their lengths' relative difference."""
+    h1, h2 = H[:, 0], H[:, 1]
+    n1, n2 = np.linalg.norm(h1), np.linalg.norm(h2)
+    return np.array([h1 @ h2 / (n1 * n2), (n1 - n2) / (n1 + n2)])
+
+
+def _correction(c):
+    """The template's correction, (Xn, Yn) of the new template -> of the old: aspect, skew and the two projective
+    terms (a similarity of the plane, which no frame can see, is left out: the template stays where it was read)."""
+    a, k, p, q = c
+    return np.array([[1.0 + a, k, 0.0], [0.0, 1.0, 0.0], [p, q, 1.0]])
+
+
+def refine_corners(cam, homographies, corners_px, size_m=SHEET_M, iterations=15):
+    """The template frame's four corners corrected so that every frame's homography is a rigid plane's: Gauss-
+    Newton on the columns' orthogonality and equal length over the template's aspect, skew and projective terms
+    (``_correction``). ``homographies``: H_norm_pad of each frame, aligned with the template made from
+    ``corners_px``. Returns the corners (px) and the RMS rigidity before and after."""
+    q0 = np.array([cam.undistort(list(p)) for p in corners_px], float)
+    Hq0 = _square_h(q0)
+    S = np.diag([size_m[0] / 2, size_m[1] / 2, 1.0])
+    Sinv = np.linalg.inv(S)
+    Hs = [np.asarray(H, float) @ S for H in homographies]  # (Xn, Yn) of the first template -> normalised image
+
+    def resid(c):
+        C = _correction(c)
+        return np.concatenate([_rigidity(H @ C @ Sinv) for H in Hs])
+
+    c = np.zeros(4)
+    r = resid(c)
+    before = float(np.sqrt(np.mean(r ** 2)))
+    for _ in range(iterations):
+        J = np.empty((len(r), 4))
+        for k in range(4):
+            e = np.zeros(4)
+            e[k] = 1e-6
+            J[:, k] = (resid(c + e) - resid(c - e)) / 2e-6
+        c2 = c + np.linalg.lstsq(J, -r, rcond=None)[0]
+        r2 = resid(c2)
+        if r2 @ r2 >= r @ r:
+            break
+        c, r = c2, r2
+    after = float(np.sqrt(np.mean(r ** 2)))
+    sq = np.array([[-1, 1, 1], [1, 1, 1], [1, -1, 1], [-1, -1, 1]], float).T
+    x = Hq0 @ _correction(c) @ sq
+    q = (x[:2] / x[2]).T
+    return [list(cam.distort(list(p))) for p in q], before, after, c
+
+
+def make_pad(data_dir, out_dir, refine=True) -> tuple[str, dict]:
+    """The template pad file, made from TEMPLATE_FRAME by ``padpose pad-from-photo`` with the sheet's corners
+    read off it by eye, then (``refine``) with those corners moved so that the homographies of the frames the
+    first template aligns on are rigid planes' (``refine_corners``; no IMU data is used). Returns its path and
+    what the refinement did."""
+    folder = os.path.join(str(data_dir), "helipad-picam")
+    cam = _core.load_camera(os.path.join(folder, "camera.yaml"))
+    out = os.path.join(str(out_dir), "helipad_picam.yaml")
+    _pad_from_photo(data_dir, out, TEMPLATE_CORNERS)
+    info = {"corners_px": TEMPLATE_CORNERS}
+    if not refine:
+        return out, info
+    pad = _core.load_pad(out)
+    Hs = []
+    prior = None
+    for name in sorted(glob.glob(os.path.join(folder, "*.jpg"))):
+        img = _core.imread(name)
+        box = _core.Box(0, 0, cam.width, cam.height)
+        m = _core.match_template(img, box, cam, pad, _core.TemplateOptions(), prior)
+        if m.obs.found and len(m.obs.points) == 9:  # the whole sheet in view
+            Hs.append(np.asarray(m.H_norm_pad))
+            prior = np.asarray(m.obs.corners)
+        else:
+            prior = None
+    corners, before, after, c = refine_corners(cam, Hs, TEMPLATE_CORNERS)
+    _pad_from_photo(data_dir, out, corners)
+    info.update({"frames": len(Hs), "rigidity_before": before, "rigidity_after": after, "corners_px": corners,
+                 "correction": c.tolist()})
+    return out, info
+
+
+def in_view_frames(n: int) -> list[bool]:
+    """IN_VIEW as one flag a frame."""
+    return [any(lo <= i <= hi for lo, hi in IN_VIEW) for i in range(n)]
+
+
+def evaluate(data_dir, pad_path, progress=None, pose_options=None) -> PicamResult:
+    from ..pipeline import Pipeline, WholeFrame
+
+    folder = os.path.join(str(data_dir), "helipad-picam")
+    cam = _core.load_camera(os.path.join(folder, "camera.yaml"))
+    pad = _core.load_pad(pad_path)
+    imu = read_imu(os.path.join(folder, "eulang.txt"))
+    names = sorted(glob.glob(os.path.join(folder, "*.jpg")))
+    pipe = Pipeline(cam, pad, detector=WholeFrame(), pose_options=pose_options)
+    times, ups, corners, ms = [], [], [], []
+    shape = None
+    for k, name in enumerate(names):
+        img = _core.imread(name)
+        shape = np.asarray(img).shape
+        res = pipe.process(img)
+        ms.append(sum(res.ms.values()))
+        if res.found:
+            times.append(capture_time(name))
+            ups.append(np.asarray(res.pose.R_cam_pad)[:, 2])
+            corners.append(np.asarray(res.observation.corners))
+        else:
+            corners.append(None)
+        if progress:
+            progress(k + 1, len(names))
+    fit = fit_mount_and_clock(times, ups, imu)
+    view = in_view_frames(len(names))
+    found_in_view = sum(1 for c, v in zip(corners, view) if v and c is not None)
+    return PicamResult(len(names), len(times), int(sum(view)), found_in_view, fit, float(np.median(ms)), names,
+                       [c is not None for c in corners])
+
+
+__all__ = ["make_pad", "evaluate", "in_view_frames", "PicamResult", "TEMPLATE_CORNERS"]

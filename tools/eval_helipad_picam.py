@@ -1,0 +1,64 @@
+#!/usr/bin/env python3
+"""The H helipad on the real Raspberry Pi frames of ../shared/data/helipad-picam: a template pad made from one
+frame (padpose pad-from-photo, the sheet's corners read by eye, then corrected so that the frames' homographies
+are rigid planes'), every frame through the one pipeline (no detector: the whole frame is searched, then the
+tracker holds the pad), and the pad plane's roll and pitch against the IMU's (eulang.txt) after fitting one
+camera-mount rotation and one clock offset.
+
+    PYTHONPATH=build/python nice -n 10 .venv/bin/python tools/eval_helipad_picam.py [--data ../shared/data]
+        [--no-refine] [--out DIR] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+
+for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
+
+
+def main(argv=None) -> int:
+    here = os.path.dirname(os.path.abspath(__file__))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=os.path.join(here, "..", "..", "shared", "data"), help="the shared data folder")
+    ap.add_argument("--no-refine", action="store_true", help="the template from the corners as read, uncorrected")
+    ap.add_argument("--out", default=None, help="keep the pad file (and its image) here")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    if not os.path.isdir(os.path.join(args.data, "helipad-picam")):
+        print(f"eval_helipad_picam: {args.data}/helipad-picam is absent", file=sys.stderr)
+        return 2
+    import numpy as np
+
+    from padpose import _core
+    from padpose.eval import picam
+
+    _core.set_num_threads(1)
+    out = args.out or tempfile.mkdtemp(prefix="padpose-picam-")
+    os.makedirs(out, exist_ok=True)
+    pad, info = picam.make_pad(args.data, out, refine=not args.no_refine)
+    res = picam.evaluate(args.data, pad)
+    f = res.fit
+    if args.json:
+        print(json.dumps({"pad": pad, "refine": info.get("correction"), "frames": res.frames, "found": res.found,
+                          "in_view": res.in_view, "found_in_view": res.found_in_view,
+                          "clock_offset_s": f.clock_offset_s, "mount_deg": f.mount_deg,
+                          "tilt_median_deg": float(np.median(f.angle_deg)),
+                          "roll_median_deg": float(np.median(np.abs(f.d_roll_deg))),
+                          "pitch_median_deg": float(np.median(np.abs(f.d_pitch_deg))),
+                          "ms_median": res.ms_median}))
+    else:
+        if "rigidity_before" in info:
+            print(f"template: {info['frames']} frames; rigidity RMS {info['rigidity_before']:.4f} -> "
+                  f"{info['rigidity_after']:.4f} (aspect, skew, projective: {np.round(info['correction'], 4).tolist()})")
+        print(f"pad file {pad}")
+        print(res.summary())
+        print("found: " + "".join("x" if k else "." for k in res.found_flags))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
