@@ -14,8 +14,7 @@ void bind_marker(py::module_& m) {
         .def_readwrite("refine_edges", &MarkerOptions::refine_edges)
         .def_readwrite("min_decode_px", &MarkerOptions::min_decode_px)
         .def_readwrite("max_edge_rms_px", &MarkerOptions::max_edge_rms_px)
-        .def_readwrite("max_refine_shift_cells", &MarkerOptions::max_refine_shift_cells)
-        .def_readwrite("tone", &MarkerOptions::tone);
+        .def_readwrite("max_refine_shift_cells", &MarkerOptions::max_refine_shift_cells);
     m.def("detect_marker", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
                               const MarkerOptions& opt, const py::handle& prior) {
         const cv::Mat mm = mat_view(img);

@@ -19,8 +19,7 @@ void bind_template(py::module_& m) {
         .def_readwrite("features", &TemplateOptions::features)
         .def_readwrite("blur_sigma_px", &TemplateOptions::blur_sigma_px)
         .def_readwrite("min_ncc", &TemplateOptions::min_ncc)
-        .def_readwrite("max_shift_px", &TemplateOptions::max_shift_px)
-        .def_readwrite("tone", &TemplateOptions::tone);
+        .def_readwrite("max_shift_px", &TemplateOptions::max_shift_px);
     py::class_<TemplateMatch>(m, "TemplateMatch")
         .def_readonly("obs", &TemplateMatch::obs)
         .def_property_readonly("H_norm_pad", [](const TemplateMatch& t) { return to_array(t.H_norm_pad); },

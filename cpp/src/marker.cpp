@@ -468,9 +468,8 @@ PadObservation detect_marker(const cv::Mat& img, const Box& box, const Camera& c
     obs.edge_rms_px = 0;
     // Step 3: each side of the black square as a straight line through sub-pixel edge points.
     if (opt.refine_edges) {
-        opt.tone.validate();
         cv::Mat lut(1, 256, CV_32F);
-        for (int i = 0; i < 256; ++i) lut.at<float>(i) = static_cast<float>(255.0 * opt.tone.decode(i / 255.0));
+        for (int i = 0; i < 256; ++i) lut.at<float>(i) = static_cast<float>(255.0 * cam.response.decode(i / 255.0));
         cv::Mat g32;
         cv::LUT(grey, lut, g32);
         const cv::Point2d origin(rect.x, rect.y);

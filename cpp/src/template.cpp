@@ -350,7 +350,6 @@ void check_options(const TemplateOptions& opt) {
     if (!(opt.blur_sigma_px >= 0 && opt.blur_sigma_px <= 5)) throw std::invalid_argument("template: blur_sigma_px must be within 0 and 5");
     if (!(opt.min_ncc >= 0 && opt.min_ncc <= 1)) throw std::invalid_argument("template: min_ncc must be within 0 and 1");
     if (!(opt.max_shift_px > 0 && opt.max_shift_px <= 10)) throw std::invalid_argument("template: max_shift_px must be within 0 and 10");
-    opt.tone.validate();
 }
 
 }  // namespace
@@ -417,7 +416,7 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
             va[j] = (mx[j] >= 0 && my[j] >= 0 && mx[j] <= rect.width - 1 && my[j] <= rect.height - 1) ? 1.f : 0.f;
     }
     cv::Mat lin;
-    cv::remap(linear_grey(grey8, opt.tone), lin, mapx, mapy, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    cv::remap(linear_grey(grey8, cam.response), lin, mapx, mapy, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
     const auto to_work = [&](const cv::Point2d& px) {
         const cv::Point2d x = cam.undistort(px);
         return cv::Point2d((x.x - xmin) * f0, (x.y - ymin) * f0);

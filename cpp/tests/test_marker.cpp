@@ -37,7 +37,8 @@ cv::Mat render_artwork(const Camera& cam, const PadArtwork& art, const cv::Matx3
 }
 
 void check_marker_pad(const PadModel& pad) {
-    const Camera cam = camera_preset("rpi_v2_640x480").scaled(0.5);
+    Camera cam = camera_preset("rpi_v2_640x480").scaled(0.5);
+    cam.response = parse_tone("linear");  // the render averages its samples in the image's own levels
     const cv::Matx33d R_pad_cam = pad_cam_from_attitude({0.08, -0.05, 0.0}, 0.6, PoseOptions{}.R_body_cam);
     const cv::Vec3d C(0.05, -0.03, 0.9);
     const cv::Mat img = render_artwork(cam, pad_artwork(pad, 24), R_pad_cam, C);
@@ -50,9 +51,7 @@ void check_marker_pad(const PadModel& pad) {
         x0 = std::min(x0, truth.back().x), x1 = std::max(x1, truth.back().x);
         y0 = std::min(y0, truth.back().y), y1 = std::max(y1, truth.back().y);
     }
-    MarkerOptions opt;
-    opt.tone = parse_tone("linear");  // the render averages its samples in the image's own levels
-    const PadObservation obs = detect_marker(img, Box{x0, y0, x1 - x0, y1 - y0}, cam, pad, opt);
+    const PadObservation obs = detect_marker(img, Box{x0, y0, x1 - x0, y1 - y0}, cam, pad);
     REQUIRE(obs.found);
     double err = 0;
     for (int k = 0; k < 4; ++k) err += cv::norm(obs.corners[k] - truth[k]) / 4;

@@ -222,7 +222,6 @@ class MarkerOptions:
     min_decode_px: float
     refine_edges: bool
     roi_scale: float
-    tone: ToneCurve
 
 
 class PadArtwork:
@@ -470,7 +469,6 @@ class TemplateOptions:
     max_work_px: float
     min_ncc: float
     roi_scale: float
-    tone: ToneCurve
 
 
 class ToneCurve:

@@ -24,12 +24,11 @@ struct MarkerOptions {
                                      ///< the library's corners are kept, unrefined
     double max_refine_shift_cells = 0.35;  ///< a refined corner farther than this from the library's (in cells):
                                            ///< the library's corners are kept
-    ToneCurve tone;                  ///< the camera's tone curve (default sRGB), undone before the edges are located:
-                                     ///< a blurred edge's gradient peaks at the edge only in linear light (in sRGB
-                                     ///< levels it sits about 0.75 blur sigmas toward the dark side)
 };
 
-/// The pad's marker inside roi_from_box(box, opt.roi_scale): the four corners of its black square in the pad
+/// The pad's marker inside roi_from_box(box, opt.roi_scale) (the camera's response undone before the sides are
+/// located: a blurred edge's gradient peaks at the edge only in linear light; in sRGB levels it sits about 0.75
+/// blur sigmas toward the dark side): the four corners of its black square in the pad
 /// order TL TR BR BL (the marker's own top-left first, as printed), each with a 1-sigma from its two line fits.
 /// img: 8-bit BGR or grey of the camera's size. pad: kind Aruco or AprilTag. Bad input (wrong image, box,
 /// camera, pad, option, prior) throws std::invalid_argument; no marker of the pad's id is found == false.

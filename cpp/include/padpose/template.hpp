@@ -33,9 +33,6 @@ struct TemplateOptions {
     double min_ncc = 0.6;             ///< the aligned template's normalised correlation with the frame below which it is
                                       ///< not the pad (0-1)
     double max_shift_px = 0.02;       ///< a level's iterations stop when no corner moves more than this, px
-    ToneCurve tone;                   ///< the camera's tone curve (default sRGB), undone before aligning: the template
-                                      ///< (an sRGB picture, decoded alike) matches the frame by a gain and an offset
-                                      ///< only in linear light
 };
 
 /// The template's alignment: the homography, its quality, and the points it gives.
@@ -50,7 +47,8 @@ struct TemplateMatch {
     std::string start;                         ///< where the alignment started: prior, features or box
 };
 
-/// Finds the template pad inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey of the camera's size;
+/// Finds the template pad inside roi_from_box(box, opt.roi_scale), in linear light (the camera's response undone;
+/// the template, a picture, decoded as sRGB): it matches the frame by a gain and an offset only there. img: 8-bit BGR or grey of the camera's size;
 /// pad: kind Template. prior_corners (a tracked frame: the last frame's four corners, TL TR BR BL): the start.
 /// Bad input (wrong image, box, camera, pad, option, prior) throws std::invalid_argument; a template that does
 /// not align (correlation under min_ncc, a degenerate or folded outline) is found == false with the reason.
