@@ -334,6 +334,9 @@ def test_closed_loop_landing_with_a_gimbal_camera_from_outside_the_fixed_view(tm
     # the frames whose pose the loop used (those taken while the gimbal slewed are gated).
     used = v["gimbal"]["mount_error_used_deg"]
     assert used["n"] > 200 and used["median"] <= 0.5 and used["p95"] <= 1.0
+    # the gimbal's relayed attitude alone against the simulated gimbal's truth at capture
+    gim = v["gimbal"]["gimbal_error_used_deg"]
+    assert gim["median"] <= 0.3 and gim["p95"] <= 0.6
     assert v["streams"]["reached_s"]["GIMBAL_DEVICE_ATTITUDE_STATUS"] <= 2.0
     assert v["target_error_m"]["median"] < 0.1
 

@@ -521,10 +521,16 @@ class _Vision:
             def stats_of(e):
                 return {"median": round(statistics.median(e), 3), "p95": round(float(np.percentile(e, 95)), 3),
                         "max": round(max(e), 3), "n": len(e)} if e else None
-            errs, used_errs = [], []
+            from padpose.gimbal import euler_to_quat, quat_to_matrix
+
+            errs, used_errs, gim_errs = [], [], []
             for r in recs:
                 tr = truth.get(r["index"])
                 a = r.get("attitude")
+                g_true = self.gimbal.truth_at(r["t_capture"]) if r.get("gimbal_q") else None
+                if g_true is not None and r.get("pose"):
+                    # the gimbal's own attitude (horizon and nose frame) at capture against its truth
+                    gim_errs.append(angle_between(quat_to_matrix(r["gimbal_q"]), quat_to_matrix(euler_to_quat(*g_true))))
                 if tr and a and r.get("gimbal_q"):
                     used = camera_mount(rotation_zyx(a["yaw"], a["pitch"], a["roll"]), r["gimbal_q"])
                     errs.append(angle_between(used, tr["mount"]))
@@ -532,7 +538,7 @@ class _Vision:
                         used_errs.append(errs[-1])
             # every frame with a gimbal attitude, and the frames whose pose the loop used
             gimbal = {"commands": stats.gimbal_commands, "mount_error_deg": stats_of(errs),
-                      "mount_error_used_deg": stats_of(used_errs)}
+                      "mount_error_used_deg": stats_of(used_errs), "gimbal_error_used_deg": stats_of(gim_errs)}
         return {
             "gimbal": gimbal,
             "frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
