@@ -1,6 +1,7 @@
 #include "padpose/corners.hpp"
 
 #include <algorithm>
+#include <functional>
 #include <array>
 #include <cmath>
 #include <numeric>
@@ -683,7 +684,8 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
             }
             const double o = off * step;
             sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, l);
-            for (int ch = 0; ch < c; ++ch) rt[static_cast<size_t>(i * c + ch)] = std::sqrt(std::max(0.0f, l[ch]));
+            if (std::abs(off) <= mm + 1)  // what the peak search below reads
+                for (int ch = 0; ch < c; ++ch) rt[static_cast<size_t>(i * c + ch)] = std::sqrt(std::max(0.0f, l[ch]));
         }
         // The gradient's peak, on the light's square root (about the camera's levels' spacing, without a table):
         // luma and the weighted colour differences.
@@ -737,13 +739,11 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
                 ddl = Fd * Fd;
                 // s of a luma value: piecewise linear in F, extended beyond the ends with the end segments' slopes
                 // (noise past a plateau stays unbiased).
+                // The segment: the first j < nF - 1 with y at or before F[j + 1] (F is monotone: a binary search).
                 auto s_of = [&](double y) {
-                    int j = 0;
-                    if (Fd > 0) {
-                        while (j < nF - 1 && y > F[static_cast<size_t>(j) + 1]) ++j;
-                    } else {
-                        while (j < nF - 1 && y < F[static_cast<size_t>(j) + 1]) ++j;
-                    }
+                    const auto first = F.begin() + 1, last = F.begin() + nF;
+                    const int j = static_cast<int>((Fd > 0 ? std::lower_bound(first, last, y)
+                                                           : std::lower_bound(first, last, y, std::greater<double>())) - first);
                     const double f0 = F[static_cast<size_t>(j)], f1 = F[static_cast<size_t>(j) + 1];
                     return (j + (y - f0) / (f1 - f0)) / nF;
                 };
@@ -796,14 +796,11 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
                         }
                         oc -= delta;
                     } else if (gmono && colour_fine) {
-                        auto s_of_c = [&](double g) {
-                            int j = 0;
-                            const bool up = Gn[nF] > Gn[0];
-                            if (up) {
-                                while (j < nF - 1 && g > Gn[static_cast<size_t>(j) + 1]) ++j;
-                            } else {
-                                while (j < nF - 1 && g < Gn[static_cast<size_t>(j) + 1]) ++j;
-                            }
+                        const bool up = Gn[nF] > Gn[0];
+                        auto s_of_c = [&](double g) {  // as s_of, on Gn (monotone too)
+                            const auto first = Gn.begin() + 1, last = Gn.begin() + nF;
+                            const int j = static_cast<int>((up ? std::lower_bound(first, last, g)
+                                                                : std::lower_bound(first, last, g, std::greater<double>())) - first);
                             const double g0 = Gn[static_cast<size_t>(j)], g1 = Gn[static_cast<size_t>(j) + 1];
                             return (j + (g - g0) / (g1 - g0)) / nF;
                         };
