@@ -63,4 +63,10 @@ from ._core import (  # noqa: F401  (re-exported API)
 # The second seed's method (Sharp, Shakernia & Sastry) and the calibration / video parts of the core.
 from ._core import SharpOptions, detect_corners_sharp, estimate_pose_sharp, find_quads_sharp, label_components_4  # noqa: F401,E402
 
+# Pads of any kind: markers (ArUco, AprilTag) and templates (any picture of known printed size).
+from ._core import (  # noqa: F401,E402
+    MarkerOptions, PadKind, TemplateOptions, detect_marker, detect_template, make_marker_pad, make_template_pad,
+    match_template, pad_artwork, rectify_quad,
+)
+
 __version__ = version()

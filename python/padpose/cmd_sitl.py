@@ -23,6 +23,9 @@ def register(subparsers):
     p.add_argument("--baselines", default=",".join(BASELINES),
                    help=f"comma-separated baselines (default {','.join(BASELINES)}): padpose (the camera and the flight "
                         "loop), perfect (SITL's own sensor, PLND_TYPE 4), none (GPS only)")
+    p.add_argument("--pad", default=None,
+                   help="fly this pad instead of the scenarios' own: a preset or a pad file of any kind (quadrant, "
+                        "aruco, apriltag, template); for a marker or template pad the whole frame is searched")
     p.add_argument("--runs", type=int, default=1, help="landings per scenario and baseline (seeds SEED...SEED+RUNS-1)")
     p.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--out", default="out/sitl", help="output folder (default out/sitl)")
@@ -50,6 +53,13 @@ def run(args) -> int:
 
     try:
         scenarios = parse_scenarios(args.scenario)
+        if args.pad:
+            import dataclasses
+
+            from padpose.resources import load_pad_arg
+
+            load_pad_arg(args.pad)  # a bad pad file is bad input now, not a failed landing later
+            scenarios = [dataclasses.replace(s, pad=args.pad) for s in scenarios]
         baselines = parse_baselines(args.baselines)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc

@@ -197,12 +197,12 @@ def run(scenarios: list[Scenario], baselines: list[str], runs: int, seed: int, o
     from .scenarios import SCENARIOS
 
     (out / "summary.md").write_text(markdown(summary["results"], SCENARIOS))
-    import padpose
+    from padpose.resources import load_pad_arg
 
     for sc in scenarios:
         rs = [r for r in reports if r["scenario"] == sc.name and not r.get("failed")]
         if rs:
-            pad = padpose.pad_preset(sc.pad)
+            pad = load_pad_arg(sc.pad)
             plot_scenario(rs, out / f"landings_{sc.name}.png", (pad.width_m, pad.height_m))
     return summary
 

@@ -418,7 +418,9 @@ class _Vision:
         self.gcs = gcs
         self.site = deck if deck is not None else PadSite(plan.pad_lat, plan.pad_lon, plan.home[2], plan.pad_yaw_deg)
         self.camera = padpose.camera_preset("rpi_v2_640x480")
-        self.pad = padpose.pad_preset(plan.scenario.pad)
+        from padpose.resources import load_pad_arg
+
+        self.pad = load_pad_arg(plan.scenario.pad)  # a preset or a pad file (any kind)
         self.pad.touchdown_m = list(plan.touchdown_xy)
         seed = plan.seed if opts.ground_seed is None else opts.ground_seed
         scene = PlaneScene(self.pad, Ground("procedural", seed=seed), seed=seed)
@@ -438,6 +440,8 @@ class _Vision:
             "activation.mode": "gps_or_mode", "activation.land_at": [plan.pad_lat, plan.pad_lon],
             "activation.within_m": max(15.0, plan.scenario.start_offset_m + 10.0), "print_every": 0, "log.save_frames": opts.save_frames,
             **({"gimbal.enabled": True, "gimbal.point": "track"} if gimbal is not None else {}),
+            # A marker or template pad: the bundled detector knows the quadrant pad only; the whole frame is searched.
+            **({"detector.model": "whole-frame"} if self.pad.kind != padpose._core.PadKind.quadrant else {}),
             **({"activation.mode": "always", "activation.land_at": None} if deck is not None else {})})
         folder = out_dir / f"landing_{index}_log"
         if folder.exists():

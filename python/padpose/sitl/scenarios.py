@@ -41,7 +41,7 @@ BASELINES = ("padpose", "perfect", "none")
 @dataclass(frozen=True)
 class Scenario:
     name: str
-    pad: str = "paper"               # pad preset
+    pad: str = "paper"               # pad preset or pad file (padpose sitl --pad)
     start_alt_m: float = 20.0        # height the LAND starts from
     start_offset_m: float = 3.0      # horizontal distance from the pad (in the GPS sense) at LAND
     gps_offset_m: tuple = (0.0, 0.0)  # range of the GPS error's size (random bearing)
