@@ -191,7 +191,8 @@ class MavLink(LinkState):
         self.gimbal_latency_s = float(gimbal_latency_s)
         self.streams = StreamKeeper(default_needs(attitude_hz, tuple(required_streams), gimbal=gimbal),
                                     enabled=request_streams)
-        self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE received
+        self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE accepted
+        self._att_pending: list = []             # samples refused as a jump from it that agree with each other
         self._next_rates_event = 0.0
         self._last_boot_ms = -1
         self._last_rx = 0.0
@@ -410,10 +411,33 @@ class MavLink(LinkState):
     def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
         self._check_reboot(boot_ms)
         t = self._local_time(boot_ms, t_rx)
-        prev, self._last_att_raw = self._last_att_raw, (t, *rpy)
-        if not attitude_sample_ok(rpy, prev, t):
+        sample = (t, *rpy)
+        if not attitude_sample_ok(rpy):  # not an angle at all
             self.counts["bad_attitude"] += 1
             return
+        prev = self._last_att_raw
+        if prev is not None and t - prev[0] > 1.0:
+            prev = None  # after a gap in the stream, nothing to compare the rate with
+        if not attitude_sample_ok(rpy, prev, t):
+            # A jump from the last accepted sample: refused, unless it is the autopilot's estimate itself that
+            # moved (an EKF reset): three samples in a row that agree with each other start a new history
+            # (never interpolated across the jump).
+            self.counts["bad_attitude"] += 1
+            pend = self._att_pending
+            if pend and attitude_sample_ok(rpy, pend[-1], t):
+                pend.append(sample)
+            else:
+                self._att_pending = pend = [sample]
+            if len(pend) < 3:
+                return
+            self.attitude.clear()
+            for s in pend[:-1]:
+                self.attitude.add(s[0], s[1:])
+            self._att_pending = []
+            self._event("attitude jumped", text="the autopilot's attitude jumped (an estimator reset?): "
+                        "the attitude history starts again")
+        self._att_pending = []
+        self._last_att_raw = sample
         self.attitude.add(t, rpy)
         with self._new_attitude:
             self._new_attitude.notify_all()
