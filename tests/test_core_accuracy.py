@@ -22,6 +22,15 @@ from padpose.eval.suites import full_suite, quarter_suite, run_case_boxes, summa
 
 pytestmark = pytest.mark.slow
 
+
+@pytest.fixture(scope="module", autouse=True)
+def _ground_photos():
+    from padpose.eval.suites import suite_photos
+
+    if not suite_photos():
+        pytest.skip("the suites' ground photos are in ../shared/data (absent here; set PADPOSE_DATA): the bounds "
+                    "below were measured on them")
+
 SS = 3  # supersamples per pixel side
 BOXES = {"truth": 0.0, "jitter": 0.05}  # box_jitter of each scoring
 
