@@ -20,7 +20,6 @@ import math
 import os
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,19 +27,14 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 
 from ..gimbal import FLAG_YAW_IN_VEHICLE_FRAME, FLAG_YAW_LOCK, R_GIMBAL_CAM, camera_mount, euler_to_quat
+from ..link import History
+from ..mavlink import quat_to_euler
 
 MAV_TYPE_GIMBAL = 26
 MAV_COMP_ID_GIMBAL = 154
 MSG_GIMBAL_DEVICE_INFORMATION = 283
 MSG_GIMBAL_DEVICE_ATTITUDE_STATUS = 285
 FLAG_ROLL_LOCK, FLAG_PITCH_LOCK = 4, 8
-
-
-def quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 @dataclass
@@ -70,7 +64,7 @@ class SimGimbal:
         self.rng = np.random.default_rng(seed)
         self.system = system
         self.status_period_s = 0.02      # until the manager asks for another interval
-        self.truth: deque = deque(maxlen=20000)  # (local time, roll, pitch, yaw_relative)
+        self.truth = History(20000, angle_cols=(0, 1, 2))  # local time: roll, pitch, yaw relative to the nose
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -115,20 +109,7 @@ class SimGimbal:
     def truth_at(self, t: float):
         """The true (roll, pitch, yaw relative to the vehicle) in radians at local time t, interpolated; the
         latest when t is past it by at most 0.2 s; None otherwise."""
-        with self._lock:
-            if not self.truth:
-                return None
-            tr = self.truth
-            if t >= tr[-1][0]:
-                return np.array(tr[-1][1:]) if t - tr[-1][0] <= 0.2 else None
-            i = len(tr) - 1
-            while i > 0 and tr[i - 1][0] > t:
-                i -= 1
-            if i == 0:
-                return None
-            a, b = tr[i - 1], tr[i]
-        w = (t - a[0]) / (b[0] - a[0]) if b[0] > a[0] else 0.0
-        return np.array([a[k] + w * (b[k] - a[k]) for k in (1, 2, 3)])
+        return self.truth.at(t, max_hold_s=0.2)
 
     # ------------------------------------------------------------------ the device
     def _boot_ms(self) -> int:
@@ -181,7 +162,7 @@ class SimGimbal:
             step = err * (1.0 - math.exp(-dt / lim.tau_s))
             cap = math.radians(lim.rate_dps) * dt
             self.angles = self.angles + np.clip(step, -cap, cap)
-            self.truth.append((time.time(), *map(float, self.angles)))
+            self.truth.add(time.time(), self.angles)
 
     def _send_status(self) -> None:
         with self._lock:
@@ -228,4 +209,4 @@ def true_mount(vehicle_rpy, gimbal_rpy) -> np.ndarray:
     return camera_mount(rotation_zyx(vy, vp, vr), euler_to_quat(*gimbal_rpy))
 
 
-__all__ = ["SimGimbal", "GimbalLimits", "true_mount", "quat_to_euler", "R_GIMBAL_CAM"]
+__all__ = ["SimGimbal", "GimbalLimits", "true_mount", "R_GIMBAL_CAM"]
