@@ -142,6 +142,32 @@ def test_without_range_no_outer_side_is_refused(scenes):
         assert "no outer side" in without.reason and "no range" in without.reason
 
 
+def test_held_down_to_the_ground_with_a_coarse_range(scenes):
+    """0.2-0.5 m (the last metre of a landing; the camera rests 0.09 m up on SITL's copter), only the inner lines
+    in view and the flight loop's range sigma (6 cm, padpose.loop.range_reading: 12-30 % of the distance): the
+    distance is the range's, but the pad centre across the line of sight is fixed by the lines. Found >= 90 %,
+    lateral median <= 1 % of the height, and the reported distance sigma is the range's, not the lines'."""
+    from padpose.loop import range_reading
+
+    frames = [f for f in landing_frames(scenes, 16, (0.2, 0.5), seed=5, lateral=(0.02, 0.0), tilt_deg=4.0)
+              if not outer_side_in_view(f)]
+    assert len(frames) >= 12
+    found, lat = 0, []
+    for f in frames:
+        d, sd = range_reading(f["range"][0])
+        assert sd >= 0.06
+        res = track_frame(f["img"], CAM, PAD, f["prior"], f["att"], (d, sd))
+        if not res.found:
+            continue
+        found += 1
+        lat.append(errors(res, f)[0])
+        u = np.asarray(res.pose.t_cam_pad) / np.linalg.norm(res.pose.t_cam_pad)
+        s_along = float(np.sqrt(u @ np.asarray(res.pose.t_cov) @ u))
+        assert 0.5 * sd <= s_along <= 1.5 * sd, (s_along, sd)
+    assert found >= 0.9 * len(frames), f"found {found} of {len(frames)}"
+    assert np.median(lat) <= 0.01, f"lateral median {np.median(lat):.2%} of the height"
+
+
 def test_outer_sides_fix_the_distance_without_range(scenes):
     """At 1.2-1.6 m parts of the outer sides are in view: the edges alone fix the height (no range given)."""
     frames = landing_frames(scenes, 12, (1.2, 1.6), seed=4)

@@ -63,6 +63,7 @@ void bind_edgetrack(py::module_& m) {
         .def_readwrite("min_edge_points", &EdgeTrackOptions::min_edge_points)
         .def_readwrite("min_match_fraction", &EdgeTrackOptions::min_match_fraction)
         .def_readwrite("max_position_sigma_frac", &EdgeTrackOptions::max_position_sigma_frac)
+        .def_readwrite("max_distance_sigma_frac", &EdgeTrackOptions::max_distance_sigma_frac)
         .def_readwrite("max_rotation_sigma_deg", &EdgeTrackOptions::max_rotation_sigma_deg)
         .def_readwrite("max_range_residual", &EdgeTrackOptions::max_range_residual)
         .def_readwrite("min_quadrants", &EdgeTrackOptions::min_quadrants)

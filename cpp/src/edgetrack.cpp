@@ -223,6 +223,7 @@ void check_options(const EdgeTrackOptions& o) {
     if (o.min_edge_points < 2 || o.min_edge_points > 400) fail("min_edge_points must be 2-400");
     if (!in(o.min_match_fraction, 0, 1)) fail("min_match_fraction must be 0-1");
     if (!in(o.max_position_sigma_frac, 1e-6, 10)) fail("max_position_sigma_frac must be positive");
+    if (!in(o.max_distance_sigma_frac, 1e-6, 10)) fail("max_distance_sigma_frac must be positive");
     if (!in(o.max_rotation_sigma_deg, 1e-6, 180)) fail("max_rotation_sigma_deg must be positive");
     if (!in(o.max_range_residual, 0.1, 1e6)) fail("max_range_residual must be positive");
     if (o.min_quadrants < 1 || o.min_quadrants > 4) fail("min_quadrants must be 1-4");
@@ -928,10 +929,21 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
     if (outer == 0 && !range) return finish("no outer side of the pad in view and no range: the distance is not fixed");
     if (!invertible) return finish("the edges seen do not fix the pose");
     {
-        const Eigen::SelfAdjointEigenSolver<Mat3> et(S.block<3, 3>(3, 3)), er(S.block<3, 3>(0, 0));
+        // The pad centre's uncertainty across the line of sight (what a landing steers on) and along it (the
+        // distance: with only the inner lines in view, the range's own sigma, which moves the target across
+        // the ground by just sigma x its offset / distance).
+        const double d = pose.t.norm();
+        const Vec3 u = pose.t / d;
+        const Mat3 P = Mat3::Identity() - u * u.transpose();
+        const Mat3 St = S.block<3, 3>(3, 3);
+        const Eigen::SelfAdjointEigenSolver<Mat3> et(P * St * P), er(S.block<3, 3>(0, 0));
         const double sp = std::sqrt(std::max(et.eigenvalues()(2), 0.0)), sr = std::sqrt(std::max(er.eigenvalues()(2), 0.0)) / kDeg;
-        if (!(sp <= opt.max_position_sigma_frac * pose.t.norm()) || !(sr <= opt.max_rotation_sigma_deg)) {
-            std::snprintf(buf, sizeof buf, "the edges seen do not fix the pose (1-sigma %.3f m, %.1f deg)", sp, sr);
+        const double sd = std::sqrt(std::max(u.dot(St * u), 0.0));
+        if (!(sp <= opt.max_position_sigma_frac * d) || !(sd <= opt.max_distance_sigma_frac * d) ||
+            !(sr <= opt.max_rotation_sigma_deg)) {
+            std::snprintf(buf, sizeof buf,
+                          "the edges seen do not fix the pose (1-sigma %.3f m across the line of sight, %.3f m along it, "
+                          "%.1f deg)", sp, sd, sr);
             return finish(buf);
         }
     }

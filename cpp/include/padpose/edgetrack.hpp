@@ -87,8 +87,12 @@ struct EdgeTrackOptions {
     int min_edge_points = 6;              ///< an edge counts as seen with this many inlier points, 2-400
     double min_match_fraction = 0.5;      ///< of the samples searched in the last round, at least this fraction must
                                           ///< find their edge, else not ok (the prediction is not where the pad is)
-    double max_position_sigma_frac = 0.05;///< the pad centre's 1-sigma (largest axis) over its distance, above which
-                                          ///< the pose is not fixed by what was seen
+    double max_position_sigma_frac = 0.05;///< the pad centre's 1-sigma across the line of sight (largest axis) over
+                                          ///< its distance, above which the pose is not fixed by what was seen
+    double max_distance_sigma_frac = 0.5; ///< ... and along the line of sight: with only the inner lines in view the
+                                          ///< distance is the range's (a sonar's 6 cm is 30 % at 0.2 m), and a
+                                          ///< distance error moves the target across the ground by only that
+                                          ///< fraction of the pad's offset from the view axis
     double max_rotation_sigma_deg = 3.0;  ///< the rotation's 1-sigma (largest axis) above which not fixed, degrees
     double max_range_residual = 4.0;      ///< the solved pose's range against the reading, in the reading's sigmas,
                                           ///< beyond which the edges and the range disagree and the result is not ok
