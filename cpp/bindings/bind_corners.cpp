@@ -11,7 +11,23 @@ using padpose::py_detail::to_array;
 void bind_corners(py::module_& m) {
     py::enum_<CornerMethod>(m, "CornerMethod")
         .value("lines", CornerMethod::Lines)
-        .value("paper", CornerMethod::Paper);
+        .value("paper", CornerMethod::Paper)
+        .value("sharp", CornerMethod::Sharp);
+
+    py::class_<SharpOptions>(m, "SharpOptions", "Options of the Sharp method (CornerOptions.sharp, detect_corners_sharp; units on each member in corners.hpp).")
+        .def(py::init<>())
+        .def_readwrite("roi_scale", &SharpOptions::roi_scale)
+        .def_readwrite("light_pct", &SharpOptions::light_pct)
+        .def_readwrite("dark_pct", &SharpOptions::dark_pct)
+        .def_readwrite("hist_tail", &SharpOptions::hist_tail)
+        .def_readwrite("min_area_px", &SharpOptions::min_area_px)
+        .def_readwrite("max_side_dev_px", &SharpOptions::max_side_dev_px)
+        .def_readwrite("subpixel", &SharpOptions::subpixel)
+        .def_readwrite("edge_radius_px", &SharpOptions::edge_radius_px)
+        .def_readwrite("min_contrast", &SharpOptions::min_contrast)
+        .def_readwrite("refine_iterations", &SharpOptions::refine_iterations)
+        .def_readwrite("min_box_iou", &SharpOptions::min_box_iou);
+
 
     py::class_<CornerOptions>(m, "CornerOptions")
         .def(py::init<>())
@@ -28,11 +44,13 @@ void bind_corners(py::module_& m) {
         .def_readwrite("edge_chroma_reach_px", &CornerOptions::edge_chroma_reach_px)
         .def_readwrite("max_side_kink_px", &CornerOptions::max_side_kink_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
-        .def_readwrite("min_label_margin", &CornerOptions::min_label_margin);
+        .def_readwrite("min_label_margin", &CornerOptions::min_label_margin)
+        .def_readwrite("sharp", &CornerOptions::sharp);
 
     py::class_<PadObservation>(m, "PadObservation")
         .def(py::init<>())
         .def_readonly("found", &PadObservation::found)
+        .def_readonly("method", &PadObservation::method)
         .def_readonly("reason", &PadObservation::reason)
         .def_readonly("bbox", &PadObservation::bbox)
         .def_readonly("roi", &PadObservation::roi)

@@ -53,6 +53,15 @@ void bind_pose(py::module_& m) {
         .def_readonly("solutions_tried", &PoseEstimate::solutions_tried)
         .def("__bool__", [](const PoseEstimate& p) { return p.ok; });
 
+    // The observation's overload first: the points' overload takes any object as its first argument.
+    m.def("estimate_pose", [](const PadObservation& obs, const Camera& cam, const PadModel& pad,
+                              std::optional<Attitude> att, const PoseOptions& opt) {
+        py::gil_scoped_release nogil;
+        return estimate_pose(obs, cam, pad, att, opt);
+    }, py::arg("observation"), py::arg("camera"), py::arg("pad"), py::arg("attitude") = py::none(),
+       py::arg("options") = PoseOptions{},
+       "Camera pose from the corner stage's PadObservation: its points of the pad's model points (by point_ids), "
+       "weighed by its point_sigma_px; a sharp observation gets that method's pose (estimate_pose_sharp).");
     m.def("estimate_pose", [](const py::handle& px, const py::handle& model, const Camera& cam,
                               std::optional<Attitude> att, const PoseOptions& opt, std::optional<std::vector<double>> sig) {
         const auto p = padpose::py_detail::points2_in(px, "image_points");

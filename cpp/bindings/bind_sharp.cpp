@@ -12,20 +12,6 @@ using namespace padpose;
 using padpose::py_detail::mat_view;
 
 void bind_sharp(py::module_& m) {
-    py::class_<SharpOptions>(m, "SharpOptions", "Options of detect_corners_sharp (units on each member in sharp.hpp).")
-        .def(py::init<>())
-        .def_readwrite("roi_scale", &SharpOptions::roi_scale)
-        .def_readwrite("light_pct", &SharpOptions::light_pct)
-        .def_readwrite("dark_pct", &SharpOptions::dark_pct)
-        .def_readwrite("hist_tail", &SharpOptions::hist_tail)
-        .def_readwrite("min_area_px", &SharpOptions::min_area_px)
-        .def_readwrite("max_side_dev_px", &SharpOptions::max_side_dev_px)
-        .def_readwrite("subpixel", &SharpOptions::subpixel)
-        .def_readwrite("edge_radius_px", &SharpOptions::edge_radius_px)
-        .def_readwrite("min_contrast", &SharpOptions::min_contrast)
-        .def_readwrite("refine_iterations", &SharpOptions::refine_iterations)
-        .def_readwrite("min_box_iou", &SharpOptions::min_box_iou);
-
     m.def("detect_corners_sharp", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
                                      const SharpOptions& opt) {
         const cv::Mat mm = mat_view(img);

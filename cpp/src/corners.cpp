@@ -12,6 +12,7 @@
 
 #include "padpose/image.hpp"
 #include "padpose/pose.hpp"
+#include "padpose/sharp.hpp"
 
 namespace padpose {
 
@@ -939,6 +940,11 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
         for (const auto& p : prior_corners)
             if (!(std::isfinite(p.x) && std::isfinite(p.y))) throw std::invalid_argument("corners: prior_corners must be finite");
     }
+    if (opt.method == CornerMethod::Sharp) {
+        SharpOptions so = opt.sharp;
+        so.roi_scale = opt.roi_scale;
+        return detect_corners_sharp(img, box, cam, pad, so);
+    }
     return detail::detect_corners_at(img, box, cam, pad, opt, 0, prior_corners);
 }
 
@@ -970,6 +976,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     if (!(opt.max_side_kink_px > 0.0 && opt.max_side_kink_px <= 10.0))
         throw std::invalid_argument("corners: max_side_kink_px must be in (0, 10]");
     PadObservation head;
+    head.method = opt.method;
     head.bbox = box;
     head.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
     const cv::Rect rect = to_rect(head.roi, img.cols, img.rows);
@@ -1363,13 +1370,11 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     double best_q = -1e18;
     // A labelled outline must also be an image of the pad through this camera: one side on a ground edge
     // or a quadrant line still passes the colour checks but fits no pose (the pose stage's own test).
-    const std::vector<cv::Point3d> model_all = pad.points();
     // With the inner points (6 or more) a plane homography is the cheaper test (the pose stage solves
     // the pose again anyway); four points always fit a homography, so they get the pose's own test.
     const PoseOptions popt;
     auto fits_pose = [&](const PadObservation& o) {
-        std::vector<cv::Point3d> mdl;
-        for (int id : o.point_ids) mdl.push_back(model_all[static_cast<size_t>(id)]);
+        const std::vector<cv::Point3d> mdl = pad.points(o.point_ids);
         if (o.points.size() >= 6) {
             std::vector<cv::Point2d> src, dst;
             for (size_t i = 0; i < mdl.size(); ++i) {
@@ -1388,7 +1393,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             return std::sqrt(ss / static_cast<double>(src.size())) <= reprojection_bound_px(o.points, popt);
         }
         try {
-            return estimate_pose(o.points, mdl, cam, std::nullopt, popt, o.point_sigma_px).ok;
+            return estimate_pose(o, cam, pad, std::nullopt, popt).ok;
         } catch (const std::invalid_argument&) {
             return false;
         }

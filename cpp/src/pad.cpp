@@ -108,6 +108,19 @@ std::vector<cv::Point3d> PadModel::points() const {
     return p;
 }
 
+std::vector<cv::Point3d> PadModel::points(const std::vector<int>& ids) const {
+    const auto all = points();
+    std::vector<cv::Point3d> out;
+    out.reserve(ids.size());
+    for (int id : ids) {
+        if (id < 0 || id >= static_cast<int>(all.size()))
+            throw std::invalid_argument("pad: point id " + std::to_string(id) + " is not one of the pad's " +
+                                        std::to_string(all.size()) + " points");
+        out.push_back(all[static_cast<size_t>(id)]);
+    }
+    return out;
+}
+
 PadModel load_pad(const std::string& path) {
     std::ifstream in(path);
     if (!in) throw std::invalid_argument("pad file '" + path + "': cannot be opened");

@@ -9,6 +9,8 @@
 #include <Eigen/Dense>
 #include <opencv2/calib3d.hpp>
 
+#include "padpose/sharp.hpp"
+
 namespace padpose {
 
 namespace {
@@ -432,6 +434,14 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         pe.reason = buf;
     }
     return pe;
+}
+
+PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const PadModel& pad,
+                           const std::optional<Attitude>& attitude, const PoseOptions& opt) {
+    if (!obs.found) throw std::invalid_argument("pose: the observation was not found");
+    if (obs.points.size() != obs.point_ids.size()) throw std::invalid_argument("pose: points and point_ids differ in length");
+    if (obs.method == CornerMethod::Sharp) return estimate_pose_sharp(obs, cam, pad, attitude, opt);
+    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, obs.point_sigma_px);
 }
 
 }  // namespace padpose

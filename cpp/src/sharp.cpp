@@ -554,6 +554,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
     check_inputs(img, cam, opt);
     pad.validate();
     PadObservation obs;
+    obs.method = CornerMethod::Sharp;
     obs.bbox = box;
     obs.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
     if (!pad.has_quadrants()) {
@@ -896,12 +897,7 @@ PoseEstimate estimate_pose_sharp(const PadObservation& obs, const Camera& cam, c
     if (!obs.found) throw std::invalid_argument("sharp pose: the observation was not found");
     if (!(max_reprojection_px > 0)) throw std::invalid_argument("sharp pose: max_reprojection_px must be positive");
     if (obs.points.size() != obs.point_ids.size()) throw std::invalid_argument("sharp pose: points and point_ids differ in length");
-    const auto P = pad.points();
-    std::vector<cv::Point3d> model;
-    for (int id : obs.point_ids) {
-        if (id < 0 || id >= kNumPadPoints) throw std::invalid_argument("sharp pose: bad point id");
-        model.push_back(P[static_cast<size_t>(id)]);
-    }
+    const std::vector<cv::Point3d> model = pad.points(obs.point_ids);
     // The linear method (solve_pose_linear) is estimate_pose's only candidate with these methods;
     // Homography adds the Levenberg-Marquardt refinement on reprojection error.
     opt.method = opt.method == PoseMethod::Linear ? PoseMethod::Linear : PoseMethod::Homography;

@@ -125,6 +125,7 @@ class Camera:
 class CornerMethod:
     lines: ClassVar[CornerMethod]
     paper: ClassVar[CornerMethod]
+    sharp: ClassVar[CornerMethod]
     value: int
     def __init__(self, value: int) -> None: ...
     def __int__(self) -> int: ...
@@ -144,6 +145,7 @@ class CornerOptions:
     min_label_margin: float
     refine_iterations: int
     roi_scale: float
+    sharp: SharpOptions
     subpixel: bool
     work_max_px: float
 
@@ -304,6 +306,8 @@ class PadObservation:
     @property
     def labelled(self) -> bool: ...
     @property
+    def method(self) -> CornerMethod: ...
+    @property
     def point_ids(self) -> list[int]: ...
     @property
     def point_sigma_px(self) -> list[float]: ...
@@ -424,7 +428,7 @@ class SensorModel:
 
 
 class SharpOptions:
-    """Options of detect_corners_sharp (units on each member in sharp.hpp)."""
+    """Options of the Sharp method (CornerOptions.sharp, detect_corners_sharp; units on each member in corners.hpp)."""
     def __init__(self) -> None: ...
     dark_pct: float
     edge_radius_px: float
@@ -537,8 +541,10 @@ def detect_template(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad
 def distortion_max_radius2(camera: Camera) -> float:
     """Squared normalised radius where the camera's radial distortion stops growing (inf: never)."""
 
-def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ..., point_sigma_px: Optional[list[float]] = ...) -> PoseEstimate:
-    """Camera pose from N >= 4 pixel points of pad model points (z = 0); point_sigma_px (one per point, e.g. PadObservation.point_sigma_px) weighs them by their relative noise."""
+@overload
+def estimate_pose(observation: PadObservation, camera: Camera, pad: PadModel, attitude: Attitude | None = ..., options: PoseOptions = ...) -> PoseEstimate: ...
+@overload
+def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ..., point_sigma_px: Optional[list[float]] = ...) -> PoseEstimate: ...
 
 def estimate_pose_sharp(observation: PadObservation, camera: Camera, pad: PadModel, attitude: Attitude | None = ..., options: PoseOptions = ..., max_reprojection_px: float = ...) -> PoseEstimate:
     """The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it); ok=False when the reprojection RMS exceeds max_reprojection_px."""

@@ -7,7 +7,7 @@ import sys
 
 from . import _core
 from .cli import UsageError
-from .pipeline import METHODS, FrameResult, Pipeline
+from .pipeline import METHOD_HELP, METHODS, FrameResult, Pipeline
 from .resources import load_camera_arg, load_pad_arg
 
 EXAMPLE = """example:
@@ -38,8 +38,7 @@ def register(sub):
                    default=_core.PoseOptions().attitude_sigma_deg,
                    help="1-sigma of the attitude, degrees, above 0 and at most 180 (default: %(default)s)")
     p.add_argument("--method", choices=METHODS, default="lines",
-                   help="corner method: lines (default: sub-pixel, colour-labelled), paper (the seed paper's "
-                        "Canny+Hough+Harris), sharp (Sharp, Shakernia & Sastry: threshold, components, convex corners)")
+                   help="corner method: " + METHOD_HELP)
     p.add_argument("--pose", choices=["ippe", "homography", "linear"], default="ippe", help="pose method (default: %(default)s)")
     p.add_argument("--model", help="ONNX detector model (default: the bundled one)")
     p.add_argument("--json", action="store_true", help="one JSON object a line")
@@ -90,8 +89,7 @@ def run(args) -> int:
         raise UsageError("--bbox width and height must be positive")
     attitude = attitude_arg(args.attitude) if args.attitude else None
     copt = _core.CornerOptions()
-    if args.method != "sharp":
-        copt.method = getattr(_core.CornerMethod, args.method)
+    copt.method = getattr(_core.CornerMethod, args.method)
     popt = _core.PoseOptions()
     popt.method = getattr(_core.PoseMethod, args.pose)
     popt.attitude_sigma_deg = args.attitude_sigma
@@ -99,7 +97,7 @@ def run(args) -> int:
     if box is None and detector is None:  # every image would say the same: one line, exit 2
         raise UsageError(f"{why}; --bbox X,Y,W,H estimates without the detector")
     pipe = Pipeline(camera, pad, method=args.method, detector=detector, track=False,
-                    corner_options=copt if args.method != "sharp" else None, pose_options=popt)
+                    corner_options=copt, pose_options=popt)
     n_found = n_bad = 0
     for path in args.images:
         try:

@@ -20,7 +20,7 @@ import os
 import sys
 
 from .cli import UsageError
-from .pipeline import METHODS
+from .pipeline import METHOD_HELP, METHODS
 
 SUITES = ("paper", "full", "hard", "negatives", "tripod")
 GROUND_NOTE = ", brick, gravel, tarmac with painted lines and real photos from ../shared/data at their true scale"
@@ -38,8 +38,7 @@ def register(subparsers):
                "padpose eval --compare lines,sharp --n 100")
     p.add_argument("--suite", choices=SUITES, default=None, help="which suite (default paper)")
     p.add_argument("--method", choices=METHODS, default="lines",
-                   help="corner/pose method: lines (default), paper (the seed paper's Canny+Hough+Harris), sharp "
-                        "(Sharp, Shakernia & Sastry: threshold, components, convex corners, linear pose + refinement)")
+                   help="corner/pose method: " + METHOD_HELP)
     p.add_argument("--compare", metavar="M1,M2",
                    help="instead of one suite: these methods side by side on the same frames (full pad and quarter "
                         "pad: --n each, default 100; hard: --n/5 per kind; the tripod poses), with the slides' results")

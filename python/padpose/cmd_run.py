@@ -32,10 +32,10 @@ def register(subparsers):
     p.add_argument("--autopilot", choices=("ardupilot", "px4"))
     p.add_argument("--signing-key", help="MAVLink 2 signing key file: 64 hex characters, 32 raw bytes, or a passphrase "
                                          "(hashed with SHA-256 as MAVProxy's `signing setup PASSPHRASE`)")
-    from padpose.pipeline import METHODS
+    from padpose.pipeline import METHOD_HELP, METHODS
 
     p.add_argument("--method", choices=METHODS,
-                   help="corner method (default lines): lines, paper (the seed paper's) or sharp (Sharp et al.)")
+                   help="corner method: " + METHOD_HELP)
     p.add_argument("--model", help="ONNX detector model, or truth:FILE for simulator truth boxes")
     p.add_argument("--land-at", help="LAT,LON of the landing point: detection starts within --within metres of it")
     p.add_argument("--within", type=float, help="activation distance to --land-at, m")

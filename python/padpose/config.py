@@ -15,7 +15,7 @@ from . import _core
 from .detect import CANDIDATE_SCORE, CANDIDATES
 from .filter import FilterOptions
 from .gates import GateOptions
-from .pipeline import METHODS
+from .pipeline import METHOD_HELP, METHODS
 
 
 class ConfigError(ValueError):
@@ -43,7 +43,7 @@ SCHEMA: dict[str, Key] = {
     "height": Key(0, "int", "capture height to ask a camera for, px (0: its default)", min=0, max=8192),
     "camera": Key("rpi_v2_640x480", "str", "camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name"),
     "pad": Key("paper", "str", "landing pad: a pad YAML file or a preset name; several, comma-separated, are looked for in turn until one is confirmed, and the loop then lands on that one (pads must differ in their colours or kind: two pads alike but for their size cannot be told apart)"),
-    "method": Key("lines", "choice", "corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)", choices=METHODS),
+    "method": Key("lines", "choice", "corner method: " + METHOD_HELP, choices=METHODS),
     "mount": Key(_MOUNT, "mat3", "R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)"),
     "camera_offset_m": Key([0.0, 0.0, 0.0], "vec3", "camera centre relative to the vehicle's reference point in body FRD, m"),
     "gimbal.enabled": Key(False, "bool", "the camera is on a MAVLink gimbal (protocol v2): its rotation at each frame's capture time comes from GIMBAL_DEVICE_ATTITUDE_STATUS (asked for at 50 Hz), interpolated like the vehicle's attitude, instead of from `mount`; a frame without a fresh gimbal attitude sends nothing"),

@@ -177,14 +177,12 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
     no second look: on 1000 pad-free test renders the one false pose it gave came from a 13 x 12 px box."""
     copt = pad_options(pad, corner_options)
     popt = pose_options or _core.PoseOptions()
-    model = np.asarray(pad.points())
 
     def stages(b, ms):
         return run_stages(
             b,
             lambda bb: observe_pad(image, bb, camera, pad, copt, prior_corners),
-            lambda obs: _core.estimate_pose(obs.points, model[list(obs.point_ids)], camera, attitude, popt,
-                                            list(obs.point_sigma_px) or None),
+            lambda obs: _core.estimate_pose(obs, camera, pad, attitude, popt),
             ms)
 
     res = stages(box, detect_ms)
@@ -206,7 +204,9 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
 
 
 # ----------------------------------------------------------------------------- boxes and where they came from
-METHODS = ("lines", "paper", "sharp")  # the corner methods: the core's two, and Sharp et al.'s
+METHODS = tuple(_core.CornerMethod.__members__)  # the corner methods, as the core names them (CornerMethod)
+METHOD_HELP = ("lines (default: sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp "
+               "(Sharp, Shakernia & Sastry: threshold, components, convex corners, linear pose + refinement)")
 
 GIVEN, TRACKED, DETECTOR, NONE, EDGES = "given", "tracked", "detector", "none", "edges"
 EDGE_TRACK_FRAMES = 3  # the edge tracker takes over for at most this many frames after the last find
@@ -328,7 +328,8 @@ class Pipeline:
     ``NoDetector``, the ONNX detector) or None (boxes are then always given). ``track``: hold the pad's
     box between frames (``padpose.tracker.Tracker``: the detector runs only when the pad is lost, or every
     ``max_tracked`` frames) -- off for a truth or no detector. ``candidates``: the detector's boxes the
-    corner stage tries, best first, until one is a pad. ``method``: lines, paper or sharp.
+    corner stage tries, best first, until one is a pad. ``method``: one of ``METHODS`` (the core's
+    ``CornerMethod``); ``corner_options``, when given, are used as they are (their method included).
 
     ``edge_track``: when the held pad is not found by its corners (below about 1.5 m it overfills the view),
     its pose is refined from the edges that are still in view, from the last found pose, for up to
@@ -353,11 +354,12 @@ class Pipeline:
             if method == "sharp":
                 raise ValueError(f"method sharp finds quadrant pads only, not a {_core.pad_kind_name(pad.kind)} pad")
             corner_options = pad_options(pad, corner_options)
-        elif corner_options is None and method != "sharp":
+        elif corner_options is None:
             corner_options = _core.CornerOptions()
             corner_options.method = getattr(_core.CornerMethod, method)
         self.corner_options = corner_options
-        self.second_look = second_look
+        # Sharp et al.'s method takes one look at a box, as it is scored against the others.
+        self.second_look = None if method == "sharp" else second_look
         self.tracker = None
         if track and detector is not None and not isinstance(detector, (TruthBoxes, NoDetector)):
             from .tracker import Tracker
@@ -406,10 +408,6 @@ class Pipeline:
 
     def estimate(self, image, box, attitude=None, prior=None) -> FrameResult:
         """Corners and pose in one box by the pipeline's method (no detector, no tracker)."""
-        if self.method == "sharp":
-            from .sharp import estimate_frame_sharp
-
-            return estimate_frame_sharp(image, box, self.camera, self.pad, attitude, pose_options=self.pose_options)
         return estimate_frame(image, box, self.camera, self.pad, attitude=attitude, corner_options=self.corner_options,
                               pose_options=self.pose_options, prior_corners=prior, second_look=self.second_look)
 

@@ -15,6 +15,26 @@ enum class CornerMethod {
     Lines,  ///< default: quad from Hough lines, edges refined to sub-pixel and fitted as straight
             ///< lines in undistorted coordinates, corners labelled by quadrant colour, 9 points
     Paper,  ///< the paper's baseline: Canny, Hough, 14 longest lines drawn back, Harris, four extremes
+    Sharp,  ///< Sharp, Shakernia & Sastry (sharp.hpp): grey thresholds, 4-connected components, convexity
+            ///< corners, angle-sign labels; estimate_pose(observation) then takes its linear pose refined by LM
+};
+
+/// Options of the Sharp method (CornerMethod::Sharp, detect_corners_sharp).
+struct SharpOptions {
+    double roi_scale = 1.5;         ///< searched region side / box side (detect_corners_sharp; detect_corners
+                                    ///< uses CornerOptions::roi_scale); 1 = the box itself, at most kMaxBoxFactor
+    double light_pct = 0.6;         ///< light threshold at min + light_pct * (max - min) grey (slides, thresholding)
+    double dark_pct = 0.15;         ///< dark threshold on the same scale: only the darkest quadrant lies below it
+    double hist_tail = 0.002;       ///< fraction of the histogram ignored at each end for min and max (noise, glints)
+    int min_area_px = 25;           ///< smallest region kept, pixels
+    double max_side_dev_px = 1.5;   ///< a region is a quadrilateral when 90 % of its boundary lies this close to its sides, px (plus 3 % of its size)
+    bool subpixel = true;           ///< refine each side by the mid-level crossing along its normal and fit lines
+    double edge_radius_px = 3.0;    ///< half length of the normal profiles, px (1 to 20)
+    double min_contrast = 15.0;     ///< grey step a profile needs to give an edge point
+    int refine_iterations = 2;      ///< profile / line-fit rounds (1 to 20)
+    double min_box_iou = 0.5;       ///< the found pad outline's bounding box must overlap the given box this much
+                                    ///< (IoU); a wrong segment (a shadow's edge, a lone quadrant mislabelled)
+                                    ///< predicts a pad of another size or place. 0 turns the check off
 };
 
 struct CornerOptions {
@@ -40,11 +60,13 @@ struct CornerOptions {
     double max_side_kink_px = 1.0;  ///< quadrant pads: the two halves of an outer side (two quadrants, two contrasts
                                    ///< with the ground) may be offset by up to this (working px); a half farther off is
                                    ///< not its side (ground texture, a same-coloured ground) and the other half is extended
+    SharpOptions sharp;             ///< the Sharp method's own settings (its region: roi_scale above)
 };
 
 /// What the corner stage saw. Points are distorted pixels in the full image.
 struct PadObservation {
     bool found = false;
+    CornerMethod method = CornerMethod::Lines;  ///< the method that made it (markers and templates: Lines)
     std::string reason;                    ///< why not found (empty when found)
     Box bbox;                              ///< the box it started from
     Box roi;                               ///< the searched region
@@ -66,9 +88,11 @@ struct PadObservation {
 /// Throws std::invalid_argument for bad input (empty or wrong-typed image, an image of another size than the
 /// camera's, a box outside the image or over kMaxBoxFactor times its size, an invalid camera or pad, an option
 /// out of its range); "no pad here" is found == false with a reason.
+/// opt.method picks the method: Lines and Paper here, Sharp through detect_corners_sharp (with opt.sharp and
+/// opt.roi_scale).
 /// prior_corners (a tracked frame: the last frame's four corners, any order): refined first, and when they
 /// give the whole labelled pad the outline search (Canny, Hough, candidates) is skipped; else it runs as
-/// without them. Four finite points or none, else std::invalid_argument.
+/// without them (the Sharp method does not use them). Four finite points or none, else std::invalid_argument.
 PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                               const CornerOptions& opt = {}, const std::vector<cv::Point2d>& prior_corners = {});
 

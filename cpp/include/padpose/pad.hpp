@@ -58,6 +58,9 @@ struct PadModel {
     bool is_marker() const { return kind == PadKind::Aruco || kind == PadKind::AprilTag; }
     /// The nine model points (see PadPoint), z = 0, metres.
     std::vector<cv::Point3d> points() const;
+    /// The model points of these PadPoint indices, in their order (PadObservation::point_ids: what a pose is
+    /// solved against). Throws std::invalid_argument for an index that is not a PadPoint.
+    std::vector<cv::Point3d> points(const std::vector<int>& ids) const;
     /// The four outer corners TL, TR, BR, BL.
     std::vector<cv::Point3d> corners() const;
 };

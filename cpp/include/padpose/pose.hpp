@@ -21,6 +21,8 @@
 #include <opencv2/core.hpp>
 
 #include "padpose/camera.hpp"
+#include "padpose/corners.hpp"
+#include "padpose/pad.hpp"
 
 namespace padpose {
 
@@ -77,6 +79,14 @@ constexpr size_t kMaxPosePoints = 10000;
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::vector<cv::Point3d>& model,
                            const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,
                            const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {});
+
+/// The pose from the corner stage's observation: its points (obs.points) of the pad's model points
+/// (pad.points() by obs.point_ids), weighed by obs.point_sigma_px. An observation of CornerMethod::Sharp gets
+/// that method's pose (estimate_pose_sharp: the linear method refined by LM, and its reprojection bound).
+/// Throws std::invalid_argument when obs is not found, its points and ids differ in length, an id is not one
+/// of the pad's points, or as the overload above.
+PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const PadModel& pad,
+                           const std::optional<Attitude>& attitude = std::nullopt, const PoseOptions& opt = {});
 
 /// The RMS reprojection error (px) above which a pose does not explain its points and estimate_pose
 /// is not ok: max(opt.max_reprojection_px, opt.max_reprojection_frac * the points' extent).

@@ -31,21 +31,11 @@
 
 namespace padpose {
 
-struct SharpOptions {
-    double roi_scale = 1.5;         ///< searched region side / box side (as detect_corners); 1 = the box itself, at most kMaxBoxFactor
-    double light_pct = 0.6;         ///< light threshold at min + light_pct * (max - min) grey (slides, thresholding)
-    double dark_pct = 0.15;         ///< dark threshold on the same scale: only the darkest quadrant lies below it
-    double hist_tail = 0.002;       ///< fraction of the histogram ignored at each end for min and max (noise, glints)
-    int min_area_px = 25;           ///< smallest region kept, pixels
-    double max_side_dev_px = 1.5;   ///< a region is a quadrilateral when 90 % of its boundary lies this close to its sides, px (plus 3 % of its size)
-    bool subpixel = true;           ///< refine each side by the mid-level crossing along its normal and fit lines
-    double edge_radius_px = 3.0;    ///< half length of the normal profiles, px (1 to 20)
-    double min_contrast = 15.0;     ///< grey step a profile needs to give an edge point
-    int refine_iterations = 2;      ///< profile / line-fit rounds (1 to 20)
-    double min_box_iou = 0.5;       ///< the found pad outline's bounding box must overlap the given box this much
-                                    ///< (IoU); a wrong segment (a shadow's edge, a lone quadrant mislabelled)
-                                    ///< predicts a pad of another size or place. 0 turns the check off
-};
+// SharpOptions: in corners.hpp (CornerOptions::sharp).
+
+/// Reprojection RMS (px) above which the Sharp method's pose is refused: its measured points then do not fit
+/// one plane seen by this camera (a mislabelled segment).
+constexpr double kSharpMaxReprojectionPx = 2.0;
 
 /// Labelled corners of the pad inside roi_from_box(box, opt.roi_scale) by the Sharp et al. pipeline.
 /// img: 8-bit BGR or grey, of the camera's size. Same value type and conventions as detect_corners: corners TL TR BR BL in
@@ -66,9 +56,10 @@ std::vector<std::vector<cv::Point2d>> find_quads_sharp(const cv::Mat& img, const
 /// A pose whose reprojection RMS exceeds max_reprojection_px (pixels; the measured points do not fit
 /// one plane seen by this camera, e.g. a mislabelled segment) comes back with ok == false.
 /// Throws std::invalid_argument if obs is not found or max_reprojection_px is not positive.
+/// estimate_pose(obs, ...) calls it for an observation of CornerMethod::Sharp.
 PoseEstimate estimate_pose_sharp(const PadObservation& obs, const Camera& cam, const PadModel& pad,
                                  const std::optional<Attitude>& attitude = std::nullopt, PoseOptions opt = {},
-                                 double max_reprojection_px = 2.0);
+                                 double max_reprojection_px = kSharpMaxReprojectionPx);
 
 namespace detail {
 /// Two-pass connected-component labelling, 4-connectivity, union-find. labels: CV_32S, 0 = background,

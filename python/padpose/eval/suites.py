@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import _core
-from ..pipeline import METHODS, Pipeline
+from ..pipeline import METHOD_HELP, METHODS, Pipeline
 from ..sim.render import Ground, pose_from_attitude, render_frame, true_scale_photos
 from ..sim.sensor import sample_model
 
@@ -51,12 +51,11 @@ class Case:
 def frame_estimator(method="lines", corner_options=None):
     """The frame + box -> pose call of one method, as ``fn(img, box, camera, pad, attitude, pose_options)
     -> FrameResult``: the one ``pipeline.Pipeline`` of that method, given the box. ``corner_options``,
-    when given, is used as it is (lines and paper only). An unknown method raises ValueError."""
+    when given, is used as it is (its method included). An unknown method raises ValueError."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: one of {', '.join(METHODS)}")
-    copt = corner_options if method != "sharp" else None
     return lambda img, box, camera, pad, att, popt: Pipeline(
-        camera, pad, method=method, corner_options=copt, pose_options=popt).process(img, att, box=box)
+        camera, pad, method=method, corner_options=corner_options, pose_options=popt).process(img, att, box=box)
 
 
 GROUND_KINDS = ("procedural", "photo", "brick", "gravel", "tarmac")
@@ -294,7 +293,7 @@ def main(argv=None):
     import json
 
     ap = argparse.ArgumentParser(prog="python -m padpose.eval.suites", description=main.__doc__)
-    ap.add_argument("--method", choices=METHODS, default="lines", help="corner/pose method (default lines)")
+    ap.add_argument("--method", choices=METHODS, default="lines", help="corner/pose method: " + METHOD_HELP)
     ap.add_argument("--n-full", type=int, default=40)
     ap.add_argument("--n-quarter", type=int, default=24)
     ap.add_argument("--seed-full", type=int, default=101)
