@@ -7,7 +7,7 @@ import sys
 
 from . import _core
 from .cli import UsageError
-from .pipeline import METHODS, FrameResult, Pipeline
+from .pipeline import DEFAULT_METHOD, METHODS, FrameResult, Pipeline
 from .resources import load_camera_arg, load_pad_arg
 
 EXAMPLE = """example:
@@ -37,7 +37,7 @@ def register(sub):
     p.add_argument("--attitude-sigma", type=bounded(float, 0, 180, lo_open=True),
                    default=_core.PoseOptions().attitude_sigma_deg,
                    help="1-sigma of the attitude, degrees, above 0 and at most 180 (default: %(default)s)")
-    p.add_argument("--method", choices=METHODS, default="lines",
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
                    help="corner method: lines (default: sub-pixel, colour-labelled), paper (the seed paper's "
                         "Canny+Hough+Harris), sharp (Sharp, Shakernia & Sastry: threshold, components, convex corners)")
     p.add_argument("--pose", choices=["ippe", "homography", "linear"], default="ippe", help="pose method (default: %(default)s)")

@@ -20,7 +20,7 @@ import os
 import sys
 
 from .cli import UsageError
-from .pipeline import METHODS
+from .pipeline import DEFAULT_METHOD, METHODS
 
 SUITES = ("paper", "full", "hard", "negatives", "tripod")
 GROUND_NOTE = ", brick, gravel, tarmac with painted lines and real photos from ../shared/data at their true scale"
@@ -37,7 +37,7 @@ def register(subparsers):
         epilog="Examples: padpose eval --suite paper --out out/eval; padpose eval --suite full --method sharp; "
                "padpose eval --compare lines,sharp --n 100")
     p.add_argument("--suite", choices=SUITES, default=None, help="which suite (default paper)")
-    p.add_argument("--method", choices=METHODS, default="lines",
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
                    help="corner/pose method: lines (default), paper (the seed paper's Canny+Hough+Harris), sharp "
                         "(Sharp, Shakernia & Sastry: threshold, components, convex corners, linear pose + refinement)")
     p.add_argument("--compare", metavar="M1,M2",

@@ -36,11 +36,14 @@ def run(args) -> int:
     except (OSError, ValueError) as exc:
         raise UsageError(f"{folder}: not a padpose flight log ({exc})") from exc
     try:  # meta.json as padpose run writes it; anything else is a log this cannot replay
-        cam_m, pad_m, cfg = meta.get("camera"), meta.get("pad"), meta.get("config") or {}
+        from .config import defaults
+
+        # the run's config; a key an older log lacks has its default
+        cam_m, pad_m, cfg = meta.get("camera"), meta.get("pad"), {**defaults(), **(meta.get("config") or {})}
         if not cam_m or not pad_m:
             raise UsageError(f"{folder}/meta.json has no camera or pad")
         cam = padpose.Camera(cam_m["fx"], cam_m["fy"], cam_m["cx"], cam_m["cy"], cam_m["dist"], cam_m["width"], cam_m["height"])
-        names = [n.strip() for n in str(cfg.get("pad", "paper")).split(",") if n.strip()] or ["paper"]
+        names = [n.strip() for n in str(cfg["pad"]).split(",") if n.strip()] or [defaults()["pad"]]
         pads = [padpose.load_pad(n) if Path(n).exists() else padpose.pad_preset(n) for n in names]
         opts = padpose.PoseOptions()
         if cfg.get("mount"):
@@ -48,7 +51,7 @@ def run(args) -> int:
         if cfg.get("attitude.sigma_deg"):
             opts.attitude_sigma_deg = float(cfg["attitude.sigma_deg"])
         # A pipeline per pad (boxes: the flight's); a record of a several-pad flight names the pad it is of.
-        pipes = {p.name: Pipeline(cam, p, method=cfg.get("method", "lines"), pose_options=opts) for p in pads}
+        pipes = {p.name: Pipeline(cam, p, method=cfg["method"], pose_options=opts) for p in pads}
         first = pipes[pads[0].name]
     except (AttributeError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"{folder}/meta.json: not the meta of a padpose flight log ({type(exc).__name__}: {exc})") from exc
@@ -95,7 +98,7 @@ def _replay_one(r, folder, pipe, cfg, as_json, out):
     except ValueError:
         return None
     a = r.get("attitude")
-    att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg.get("attitude.use_for_pose", True) else None
+    att = padpose.Attitude(a["roll"], a["pitch"], a["yaw"]) if a and cfg["attitude.use_for_pose"] else None
     held = (r.get("box") or {}).get("prior")  # the tracked outline the flight refined first, if any
     fr = pipe.process(img, att, box=box, prior=held)
     pose = fr.pose if getattr(fr, "pose", None) is not None and fr.pose.ok else None

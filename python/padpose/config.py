@@ -1,11 +1,15 @@
 """The flight loop's configuration: a YAML file whose every key is documented here and validated.
 
-``SCHEMA`` lists each key (dotted for sections), its default, its kind and one line of help; the
+``SCHEMA`` lists each key (dotted for sections), its default, its kind and one line of help. A key that sets
+an option of a stage takes its default, help and bounds from that stage's options (``option`` fields of
+``GateOptions``, ``FilterOptions``, ``LinkOptions``, ``LogOptions``; the C++ ``PoseOptions`` for the mount
+and the attitude's sigma; the detector's candidate constants), so each default is written once. The
 example file ``tools/padpose.example.yaml`` is :func:`example_yaml` written out. Command-line flags of
 ``padpose run`` override the file. A bad file raises :class:`ConfigError` with the key and the reason.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -14,8 +18,11 @@ from typing import Any
 from . import _core
 from .detect import CANDIDATE_SCORE, CANDIDATES
 from .filter import FilterOptions
+from .flightlog import LogOptions
 from .gates import GateOptions
-from .pipeline import METHODS
+from .mavlink import LinkOptions
+from .pipeline import DEFAULT_METHOD, METHODS
+from .tracker import MAX_TRACKED
 
 
 class ConfigError(ValueError):
@@ -32,6 +39,23 @@ class Key:
     max: float | None = None
 
 
+_KINDS = {"float": "float", "int": "int", "bool": "bool", "str": "str"}
+
+
+def option_key(options_type, name: str) -> Key:
+    """The schema key of field ``name`` of an options dataclass whose fields are ``padpose.options.option``:
+    its default, help, bounds and choices as the dataclass states them."""
+    f = next(f for f in dataclasses.fields(options_type) if f.name == name)
+    md = f.metadata
+    kind = "choice" if md.get("choices") else _KINDS[f.type if isinstance(f.type, str) else f.type.__name__]
+    return Key(f.default, kind, md["help"], choices=md.get("choices", ()), min=md.get("min"), max=md.get("max"))
+
+
+def _keys_from(options_type, prefix: str) -> dict[str, Key]:
+    """Schema keys ``prefix.field`` for every field of an options dataclass (``option_key``)."""
+    return {f"{prefix}.{f.name}": option_key(options_type, f.name) for f in dataclasses.fields(options_type)}
+
+
 _POSE = _core.PoseOptions()  # the C++ option struct's defaults: the mount and the attitude's sigma
 _MOUNT = [[float(v) for v in row] for row in _POSE.R_body_cam]
 
@@ -43,26 +67,26 @@ SCHEMA: dict[str, Key] = {
     "height": Key(0, "int", "capture height to ask a camera for, px (0: its default)", min=0, max=8192),
     "camera": Key("rpi_v2_640x480", "str", "camera calibration: an OpenCV YAML file (padpose calibrate writes one) or a preset name"),
     "pad": Key("paper", "str", "landing pad: a pad YAML file or a preset name; several, comma-separated, are looked for in turn until one is confirmed, and the loop then lands on that one (pads must differ in their colours or kind: two pads alike but for their size cannot be told apart)"),
-    "method": Key("lines", "choice", "corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)", choices=METHODS),
+    "method": Key(DEFAULT_METHOD, "choice", "corner method: lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp (Sharp et al.: threshold, components, convex corners)", choices=METHODS),
     "mount": Key(_MOUNT, "mat3", "R_body_cam: camera-frame vectors to body FRD (default: looking down, image top to the nose)"),
     "camera_offset_m": Key([0.0, 0.0, 0.0], "vec3", "camera centre relative to the vehicle's reference point in body FRD, m"),
-    "gimbal.enabled": Key(False, "bool", "the camera is on a MAVLink gimbal (protocol v2): its rotation at each frame's capture time comes from GIMBAL_DEVICE_ATTITUDE_STATUS (asked for at 50 Hz), interpolated like the vehicle's attitude, instead of from `mount`; a frame without a fresh gimbal attitude sends nothing"),
-    "gimbal.component": Key(1, "int", "component whose GIMBAL_DEVICE_ATTITUDE_STATUS is used: 1 = the autopilot relaying its gimbal's (stamped on the autopilot's clock), 154 = a gimbal on this link itself (stamped on arrival)", min=1, max=255),
-    "gimbal.latency_s": Key(0.0, "float", "the gimbal attitude describes this long before its timestamp, s (the gimbal's own reporting delay)", min=0, max=0.5),
+    "gimbal.enabled": option_key(LinkOptions, "gimbal"),
+    "gimbal.component": option_key(LinkOptions, "gimbal_component"),
+    "gimbal.latency_s": option_key(LinkOptions, "gimbal_latency_s"),
     "gimbal.max_hold_s": Key(0.1, "float", "a gimbal sample older than this before the capture time is stale, s", min=0.001, max=2),
     "gimbal.max_rate_dps": Key(30.0, "float", "a frame taken while the gimbal turns faster than this sends nothing, deg/s (its rotation at capture is then only as good as the timing: 10 ms at 90 deg/s is 0.9 deg)", min=1, max=1000),
     "gimbal.point": Key("off", "choice", "off: someone else points the gimbal; track: padpose points it (MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW to the autopilot) at the pad it tracks, and before a track at activation.land_at when given", choices=("off", "track")),
     "gimbal.point_hz": Key(10.0, "float", "how often padpose sends the gimbal a new pointing, Hz", min=0.5, max=50),
     "mavlink.url": Key("udpout:127.0.0.1:14550", "str", "pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT or /dev/serial0,921600"),
-    "mavlink.autopilot": Key("ardupilot", "choice", "LANDING_TARGET convention: ardupilot (MAV_FRAME_BODY_FRD) or px4 (MAV_FRAME_LOCAL_NED, absolute)", choices=("ardupilot", "px4")),
-    "mavlink.source_system": Key(1, "int", "our MAVLink system id (usually the vehicle's)", min=1, max=255),
-    "mavlink.source_component": Key(191, "int", "our MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)", min=1, max=255),
-    "mavlink.target_system": Key(1, "int", "the autopilot's system id (messages from others are ignored)", min=1, max=255),
+    "mavlink.autopilot": option_key(LinkOptions, "autopilot"),
+    "mavlink.source_system": option_key(LinkOptions, "source_system"),
+    "mavlink.source_component": option_key(LinkOptions, "source_component"),
+    "mavlink.target_system": option_key(LinkOptions, "target_system"),
     "mavlink.signing_key": Key(None, "str?", "file with the MAVLink 2 signing key: 64 hex characters, 32 raw bytes, or a passphrase (SHA-256, as MAVProxy's `signing setup`); null: unsigned"),
-    "mavlink.request_streams": Key(True, "bool", "ask the autopilot for the messages the loop needs (MAV_CMD_SET_MESSAGE_INTERVAL, else REQUEST_DATA_STREAM) on every link-up and restart, and warn when one stays below what the loop needs"),
-    "mavlink.attitude_hz": Key(100.0, "float", "ATTITUDE rate to ask for, Hz (the loop needs at least 50: attitude is interpolated at each frame's capture time)", min=1, max=400),
+    "mavlink.request_streams": option_key(LinkOptions, "request_streams"),
+    "mavlink.attitude_hz": option_key(LinkOptions, "attitude_hz"),
     "mavlink.target_relative": Key(False, "bool", "also send TARGET_RELATIVE (MAVLink development dialect, id 511) for PX4's Vision Target Estimator: the pad in the camera frame at capture, pos_std from the pose covariance, the camera's attitude at capture (q_sensor)"),
-    "mavlink.link_timeout_s": Key(3.0, "float", "nothing from the autopilot for this long: the link is lost and reopened, s", min=0.2, max=60),
+    "mavlink.link_timeout_s": option_key(LinkOptions, "link_timeout_s"),
     "activation.mode": Key("always", "choice", "when to look for the pad: always, gps (within activation.within_m of activation.land_at; latched), autopilot_mode (while in one of activation.modes) or gps_or_mode", choices=("always", "gps", "autopilot_mode", "gps_or_mode")),
     "activation.land_at": Key(None, "latlon?", "landing point [lat, lon] in degrees for activation.mode gps"),
     "activation.within_m": Key(20.0, "float", "horizontal distance to land_at that starts detection, m", min=0.1, max=100000),
@@ -70,30 +94,17 @@ SCHEMA: dict[str, Key] = {
     "detector.model": Key(None, "str?", "ONNX detector model (null: the bundled one); whole-frame: no detector, the pad stage searches the whole frame and the tracker holds the pad (a template or marker pad without a trained detector); truth:FILE takes boxes from a simulator truth file (tests)"),
     "detector.min_score": Key(CANDIDATE_SCORE, "float", "boxes the detector scores at least this (or the model's own threshold, when lower) are candidates; the corner stage verifies each (uniform quadrant colours, straight sides, reprojection) and refuses pad-free ones (1.0: the model's threshold only)", min=0.01, max=1.0),
     "detector.candidates": Key(CANDIDATES, "int", "candidate boxes a frame the corner stage tries at most, best score first, until one is a pad", min=1, max=20),
-    "detector.max_tracked": Key(0, "int", "run the detector at least every N frames while the pad is held (0: only when lost)", min=0, max=10000),
+    "detector.max_tracked": Key(MAX_TRACKED, "int", "run the detector at least every N frames while the pad is held (0: only when lost)", min=0, max=10000),
     "attitude.use_for_pose": Key(True, "bool", "constrain the pose with the autopilot's roll and pitch at capture time"),
     "attitude.require": Key(True, "bool", "send nothing for a frame without a trusted attitude at its capture time"),
     "attitude.sigma_deg": Key(_POSE.attitude_sigma_deg, "float", "1-sigma of the autopilot's roll and pitch, deg: the weight of the pose's attitude prior, and the target's uncertainty when it is rotated into NED with them", min=0.01, max=20),
     "attitude.wait_s": Key(0.03, "float", "wait this long for an attitude sample newer than the capture time, s", min=0, max=1),
     "attitude.max_hold_s": Key(0.1, "float", "an attitude sample older than this before the capture time is stale, s", min=0.001, max=5),
     "log.dir": Key(None, "str?", "folder for flight logs (one sub-folder per run); null: no log"),
-    "log.save_frames": Key("none", "choice", "also keep the frames: none, jpg or png (one file each; png replays exactly) or video (MJPG .avi)", choices=("none", "jpg", "png", "video")),
-    "log.flush_s": Key(0.5, "float", "the log is fsync-ed to disk at least this often, s (a power cut loses at most this much; a killed process loses nothing: each record reaches the operating system as it is made)", min=0.05, max=10),
+    "log.save_frames": option_key(LogOptions, "save_frames"),
+    "log.flush_s": option_key(LogOptions, "flush_interval_s"),
     "print_every": Key(1, "int", "print one table row every N frames (0: none)", min=0),
 }
-
-
-def _keys_from(options_type, prefix: str) -> dict[str, Key]:
-    """Schema keys for an options dataclass whose fields are ``padpose.gates.option``: default, help and bounds
-    as the dataclass states them."""
-    import dataclasses
-
-    out = {}
-    for f in dataclasses.fields(options_type):
-        kind = "int" if f.type in (int, "int") else "float"
-        out[f"{prefix}.{f.name}"] = Key(f.default, kind, f.metadata["help"], min=f.metadata.get("min"),
-                                        max=f.metadata.get("max"))
-    return out
 
 
 def _insert_after(schema: dict, after: str, keys: dict) -> dict:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gates import option
+from .options import option
 
 # 99.9 % quantile of the chi-square distribution with 3 degrees of freedom: innovations beyond it are
 # "a jump larger than the filter allows".

@@ -19,9 +19,12 @@ import json
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from .options import option
 
 
 def _clean(obj):
@@ -55,12 +58,30 @@ def new_run_folder(root: str | os.PathLike) -> Path:
     return folder
 
 
+SAVE_FRAMES = ("none", "jpg", "png", "video")
+
+
+@dataclass
+class LogOptions:
+    """The log's settings: :class:`FlightLog`'s defaults and the config's ``log.save_frames`` and
+    ``log.flush_s`` (``padpose.config.SCHEMA``)."""
+
+    save_frames: str = option("none", "also keep the frames: none, jpg or png (one file each; png replays exactly) "
+                                      "or video (MJPG .avi)", choices=SAVE_FRAMES)
+    flush_interval_s: float = option(0.5, "the log is fsync-ed to disk at least this often, s (a power cut loses at "
+                                          "most this much; a killed process loses nothing: each record reaches the "
+                                          "operating system as it is made)", min=0.05, max=10)
+
+
+_LOG = LogOptions()
+
+
 class FlightLog:
     """Writes one run's log folder (see the module docstring)."""
 
-    def __init__(self, folder: str | os.PathLike, meta: dict | None = None, save_frames: str = "none",
-                 flush_interval_s: float = 0.5, jpeg_quality: int = 90, video_fps: float = 20.0):
-        if save_frames not in ("none", "jpg", "png", "video"):
+    def __init__(self, folder: str | os.PathLike, meta: dict | None = None, save_frames: str = _LOG.save_frames,
+                 flush_interval_s: float = _LOG.flush_interval_s, jpeg_quality: int = 90, video_fps: float = 20.0):
+        if save_frames not in SAVE_FRAMES:
             raise ValueError(f"save_frames must be none, jpg, png or video, not {save_frames!r}")
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)

@@ -7,15 +7,11 @@ constant-velocity model allows) lives in :mod:`padpose.filter` and is reported a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-
-def option(default, help: str, min=None, max=None):  # noqa: A002 - the config schema's words
-    """A dataclass field whose default, help and bounds the flight loop's config schema reads
-    (``padpose.config.SCHEMA``): each default is written once, here."""
-    return field(default=default, metadata={"help": help, "min": min, "max": max})
+from .options import option
 
 
 @dataclass

@@ -225,26 +225,22 @@ class SimLink(LinkState):
     def to_autopilot_us(self, t_local: float) -> int | None:
         return max(0, int(round((t_local + self.boot_offset_s) * 1e6)))
 
-    def send_landing_target(self, fields: dict) -> bool:
+    def _keep(self, sent: list, count: str, message) -> bool:
+        """What the autopilot would receive: kept in ``sent`` and counted, while the link is up."""
         if not self.connected:
             return False
-        self.sent.append(dict(fields))
-        self.counts["sent_targets"] += 1
+        sent.append(message)
+        self.counts[count] += 1
         return True
+
+    def send_landing_target(self, fields: dict) -> bool:
+        return self._keep(self.sent, "sent_targets", dict(fields))
 
     def send_target_relative(self, fields: dict) -> bool:
-        if not self.connected:
-            return False
-        self.sent_relative.append(dict(fields))
-        self.counts["sent_target_relative"] += 1
-        return True
+        return self._keep(self.sent_relative, "sent_target_relative", dict(fields))
 
     def send_gimbal_pitchyaw(self, pitch_deg: float, yaw_deg: float) -> bool:
-        if not self.connected:
-            return False
-        self.gimbal_commands.append((float(pitch_deg), float(yaw_deg)))
-        self.counts["gimbal_commands"] += 1
-        return True
+        return self._keep(self.gimbal_commands, "gimbal_commands", (float(pitch_deg), float(yaw_deg)))
 
     def close(self) -> None:
         self.connected = False

@@ -28,12 +28,14 @@ import math
 import os
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from .clocksync import ClockSync
 from .link import AttitudeSample, History, LinkState  # noqa: F401 - re-exported: the link's value types
 from .gimbal import FLAG_YAW_IN_EARTH_FRAME, quat_ok
+from .options import option
 from .streams import StreamKeeper, default_needs, warning_text
 
 MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
@@ -148,19 +150,54 @@ def flight_mode_name(autopilot: int, vehicle_type: int, base_mode: int, custom_m
     return f"MODE({int(custom_mode)})"
 
 
+AUTOPILOTS = ("ardupilot", "px4")
+
+
+@dataclass
+class LinkOptions:
+    """The link's settings: :class:`MavLink`'s defaults, and the config's ``mavlink.*`` keys and
+    ``gimbal.enabled``, ``gimbal.component``, ``gimbal.latency_s`` (``padpose.config.SCHEMA``)."""
+
+    autopilot: str = option("ardupilot", "LANDING_TARGET convention: ardupilot (MAV_FRAME_BODY_FRD) or px4 "
+                                         "(MAV_FRAME_LOCAL_NED, absolute)", choices=AUTOPILOTS)
+    source_system: int = option(1, "our MAVLink system id (usually the vehicle's)", min=1, max=255)
+    source_component: int = option(191, "our MAVLink component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)", min=1, max=255)
+    target_system: int = option(1, "the autopilot's system id (messages from others are ignored)", min=1, max=255)
+    request_streams: bool = option(True, "ask the autopilot for the messages the loop needs (MAV_CMD_SET_MESSAGE_INTERVAL, "
+                                         "else REQUEST_DATA_STREAM) on every link-up and restart, and warn when one "
+                                         "stays below what the loop needs")
+    attitude_hz: float = option(100.0, "ATTITUDE rate to ask for, Hz (the loop needs at least 50: attitude is "
+                                       "interpolated at each frame's capture time)", min=1, max=400)
+    link_timeout_s: float = option(3.0, "nothing from the autopilot for this long: the link is lost and reopened, s",
+                                   min=0.2, max=60)
+    gimbal: bool = option(False, "the camera is on a MAVLink gimbal (protocol v2): its rotation at each frame's capture "
+                                 "time comes from GIMBAL_DEVICE_ATTITUDE_STATUS (asked for at 50 Hz), interpolated like "
+                                 "the vehicle's attitude, instead of from `mount`; a frame without a fresh gimbal "
+                                 "attitude sends nothing")
+    gimbal_component: int = option(1, "component whose GIMBAL_DEVICE_ATTITUDE_STATUS is used: 1 = the autopilot "
+                                      "relaying its gimbal's (stamped on the autopilot's clock), 154 = a gimbal on "
+                                      "this link itself (stamped on arrival)", min=1, max=255)
+    gimbal_latency_s: float = option(0.0, "the gimbal attitude describes this long before its timestamp, s (the "
+                                          "gimbal's own reporting delay)", min=0, max=0.5)
+
+
+_LINK = LinkOptions()
+
+
 class MavLink(LinkState):
     """One autopilot link with its receive thread. Thread-safe sends."""
 
-    def __init__(self, url: str, autopilot: str = "ardupilot", source_system: int = 1,
-                 source_component: int = 191, target_system: int = 1, baud: int = 921600,
-                 signing_key: bytes | None = None, link_timeout_s: float = 3.0,
-                 history_s: float = 3.0, on_event=None, request_streams: bool = True,
-                 attitude_hz: float = 100.0, required_streams: tuple[str, ...] | None = None,
-                 gimbal: bool = False, gimbal_component: int = 1, gimbal_latency_s: float = 0.0):
+    def __init__(self, url: str, autopilot: str = _LINK.autopilot, source_system: int = _LINK.source_system,
+                 source_component: int = _LINK.source_component, target_system: int = _LINK.target_system,
+                 baud: int = 921600, signing_key: bytes | None = None, link_timeout_s: float = _LINK.link_timeout_s,
+                 history_s: float = 3.0, on_event=None, request_streams: bool = _LINK.request_streams,
+                 attitude_hz: float = _LINK.attitude_hz, required_streams: tuple[str, ...] | None = None,
+                 gimbal: bool = _LINK.gimbal, gimbal_component: int = _LINK.gimbal_component,
+                 gimbal_latency_s: float = _LINK.gimbal_latency_s):
         """``gimbal``: the camera is on a MAVLink gimbal: GIMBAL_DEVICE_ATTITUDE_STATUS from
         ``gimbal_component`` (1: the autopilot's relay) is asked for and kept (``gimbal_at``), stamped
         ``gimbal_latency_s`` earlier than its time."""
-        if autopilot not in ("ardupilot", "px4"):
+        if autopilot not in AUTOPILOTS:
             raise ValueError(f"autopilot must be ardupilot or px4, not {autopilot!r}")
         self.mavutil = _mavutil()
         self.mav = self.mavutil.mavlink

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _core
+from .gates import GateOptions
+from .tracker import MAX_TRACKED
 
 
 @dataclass
@@ -207,6 +209,7 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
 
 # ----------------------------------------------------------------------------- boxes and where they came from
 METHODS = ("lines", "paper", "sharp")  # the corner methods: the core's two, and Sharp et al.'s
+DEFAULT_METHOD = METHODS[0]
 
 GIVEN, TRACKED, DETECTOR, NONE, EDGES = "given", "tracked", "detector", "none", "edges"
 EDGE_TRACK_FRAMES = 3  # the edge tracker takes over for at most this many frames after the last find
@@ -335,10 +338,11 @@ class Pipeline:
     ``EDGE_TRACK_FRAMES`` frames (:func:`track_frame`; with a rangefinder's distance when an outer side is
     not in view)."""
 
-    def __init__(self, camera, pad, *, method: str = "lines", detector=None, track: bool = True,
+    def __init__(self, camera, pad, *, method: str = DEFAULT_METHOD, detector=None, track: bool = True,
                  candidates: int | None = None, corner_options=None, pose_options=None,
-                 second_look: float | None = SECOND_LOOK, max_tracked: int = 0, margin: float = 1.0,
-                 max_reprojection_px: float = 2.0, edge_track: bool = True, edge_options=None):
+                 second_look: float | None = SECOND_LOOK, max_tracked: int = MAX_TRACKED, margin: float = 1.0,
+                 max_reprojection_px: float = GateOptions.max_reprojection_px, edge_track: bool = True,
+                 edge_options=None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
         from .detect import CANDIDATES

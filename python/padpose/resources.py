@@ -6,17 +6,17 @@ import os
 from . import _core
 
 
-def load_camera_arg(value: str):
-    if value in _core.camera_preset_names():
-        return _core.camera_preset(value)
+def _preset_or_file(what: str, value: str, names, preset, load):
+    if value in names():
+        return preset(value)
     if not os.path.exists(value):
-        raise ValueError(f"camera '{value}': no such file or preset (presets: {', '.join(_core.camera_preset_names())})")
-    return _core.load_camera(value)
+        raise ValueError(f"{what} '{value}': no such file or preset (presets: {', '.join(names())})")
+    return load(value)
+
+
+def load_camera_arg(value: str):
+    return _preset_or_file("camera", value, _core.camera_preset_names, _core.camera_preset, _core.load_camera)
 
 
 def load_pad_arg(value: str):
-    if value in _core.pad_preset_names():
-        return _core.pad_preset(value)
-    if not os.path.exists(value):
-        raise ValueError(f"pad '{value}': no such file or preset (presets: {', '.join(_core.pad_preset_names())})")
-    return _core.load_pad(value)
+    return _preset_or_file("pad", value, _core.pad_preset_names, _core.pad_preset, _core.load_pad)

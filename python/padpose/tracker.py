@@ -21,6 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .gates import GateOptions
+
+MAX_TRACKED = 0  # run the detector at least every this many frames while the pad is held (0: only when lost)
+
 TRACKED = "tracked"
 DETECTOR = "detector"
 NONE = "none"
@@ -56,7 +60,8 @@ class TrackStep:
 
 
 class Tracker:
-    def __init__(self, detector, *, max_reprojection_px: float = 2.0, max_tracked: int = 0,
+    def __init__(self, detector, *, max_reprojection_px: float = GateOptions.max_reprojection_px,
+                 max_tracked: int = MAX_TRACKED,
                  margin: float = 1.0, min_size_px: float = 4.0):
         """detector: anything with ``detect(image) -> [Detection]`` (best first).
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import _core
-from ..pipeline import METHODS, Pipeline
+from ..pipeline import DEFAULT_METHOD, METHODS, Pipeline
 from ..sim.render import Ground, pose_from_attitude, render_frame, true_scale_photos
 from ..sim.sensor import sample_model
 
@@ -139,21 +139,16 @@ def make_ground(kind, seed, photos=None):
 
 def run_case(case: Case, camera=None, ground=None, photos=None, supersample=3, box_jitter=0.05,
              corner_options=None, pose_options=None, method="lines"):
-    """Renders a case (on its own ground kind, or ``ground`` when given) and scores it (``score_frame``)."""
-    camera = camera or _core.camera_preset("rpi_v2_640x480")
-    pad = _core.pad_preset(case.pad)
-    R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
-    kind = ground or case.ground or "procedural"
-    img, truth = render_frame(camera, pad, R, C, ground=make_ground(kind, case.seed, photos), supersample=supersample,
-                              seed=case.seed, **case.render)
-    out, _ = score_frame(case, img, truth, pad, R, C, camera, box_jitter, corner_options, pose_options, method)
-    return out
+    """Renders a case (on its own ground kind, or ``ground`` when given) and scores it (``score_frame``) with
+    one box jitter: ``run_case_boxes`` with one."""
+    return run_case_boxes(case, (box_jitter,), camera=camera, ground=ground, photos=photos, supersample=supersample,
+                          corner_options=corner_options, pose_options=pose_options, method=method)[0]
 
 
 def run_case_boxes(case: Case, box_jitters=(0.0, 0.05), camera=None, ground=None, photos=None, supersample=3,
                    corner_options=None, pose_options=None, method="lines"):
-    """``run_case`` scored once per box jitter on the same rendered frame (0: the truth box): a list of
-    score dicts in the order of ``box_jitters``."""
+    """Renders a case (on its own ground kind, or ``ground`` when given) once and scores it (``score_frame``)
+    once per box jitter (0: the truth box): a list of score dicts in the order of ``box_jitters``."""
     camera = camera or _core.camera_preset("rpi_v2_640x480")
     pad = _core.pad_preset(case.pad)
     R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
@@ -294,7 +289,7 @@ def main(argv=None):
     import json
 
     ap = argparse.ArgumentParser(prog="python -m padpose.eval.suites", description=main.__doc__)
-    ap.add_argument("--method", choices=METHODS, default="lines", help="corner/pose method (default lines)")
+    ap.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help="corner/pose method (default lines)")
     ap.add_argument("--n-full", type=int, default=40)
     ap.add_argument("--n-quarter", type=int, default=24)
     ap.add_argument("--seed-full", type=int, default=101)

@@ -25,11 +25,12 @@ import time
 
 import numpy as np
 
+from .render import DEFAULT_MOUNT  # R_body_cam, camera straight down
+
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2, as the flight loop speaks it
 
 HOME = (47.3977, 8.5456)          # lat, lon of the local NED origin (the pad), degrees
 COPTER_LAND = 9                   # ArduCopter's custom_mode for LAND
-DEFAULT_MOUNT = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # R_body_cam, camera straight down
 
 
 class Flight:

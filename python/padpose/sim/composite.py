@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _core
-from .render import Ground, _effects_model, project_points, rays_for, render_radiance, shadow_factor
+from .render import Ground, _effects_model, ground_hits, project_points, rays_for, render_radiance, shadow_factor
 from .sensor import SensorModel, expose, srgb_to_linear
 
 
@@ -104,13 +104,7 @@ def composite_radiance(camera, R_pad_cam, position_m, target, *, ground: Ground 
     if win is not None:
         x0, y0, x1, y1 = win
         rays = rays_for(camera, supersample)[y0:y1, x0:x1]  # h, w, ss, ss, 3
-        d = rays @ R.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = -C[2] / d[..., 2]
-        hit = lam > 0
-        lam = np.where(hit, lam, 0.0)
-        X = C[0] + lam * d[..., 0]
-        Y = C[1] + lam * d[..., 1]
+        X, Y, hit = ground_hits(rays, R, C)
         inside, col = colour_at(X, Y)
         inside &= hit
         if shadow is not None:  # the same shadow render_radiance casts, over the target too

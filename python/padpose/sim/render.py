@@ -27,7 +27,7 @@ import numpy as np
 from .. import _core
 from .sensor import SensorModel, expose, linear_to_srgb, model_from_effects, srgb_to_linear
 
-DEFAULT_MOUNT = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+DEFAULT_MOUNT = np.asarray(_core.PoseOptions().R_body_cam, float)  # R_body_cam: the core's default, straight down
 
 
 # ----------------------------------------------------------------------------- camera model in numpy
@@ -72,6 +72,19 @@ def _rays(fx, fy, cx, cy, dist, width, height, ss):
 
 def rays_for(camera, ss):
     return _rays(camera.fx, camera.fy, camera.cx, camera.cy, tuple(camera.dist), camera.width, camera.height, ss)
+
+
+def ground_hits(rays, R_pad_cam, position_m, dtype=np.float64):
+    """Where camera-frame ``rays`` (..., 3) from the camera at ``position_m`` meet the pad plane z = 0:
+    (X, Y, hit) in the pad frame, m; hit is False for rays that never reach it (X, Y are then the camera's).
+    ``dtype``: the precision of the rotated directions (float32 for a whole frame's rays)."""
+    C = position_m
+    d = rays @ R_pad_cam.T.astype(dtype)  # pad-frame directions
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = -C[2] / d[..., 2]
+    hit = lam > 0
+    lam = np.where(hit, lam, 0.0)
+    return C[0] + lam * d[..., 0], C[1] + lam * d[..., 1], hit
 
 
 @functools.lru_cache(maxsize=16)
@@ -456,13 +469,7 @@ def render_radiance(camera, pad, R_pad_cam, position_m, *, ground: Ground | None
     rays = rays_for(camera, supersample)
     R = np.asarray(R_pad_cam, float)
     C = np.asarray(position_m, float)
-    d = rays @ R.T.astype(np.float32)  # pad-frame directions
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = -C[2] / d[..., 2]
-    hit = lam > 0
-    lam = np.where(hit, lam, 0.0)
-    X = C[0] + lam * d[..., 0]
-    Y = C[1] + lam * d[..., 1]
+    X, Y, hit = ground_hits(rays, R, C, np.float32)
     # The ground is smooth at the scale of a pixel: its colour is taken once per pixel (at the mean of
     # the pixel's sample points); the pad's edges, which need it, get the full supersampling.
     n = supersample * supersample

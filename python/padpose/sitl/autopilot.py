@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .threads import close_quietly, start_thread, stop_thread
+
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere
 
 COPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
@@ -213,8 +215,7 @@ class GroundStation:
             self._tlog = open(self.tlog_path, "wb")
         self.closed = False
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="padpose-sitl-gcs", daemon=True)
-        self._thread.start()
+        self._thread = start_thread(self._run, "padpose-sitl-gcs")
         beats = self.heartbeats
         if not self.wait(lambda: self.heartbeats > beats, timeout_s=max(1.0, end - time.monotonic())):
             raise SitlError(f"SITL on TCP port {self.port} sent no HEARTBEAT in {timeout_s:g} s")
@@ -225,26 +226,16 @@ class GroundStation:
         self.conn.mav.command_long_send(1, 1, self.mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0)
         if not self.wait(lambda: self.closed, 10.0):
             raise SitlError("SITL did not restart on MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN")
-        self._stop.set()
-        self._thread.join(timeout=2)
-        try:
-            self.conn.close()
-        except Exception:  # noqa: BLE001
-            pass
+        stop_thread(self._stop, self._thread)
+        close_quietly(self.conn)
         self.conn = None
         self.mode, self.armed, self.gpi = "", False, None
         time.sleep(0.5)
         self.connect(timeout_s)
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
-        if self.conn is not None:
-            try:
-                self.conn.close()
-            except Exception:  # noqa: BLE001
-                pass
+        stop_thread(self._stop, self._thread)
+        close_quietly(self.conn)
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None

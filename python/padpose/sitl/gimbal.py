@@ -29,6 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from ..gimbal import FLAG_YAW_IN_VEHICLE_FRAME, FLAG_YAW_LOCK, R_GIMBAL_CAM, camera_mount, euler_to_quat
 from ..link import History
 from ..mavlink import quat_to_euler
+from .threads import close_quietly, start_thread, stop_thread
 
 MAV_TYPE_GIMBAL = 26
 MAV_COMP_ID_GIMBAL = 154
@@ -91,19 +92,12 @@ class SimGimbal:
                     raise RuntimeError(f"simulated gimbal: no SITL serial port on TCP {self.port} ({exc})") from exc
                 time.sleep(0.2)
         self.mav = mavutil.mavlink
-        self._thread = threading.Thread(target=self._run, name="padpose-sim-gimbal", daemon=True)
-        self._thread.start()
+        self._thread = start_thread(self._run, "padpose-sim-gimbal")
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
-        if self.conn is not None:
-            try:
-                self.conn.close()
-            except Exception:  # noqa: BLE001
-                pass
+        stop_thread(self._stop, self._thread)
+        close_quietly(self.conn)
 
     # ------------------------------------------------------------------ truth
     def truth_at(self, t: float):

@@ -21,6 +21,7 @@ import numpy as np
 
 from .autopilot import SitlError, offset_latlon
 from .camera import PadSite
+from .threads import start_thread, stop_thread
 
 SHIP_PORT = 5762
 
@@ -61,14 +62,11 @@ class ShipTruth:
         srv.listen(1)
         srv.settimeout(0.2)
         self._srv = srv
-        self._thread = threading.Thread(target=self._run, name="padpose-sitl-ship", daemon=True)
-        self._thread.start()
+        self._thread = start_thread(self._run, "padpose-sitl-ship")
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
+        stop_thread(self._stop, self._thread)
         if self._srv is not None:
             self._srv.close()
 
