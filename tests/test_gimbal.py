@@ -235,10 +235,13 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
     try:
         asked, cmds = set(), []
         q_true = G.euler_to_quat(0.0, math.radians(-60), math.radians(20))
-        end = time.time() + 6.0
-        t_sent = []
+        # Each step waits for what it needs, not for the clock: streaming until the link is up and has asked
+        # for both streams, then 5 rounds of broken samples among good ones, then the pointing command until
+        # it arrives, then good samples for a second more (the rate is counted over the last second).
+        deadline = time.time() + 30.0
         bad_sent = 0
-        while time.time() < end:
+        t_done = None
+        while time.time() < deadline:
             m = peer.recv_match(blocking=True, timeout=0.02)
             if m is not None and m.get_type() == "COMMAND_LONG":
                 if m.command == 511:
@@ -250,8 +253,8 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
             peer.mav.attitude_send(boot_ms, 0.01, 0.02, 0.3, 0, 0, 0)
             peer.mav.gimbal_device_attitude_status_send(0, 0, boot_ms, 44, q_true, float("nan"), float("nan"),
                                                         float("nan"), 0)
-            t_sent.append(time.time())
-            if 2.0 < end - time.time() < 4.0 and bad_sent < 5:
+            up = link.connected and {285, 30} <= asked
+            if up and bad_sent < 5:
                 # broken ones: a zero-norm and a NaN quaternion, and another component's with other angles
                 peer.mav.gimbal_device_attitude_status_send(0, 0, boot_ms, 44, [0, 0, 0, 0], 0, 0, 0, 0)
                 peer.mav.gimbal_device_attitude_status_send(0, 0, boot_ms, 44, [float("nan"), 0, 0, 1], 0, 0, 0, 0)
@@ -259,8 +262,14 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
                 peer.mav.gimbal_device_attitude_status_send(0, 0, boot_ms, 44, [1, 0, 0, 0], 0, 0, 0, 0)
                 peer.mav.srcComponent = 1
                 bad_sent += 1
-            if link.connected and not cmds and end - time.time() < 3.0:
+            elif up and not cmds:
                 assert link.send_gimbal_pitchyaw(-45.0, 12.5)
+            elif up and t_done is None and link.counts["bad_gimbal"] >= 2 * bad_sent:
+                t_done = time.time() + 1.1
+            if t_done is not None and time.time() >= t_done:
+                break
+        assert t_done is not None and time.time() >= t_done, ("not every step came", asked, cmds, bad_sent, link.counts)
+        assert bad_sent == 5
         assert 285 in asked and 30 in asked          # the gimbal's attitude and the vehicle's were asked for
         assert cmds and cmds[0][:2] == (-45.0, 12.5) and math.isnan(cmds[0][2])
         got = link.gimbal_at(time.time() - 0.05)

@@ -149,7 +149,9 @@ def check_targets(got, recs, autopilot, boot0, t0):
         # frame delayed by a load spike is predicted further ahead), 0.005 rad in the median (below)
         d_ax = m["angle_x"] - math.atan2(tr["t_body"][1], tr["t_body"][2])
         d_ay = m["angle_y"] - math.atan2(-tr["t_body"][0], tr["t_body"][2])
-        assert abs(d_ax) < 0.02 and abs(d_ay) < 0.02, (d_ax, d_ay)
+        assert abs(d_ax) < 0.02 and abs(d_ay) < 0.02, (d_ax, d_ay, round(t_ref - t0, 3),
+                                                       [(r["index"], round(r["t_capture"] - t0, 3)) for r in recs
+                                                        if r["sent"] and abs(r["t_ref"] - t_ref) < 0.005])
         ang.append(max(abs(d_ax), abs(d_ay)))
         if autopilot == "ardupilot":
             assert m["frame"] == 12  # MAV_FRAME_BODY_FRD
@@ -274,9 +276,11 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     assert stats.bad_frames == 2 and loop.source.stats.corrupt == 2
     for i in (5, 6):
         assert not recs[i]["sent"] and recs[i]["gates"][0].startswith("bad frame")
-    # frames whose capture time is inside the NaN window by more than the hold time (0.1 s)
-    bad_att = [i for i in range(N_FRAMES) if 1.2 + 0.1 < i / FPS <= 1.8]
-    assert bad_att == [14, 15, 16, 17, 18]
+    # frames whose capture time is inside the NaN window by more than the hold time (0.1 s), and before its
+    # end: frame 18 is captured at the end itself, where the first good sample after the window is stamped
+    # within the clock sync's few ms of it (before or after the capture, by chance: sent or not, both right)
+    bad_att = [i for i in range(N_FRAMES) if 1.2 + 0.1 < i / FPS < 1.8]
+    assert bad_att == [14, 15, 16, 17]
     for i in bad_att:
         assert not recs[i]["sent"], recs[i]
         assert "attitude" in recs[i]["gates"][0]
