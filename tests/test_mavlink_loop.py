@@ -536,7 +536,8 @@ def test_a_loop_behind_the_camera_sends_nothing(tmp_path, descent):
     assert stats is not None and len(recs) == N_FRAMES
     assert stats.sent == 0 and got == []
     old = [r for r in recs if r["gates"] and r["gates"][0].startswith("too old: ")]
-    assert len(old) == N_FRAMES - 1 and all(r.get("pose") for r in old)  # frame 0 only confirms the track
+    assert len(old) == N_FRAMES - 1 and all(r.get("pose") for r in old), [  # frame 0 only confirms the track
+        (r["index"], round(r["t_start"] - r["t_capture"], 3), r["gates"]) for r in recs if r not in old]
     assert all(0.5 < float(r["gates"][0].split()[2]) < 1.5 for r in old)
 
 
