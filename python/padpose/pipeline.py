@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _core
+from .gates import GateOptions
+from .tracker import MAX_TRACKED
 
 
 @dataclass
@@ -205,8 +207,9 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
 
 # ----------------------------------------------------------------------------- boxes and where they came from
 METHODS = tuple(_core.CornerMethod.__members__)  # the corner methods, as the core names them (CornerMethod)
-METHOD_HELP = ("lines (default: sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp "
-               "(Sharp, Shakernia & Sastry: threshold, components, convex corners, linear pose + refinement)")
+DEFAULT_METHOD = METHODS[0]
+METHOD_HELP = ("lines (sub-pixel, colour-labelled), paper (the seed paper's Canny+Hough+Harris) or sharp "
+               "(Sharp et al.: threshold, components, convex corners)")
 
 GIVEN, TRACKED, DETECTOR, NONE, EDGES = "given", "tracked", "detector", "none", "edges"
 EDGE_TRACK_FRAMES = 3  # the edge tracker takes over for at most this many frames after the last find
@@ -336,10 +339,11 @@ class Pipeline:
     ``EDGE_TRACK_FRAMES`` frames (:func:`track_frame`; with a rangefinder's distance when an outer side is
     not in view)."""
 
-    def __init__(self, camera, pad, *, method: str = "lines", detector=None, track: bool = True,
+    def __init__(self, camera, pad, *, method: str = DEFAULT_METHOD, detector=None, track: bool = True,
                  candidates: int | None = None, corner_options=None, pose_options=None,
-                 second_look: float | None = SECOND_LOOK, max_tracked: int = 0, margin: float = 1.0,
-                 max_reprojection_px: float = 2.0, edge_track: bool = True, edge_options=None):
+                 second_look: float | None = SECOND_LOOK, max_tracked: int = MAX_TRACKED, margin: float = 1.0,
+                 max_reprojection_px: float = GateOptions.max_reprojection_px, edge_track: bool = True,
+                 edge_options=None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
         from .detect import CANDIDATES
