@@ -687,6 +687,45 @@ def test_unsigned_loop_is_refused_by_a_signing_autopilot(tmp_path, descent):
 
 
 @needs_pymavlink
+def test_attitude_spike_after_a_stall_is_refused_and_a_real_jump_is_taken():
+    """ATTITUDE samples fed to the link's own handler (its socket bound, no peer): a 90 deg pitch spike right
+    after a 60 ms stall in the stream is refused (2000 deg/s over 60 ms would allow it; a one-sample change is
+    judged over at most 20 ms), and the history reads through it; a real change of the estimate (the yaw
+    moving 1 rad and staying there: an EKF reset) starts a new history after three agreeing samples."""
+    events = []
+    link = MavLink("udpin:127.0.0.1:0", on_event=lambda what, **kw: events.append(what))
+    try:
+        t0 = time.time()
+        boot = 0
+
+        def feed(dt, rpy):
+            nonlocal boot
+            boot += int(round(dt * 1000))
+            link._add_attitude(boot, t0 + boot * 1e-3, rpy)  # noqa: SLF001 - the handler the receive thread calls
+
+        for _ in range(50):
+            feed(0.01, (0.0, 0.02, 0.5))
+        bad = link.counts["bad_attitude"]
+        feed(0.06, (0.0, 1.55, 0.5))        # the spike, after a stall
+        t_spike = t0 + boot * 1e-3
+        for _ in range(5):
+            feed(0.01, (0.0, 0.02, 0.5))
+        assert link.counts["bad_attitude"] == bad + 1
+        a = link.attitude_at(t_spike)
+        assert a is not None and abs(a.pitch - 0.02) < 1e-6, a
+        assert "attitude jumped" not in events
+        for _ in range(5):
+            feed(0.01, (0.0, 0.02, 1.5))    # the estimate moved for good
+        t_new = t0 + boot * 1e-3
+        a = link.attitude_at(t_new)
+        assert a is not None and abs(a.yaw - 1.5) < 1e-6, a
+        assert events.count("attitude jumped") == 1
+        assert link.counts["bad_attitude"] == bad + 1 + 3   # the three samples that agreed, each a jump when it came
+    finally:
+        link.close()
+
+
+@needs_pymavlink
 @pytest.mark.parametrize("kind", ["huge", "inf"])
 def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     """Garbage datagrams, ATTITUDE packets with a broken CRC (their values far off) and single samples whose yaw

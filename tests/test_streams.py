@@ -125,7 +125,9 @@ def test_attitude_sample_check():
     prev = (10.0, 0.0, 0.0, 3.1)
     assert ok((0.05, 0.0, -3.1), prev, 10.01)  # across +-pi: 0.08 rad in 10 ms
     assert not ok((0.0, 0.0, 1.0), prev, 10.01)  # 2.1 rad of yaw in 10 ms
-    assert ok((0.0, 0.0, 1.0), prev, 11.0)       # the same change over a second
+    assert not ok((0.0, 0.0, 1.0), prev, 11.0)   # the same change after a second's gap: one sample cannot show it
+    assert not ok((0.0, 1.5, 3.1), prev, 10.05)  # a 90 deg spike after a 50 ms stall (2000 deg/s would allow it)
+    assert ok((0.0, 0.6, 3.1), prev, 10.05)      # 34 deg after 50 ms: within 0.75 rad
     assert not ok((0.6, 0.0, 3.1), prev, 10.01)  # 34 deg of roll in 10 ms
     assert ok((math.radians(3), 0.0, 3.1), prev, 10.01)
 

@@ -62,12 +62,16 @@ def quat_to_euler(q0: float, q1: float, q2: float, q3: float) -> tuple[float, fl
 
 MAX_LOCAL_M = 1e6        # a local position or velocity component beyond this is not one a vehicle has, m
 MAX_BODY_RATE = 35.0     # rad/s (2000 deg/s, a gyro's full scale): an attitude change faster than this is not real
+MAX_JUMP_WINDOW_S = 0.02 # ... judged over at most this long a gap (a 50 Hz stream's): after a longer gap (a stall, a
+                         # lost datagram) one sample may not move further than 0.75 rad; a real turn that did is
+                         # taken when three samples agree (MavLink's jump rule), a one-sample spike never
 
 
 def attitude_sample_ok(rpy, prev=None, t: float | None = None) -> bool:
     """Whether an ATTITUDE sample (roll, pitch, yaw radians) can be believed: finite; roll and yaw within
     one turn either way (autopilots send [-pi, pi] or [0, 2 pi)), pitch within +-pi/2; and, against the
-    previous sample received (``prev`` = (t, roll, pitch, yaw)), no change faster than ``MAX_BODY_RATE``.
+    previous sample received (``prev`` = (t, roll, pitch, yaw)), no change faster than ``MAX_BODY_RATE`` over the
+    gap, the gap counted as at most ``MAX_JUMP_WINDOW_S``.
     A value that is not a valid angle is refused, never wrapped into one."""
     roll, pitch, yaw = (float(x) for x in rpy)
     if not all(math.isfinite(x) for x in (roll, pitch, yaw)):
@@ -80,7 +84,7 @@ def attitude_sample_ok(rpy, prev=None, t: float | None = None) -> bool:
         if dt > 0 and all(math.isfinite(x) and abs(x) <= 2 * math.pi + 1e-6 for x in p):
             for a, b in zip((roll, pitch, yaw), p):
                 d = abs((a - b + math.pi) % (2 * math.pi) - math.pi)
-                if d > MAX_BODY_RATE * dt + 0.05:
+                if d > MAX_BODY_RATE * min(dt, MAX_JUMP_WINDOW_S) + 0.05:
                     return False
     return True
 
