@@ -131,15 +131,24 @@ def ref_time(msg, autopilot, boot0):
     return msg["time_usec"] * 1e-6 + (boot0 if autopilot == "ardupilot" else 0.0)
 
 
+def assert_time_within_bound(t_ref, recs):
+    """The record a LANDING_TARGET's time (t_ref, on our clock through the true offset) belongs to, the nearest
+    sent one: its t_ref within the clock bound the loop logged for it (and the microsecond of time_usec)."""
+    rec = min((r for r in recs if r["sent"]), key=lambda r: abs(r["t_ref"] - t_ref))
+    bound = rec["t_ref_bound_s"]
+    assert abs(t_ref - rec["t_ref"]) <= bound + 1.5e-6, (rec["index"], abs(t_ref - rec["t_ref"]), bound)
+    return bound
+
+
 def check_targets(got, recs, autopilot, boot0, t0):
     """Every LANDING_TARGET field against the simulator's truth at the time the message describes."""
-    sent_times = sorted(r["t_ref"] for r in recs if r["sent"])
     errs = []
     ang = []
     for m in got:
         t_ref = ref_time(m, autopilot, boot0)
-        # time_usec is the instant the loop logged for it (through TIMESYNC for ardupilot: within 5 ms)
-        assert min(abs(t_ref - t) for t in sent_times) < 0.005
+        # time_usec is the instant the loop logged for it, within the bound the loop logged with it (ardupilot:
+        # through TIMESYNC, half the round trips it rests on; px4: our own clock, to the microsecond)
+        assert_time_within_bound(t_ref, recs)
         tr = mavpeer.truth_frame(t_ref - t0)
         assert m["position_valid"] == 1
         assert m["type"] == 2  # LANDING_TARGET_TYPE_VISION_FIDUCIAL
@@ -173,8 +182,12 @@ def check_targets(got, recs, autopilot, boot0, t0):
 def test_landing_target_matches_truth(tmp_path, descent, autopilot):
     stats, recs, got, boot0, t0, link = fly(tmp_path, descent, autopilot)
     assert stats is not None, "the loop's link never came up against the peer"
-    # TIMESYNC: our estimate of the peer's clock offset (its boot clock minus our Unix clock) within 5 ms.
-    assert link.offset_s is not None and abs(link.offset_s - (-boot0)) < 0.005
+    # TIMESYNC: our estimate of the peer's clock offset (its boot clock minus our Unix clock) within the bound
+    # its round trips give (half the best one's duration: under a millisecond on an idle loopback)
+    off, bound = link.clock.map(time.time())
+    print(f"clock offset error {abs(off + boot0) * 1e3:.3f} ms, bound {bound * 1e3:.3f} ms, last round trip "
+          f"{link.rtt_s * 1e3:.3f} ms")
+    assert off is not None and abs(off - (-boot0)) <= bound
     assert len(recs) == N_FRAMES
     assert stats.sent == sum(1 for r in recs if r["sent"])
     # All but the frames a new track needs to confirm are sent (confirm = 2: frame 0 waits).
@@ -255,11 +268,12 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     resume = min(m["t_rx"] for m in got2) - t_sync2
     print(f"targets resumed {resume:.2f} s after the new autopilot's first TIMESYNC")
     assert resume <= 1.0, resume
-    # after the restart the new peer's clock is used (its boot time restarted): still within 5 ms
+    # after the restart the new peer's clock is used (its boot time restarted): each target's time within the
+    # bound the loop logged for it (from the new peer's round trips)
     boot2 = heads2[0]["peer_boot0"]
-    sent2 = sorted(r["t_ref"] for r in recs if r["sent"] and r["t_send"] > t0 + kill + 0.1)
-    for m in got2:
-        assert min(abs(ref_time(m, "ardupilot", boot2) - t) for t in sent2) < 0.005
+    sent2 = [r for r in recs if r["sent"] and r["t_send"] > t0 + kill + 0.1]
+    bounds = [assert_time_within_bound(ref_time(m, "ardupilot", boot2), sent2) for m in got2]
+    print(f"clock bound after the restart: max {max(bounds) * 1e3:.2f} ms, median {np.median(bounds) * 1e3:.2f} ms")
 
 
 @needs_pymavlink

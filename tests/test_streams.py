@@ -175,6 +175,31 @@ def test_clock_sync_follows_a_drifting_clock():
     assert abs(cs.drift - (-0.05)) < 0.005
 
 
+def test_clock_sync_bound_holds_the_true_offset():
+    """Each trip's asymmetry is within half its duration (the autopilot read its clock between our send and
+    our receive): the bound the sync gives holds the true offset at every instant up to half a second past
+    the last trip: for a steady clock from the first trip on (the best trip alone, then the line), for a
+    drifting one (a simulator at 95 % of real time) once the line is fitted (the best trip alone knows no
+    drift); and it is tight enough to use (a few ms on these trips of 1 to 20 ms)."""
+    from padpose.clocksync import ClockSync
+
+    for drift in (0.0, -0.05):
+        off = lambda t, d=drift: -500.0 + d * (t - 1000.0)  # noqa: E731
+        for seed in range(5):
+            cs = ClockSync()
+            assert cs.bound_at(1000.0) is None and cs.map(1000.0) == (None, None)
+            for k in range(60):  # one trip at a time, the bound checked after each
+                _trips(cs, 1000.0 + 0.5 * k, 0.5, off, seed=100 * seed + k)
+                if drift and cs.drift == 0.0:
+                    continue
+                for dt in (0.0, 0.25, 0.5):
+                    t = 1000.0 + 0.5 * k + dt
+                    o, b = cs.map(t)
+                    assert o == cs.offset_at(t) and b == cs.bound_at(t)
+                    assert abs(o - off(t)) <= b + 1e-12, (seed, k, dt, abs(o - off(t)), b)
+            assert cs.bound_at(1030.0) < 0.004
+
+
 def test_clock_sync_restart_is_a_jump():
     from padpose.clocksync import ClockSync
 

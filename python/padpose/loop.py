@@ -88,6 +88,8 @@ class FrameRecord:
     nis: float | None = None              # its normalised innovation squared
     t_send: float | None = None
     t_ref: float | None = None            # the instant the sent target describes
+    t_ref_bound_s: float | None = None    # the most time_usec can be off that instant on the autopilot's clock, s
+                                          # (the TIMESYNC round trips' bound; 0 for PX4's, stamped on ours)
     sent_target_relative: dict | None = None  # the TARGET_RELATIVE fields sent
     frame_file: str | None = None         # the saved frame, relative to the log folder
     range_m: float | None = None          # the rangefinder's distance at capture, m (when fitted)
@@ -353,12 +355,17 @@ class FlightLoop:
             if pv_s is None:
                 pv_s = m.vehicle_ned
         body_out, target_ned = targets.send_time_target(p_pred, self.autopilot, R_s, pv_s, self.cam_offset)
-        fields = targets.landing_target_fields(self.autopilot, body_out, t_ref, link.to_autopilot_us(t_ref),
+        t_ap_us, t_bound = link.to_autopilot(t_ref)
+        fields = targets.landing_target_fields(self.autopilot, body_out, t_ref, t_ap_us,
                                                max(self.pad.width_m, self.pad.height_m), target_ned)
         if link.send_landing_target(fields):
             rec.sent = {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}
             rec.t_send = t_send
             rec.t_ref = t_ref
+            if self.autopilot == "px4":
+                rec.t_ref_bound_s = 0.0
+            elif t_bound is not None:  # (before the first round trip: our own clock, no bound)
+                rec.t_ref_bound_s = round(t_bound, 7)
             self.stats.sent += 1
         else:
             rec.gates = ["link down: LANDING_TARGET not sent"]

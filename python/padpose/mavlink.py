@@ -443,6 +443,11 @@ class MavLink(LinkState):
         """Autopilot boot time - local Unix time, now (None before the first TIMESYNC round trip)."""
         return self.clock.offset_at(time.time())
 
+    @property
+    def offset_bound_s(self) -> float | None:
+        """The most ``offset_s`` can be off now, s, from the TIMESYNC round trips (None before the first)."""
+        return self.clock.bound_at(time.time())
+
     def _local_time(self, boot_ms: int, t_rx: float) -> float:
         off = self.clock.offset_at(t_rx)
         if off is None:
@@ -594,10 +599,16 @@ class MavLink(LinkState):
     # ------------------------------------------------------------------ queries
     def to_autopilot_us(self, t_local: float) -> int | None:
         """A local Unix time as the autopilot's boot time in microseconds (None before TIMESYNC)."""
-        off = self.clock.offset_at(t_local)
+        return self.to_autopilot(t_local)[0]
+
+    def to_autopilot(self, t_local: float) -> tuple[int | None, float | None]:
+        """(the autopilot's boot time in microseconds at local time t_local, the most it can be off in
+        seconds: :meth:`padpose.clocksync.ClockSync.bound_at`), both from one TIMESYNC fit; (None, None)
+        before the first round trip."""
+        off, bound = self.clock.map(t_local)
         if off is None:
-            return None
-        return max(0, int(round((t_local + off) * 1e6)))
+            return None, None
+        return max(0, int(round((t_local + off) * 1e6))), bound
 
     def attitude_at(self, t: float, wait_s: float = 0.0, max_hold_s: float = 0.1) -> AttitudeSample | None:
         """Attitude interpolated at local time t; waits up to wait_s for a sample after t."""
