@@ -103,11 +103,14 @@ def template_bench(args, cam, rng):
     from padpose.sim.render import pose_from_attitude
     from padpose.sim.sensor import SensorModel
 
+    from padpose.eval.apriltag import AprilTagDetector
+
     pads = {"template": h_pad(), "quadrant": _core.pad_preset("paper_quarter")}
+    at = AprilTagDetector(quad_decimate=2.0)
     cams = {k: PlaneCamera(cam, PlaneScene(p, seed=args.seed)) for k, p in pads.items()}
     pipes = {k: Pipeline(cam, p) for k, p in pads.items()}
-    ms = {"template tracked": [], "template from box": [], "quadrant in box": []}
-    found = {k: 0 for k in ms}
+    ms = {"template tracked": [], "template from box": [], "quadrant in box": [], "apriltag_d2 whole frame": []}
+    found = {k: 0 for k in list(ms)[:3]}
     n = 0
     for _ in range(5 * args.per_bin):
         h = rng.uniform(1.2, 5.0)
@@ -128,10 +131,21 @@ def template_bench(args, cam, rng):
                 best = min(best, (time.process_time() - c0) * 1e3)
             ms[name].append(best)
             found[name] += bool(res.found)
+        # A second peer whose code nobody here changes: AprilTag 3 (decimate 2) on the template's frame (no tag in
+        # it: its whole quad search runs).
+        grey = np.asarray(_core.to_gray(frames["template"][0]))
+        best = float("inf")
+        for _r in range(args.repeat):
+            c0 = time.process_time()
+            at.detect(grey)
+            best = min(best, (time.process_time() - c0) * 1e3)
+        ms["apriltag_d2 whole frame"].append(best)
     peer = np.mean(ms["quadrant in box"])
+    peer2 = np.mean(ms["apriltag_d2 whole frame"])
     for name, v in ms.items():
-        print(f"{name:>18}: found {found[name]}/{n}, {np.mean(v):6.2f} ms a frame (CPU, mean), "
-              f"{np.mean(v) / peer:.2f}x the quadrant pad's corners + pose in a box")
+        fnd = f"found {found[name]}/{n}, " if name in found else " " * (len(f"found {n}/{n}, "))
+        print(f"{name:>23}: {fnd}{np.mean(v):6.2f} ms a frame (CPU, mean), "
+              f"{np.mean(v) / peer:.2f}x the quadrant pad's corners + pose in a box, {np.mean(v) / peer2:.2f}x AprilTag 3")
 
 
 if __name__ == "__main__":

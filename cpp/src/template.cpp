@@ -22,10 +22,8 @@ using Mat8 = Eigen::Matrix<double, 8, 8>;
 // The template's corners in its normalised coordinates (Xn, Yn) = (2X / W, 2Y / H): TL TR BR BL.
 const double kSquare[4][2] = {{-1, 1}, {1, 1}, {1, -1}, {-1, -1}};
 
-/// h (8, h33 = 1) mapping (Xn, Yn) to the quad's corners; false when degenerate.
-bool homography_from_quad(const Quad& q, Vec8& h) {
-    Mat8 A;
-    Vec8 b;
+/// The linear system A h = b whose solution h (8, h33 = 1) maps (Xn, Yn) onto the quad's corners.
+void quad_system(const Quad& q, Mat8& A, Vec8& b) {
     for (int k = 0; k < 4; ++k) {
         const double X = kSquare[k][0], Y = kSquare[k][1], u = q[k].x, v = q[k].y;
         A.row(2 * k) << X, Y, 1, 0, 0, 0, -u * X, -u * Y;
@@ -33,6 +31,13 @@ bool homography_from_quad(const Quad& q, Vec8& h) {
         b(2 * k) = u;
         b(2 * k + 1) = v;
     }
+}
+
+/// h (8, h33 = 1) mapping (Xn, Yn) to the quad's corners; false when degenerate.
+bool homography_from_quad(const Quad& q, Vec8& h) {
+    Mat8 A;
+    Vec8 b;
+    quad_system(q, A, b);
     Eigen::FullPivLU<Mat8> lu(A);
     if (!lu.isInvertible()) return false;
     h = lu.solve(b);
@@ -47,43 +52,49 @@ inline bool warp(const Vec8& h, double X, double Y, double& u, double& v, double
     return true;
 }
 
-/// d h / d corners (8 x 8), by central differences.
+/// d h / d corners (8 x 8), analytic: differentiating A h = b, corner k's u (row 2k) and v (row 2k + 1) enter
+/// A's row as -u (X, Y) in h's last two terms and b as u, so dh/du_k = A^-1 e_2k D_k, dh/dv_k = A^-1 e_2k+1 D_k,
+/// with D_k = h7 X_k + h8 Y_k + 1 the corner's projective depth.
 bool homography_jacobian(const Quad& q, Mat8& Dh) {
-    const double eps = 1e-3;
-    for (int m = 0; m < 8; ++m) {
-        Quad a = q, b = q;
-        double& pa = (m % 2 == 0) ? a[m / 2].x : a[m / 2].y;
-        double& pb = (m % 2 == 0) ? b[m / 2].x : b[m / 2].y;
-        pa += eps;
-        pb -= eps;
-        Vec8 ha, hb;
-        if (!homography_from_quad(a, ha) || !homography_from_quad(b, hb)) return false;
-        Dh.col(m) = (ha - hb) / (2 * eps);
+    Mat8 A;
+    Vec8 b;
+    quad_system(q, A, b);
+    Eigen::FullPivLU<Mat8> lu(A);
+    if (!lu.isInvertible()) return false;
+    const Vec8 h = lu.solve(b);
+    Dh = lu.inverse();
+    for (int k = 0; k < 4; ++k) {
+        const double D = h(6) * kSquare[k][0] + h(7) * kSquare[k][1] + 1.0;
+        Dh.col(2 * k) *= D;
+        Dh.col(2 * k + 1) *= D;
     }
-    return true;
+    return Dh.allFinite();
 }
 
-inline bool bilinear3(const cv::Mat& I, const cv::Mat& Ix, const cv::Mat& Iy, const cv::Mat& valid, double u, double v,
-                      float& i, float& ix, float& iy) {
-    if (!(u >= 0 && v >= 0 && u < I.cols - 1 && v < I.rows - 1)) return false;
+/// One pyramid level: linear light, its two gradients (per px) and the ROI's coverage (1 where the ROI had the
+/// pixel), interleaved (CV_32FC4: I, Ix, Iy, valid) so that one bilinear read touches four adjacent texels.
+struct Level {
+    cv::Mat P;           // CV_32FC4
+    double scale = 1.0;  // level-0 px = scale * level px
+};
+
+/// I, Ix, Iy at (u, v) (level px) by bilinear interpolation; false outside the level or where any of the four
+/// texels lies outside the ROI.
+inline bool bilinear3(const Level& L, double u, double v, float& i, float& ix, float& iy) {
+    if (!(u >= 0 && v >= 0 && u < L.P.cols - 1 && v < L.P.rows - 1)) return false;
     const int x0 = static_cast<int>(u), y0 = static_cast<int>(v);
     const float ax = static_cast<float>(u - x0), ay = static_cast<float>(v - y0);
-    const auto at = [&](const cv::Mat& m) {
-        const float* r0 = m.ptr<float>(y0);
-        const float* r1 = m.ptr<float>(y0 + 1);
-        return (1 - ay) * ((1 - ax) * r0[x0] + ax * r0[x0 + 1]) + ay * ((1 - ax) * r1[x0] + ax * r1[x0 + 1]);
-    };
-    if (at(valid) < 0.999f) return false;
-    i = at(I);
-    ix = at(Ix);
-    iy = at(Iy);
+    const float* r0 = L.P.ptr<float>(y0) + 4 * x0;
+    const float* r1 = L.P.ptr<float>(y0 + 1) + 4 * x0;
+    const float w00 = (1 - ay) * (1 - ax), w01 = (1 - ay) * ax, w10 = ay * (1 - ax), w11 = ay * ax;
+    using V4 = Eigen::Map<const Eigen::Vector4f>;
+    const Eigen::Vector4f o = w00 * V4(r0) + w01 * V4(r0 + 4) + w10 * V4(r1) + w11 * V4(r1 + 4);
+    if (o[3] < 0.999f) return false;
+    i = o[0];
+    ix = o[1];
+    iy = o[2];
     return true;
 }
-
-struct Level {
-    cv::Mat I, Ix, Iy, valid;  // CV_32F: linear light, its gradients (per px), 1 where the ROI had the pixel
-    double scale = 1.0;        // level-0 px = scale * level px
-};
 
 struct Samples {
     std::vector<cv::Point2d> xy;  // (Xn, Yn)
@@ -91,10 +102,18 @@ struct Samples {
     int stride = 1;
 };
 
-/// The template at a level's resolution (the pad wpx x hpx level px), blurred like the frame, as samples.
-Samples template_samples(const cv::Mat& tmpl_lin, double wpx, double hpx, double blur, int max_samples) {
+/// The template in linear light at its own size (first) and halved by area averaging down to about 16 px.
+using TemplatePyramid = std::vector<cv::Mat>;
+
+/// The template at a level's resolution (the pad wpx x hpx level px), blurred like the frame, as samples. It is
+/// area-resampled from the smallest pyramid level at least twice that size (the same box average as from the
+/// full image, to a fraction of a target pixel, at a fraction of the cost).
+Samples template_samples(const TemplatePyramid& tp, double wpx, double hpx, double blur, int max_samples) {
     const int nw = std::clamp(static_cast<int>(std::lround(wpx)), 8, 2048);
     const int nh = std::clamp(static_cast<int>(std::lround(hpx)), 8, 2048);
+    size_t src = 0;
+    while (src + 1 < tp.size() && tp[src + 1].cols >= 2 * nw && tp[src + 1].rows >= 2 * nh) ++src;
+    const cv::Mat& tmpl_lin = tp[src];
     cv::Mat t;
     cv::resize(tmpl_lin, t, cv::Size(nw, nh), 0, 0, (nw < tmpl_lin.cols) ? cv::INTER_AREA : cv::INTER_LINEAR);
     if (blur > 0.05) cv::GaussianBlur(t, t, cv::Size(0, 0), blur, blur, cv::BORDER_REPLICATE);
@@ -106,17 +125,25 @@ Samples template_samples(const cv::Mat& tmpl_lin, double wpx, double hpx, double
     double lo = 0, hi = 0;
     cv::minMaxLoc(t, &lo, &hi);
     const float flat = static_cast<float>(0.01 * std::max(hi - lo, 1e-3));
+    const float flat2 = flat * flat;
+    cv::Mat edge(nh, nw, CV_8U, cv::Scalar(0));
     int textured = 0;
-    for (int i = 1; i < nh - 1; ++i)
-        for (int j = 1; j < nw - 1; ++j) textured += std::hypot(gx.at<float>(i, j), gy.at<float>(i, j)) > flat;
+    for (int i = 1; i < nh - 1; ++i) {
+        const float* px = gx.ptr<float>(i);
+        const float* py = gy.ptr<float>(i);
+        unsigned char* e = edge.ptr<unsigned char>(i);
+        for (int j = 1; j < nw - 1; ++j) {
+            e[j] = px[j] * px[j] + py[j] * py[j] > flat2;
+            textured += e[j];
+        }
+    }
     const double expected = textured + 0.25 * ((nw - 2) * (nh - 2) - textured);
     Samples s;
     s.stride = std::max(1, static_cast<int>(std::ceil(std::sqrt(expected / max_samples))));
     // The outermost pixel ring is left out: its blur mixes in the template's own border, not the frame's ground.
     for (int i = 1; i < nh - 1; i += s.stride)
         for (int j = 1; j < nw - 1; j += s.stride) {
-            const bool edge = std::hypot(gx.at<float>(i, j), gy.at<float>(i, j)) > flat;
-            if (!edge && ((i / s.stride + j / s.stride) % 2 != 0 || (i / s.stride) % 2 != 0)) continue;
+            if (!edge.at<unsigned char>(i, j) && ((i / s.stride + j / s.stride) % 2 != 0 || (i / s.stride) % 2 != 0)) continue;
             s.xy.emplace_back(-1.0 + (2.0 * j + 1.0) / nw, 1.0 - (2.0 * i + 1.0) / nh);
             s.T.push_back(t.at<float>(i, j));
         }
@@ -154,21 +181,34 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
           double max_shift) {
     Fit f;
     const size_t N = S.xy.size();
-    std::vector<float> Iv(N), Ixv(N), Iyv(N);
-    std::vector<char> in(N);
-    const auto sample = [&](const Quad& qq, Vec8& h) {
-        if (!homography_from_quad(qq, h)) return 0;
+    // The frame at the samples' warped positions, for the accepted estimate (cur) and for a trial step (trial).
+    struct Warped {
+        std::vector<float> I, Ix, Iy, u, v, iD;
+        std::vector<char> in;
+        Vec8 h;
         int n = 0;
+    };
+    Warped cur, trial;
+    for (Warped* w : {&cur, &trial}) {
+        w->I.resize(N), w->Ix.resize(N), w->Iy.resize(N), w->u.resize(N), w->v.resize(N), w->iD.resize(N);
+        w->in.resize(N);
+    }
+    const auto sample = [&](const Quad& qq, Warped& w) {
+        w.n = 0;
+        if (!homography_from_quad(qq, w.h)) return 0;
         for (size_t i = 0; i < N; ++i) {
             double u = 0, v = 0, D = 1;
-            in[i] = warp(h, S.xy[i].x, S.xy[i].y, u, v, D) && bilinear3(L.I, L.Ix, L.Iy, L.valid, u, v, Iv[i], Ixv[i], Iyv[i]);
-            n += in[i];
+            const bool ok = warp(w.h, S.xy[i].x, S.xy[i].y, u, v, D) && bilinear3(L, u, v, w.I[i], w.Ix[i], w.Iy[i]);
+            w.in[i] = ok;
+            w.u[i] = static_cast<float>(u), w.v[i] = static_cast<float>(v), w.iD[i] = static_cast<float>(1.0 / D);
+            w.n += ok;
         }
-        return n;
+        return w.n;
     };
-    Vec8 h;
-    int n = sample(q, h);
+    int n = sample(q, cur);
     if (n < static_cast<int>(0.5 * N) || n < 40) return f;
+    const std::vector<float>& Iv = cur.I;
+    const std::vector<char>& in = cur.in;
     if (init_photometric) {
         double st = 0, si = 0, stt = 0, sti = 0;
         for (size_t i = 0; i < N; ++i)
@@ -178,21 +218,22 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
         if (!(gain > 0.02)) gain = 0.02;  // the pad is printed positive: a negative gain is another picture
         offset = (si - gain * st) / n;
     }
+    std::vector<double> absr;
+    absr.reserve(N);
     const auto huber_k = [&](double g, double o) {
-        std::vector<double> r;
-        r.reserve(N);
+        absr.clear();
         for (size_t i = 0; i < N; ++i)
-            if (in[i]) r.push_back(std::abs(g * S.T[i] + o - Iv[i]));
-        if (r.empty()) return 1e-3;
-        std::nth_element(r.begin(), r.begin() + r.size() / 2, r.end());
-        return std::max(2.0 * 1.4826 * r[r.size() / 2], 1e-4);
+            if (cur.in[i]) absr.push_back(std::abs(g * S.T[i] + o - cur.I[i]));
+        if (absr.empty()) return 1e-3;
+        std::nth_element(absr.begin(), absr.begin() + absr.size() / 2, absr.end());
+        return std::max(2.0 * 1.4826 * absr[absr.size() / 2], 1e-4);
     };
-    const auto cost = [&](double g, double o, double k, int& cnt) {
+    const auto cost = [&](const Warped& w, double g, double o, double k, int& cnt) {
         double c = 0;
         cnt = 0;
         for (size_t i = 0; i < N; ++i) {
-            if (!in[i]) continue;
-            const double r = std::abs(g * S.T[i] + o - Iv[i]);
+            if (!w.in[i]) continue;
+            const double r = std::abs(g * S.T[i] + o - w.I[i]);
             c += r <= k ? 0.5 * r * r : k * (r - 0.5 * k);
             ++cnt;
         }
@@ -204,27 +245,55 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
     for (int it = 0; it < iterations; ++it) {
         Mat8 Dh;
         if (!homography_jacobian(q, Dh)) return f;
-        A.setZero();
-        Eigen::Matrix<double, 10, 1> g = Eigen::Matrix<double, 10, 1>::Zero();
+        // Step 1: the normal equations in the homography's own 8 parameters (and gain, offset): per sample
+        // J_h = -grad I . d(u, v)/dh; the corners' are J_h Dh, so A = P' A_h P with P = diag(Dh, 1, 1), exactly.
+        // Summed in float over blocks of samples (columns of 12, which vectorise), each block added in double.
+        double Ah[10][10] = {}, gh[10] = {};
+        double c0 = 0;
         int cnt = 0;
-        const double c0 = cost(gain, offset, k, cnt) / std::max(cnt, 1);
+        Eigen::Matrix<float, 12, 12> Ab;
+        Eigen::Matrix<float, 12, 1> gb, J;
+        Ab.setZero();
+        gb.setZero();
+        J.setZero();
+        int in_block = 0;
+        const auto flush = [&]() {
+            for (int p = 0; p < 10; ++p) {
+                gh[p] += gb(p);
+                for (int m = p; m < 10; ++m) Ah[p][m] += Ab(m, p);
+            }
+            Ab.setZero();
+            gb.setZero();
+            in_block = 0;
+        };
         for (size_t i = 0; i < N; ++i) {
-            if (!in[i]) continue;
-            const double X = S.xy[i].x, Y = S.xy[i].y;
-            double u = 0, v = 0, D = 1;
-            if (!warp(h, X, Y, u, v, D)) continue;
-            Eigen::Matrix<double, 1, 8> dudh, dvdh;
-            dudh << X / D, Y / D, 1 / D, 0, 0, 0, -u * X / D, -u * Y / D;
-            dvdh << 0, 0, 0, X / D, Y / D, 1 / D, -v * X / D, -v * Y / D;
-            Eigen::Matrix<double, 1, 10> J;
-            J.head<8>() = -(Ixv[i] * dudh + Iyv[i] * dvdh) * Dh;
-            J(8) = S.T[i];
-            J(9) = 1.0;
-            const double r = gain * S.T[i] + offset - Iv[i];
-            const double w = std::abs(r) <= k ? 1.0 : k / std::abs(r);
-            A.noalias() += w * J.transpose() * J;
-            g.noalias() += w * r * J.transpose();
+            if (!cur.in[i]) continue;
+            const float X = static_cast<float>(S.xy[i].x), Y = static_cast<float>(S.xy[i].y);
+            const float iD = cur.iD[i], u = cur.u[i], v = cur.v[i];
+            const float gx = cur.Ix[i] * iD, gy = cur.Iy[i] * iD, gw = -(gx * u + gy * v);
+            J(0) = -gx * X, J(1) = -gx * Y, J(2) = -gx, J(3) = -gy * X, J(4) = -gy * Y, J(5) = -gy;
+            J(6) = -gw * X, J(7) = -gw * Y, J(8) = S.T[i], J(9) = 1.f;
+            const double r = gain * S.T[i] + offset - cur.I[i];
+            const double ar = std::abs(r);
+            const float w = static_cast<float>(ar <= k ? 1.0 : k / ar);
+            c0 += ar <= k ? 0.5 * r * r : k * (ar - 0.5 * k);
+            ++cnt;
+            gb.noalias() += (w * static_cast<float>(r)) * J;
+            for (int p = 0; p < 10; ++p) Ab.col(p).noalias() += (w * J(p)) * J;
+            if (++in_block == 256) flush();
         }
+        flush();
+        c0 /= std::max(cnt, 1);
+        Eigen::Matrix<double, 10, 10> Ahm;
+        Eigen::Matrix<double, 10, 1> ghv;
+        for (int p = 0; p < 10; ++p) {
+            ghv(p) = gh[p];
+            for (int m = p; m < 10; ++m) Ahm(p, m) = Ahm(m, p) = Ah[p][m];
+        }
+        Eigen::Matrix<double, 10, 10> P = Eigen::Matrix<double, 10, 10>::Identity();
+        P.block<8, 8>(0, 0) = Dh;
+        A.noalias() = P.transpose() * Ahm * P;
+        const Eigen::Matrix<double, 10, 1> g = P.transpose() * ghv;
         bool stepped = false;
         for (int tries = 0; tries < 6 && !stepped; ++tries) {
             Eigen::Matrix<double, 10, 10> Ad = A;
@@ -239,18 +308,16 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
                 shift = std::max(shift, std::hypot(delta(2 * c), delta(2 * c + 1)));
             }
             const double g2 = gain + delta(8), o2 = offset + delta(9);
-            const Quad q_old = q;
-            Vec8 h2;
-            const int n2 = sample(q2, h2);
+            const int n2 = sample(q2, trial);
             int cnt2 = 0;
-            const double c1 = n2 >= static_cast<int>(0.5 * N) ? cost(g2, o2, k, cnt2) / std::max(cnt2, 1) : 1e300;
+            const double c1 = n2 >= static_cast<int>(0.5 * N) ? cost(trial, g2, o2, k, cnt2) / std::max(cnt2, 1) : 1e300;
             if (c1 <= c0) {
-                q = q2, h = h2, gain = g2, offset = o2, n = n2;
+                q = q2, gain = g2, offset = o2, n = n2;
+                std::swap(cur, trial);
                 lambda = std::max(lambda / 3, 1e-7);
                 stepped = true;
                 if (shift < max_shift) it = iterations;  // converged
             } else {
-                sample(q_old, h);  // back to the samples of the accepted estimate
                 lambda *= 4;
             }
         }
@@ -285,11 +352,12 @@ std::vector<Level> build_pyramid(const cv::Mat& lin0, const cv::Mat& valid0, dou
     double scale = 1.0;
     while (true) {
         Level L;
-        L.I = I;
-        L.valid = V;
         L.scale = scale;
-        cv::Sobel(I, L.Ix, CV_32F, 1, 0, 3, 1.0 / 8, 0, cv::BORDER_REPLICATE);
-        cv::Sobel(I, L.Iy, CV_32F, 0, 1, 3, 1.0 / 8, 0, cv::BORDER_REPLICATE);
+        cv::Mat Ix, Iy;
+        cv::Sobel(I, Ix, CV_32F, 1, 0, 3, 1.0 / 8, 0, cv::BORDER_REPLICATE);
+        cv::Sobel(I, Iy, CV_32F, 0, 1, 3, 1.0 / 8, 0, cv::BORDER_REPLICATE);
+        const cv::Mat ch[4] = {I, Ix, Iy, V};
+        cv::merge(ch, 4, L.P);
         out.push_back(L);
         if (std::min(I.cols, I.rows) < 2 * min_side || out.size() >= 6) break;
         cv::Mat I2, V2;
@@ -322,22 +390,27 @@ cv::Mat linear_grey(const cv::Mat& grey8, const ToneCurve& tone) {
     return out;
 }
 
-/// The template's grey levels in linear light (a picture's levels are sRGB), kept for the last few templates
-/// seen (each entry holds its source image, so a pointer in the cache is never another image's).
-cv::Mat linear_template(const cv::Mat& image) {
+/// The template's grey levels in linear light (a picture's levels are sRGB) as a TemplatePyramid, kept for the
+/// last few templates seen (each entry holds its source image, so a pointer in the cache is never another image's).
+TemplatePyramid linear_template(const cv::Mat& image) {
     static std::mutex mu;
-    static std::vector<std::pair<cv::Mat, cv::Mat>> cache;
+    static std::vector<std::pair<cv::Mat, TemplatePyramid>> cache;
     {
         std::lock_guard<std::mutex> lock(mu);
         for (const auto& e : cache)
             if (e.first.data == image.data && e.first.size() == image.size() && e.first.type() == image.type()) return e.second;
     }
     static const ToneCurve srgb;
-    cv::Mat lin = linear_grey(to_gray(image), srgb);
+    TemplatePyramid tp{linear_grey(to_gray(image), srgb)};
+    while (tp.back().cols >= 32 && tp.back().rows >= 32) {
+        cv::Mat half;
+        cv::resize(tp.back(), half, cv::Size(tp.back().cols / 2, tp.back().rows / 2), 0, 0, cv::INTER_AREA);
+        tp.push_back(half);
+    }
     std::lock_guard<std::mutex> lock(mu);
     if (cache.size() >= 4) cache.erase(cache.begin());
-    cache.emplace_back(image, lin);
-    return lin;
+    cache.emplace_back(image, tp);
+    return tp;
 }
 
 void check_options(const TemplateOptions& opt) {
@@ -413,7 +486,7 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         const float* my = mapy.ptr<float>(i);
         float* va = valid.ptr<float>(i);
         for (int j = 0; j < W0; ++j)
-            va[j] = (mx[j] >= 0 && my[j] >= 0 && mx[j] <= rect.width - 1 && my[j] <= rect.height - 1) ? 1.f : 0.f;
+            va[j] = static_cast<float>((mx[j] >= 0) & (my[j] >= 0) & (mx[j] <= rect.width - 1) & (my[j] <= rect.height - 1));
     }
     cv::Mat lin;
     cv::remap(linear_grey(grey8, cam.response), lin, mapx, mapy, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
@@ -424,7 +497,7 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
     const std::vector<Level> pyr = build_pyramid(lin, valid, 24.0);
 
     // The template in linear light (a picture's levels are sRGB).
-    const cv::Mat tmpl_lin = linear_template(pad.image);
+    const TemplatePyramid tmpl_lin = linear_template(pad.image);
     const double aspect = pad.width_m / pad.height_m;
 
     // Step 2: starting outlines (level-0 px): the prior; else ORB matches; else the box at several headings.
@@ -500,6 +573,20 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         while (l + 1 < static_cast<int>(pyr.size()) && side / pyr[l + 1].scale >= min_side) ++l;
         return l;
     };
+    // The template's samples for a pad side (level px) and blur; the last set is kept, as the next level or the
+    // next start often asks for the same size again.
+    Samples memo;
+    int memo_w = -1, memo_h = -1;
+    double memo_blur = -1;
+    const auto samples_for = [&](double side, double blur) -> const Samples& {
+        const double wpx = side * std::sqrt(aspect), hpx = side / std::sqrt(aspect);
+        const int nw = static_cast<int>(std::lround(wpx)), nh = static_cast<int>(std::lround(hpx));
+        if (nw != memo_w || nh != memo_h || blur != memo_blur) {
+            memo = template_samples(tmpl_lin, wpx, hpx, blur, opt.max_samples);
+            memo_w = nw, memo_h = nh, memo_blur = blur;
+        }
+        return memo;
+    };
     Fit best;
     int best_level = 0;
     std::string best_start;
@@ -508,9 +595,7 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         const int l = start_level(st.first, st.second == "prior");
         const Level& L = pyr[l];
         const Quad ql = to_level(st.first, L.scale);
-        const double side = quad_side(ql);
-        const Samples S = template_samples(tmpl_lin, side * std::sqrt(aspect), side / std::sqrt(aspect),
-                                           std::max(0.5, opt.blur_sigma_px), opt.max_samples);
+        const Samples& S = samples_for(quad_side(ql), std::max(0.5, opt.blur_sigma_px));
         const Fit f = align(L, S, ql, 1.0, 0.0, true, st.second == "box" ? 12 : opt.iterations, opt.max_shift_px * 4);
         if (f.ok && quad_ok(f.q, 3.0) && f.ncc > best.ncc) {
             best = f;
@@ -524,16 +609,17 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         obs.reason = "the template does not align in the box";
         return out;
     }
-    // Step 4: down the pyramid to level 0.
+    // Step 4: down the pyramid to level 0. A prior aligned above level 0 goes straight on to the next finer level
+    // (which takes in what is left); a start from the box or the features is first aligned again, to convergence,
+    // on its own level.
     Quad q0 = to_level0(best.q, pyr[best_level].scale);
     double gain = best.gain, offset = best.offset;
     Fit f = best;
-    for (int l = best_level; l >= 0; --l) {
+    const int first_level = (best_start == "prior" && best_level > 0) ? best_level - 1 : best_level;
+    for (int l = first_level; l >= 0; --l) {
         const Level& L = pyr[l];
         const Quad ql = to_level(q0, L.scale);
-        const double side = quad_side(ql);
-        const Samples S = template_samples(tmpl_lin, side * std::sqrt(aspect), side / std::sqrt(aspect),
-                                           l == 0 ? opt.blur_sigma_px : std::max(0.5, opt.blur_sigma_px), opt.max_samples);
+        const Samples& S = samples_for(quad_side(ql), l == 0 ? opt.blur_sigma_px : std::max(0.5, opt.blur_sigma_px));
         f = align(L, S, ql, gain, offset, false, opt.iterations, opt.max_shift_px);
         if (!f.ok || !quad_ok(f.q, 3.0)) {
             obs.reason = "the template's alignment broke down at pyramid level " + std::to_string(l);
