@@ -17,8 +17,15 @@ a message its dialect does not know (TARGET_RELATIVE, of the development dialect
 --mode M0[,T1,M1[,T2,M2...]]: the flight mode in the HEARTBEAT (M0, then M1 from trajectory time T1 on,
   ...; a change is announced at once). --autopilot: ardupilot (copter custom_mode numbers) or px4 (main/sub mode).
 --signing-key: the 32-byte key as 64 hex characters; outgoing messages are signed, unsigned or badly
-  signed incoming ones are rejected. Each LANDING_TARGET line has ``signed``, ``link_id`` and ``raw``
-  (the packet, hex) so a test can check the signature itself.
+  signed incoming ones are rejected (each unsigned TIMESYNC rejected is a line ``{"event": "rejected_unsigned",
+  "msg": "TIMESYNC"}``). Each LANDING_TARGET line has ``signed``, ``link_id`` and ``raw`` (the packet, hex) so a
+  test can check the signature itself.
+
+What the peer itself did, for the tests' bounds (it plays in real time, and a loaded machine can stall it):
+a gap of more than 0.1 s between two of its ATTITUDE sends is a line ``{"event": "attitude_gap", "from": T, "to": T}``
+(Unix times); on SIGTERM it writes ``{"event": "sent", "attitude": N, "bad_attitude": M}`` (the ATTITUDE packets
+it sent with a good CRC once it had heard from the loop (a udpin peer sends to nowhere before), and of those the
+ones a link must refuse: the --bad-attitude window's and the jumps).
 """
 from __future__ import annotations
 
@@ -26,6 +33,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 
@@ -89,9 +97,27 @@ def main(argv=None) -> int:
     mav = mavutil.mavlink
     boot0 = time.time()
     conn = mavutil.mavlink_connection(a.url, source_system=1, source_component=1, input=True)
+    out = open(a.out, "a", encoding="utf-8")
+
+    def note(**kw):
+        out.write(json.dumps(kw) + "\n")
+        out.flush()
+
+    def refuse_unsigned(_mav, msg_id):
+        if msg_id == mav.MAVLINK_MSG_ID_TIMESYNC:
+            note(event="rejected_unsigned", msg="TIMESYNC", t=time.time())
+        return False
+
     if a.signing_key:
         key = bytes.fromhex(a.signing_key.strip())
-        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
+        conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=refuse_unsigned)
+    sent = {"attitude": 0, "bad_attitude": 0}
+
+    def on_term(*_):
+        note(event="sent", **sent)
+        out.close()
+        os._exit(0)
+    signal.signal(signal.SIGTERM, on_term)
     bad_parts = a.bad_attitude.split(",") if a.bad_attitude else []
     bad = [float(x) for x in bad_parts[:2]] if bad_parts else None
     bad_kind = bad_parts[2] if len(bad_parts) > 2 else "nan"
@@ -119,10 +145,9 @@ def main(argv=None) -> int:
             conn.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, flags, copter[mode],
                                     mav.MAV_STATE_ACTIVE)
 
-    out = open(a.out, "a", encoding="utf-8")
-    out.write(json.dumps({"peer_boot0": boot0, "pid": os.getpid()}) + "\n")
-    out.flush()
+    note(peer_boot0=boot0, pid=os.getpid())
     next_att = next_hb = 0.0
+    last_att = None
     last_mode = None
     heard = False
     synced = False
@@ -138,7 +163,11 @@ def main(argv=None) -> int:
         if now >= next_att:
             tt = now - a.t0
             roll, pitch, yaw, pos, vel = truth_state(tt)
+            if last_att is not None and now - last_att > 0.1:
+                note(event="attitude_gap", **{"from": last_att, "to": now})
+            last_att = now
             if bad and bad[0] <= tt <= bad[1]:
+                sent["bad_attitude"] += heard
                 if bad_kind == "inf":
                     roll = float("inf")
                 elif bad_kind == "huge":
@@ -154,8 +183,11 @@ def main(argv=None) -> int:
                 if now >= next_jump:
                     next_jump = now + 0.5
                     conn.mav.attitude_send(boot_ms, roll, pitch, yaw + math.pi / 2, 0.0, 0.0, 0.0)  # a 90 deg jump
+                    sent["attitude"] += heard
+                    sent["bad_attitude"] += heard
                     boot_ms += 1
             conn.mav.attitude_send(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+            sent["attitude"] += heard
             fr = truth_frame(tt)
             v_ned = R_NED_PAD @ vel
             n, e, d = fr["vehicle_ned"]
@@ -176,8 +208,7 @@ def main(argv=None) -> int:
                 conn.mav.timesync_send(int((time.time() - boot0) * 1e9), msg.ts1)
                 if not synced:
                     synced = True
-                    out.write(json.dumps({"event": "first_timesync", "t": time.time()}) + "\n")
-                    out.flush()
+                    note(event="first_timesync", t=time.time())
             elif t == "LANDING_TARGET":
                 d = msg.to_dict()
                 d["q"] = list(d["q"])

@@ -96,9 +96,75 @@ def start_peer(url, t0, out, *extra):
 
 
 def read_peer(path):
+    """(the peer's own lines: its boot time first, then its events; the LANDING_TARGETs it received)."""
     lines = [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]
-    heads = [x for x in lines if "peer_boot0" in x or x.get("event") == "first_timesync"]
+    heads = [x for x in lines if "peer_boot0" in x or "event" in x]
     return heads, [x for x in lines if x.get("mavpackettype") == "LANDING_TARGET"]
+
+
+def wait_peer_up(path, timeout=60.0) -> bool:
+    """True once the peer process has started (its first line is written; on a loaded machine that takes seconds)."""
+    end = time.time() + timeout
+    while time.time() < end:
+        if Path(path).exists() and "peer_boot0" in Path(path).read_text():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def stop_peer(peer, link=None, timeout=10.0):
+    """SIGTERM: the peer writes what it sent (its "sent" line) and exits; then, with ``link``, the link drains
+    what is still on its way (until nothing more has come for 0.3 s)."""
+    peer.terminate()
+    try:
+        peer.wait(timeout)
+    except subprocess.TimeoutExpired:
+        peer.kill()
+        peer.wait()
+    if link is not None:
+        end = time.time() + timeout
+        n = -1
+        while time.time() < end and link.counts["received"] != n:
+            n = link.counts["received"]
+            time.sleep(0.3)
+
+
+def peer_gaps(path):
+    """The peer's own stalls: (from, to) Unix times between two of its ATTITUDE sends more than 0.1 s apart."""
+    heads, _ = read_peer(path)
+    return [(h["from"], h["to"]) for h in heads if h.get("event") == "attitude_gap"]
+
+
+def unsent_by_load(recs, gaps):
+    """The frames not sent because the machine was loaded: "too old" (the loop fell behind the camera: the
+    lateness is measured and logged), and "no attitude at capture time" for a frame captured while the peer
+    (which plays the autopilot in real time on the same machine) itself sent no ATTITUDE for more than the
+    0.1 s hold."""
+    out = []
+    for r in recs:
+        g = (r["gates"] or [""])[0]
+        if not r["sent"] and (g.startswith("too old: ") or (g == "no attitude at capture time" and any(
+                a - 0.1 < r["t_capture"] < b for a, b in gaps))):
+            out.append(r["index"])
+    return out
+
+
+def unsent_unexplained(recs, gaps):
+    """The frames not sent for a reason the loop's load does not explain. Explained: the track's confirmation
+    (its first frame), "too old" (the loop fell behind the camera: the lateness is measured and logged), and "no
+    attitude at capture time" for a frame captured while the peer (which plays the autopilot in real time on the
+    same loaded machine) itself sent no ATTITUDE for more than the 0.1 s hold."""
+    out = []
+    for r in recs:
+        if r["sent"]:
+            continue
+        g = (r["gates"] or [""])[0]
+        if g.startswith("too old: ") or g.startswith("confirming new track (1/"):
+            continue
+        if g == "no attitude at capture time" and any(a - 0.1 < r["t_capture"] < b for a, b in gaps):
+            continue
+        out.append((r["index"], r["gates"]))
+    return out
 
 
 def wait_link(link, timeout=8.0, need_mode=False):
@@ -191,7 +257,9 @@ def test_landing_target_matches_truth(tmp_path, descent, autopilot):
     assert len(recs) == N_FRAMES
     assert stats.sent == sum(1 for r in recs if r["sent"])
     # All but the frames a new track needs to confirm are sent (confirm = 2: frame 0 waits).
-    assert stats.sent >= N_FRAMES - 2, (stats.reasons, [r["gates"] for r in recs[:3]])
+    # (and but those the machine's load kept back: see unsent_by_load)
+    by_load = unsent_by_load(recs, peer_gaps(tmp_path / "peer.jsonl"))
+    assert stats.sent >= N_FRAMES - 2 - len(by_load), (stats.reasons, [r["gates"] for r in recs[:3]])
     assert len(got) == stats.sent
     check_targets(got, recs, autopilot, boot0, t0)
 
@@ -362,7 +430,8 @@ def test_through_mavproxy(tmp_path, descent):
                 p.wait()
     heads, got = read_peer(peer_out)
     recs = read_records(tmp_path / "log")
-    assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 2, stats.reasons
+    assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 2 - len(unsent_by_load(recs, peer_gaps(peer_out))), \
+        stats.reasons
     assert len(got) == stats.sent  # every target reached the autopilot through the router
     check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
 
@@ -463,6 +532,7 @@ def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None,
     peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, *peer_args)
     link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0, **(link_kwargs or {}))
     try:
+        assert wait_peer_up(peer_out), "the peer process never started"
         up = wait_link(link, timeout=link_timeout, need_mode=cfg.get("activation.mode") == "autopilot_mode")
         if up:
             while time.time() < t0 + 0.15 + late_s:
@@ -473,10 +543,12 @@ def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None,
             stats = loop.run()
             log.close()
             time.sleep(0.3)
+        stop_peer(peer, link)
     finally:
         link.close()
-        peer.kill()
-        peer.wait()
+        if peer.poll() is None:
+            peer.kill()
+            peer.wait()
     heads, got = read_peer(peer_out)
     if not up:
         return None, [], got, heads[0]["peer_boot0"] if heads else None, t0, link
@@ -550,8 +622,17 @@ def test_a_loop_behind_the_camera_sends_nothing(tmp_path, descent):
     assert stats is not None and len(recs) == N_FRAMES
     assert stats.sent == 0 and got == []
     old = [r for r in recs if r["gates"] and r["gates"][0].startswith("too old: ")]
-    assert len(old) == N_FRAMES - 1 and all(r.get("pose") for r in old), [  # frame 0 only confirms the track
-        (r["index"], round(r["t_start"] - r["t_capture"], 3), r["gates"]) for r in recs if r not in old]
+    # Every frame is too old but the track's first (it only confirms the track) and those captured while the
+    # peer itself stalled (no attitude then: nothing to estimate with, rightly); the frames' gates and lateness
+    # if not.
+    gaps = peer_gaps(tmp_path / "peer.jsonl")
+    no_att = [r for r in recs if r["gates"] == ["no attitude at capture time"]]
+    late = [(r["index"], round(r["t_start"] - r["t_capture"], 3), r["gates"]) for r in recs if r not in old]
+    assert unsent_unexplained(recs, gaps) == [], (late, gaps)
+    first = next(r for r in recs if r not in no_att)
+    assert first["gates"][0].startswith("confirming new track (1/"), (late, gaps)
+    assert len(old) == N_FRAMES - 1 - len(no_att) and all(r.get("pose") for r in old), (late, gaps)
+    assert len(no_att) <= N_FRAMES // 2, (late, gaps)  # the test is the loop's lateness, not the peer's stalls
     assert all(0.5 < float(r["gates"][0].split()[2]) < 1.5 for r in old)
 
 
@@ -560,7 +641,8 @@ def test_sharp_method_in_the_loop(tmp_path, descent):
     """--method sharp (Sharp, Shakernia & Sastry corners) through the whole loop, PX4 convention."""
     stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "px4", method="sharp")
     assert stats is not None, "the loop's link never came up against the peer"
-    assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 3, stats.reasons
+    assert len(recs) == N_FRAMES and stats.sent >= N_FRAMES - 3 - len(unsent_by_load(
+        recs, peer_gaps(tmp_path / "peer.jsonl"))), stats.reasons
     assert len(got) == stats.sent
     check_targets(got, recs, "px4", boot0, t0)
 
@@ -677,7 +759,9 @@ def test_signed_landing_target(tmp_path, descent):
     stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "ardupilot", peer_args=("--signing-key", key.hex()),
                                          link_kwargs={"signing_key": load_signing_key(str(key_file))})
     assert stats is not None, "no link: the loop and the signing peer did not accept each other"
-    assert len(got) == stats.sent >= N_FRAMES - 2
+    # (the peer signs each message in Python: on a loaded machine it stalls more than the others)
+    assert len(got) == stats.sent >= N_FRAMES - 2 - len(unsent_by_load(recs, peer_gaps(tmp_path / "peer.jsonl"))), \
+        (stats.reasons, peer_gaps(tmp_path / "peer.jsonl"))
     assert all(m["signed"] for m in got) and len({m["link_id"] for m in got}) == 1
     wrong = hashlib.sha256(b"wrong horse").digest()
     raws = [bytes.fromhex(m["raw"]) for m in got]
@@ -688,16 +772,34 @@ def test_signed_landing_target(tmp_path, descent):
 
 
 @needs_pymavlink
-def test_unsigned_loop_is_refused_by_a_signing_autopilot(tmp_path, descent):
+def test_unsigned_loop_is_refused_by_a_signing_autopilot(tmp_path):
     """The same signing peer, the loop without a key: the loop reads the peer's signed packets (without a
     key it does not check them), but the peer drops every unsigned message of the loop, so its TIMESYNC
     requests are never answered (with the key, test_signed_landing_target gets them answered)."""
     key = bytes(range(32))
-    stats, _, got, _, _, link = fly(tmp_path, descent, "ardupilot", peer_args=("--signing-key", key.hex()),
-                                    link_timeout=2.0)
-    assert stats is None  # wait_link never saw TIMESYNC replies: the loop did not start
-    assert link.counts["received"] > 50 and len(link.attitude) > 0  # the peer's stream did arrive
-    assert link.counts["timesync"] == 0 and got == []
+    port = free_port()
+    out = tmp_path / "peer.jsonl"
+    peer = start_peer(f"udpin:127.0.0.1:{port}", time.time(), out, "--signing-key", key.hex())
+    link = MavLink(f"udpout:127.0.0.1:{port}", "ardupilot", link_timeout_s=2.0)
+    try:
+        assert wait_peer_up(out), "the peer process never started"
+        # until the peer has refused five of the loop's TIMESYNC requests and its own stream has come in
+        end = time.time() + 60.0
+        refused = []
+        while time.time() < end:
+            refused = [h for h in read_peer(out)[0] if h.get("event") == "rejected_unsigned"]
+            if len(refused) >= 5 and link.counts["received"] > 50:
+                break
+            time.sleep(0.05)
+        assert len(refused) >= 5 and link.counts["received"] > 50, (len(refused), link.counts)
+        assert len(link.attitude) > 0  # the peer's signed stream is read (without a key it is not checked)
+        assert link.counts["timesync"] == 0 and not link.clock.synced  # but no request was ever answered
+        assert not wait_link(link, timeout=0.5)  # so the loop would not start
+    finally:
+        link.close()
+        peer.kill()
+        peer.wait()
+    assert read_peer(out)[1] == []
 
 
 @needs_pymavlink
@@ -753,8 +855,15 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     bad_att = [i for i in range(N_FRAMES) if 1.2 + 0.1 < i / FPS < 1.8]
     for i in bad_att:
         assert not recs[i]["sent"], (i, recs[i]["gates"])
-    # every refused sample was counted: the window's (50 Hz for 0.6 s) and the jumps (two a second, and the
-    # sample after each, which jumps back)
-    assert link.counts["bad_attitude"] > 25, link.counts
-    assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6, (stats.sent, stats.reasons)
+    # every refused sample was counted, and no other: the peer's window samples (50 Hz for 0.6 s) and its jumps
+    # (two a second), all it sent but those the kernel dropped (a loaded link thread lets its socket's buffer
+    # fill: dropped = the ATTITUDE packets the peer sent and the link never received)
+    sent = next(h for h in read_peer(tmp_path / "peer.jsonl")[0] if h.get("event") == "sent")
+    lost = sent["attitude"] - link.counts["attitude"]
+    print(f"{kind}: peer sent {sent}, link received {link.counts['attitude']} ATTITUDE, refused "
+          f"{link.counts['bad_attitude']}")
+    assert lost >= 0 and sent["bad_attitude"] >= len(bad_att)
+    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
+    by_load = [i for i in unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl")) if i not in bad_att]
+    assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6 - len(by_load), (stats.sent, stats.reasons)
     check_targets(got, [r for r in recs.values()], "ardupilot", boot0, t0)

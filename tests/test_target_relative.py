@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_mavlink_loop import descent, descent20, fly, mavpeer, needs_pymavlink  # noqa: F401 - fixtures
+from test_mavlink_loop import descent, descent20, fly, mavpeer, needs_pymavlink, peer_gaps, unsent_by_load  # noqa: F401
 
 # The definition, as the MAVLink development dialect publishes it (message 511 and its frame enum).
 TARGET_RELATIVE_XML = """<?xml version="1.0"?>
@@ -121,7 +121,7 @@ def test_target_relative_in_the_flight_loop_matches_truth(tmp_path, descent, dev
         msgs += [m for m in parser.parse_buffer(bytes.fromhex(json.loads(line)["raw"])) or []
                  if m.get_type() == "TARGET_RELATIVE"]
     sent = [r for r in recs if r.get("sent_target_relative")]
-    assert len(msgs) == len(sent) >= len(recs) - 3
+    assert len(msgs) == len(sent) >= len(recs) - 3 - len(unsent_by_load(recs, peer_gaps(tmp_path / "peer.jsonl")))
     captures = {round(r["t_capture"] * 1e6): r for r in sent}
     z_scores, errs, angs, sig_err = [], [], [], []
     for m in msgs:

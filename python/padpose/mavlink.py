@@ -221,8 +221,9 @@ class MavLink(LinkState):
         self.mode = ""
         self.armed = False
         self.connected = False
-        self.counts = {"received": 0, "bad_attitude": 0, "bad_position": 0, "reconnects": 0, "sent_targets": 0,
-                       "timesync": 0, "stream_requests": 0}
+        # "attitude": ATTITUDE messages received, "bad_attitude": those (and ATTITUDE_QUATERNIONs) refused
+        self.counts = {"received": 0, "attitude": 0, "bad_attitude": 0, "bad_position": 0, "reconnects": 0,
+                       "sent_targets": 0, "timesync": 0, "stream_requests": 0}
         # What the loop asks the autopilot to stream, and the rates that really arrive (padpose.streams).
         if required_streams is None:
             required_streams = ("ATTITUDE", "LOCAL_POSITION_NED") if autopilot == "px4" else ("ATTITUDE",)
@@ -380,6 +381,7 @@ class MavLink(LinkState):
         elif mtype == "SYSTEM_TIME":
             self._check_reboot(msg.time_boot_ms)
         elif mtype == "ATTITUDE":
+            self.counts["attitude"] += 1
             self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw))
         elif mtype == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
