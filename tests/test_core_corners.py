@@ -120,3 +120,30 @@ def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
         setattr(bad, field, v)
         with pytest.raises(ValueError, match=field):
             pp.detect_corners(img, box, camera, pad, bad)
+
+
+def test_oblique_views_from_a_gimbal_are_found(camera, pad):
+    """A gimbal camera looking 50-60 deg off straight down (the gimbal scenario's start) foreshortens the pad by
+    cos(tilt), past the 1.6x the apparent aspect may differ from the pad's: the outline's own perspective (its
+    homography) must give the aspect back. Plane renders through the Pi camera's sensor chain, 12 m up, the
+    pad at the view's centre, any heading; the truth box. Found on every frame where the pad is in view, the
+    pose within 1 % of the distance."""
+    from padpose.pipeline import estimate_frame
+    from padpose.sim.plane import PlaneCamera, PlaneScene
+
+    pc = PlaneCamera(camera, PlaneScene(pad, Ground("procedural", seed=8), seed=8))
+    n, errs = 0, []
+    for tilt in (50, 55, 60):
+        for yaw_deg in range(0, 180, 20):
+            off = 12.0 * np.tan(np.radians(tilt))
+            R, C = pose_from_attitude(12.0, -off, 0.0, np.radians(yaw_deg), np.radians(tilt), 0.0)
+            img, truth = pc.capture(R, C, seed=yaw_deg)
+            if not truth["visible"]:
+                continue
+            n += 1
+            r = estimate_frame(img, truth["bbox"], camera, pad)
+            assert r.found, f"tilt {tilt}, yaw {yaw_deg}: {r.reason}"
+            tt = np.asarray(truth["t_cam_pad"])
+            errs.append(float(np.linalg.norm(np.asarray(r.pose.t_cam_pad) - tt) / np.linalg.norm(tt)))
+    assert n >= 12
+    assert max(errs) <= 0.01, f"worst position error {max(errs):.2%} of the distance"

@@ -1289,12 +1289,27 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
             ocn[j] = cn[static_cast<size_t>(order[j])];
             osides[j] = sides[static_cast<size_t>(order[j])].full;
         }
-        // A half or a quarter of the pad is a rectangle too: its aspect gives it away. Perspective
-        // within the tilts a landing sees changes the apparent aspect by well under 1.6x.
+        // A half or a quarter of the pad is a rectangle too: its aspect gives it away. Straight down and
+        // within the tilts a fixed camera sees, the apparent aspect is within 1.6x of the pad's; a camera
+        // looking obliquely (a gimbal, 50-60 deg off straight down) foreshortens it by more, and then the
+        // outline's own perspective gives the aspect back: the homography H from the unit square to the
+        // corners (normalised undistorted coordinates, K = I) is [r1 r2 t] diag(W, H, 1) up to scale, so
+        // |h1| / |h2| = W / H for any rectangle seen from anywhere.
         {
             auto dn = [&](size_t i, size_t j) { return std::hypot(ocn[i].x - ocn[j].x, ocn[i].y - ocn[j].y); };
+            const double want = pad.width_m / pad.height_m;
             const double ar = (dn(0, 1) + dn(2, 3)) / std::max(dn(1, 2) + dn(3, 0), 1e-12);
-            if (std::abs(std::log(ar / (pad.width_m / pad.height_m))) > std::log(1.6)) {
+            bool aspect_ok = std::abs(std::log(ar / want)) <= std::log(1.6);
+            if (!aspect_ok) {
+                const std::vector<cv::Point2d> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+                const std::vector<cv::Point2d> quad(ocn.begin(), ocn.end());
+                Eigen::Matrix3d Hq;
+                if (fit_homography(sq, quad, Hq)) {
+                    const double metric = Hq.col(0).norm() / std::max(Hq.col(1).norm(), 1e-300);
+                    aspect_ok = std::isfinite(metric) && std::abs(std::log(metric / want)) <= std::log(1.6);
+                }
+            }
+            if (!aspect_ok) {
                 obs.reason = "outline's aspect does not match the pad";
                 return obs;
             }
