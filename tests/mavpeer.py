@@ -9,7 +9,10 @@ a message its dialect does not know (TARGET_RELATIVE, of the development dialect
         [--duration S] [--bad-attitude A,B[,nan|inf|huge]] [--faults] [--mode LAND | --mode LOITER,1.2,LAND,2.0,LOITER] [--autopilot px4]
         [--signing-key HEX]
 
---t0: the Unix time of trajectory time 0 (frame 0's capture time).
+--t0: the Unix time of trajectory time 0 (frame 0's capture time), or ``auto``: the peer's first answered
+  TIMESYNC + 1.5 s (written as a line ``{"event": "t0", "t0": T}``), so that however long a loaded machine takes
+  to start the peer and the link, the peer streams and the link is in sync before frame 0 (until then the
+  trajectory time is negative).
 --bad-attitude A,B[,KIND]: between trajectory times A and B the ATTITUDE stream carries NaN roll and pitch
   (KIND nan, the default), an infinite roll (inf), a yaw of 1e30 with roll and pitch fine (huge).
 --faults: all along, garbage datagrams (random bytes) and ATTITUDE packets with a broken CRC between the
@@ -47,6 +50,7 @@ PAD_NED = np.array([3.0, -2.0, 0.0])          # pad centre in local NED, m
 R_NED_PAD = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 HOME = (47.3977, 8.5456)                       # lat, lon of local NED origin
 MOUNT = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+T0_LEAD_S = 1.5                                # --t0 auto: frame 0 this long after the first TIMESYNC answered
 
 
 def truth_state(t: float):
@@ -83,7 +87,7 @@ def truth_frame(t: float):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--url", required=True)
-    ap.add_argument("--t0", type=float, required=True)
+    ap.add_argument("--t0", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--bad-attitude", default="")
@@ -92,6 +96,8 @@ def main(argv=None) -> int:
     ap.add_argument("--signing-key", default="")
     ap.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
     a = ap.parse_args(argv)
+    auto_t0 = a.t0 == "auto"
+    a.t0 = time.time() + 3600.0 if auto_t0 else float(a.t0)
     from pymavlink import mavutil
 
     mav = mavutil.mavlink
@@ -208,6 +214,9 @@ def main(argv=None) -> int:
                 conn.mav.timesync_send(int((time.time() - boot0) * 1e9), msg.ts1)
                 if not synced:
                     synced = True
+                    if auto_t0:
+                        a.t0 = time.time() + T0_LEAD_S
+                        note(event="t0", t0=a.t0)
                     note(event="first_timesync", t=time.time())
             elif t == "LANDING_TARGET":
                 d = msg.to_dict()

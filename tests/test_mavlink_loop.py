@@ -90,8 +90,32 @@ def write_frames(folder: Path, frames, t0: float, corrupt=()):
     return folder.parent / "truth.jsonl"
 
 
+def restamp_frames(folder: Path, t0: float):
+    """Frames written by write_frames (stamped from 0) renamed to capture times from t0 on; the truth file too."""
+    truth_file = folder.parent / "truth.jsonl"
+    truth = [json.loads(x) for x in truth_file.read_text().splitlines() if x.strip()]
+    for r in truth:
+        name = f"frame{r['index']:04d}_{t0 + r['index'] / FPS:.6f}.jpg"
+        (folder / r["name"]).rename(folder / name)
+        r["name"] = name
+    truth_file.write_text("\n".join(json.dumps(r) for r in truth) + "\n")
+    return truth_file
+
+
+def wait_peer_t0(path, timeout=30.0):
+    """The trajectory's time 0 a ``--t0 auto`` peer chose (None if it has not within the timeout)."""
+    end = time.time() + timeout
+    while time.time() < end:
+        t0 = next((h["t0"] for h in read_peer(path)[0] if h.get("event") == "t0"), None)
+        if t0 is not None:
+            return t0
+        time.sleep(0.01)
+    return None
+
+
 def start_peer(url, t0, out, *extra):
-    return subprocess.Popen([sys.executable, str(HERE / "mavpeer.py"), "--url", url, "--t0", repr(t0), "--out", str(out),
+    t0 = t0 if isinstance(t0, str) else repr(t0)
+    return subprocess.Popen([sys.executable, str(HERE / "mavpeer.py"), "--url", url, "--t0", t0, "--out", str(out),
                              "--duration", "25", *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -526,15 +550,20 @@ def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None,
     dict, also gets the loop."""
     cam, pad, fr = frames
     port = free_port()
-    t0 = time.time() + 2.0
-    truth_file = write_frames(tmp_path / "frames", fr, t0, corrupt=corrupt)
+    write_frames(tmp_path / "frames", fr, 0.0, corrupt=corrupt)  # stamped once the peer has chosen time 0
     peer_out = tmp_path / "peer.jsonl"
-    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out, *peer_args)
+    # the peer chooses frame 0's capture time once it has answered the link's first TIMESYNC: a loaded machine
+    # can take seconds to start it, and frames captured before its stream began would have no attitude
+    peer = start_peer(f"udpin:127.0.0.1:{port}", "auto", peer_out, *peer_args)
     link = MavLink(f"udpout:127.0.0.1:{port}", autopilot, link_timeout_s=2.0, **(link_kwargs or {}))
+    t0 = None
     try:
         assert wait_peer_up(peer_out), "the peer process never started"
         up = wait_link(link, timeout=link_timeout, need_mode=cfg.get("activation.mode") == "autopilot_mode")
         if up:
+            t0 = wait_peer_t0(peer_out)
+            assert t0 is not None, "the peer answered TIMESYNC but never chose time 0"
+            truth_file = restamp_frames(tmp_path / "frames", t0)
             while time.time() < t0 + 0.15 + late_s:
                 time.sleep(0.01)
             loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log", **cfg)
@@ -605,7 +634,7 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
             assert padpose.iou(padpose.Box(*r["box"]["box"]), tb) > 0.6
     print(f"detector loop: {summary['sent']} of {N_FAST} sent, tracker {summary['tracker']}, reasons {summary['reasons']}")
     heads, got = read_peer(peer_out)
-    assert summary["sent"] >= N_FAST - 3, summary["reasons"]
+    assert summary["sent"] >= N_FAST - 3 - len(unsent_by_load(recs, peer_gaps(peer_out))), summary["reasons"]
     assert len(got) == summary["sent"]
     check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
     # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses.
