@@ -113,6 +113,42 @@ def test_template_bad_input(camera):
     opt.max_samples = 10
     with pytest.raises(ValueError, match="max_samples"):
         _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, pad, opt)
+    opt = _core.TemplateOptions()
+    opt.motion_blur_px = [2.0, 30.0]
+    with pytest.raises(ValueError, match="motion_blur_px"):
+        _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, pad, opt)
     assert not _core.detect_template(img, _core.Box(10, 10, 50, 50), camera, pad).found
     with pytest.raises(ValueError, match="aspect"):
         _core.make_template_pad(h_pad_image(64), 0.4, 0.2)
+
+
+def test_motion_blurred_frames_are_found(scene, camera):
+    """A camera swinging smears the pad (the real Pi frames): renders of the H pad with a 14-20 px motion streak
+    at 1-3 m, from the last outline moved 1.5 px. The sharp template alone correlates 0.7-0.9 with them and its
+    points are off by about 1.6 px (mean); with the blurred templates tried in turn (TemplateOptions.motion_blur_px)
+    every one is found, the points within 1 px (reached: about 0.8 px)."""
+    pad, sc = scene
+    pc = PlaneCamera(camera, sc)
+    rng = np.random.default_rng(404)
+    sharp_only = _core.TemplateOptions()
+    sharp_only.motion_blur_px = []
+    errs = {"blurred": [], "sharp": []}
+    found, n = 0, 0
+    for k, (R, C) in enumerate(_views(405, 10, 1.0, 3.0)):
+        sensor = SensorModel(motion_blur_px=float(rng.uniform(14, 20)), motion_angle_deg=float(rng.uniform(0, 180)))
+        img, truth = pc.capture(R, C, seed=k, sensor=sensor)
+        if not truth["visible"]:
+            continue
+        n += 1
+        prior = (np.asarray(truth["corners_px"]) + [1.5, -1.0]).tolist()
+        box = _core.Box(*truth["bbox"])
+        for name, opt in (("blurred", _core.TemplateOptions()), ("sharp", sharp_only)):
+            m = _core.match_template(img, box, camera, pad, opt, prior)
+            if m.obs.found:
+                found += name == "blurred"
+                pts = np.asarray(truth["points_px"])[list(m.obs.point_ids)]
+                errs[name] += list(np.linalg.norm(np.asarray(m.obs.points) - pts, axis=1))
+    print(f"motion-blurred H pad: found {found}/{n}, point error mean {np.mean(errs['blurred']):.3f} px "
+          f"(the sharp template alone {np.mean(errs['sharp']):.3f} px)")
+    assert n >= 8 and found == n
+    assert np.mean(errs["blurred"]) <= 1.0 and np.mean(errs["blurred"]) < 0.7 * np.mean(errs["sharp"])

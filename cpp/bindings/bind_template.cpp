@@ -19,7 +19,9 @@ void bind_template(py::module_& m) {
         .def_readwrite("features", &TemplateOptions::features)
         .def_readwrite("blur_sigma_px", &TemplateOptions::blur_sigma_px)
         .def_readwrite("min_ncc", &TemplateOptions::min_ncc)
-        .def_readwrite("max_shift_px", &TemplateOptions::max_shift_px);
+        .def_readwrite("max_shift_px", &TemplateOptions::max_shift_px)
+        .def_readwrite("motion_blur_px", &TemplateOptions::motion_blur_px)
+        .def_readwrite("motion_blur_below_ncc", &TemplateOptions::motion_blur_below_ncc);
     py::class_<TemplateMatch>(m, "TemplateMatch")
         .def_readonly("obs", &TemplateMatch::obs)
         .def_property_readonly("H_norm_pad", [](const TemplateMatch& t) { return to_array(t.H_norm_pad); },

@@ -441,6 +441,13 @@ PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const P
     if (!obs.found) throw std::invalid_argument("pose: the observation was not found");
     if (obs.points.size() != obs.point_ids.size()) throw std::invalid_argument("pose: points and point_ids differ in length");
     if (obs.method == CornerMethod::Sharp) return estimate_pose_sharp(obs, cam, pad, attitude, opt);
+    if (pad.kind == PadKind::Template) {
+        if (!(std::isfinite(opt.template_reprojection_frac) && opt.template_reprojection_frac >= 0))
+            throw std::invalid_argument("pose: template_reprojection_frac must be finite and >= 0");
+        PoseOptions o = opt;
+        o.max_reprojection_frac = std::max(opt.max_reprojection_frac, opt.template_reprojection_frac);
+        return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, o, obs.point_sigma_px);
+    }
     return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, obs.point_sigma_px);
 }
 

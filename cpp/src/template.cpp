@@ -172,6 +172,7 @@ struct Fit {
     double gain = 1, offset = 0;
     double ncc = -1, rms = 0;
     int n = 0;
+    int stride = 1;              // the template samples' grid step (level px)
     Eigen::Matrix<double, 10, 10> cov = Eigen::Matrix<double, 10, 10>::Zero();  // corners (level px), gain, offset
 };
 
@@ -339,6 +340,7 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
     f.gain = gain;
     f.offset = offset;
     f.n = n;
+    f.stride = S.stride;
     const double s2 = ss / std::max(1, n - 10);
     Eigen::Matrix<double, 10, 10> Ainv = A.ldlt().solve(Eigen::Matrix<double, 10, 10>::Identity());
     f.cov = s2 * Ainv;
@@ -423,12 +425,19 @@ void check_options(const TemplateOptions& opt) {
     if (!(opt.blur_sigma_px >= 0 && opt.blur_sigma_px <= 5)) throw std::invalid_argument("template: blur_sigma_px must be within 0 and 5");
     if (!(opt.min_ncc >= 0 && opt.min_ncc <= 1)) throw std::invalid_argument("template: min_ncc must be within 0 and 1");
     if (!(opt.max_shift_px > 0 && opt.max_shift_px <= 10)) throw std::invalid_argument("template: max_shift_px must be within 0 and 10");
+    for (const double b : opt.motion_blur_px)
+        if (!(b >= 0 && b <= 20)) throw std::invalid_argument("template: motion_blur_px must be within 0 and 20 each");
+    if (opt.motion_blur_px.size() > 8) throw std::invalid_argument("template: motion_blur_px takes at most 8 sigmas");
+    if (!(opt.motion_blur_below_ncc >= 0 && opt.motion_blur_below_ncc <= 1))
+        throw std::invalid_argument("template: motion_blur_below_ncc must be within 0 and 1");
 }
 
-}  // namespace
 
-TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                             const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
+/// One alignment of the template; motion_blur_px (level-0 px) widens the template's blur at every level to at
+/// least that sigma (a frame smeared by the camera's motion).
+TemplateMatch match_template_once(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                                  const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners,
+                                  double motion_blur_px) {
     check_image(img);
     cam.validate();
     pad.validate();
@@ -595,7 +604,7 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         const int l = start_level(st.first, st.second == "prior");
         const Level& L = pyr[l];
         const Quad ql = to_level(st.first, L.scale);
-        const Samples& S = samples_for(quad_side(ql), std::max(0.5, opt.blur_sigma_px));
+        const Samples& S = samples_for(quad_side(ql), std::max({0.5, opt.blur_sigma_px, motion_blur_px / L.scale}));
         const Fit f = align(L, S, ql, 1.0, 0.0, true, st.second == "box" ? 12 : opt.iterations, opt.max_shift_px * 4);
         if (f.ok && quad_ok(f.q, 3.0) && f.ncc > best.ncc) {
             best = f;
@@ -612,24 +621,50 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
     // Step 4: down the pyramid to level 0. A prior aligned above level 0 goes straight on to the next finer level
     // (which takes in what is left); a start from the box or the features is first aligned again, to convergence,
     // on its own level.
+    // Motion blur of several px (a camera swinging) leaves the sharp template's finest levels without a fit while a
+    // coarser level, where the blur is under a pixel, still aligns well: the finest level that aligned with a
+    // correlation of at least max(min_ncc, kCoarseNcc) is kept then, its covariance that level's.
+    const double kCoarseNcc = 0.9;
+    const auto to_level0_cov = [&](Fit& ff, double scale) {
+        ff.cov.block<8, 8>(0, 0) *= scale * scale;
+        // The samples' residuals are correlated over the blur (about 2 px): fewer independent ones than samples.
+        ff.cov *= std::max(1.0, 2.0 / ff.stride) * std::max(1.0, 2.0 / ff.stride);
+    };
     Quad q0 = to_level0(best.q, pyr[best_level].scale);
     double gain = best.gain, offset = best.offset;
     Fit f = best;
+    Fit kept;
+    Quad kept_q0 = q0;
+    int kept_level = -1;
     const int first_level = (best_start == "prior" && best_level > 0) ? best_level - 1 : best_level;
+    if (first_level < best_level && best.ncc >= std::max(opt.min_ncc, kCoarseNcc)) {
+        kept = best;
+        to_level0_cov(kept, pyr[best_level].scale);
+        kept_level = best_level;
+    }
     for (int l = first_level; l >= 0; --l) {
         const Level& L = pyr[l];
         const Quad ql = to_level(q0, L.scale);
-        const Samples& S = samples_for(quad_side(ql), l == 0 ? opt.blur_sigma_px : std::max(0.5, opt.blur_sigma_px));
+        const Samples& S = samples_for(quad_side(ql), std::max(l == 0 ? opt.blur_sigma_px : std::max(0.5, opt.blur_sigma_px),
+                                                               motion_blur_px / L.scale));
         f = align(L, S, ql, gain, offset, false, opt.iterations, opt.max_shift_px);
-        if (!f.ok || !quad_ok(f.q, 3.0)) {
-            obs.reason = "the template's alignment broke down at pyramid level " + std::to_string(l);
-            return out;
+        const bool broke = !f.ok || !quad_ok(f.q, 3.0);
+        if (broke || (l == 0 && f.ncc < opt.min_ncc)) {
+            if (kept_level > 0) {
+                f = kept;
+                q0 = kept_q0;
+                gain = f.gain, offset = f.offset;
+                break;
+            }
+            if (broke) {
+                obs.reason = "the template's alignment broke down at pyramid level " + std::to_string(l);
+                return out;
+            }
         }
         q0 = to_level0(f.q, L.scale);
         gain = f.gain, offset = f.offset;
-        f.cov.block<8, 8>(0, 0) *= L.scale * L.scale;
-        // The samples' residuals are correlated over the blur (about 2 px): fewer independent ones than samples.
-        f.cov *= std::max(1.0, 2.0 / S.stride) * std::max(1.0, 2.0 / S.stride);
+        to_level0_cov(f, L.scale);
+        if (l > 0 && f.ncc >= std::max(opt.min_ncc, kCoarseNcc)) kept = f, kept_q0 = q0, kept_level = l;
     }
     out.ncc = f.ncc;
     out.gain = gain;
@@ -691,6 +726,23 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
     obs.edge_points = f.n;
     obs.from_prior = best_start == "prior";
     return out;
+}
+
+}  // namespace
+
+TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                             const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
+    TemplateMatch best = match_template_once(img, box, cam, pad, opt, prior_corners, 0.0);
+    // A frame the camera's motion smeared by several px correlates poorly with the sharp template: the alignment
+    // is tried again with the template blurred to each of opt.motion_blur_px, the best correlation kept.
+    if (best.obs.found && best.ncc >= opt.motion_blur_below_ncc) return best;
+    for (const double b : opt.motion_blur_px) {
+        if (!(b > opt.blur_sigma_px)) continue;
+        TemplateMatch m = match_template_once(img, box, cam, pad, opt, prior_corners, b);
+        if (m.obs.found && (!best.obs.found || m.ncc > best.ncc)) best = std::move(m);
+        if (best.obs.found && best.ncc >= opt.motion_blur_below_ncc) break;
+    }
+    return best;
 }
 
 PadObservation detect_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,

@@ -49,6 +49,10 @@ struct PoseOptions {
     int max_iterations = 30;                 ///< LM iterations (0 to 1000)
     double max_reprojection_px = 1.0;        ///< RMS reprojection error (weighted when point sigmas are given)
     double max_reprojection_frac = 0.005;    ///< above max(this, this frac x the points' extent) makes the pose not ok
+    double template_reprojection_frac = 0.012;  ///< the same fraction for a template pad's points (estimate_pose of an
+                                             ///< observation): they come from one homography, whose correspondences its
+                                             ///< correlation checks, so their misfit is that homography's departure from
+                                             ///< a rigid plane's (rolling shutter under motion: up to about 1 % on the Pi frames)
     cv::Matx33d R_body_cam{0, -1, 0, 1, 0, 0, 0, 0, 1};  ///< mount: camera-frame vectors to body FRD
 };
 

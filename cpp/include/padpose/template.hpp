@@ -33,6 +33,10 @@ struct TemplateOptions {
     double min_ncc = 0.6;             ///< the aligned template's normalised correlation with the frame below which it is
                                       ///< not the pad (0-1)
     double max_shift_px = 0.02;       ///< a level's iterations stop when no corner moves more than this, px
+    std::vector<double> motion_blur_px = {2.5, 5.0};  ///< a frame smeared by the camera's motion: the template blurred
+                                      ///< to each of these sigmas (px, at the frame's resolution, 0-20) is tried in turn
+                                      ///< when the sharp one does not align to motion_blur_below_ncc (the Pi frames)
+    double motion_blur_below_ncc = 0.9;  ///< the correlation below which the blurred templates are tried (0-1)
 };
 
 /// The template's alignment: the homography, its quality, and the points it gives.
