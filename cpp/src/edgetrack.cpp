@@ -10,39 +10,19 @@
 
 #include "padpose/image.hpp"
 #include "padpose/tone.hpp"
+#include "rotation.hpp"
 
 namespace padpose {
 
 namespace {
 
-using Mat3 = Eigen::Matrix3d;
-using Vec3 = Eigen::Vector3d;
-using Vec6 = Eigen::Matrix<double, 6, 1>;
-using Mat6 = Eigen::Matrix<double, 6, 6>;
+using namespace detail;  // the Eigen types and rotations of rotation.hpp
 using Row6 = Eigen::Matrix<double, 1, 6>;
 
-constexpr double kDeg = M_PI / 180.0;
 /// Samples and measured points stay within this fraction of the squared radius where the lens model
 /// folds back: near the fold the model's inverse is ill-conditioned.
 constexpr double kRadiusUse = 0.9;
 
-Mat3 to_eigen(const cv::Matx33d& m) {
-    Mat3 r;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
-    return r;
-}
-cv::Matx33d to_cv(const Mat3& m) {
-    cv::Matx33d r;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
-    return r;
-}
-Mat3 exp_so3(const Vec3& w) {
-    const double th = w.norm();
-    if (th < 1e-12) return Mat3::Identity();
-    return Eigen::AngleAxisd(th, w / th).toRotationMatrix();
-}
 Mat3 skew(const Vec3& v) {
     Mat3 s;
     s << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
@@ -332,9 +312,7 @@ void solve(const std::vector<Match>& ms, Pose& p, const Priors& pri, double sigm
         if (!pri.add(p, &A, &g, &cost)) return;
         bool improved = false;
         for (int tries = 0; tries < 8; ++tries) {
-            Mat6 Ad = A;
-            Ad.diagonal() += lambda * A.diagonal().cwiseMax(1e-9);
-            const Vec6 dx = -Ad.ldlt().solve(g);
+            const Vec6 dx = lm_step(A, g, lambda);
             if (!dx.allFinite()) break;
             Pose q{exp_so3(dx.head<3>()) * p.R, p.t + dx.tail<3>()};
             const double cn = total_cost(ms, q, pri, sigma, opt);

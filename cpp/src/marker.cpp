@@ -10,6 +10,9 @@
 #include <opencv2/aruco.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "geometry.hpp"
+#include "inputs.hpp"
+
 #ifdef PADPOSE_HAVE_APRILTAG
 extern "C" {
 #include <apriltag/apriltag.h>
@@ -162,7 +165,7 @@ double bilinear(const cv::Mat& f, double x, double y) {
 }
 
 /// A line n . x = c in normalised coordinates (|n| = 1), with the spread of its points.
-struct Line {
+struct SideLine {
     cv::Point2d n;
     double c = 0.0;
     double rms = 0.0;       // normalised units
@@ -171,21 +174,12 @@ struct Line {
     cv::Point2d centroid;
 };
 
-bool fit_line(const std::vector<cv::Point2d>& pts, Line& out) {
+bool fit_side_line(const std::vector<cv::Point2d>& pts, SideLine& out) {
     if (pts.size() < 4) return false;
     std::vector<cv::Point2d> use = pts;
     for (int round = 0; round < 2; ++round) {
-        cv::Point2d m(0, 0);
-        for (const auto& p : use) m += p;
-        m *= 1.0 / use.size();
-        double sxx = 0, sxy = 0, syy = 0;
-        for (const auto& p : use) {
-            const cv::Point2d d = p - m;
-            sxx += d.x * d.x;
-            sxy += d.x * d.y;
-            syy += d.y * d.y;
-        }
-        const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);  // the direction of most spread
+        cv::Point2d m;
+        const double th = detail::principal_direction(use, m);  // the direction of most spread
         const cv::Point2d dir(std::cos(th), std::sin(th));
         out.n = {-dir.y, dir.x};
         out.c = out.n.dot(m);
@@ -217,7 +211,7 @@ bool fit_line(const std::vector<cv::Point2d>& pts, Line& out) {
 }
 
 /// Variance of a line's offset at point q (normalised units^2).
-double line_var_at(const Line& l, const cv::Point2d& q) {
+double line_var_at(const SideLine& l, const cv::Point2d& q) {
     const cv::Point2d dir(l.n.y, -l.n.x);
     const double t = dir.dot(q - l.centroid);
     return l.var_c + t * t * l.var_a;
@@ -336,7 +330,7 @@ bool detail::refine_quad_edges(const cv::Mat& grey32, const cv::Point2d& origin,
                                std::vector<cv::Point2d>& corners, double reach_px, std::vector<double>& sigma_px,
                                double& edge_rms_px, int& edge_points) {
     if (corners.size() != 4 || grey32.type() != CV_32F) throw std::invalid_argument("refine_quad_edges: 4 corners, CV_32F image");
-    std::vector<Line> lines(4);
+    std::vector<SideLine> lines(4);
     const double step = 0.25;
     const int ns = std::max(2, static_cast<int>(std::ceil(reach_px / step)));
     edge_points = 0;
@@ -374,7 +368,7 @@ bool detail::refine_quad_edges(const cv::Mat& grey32, const cv::Point2d& origin,
             pts.push_back(cam.undistort(e));
         }
         if (pts.size() < 6) return false;
-        if (!fit_line(pts, lines[k])) return false;
+        if (!fit_side_line(pts, lines[k])) return false;
         edge_points += static_cast<int>(pts.size());
         rms_px2 += lines[k].rms * lines[k].rms * cam.fx * cam.fy;
     }
@@ -383,8 +377,8 @@ bool detail::refine_quad_edges(const cv::Mat& grey32, const cv::Point2d& origin,
     sigma_px.assign(4, 0.0);
     for (int k = 0; k < 4; ++k) {
         // Corner k is where side k-1 (from corner k-1 to k) meets side k (from k to k+1).
-        const Line& l1 = lines[(k + 3) % 4];
-        const Line& l2 = lines[k];
+        const SideLine& l1 = lines[(k + 3) % 4];
+        const SideLine& l2 = lines[k];
         const double det = l1.n.x * l2.n.y - l1.n.y * l2.n.x;
         if (std::abs(det) < 0.2) return false;  // sides within 12 degrees of parallel: not a quadrilateral's corner
         const cv::Point2d x((l1.c * l2.n.y - l2.c * l1.n.y) / det, (l1.n.x * l2.c - l2.n.x * l1.c) / det);
@@ -398,33 +392,16 @@ bool detail::refine_quad_edges(const cv::Mat& grey32, const cv::Point2d& origin,
 
 PadObservation detect_marker(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                              const MarkerOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
-    check_image(img);
-    cam.validate();
-    pad.validate();
     if (!pad.is_marker()) throw std::invalid_argument("marker: the pad is a " + pad_kind_name(pad.kind) + " pad, not a marker");
-    if (img.cols != cam.width || img.rows != cam.height)
-        throw std::invalid_argument("marker: the image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
-                                    " but the camera is calibrated for " + std::to_string(cam.width) + "x" +
-                                    std::to_string(cam.height) + " (Camera.scaled gives it at another resolution)");
-    if (!(opt.roi_scale >= 1.0 && opt.roi_scale <= kMaxBoxFactor))
-        throw std::invalid_argument("marker: roi_scale must be within 1 and " + std::to_string(static_cast<int>(kMaxBoxFactor)));
+    detail::check_stage_inputs("marker", img, cam, pad, opt.roi_scale);
     if (!(opt.min_decode_px >= 0 && opt.min_decode_px <= 1024)) throw std::invalid_argument("marker: min_decode_px must be within 0 and 1024");
     if (!(opt.max_edge_rms_px >= 0 && std::isfinite(opt.max_edge_rms_px) && opt.max_refine_shift_cells >= 0 &&
           std::isfinite(opt.max_refine_shift_cells)))
         throw std::invalid_argument("marker: max_edge_rms_px and max_refine_shift_cells must be finite and >= 0");
-    if (!prior_corners.empty()) {
-        if (prior_corners.size() != 4) throw std::invalid_argument("marker: prior_corners needs 4 points");
-        for (const auto& p : prior_corners)
-            if (!(std::isfinite(p.x) && std::isfinite(p.y))) throw std::invalid_argument("marker: prior_corners must be finite");
-    }
+    detail::check_prior_corners("marker", prior_corners);
     PadObservation obs;
-    obs.bbox = box;
-    obs.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
-    const cv::Rect rect = to_rect(obs.roi, img.cols, img.rows);
-    if (rect.width < 8 || rect.height < 8) {
-        obs.reason = "marker too small (region under 8 px)";
-        return obs;
-    }
+    const cv::Rect rect = detail::open_region(obs, box, opt.roi_scale, img, 8, "marker");
+    if (rect.empty()) return obs;
     // Step 1: the grey ROI, upscaled when small, decoded by the marker's own library.
     const cv::Mat grey = to_gray(img(rect));
     const double up = std::max(1.0, opt.min_decode_px / std::min(rect.width, rect.height));

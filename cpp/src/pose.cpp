@@ -10,36 +10,13 @@
 #include <opencv2/calib3d.hpp>
 
 #include "padpose/sharp.hpp"
+#include "rotation.hpp"
 
 namespace padpose {
 
 namespace {
 
-using Mat3 = Eigen::Matrix3d;
-using Vec3 = Eigen::Vector3d;
-using Vec6 = Eigen::Matrix<double, 6, 1>;
-using Mat6 = Eigen::Matrix<double, 6, 6>;
-
-constexpr double kDeg = M_PI / 180.0;
-
-Mat3 to_eigen(const cv::Matx33d& m) {
-    Mat3 r;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
-    return r;
-}
-cv::Matx33d to_cv(const Mat3& m) {
-    cv::Matx33d r;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
-    return r;
-}
-
-Mat3 exp_so3(const Vec3& w) {
-    const double th = w.norm();
-    if (th < 1e-12) return Mat3::Identity();
-    return Eigen::AngleAxisd(th, w / th).toRotationMatrix();
-}
+using namespace detail;  // the Eigen types and rotations of rotation.hpp
 
 Mat3 nearest_rotation(const Mat3& M) {
     Eigen::JacobiSVD<Mat3> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
@@ -115,9 +92,7 @@ struct Problem {
             const Vec6 g = J.transpose() * r;
             bool improved = false;
             for (int tries = 0; tries < 10; ++tries) {
-                Mat6 Ad = A;
-                Ad.diagonal() += lambda * A.diagonal().cwiseMax(1e-9);
-                const Vec6 dx = -Ad.ldlt().solve(g);
+                const Vec6 dx = lm_step(A, g, lambda);
                 if (!dx.allFinite()) break;
                 const Mat3 Rn = exp_so3(dx.head<3>()) * R;
                 const Vec3 tn = t + dx.tail<3>();

@@ -11,6 +11,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include "padpose/image.hpp"
+#include "geometry.hpp"
+#include "inputs.hpp"
 
 namespace padpose {
 
@@ -168,16 +170,6 @@ double grey_of(const std::string& colour) {
     return 0.114 * c[0] + 0.587 * c[1] + 0.299 * c[2];
 }
 
-double signed_area(const std::vector<cv::Point2d>& q) {
-    double a = 0;
-    for (size_t i = 0; i < q.size(); ++i) {
-        const cv::Point2d& p = q[i];
-        const cv::Point2d& r = q[(i + 1) % q.size()];
-        a += p.x * r.y - r.x * p.y;
-    }
-    return 0.5 * a;
-}
-
 double bilinear(const cv::Mat& g, double x, double y) {
     // The bounds test on the doubles first: a NaN or huge coordinate must not reach the int cast.
     if (!(x >= 0 && y >= 0 && x < g.cols - 1 && y < g.rows - 1)) return std::numeric_limits<double>::quiet_NaN();
@@ -220,15 +212,8 @@ struct LineFit {
 LineFit fit_line(const std::vector<cv::Point2d>& pts) {
     LineFit f;
     if (pts.size() < 3) return f;
-    cv::Point2d c(0, 0);
-    for (const auto& p : pts) c += p;
-    c *= 1.0 / static_cast<double>(pts.size());
-    double sxx = 0, sxy = 0, syy = 0;
-    for (const auto& p : pts) {
-        const cv::Point2d q = p - c;
-        sxx += q.x * q.x, sxy += q.x * q.y, syy += q.y * q.y;
-    }
-    const double th = 0.5 * std::atan2(2 * sxy, sxx - syy);
+    cv::Point2d c;
+    const double th = detail::principal_direction(pts, c);
     f.c = c;
     f.d = {std::cos(th), std::sin(th)};
     double ss = 0;
@@ -414,7 +399,7 @@ std::vector<Segment> quad_segments(const cv::Mat& mask, bool light, const SharpO
         if (border[static_cast<size_t>(k)] || area[static_cast<size_t>(k)] < opt.min_area_px) continue;
         std::vector<cv::Point2d> q = detail::convex_quad_corners(b);
         if (q.size() != 4) continue;
-        double sa = signed_area(q);
+        double sa = detail::polygon_area(q);
         // The polygon through the boundary pixel centres misses about half a pixel all round.
         const double perim = cv::norm(q[1] - q[0]) + cv::norm(q[2] - q[1]) + cv::norm(q[3] - q[2]) + cv::norm(q[0] - q[3]);
         const double fill = (std::abs(sa) + 0.5 * perim + 1.0) / area[static_cast<size_t>(k)];
@@ -529,12 +514,8 @@ double grey_agreement(const cv::Mat& g, const PadModel& pad, const cv::Matx33d& 
 void check_inputs(const cv::Mat& img, const Camera& cam, const SharpOptions& opt) {
     check_image(img);
     cam.validate();
-    if (img.cols != cam.width || img.rows != cam.height)
-        throw std::invalid_argument("sharp: the image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
-                                    " but the camera is calibrated for " + std::to_string(cam.width) + "x" +
-                                    std::to_string(cam.height) + " (Camera.scaled gives it at another resolution)");
-    if (!(opt.roi_scale >= 1.0 && opt.roi_scale <= kMaxBoxFactor))
-        throw std::invalid_argument("sharp: roi_scale must be within 1 and " + std::to_string(static_cast<int>(kMaxBoxFactor)));
+    detail::check_image_size("sharp", img, cam);
+    detail::check_roi_scale("sharp", opt.roi_scale);
     if (!(opt.dark_pct > 0 && opt.dark_pct < opt.light_pct && opt.light_pct < 1))
         throw std::invalid_argument("sharp: need 0 < dark_pct < light_pct < 1");
     if (!(opt.edge_radius_px >= 1.0 && opt.edge_radius_px <= 20.0))
@@ -683,7 +664,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
             std::array<cv::Point2d, 4> pred;
             for (int i = 0; i < 4; ++i)
                 pred[static_cast<size_t>(i)] = apply_h(H, P[static_cast<size_t>(model[static_cast<size_t>(i)])].x, P[static_cast<size_t>(model[static_cast<size_t>(i)])].y);
-            const double side = std::sqrt(std::abs(signed_area({pred.begin(), pred.end()})));
+            const double side = std::sqrt(std::abs(detail::polygon_area({pred.begin(), pred.end()})));
             const double tol = std::max(2.5, 0.15 * side);
             for (const auto& cand : want_light ? L : D) {
                 if (&cand == best.light || &cand == best.dark) continue;
@@ -768,7 +749,7 @@ PadObservation detect_corners_sharp(const cv::Mat& img, const Box& box, const Ca
                 if (taken) continue;
                 std::vector<cv::Point2d> pred;
                 for (int id : ids) pred.push_back(apply_h(H, P[static_cast<size_t>(id)].x, P[static_cast<size_t>(id)].y));
-                const double tol = std::max(1.5, 0.08 * std::sqrt(std::abs(signed_area(pred))));
+                const double tol = std::max(1.5, 0.08 * std::sqrt(std::abs(detail::polygon_area(pred))));
                 std::vector<cv::Point2d> q = pred;
                 double s1 = 0;
                 int n1 = 0;

@@ -11,6 +11,8 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "inputs.hpp"
+
 namespace padpose {
 
 namespace {
@@ -341,8 +343,7 @@ cv::Mat linear_template(const cv::Mat& image) {
 }
 
 void check_options(const TemplateOptions& opt) {
-    if (!(opt.roi_scale >= 1.0 && opt.roi_scale <= kMaxBoxFactor))
-        throw std::invalid_argument("template: roi_scale must be within 1 and " + std::to_string(static_cast<int>(kMaxBoxFactor)));
+    detail::check_roi_scale("template", opt.roi_scale);
     if (!(opt.max_work_px >= 32 && opt.max_work_px <= 4096)) throw std::invalid_argument("template: max_work_px must be within 32 and 4096");
     if (opt.max_samples < 500 || opt.max_samples > 200000) throw std::invalid_argument("template: max_samples must be within 500 and 200000");
     if (opt.iterations < 1 || opt.iterations > 200) throw std::invalid_argument("template: iterations must be within 1 and 200");
@@ -362,24 +363,12 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
     check_options(opt);
     if (pad.kind != PadKind::Template)
         throw std::invalid_argument("template: the pad is a " + pad_kind_name(pad.kind) + " pad, not a template pad");
-    if (img.cols != cam.width || img.rows != cam.height)
-        throw std::invalid_argument("template: the image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
-                                    " but the camera is calibrated for " + std::to_string(cam.width) + "x" +
-                                    std::to_string(cam.height) + " (Camera.scaled gives it at another resolution)");
-    if (!prior_corners.empty()) {
-        if (prior_corners.size() != 4) throw std::invalid_argument("template: prior_corners needs 4 points");
-        for (const auto& p : prior_corners)
-            if (!(std::isfinite(p.x) && std::isfinite(p.y))) throw std::invalid_argument("template: prior_corners must be finite");
-    }
+    detail::check_image_size("template", img, cam);
+    detail::check_prior_corners("template", prior_corners);
     TemplateMatch out;
     PadObservation& obs = out.obs;
-    obs.bbox = box;
-    obs.roi = roi_from_box(box, opt.roi_scale, img.cols, img.rows);
-    const cv::Rect rect = to_rect(obs.roi, img.cols, img.rows);
-    if (rect.width < 12 || rect.height < 12) {
-        obs.reason = "template pad too small (region under 12 px)";
-        return out;
-    }
+    const cv::Rect rect = detail::open_region(obs, box, opt.roi_scale, img, 12, "template pad");
+    if (rect.empty()) return out;
     // Step 1: the ROI resampled onto an undistorted pinhole grid of the camera's focal length (level 0), so that
     // one homography maps the pad onto it; linear light.
     const cv::Mat grey8 = to_gray(img(rect));
