@@ -196,8 +196,8 @@ class EdgeTrackOptions:
     end_margin_px: float
     huber_k: float
     max_colour_spread: float
-    max_position_sigma_frac: float
     max_distance_sigma_frac: float
+    max_position_sigma_frac: float
     max_range_residual: float
     max_rotation_sigma_deg: float
     max_samples_per_edge: int
