@@ -394,11 +394,11 @@ class PoseOptions:
     attitude_sigma_deg: float
     max_iterations: int
     max_reprojection_frac: float
-    template_reprojection_frac: float
     max_reprojection_px: float
     method: PoseMethod
     pixel_sigma_floor: float
     refine: bool
+    template_reprojection_frac: float
 
 
 class RangeReading:
@@ -472,10 +472,10 @@ class TemplateOptions:
     iterations: int
     max_samples: int
     max_shift_px: float
-    motion_blur_px: list[float]
-    motion_blur_below_ncc: float
     max_work_px: float
     min_ncc: float
+    motion_blur_below_ncc: float
+    motion_blur_px: list[float]
     roi_scale: float
 
 
