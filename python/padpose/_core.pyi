@@ -196,8 +196,8 @@ class EdgeTrackOptions:
     end_margin_px: float
     huber_k: float
     max_colour_spread: float
-    max_position_sigma_frac: float
     max_distance_sigma_frac: float
+    max_position_sigma_frac: float
     max_range_residual: float
     max_rotation_sigma_deg: float
     max_samples_per_edge: int
@@ -398,6 +398,7 @@ class PoseOptions:
     method: PoseMethod
     pixel_sigma_floor: float
     refine: bool
+    template_reprojection_frac: float
 
 
 class RangeReading:
@@ -473,6 +474,8 @@ class TemplateOptions:
     max_shift_px: float
     max_work_px: float
     min_ncc: float
+    motion_blur_below_ncc: float
+    motion_blur_px: list[float]
     roi_scale: float
 
 
