@@ -126,6 +126,8 @@ if(PADPOSE_BUILD_TESTS AND NOT SKBUILD)
   file(GLOB PADPOSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/tests/*.cpp)
   add_executable(padpose_selftest ${PADPOSE_TEST_SOURCES})
   target_link_libraries(padpose_selftest PRIVATE padpose Eigen3::Eigen)
+  # The steps the selftest calls one by one (cpp/src/*.hpp, padpose::detail) are internal headers.
+  target_include_directories(padpose_selftest PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src)
   padpose_set_warnings(padpose_selftest)
   install(TARGETS padpose_selftest RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
   # The fuzz target (cpp/fuzz/fuzz_core.cpp): libFuzzer with PADPOSE_FUZZ, else its seeded random driver;

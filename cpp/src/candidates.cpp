@@ -141,7 +141,7 @@ double score_quad(const cv::Mat& near, const Box& box_s, double aspect, const st
     return sup + 0.5 * minsup + 1.5 * ov - 1.0 * ea;
 }
 
-std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, double aspect, int keep) {
+std::vector<Scored> candidates(const cv::Mat& search, const Box& box_s, double aspect, int keep) {
     std::vector<Scored> cands;
     const cv::Mat edges = auto_canny(search);
     cv::Mat near;  // edge pixels and their 8 neighbours (what side_support reads)

@@ -50,7 +50,7 @@ double score_quad(const cv::Mat& near, const Box& box_s, double aspect, const st
 /// Candidate initial quads (pixels of the search image), best first: (a) quads from pairs of Hough
 /// lines in the two dominant orientations, (b) parallelograms inscribed in the detector's box (the
 /// slides' convexity property: each side of a convex polygon's bounding box touches a corner).
-std::vector<Scored> initial_quads(const cv::Mat& search, const Box& box_s, double aspect, int keep);
+std::vector<Scored> candidates(const cv::Mat& search, const Box& box_s, double aspect, int keep);
 
 }  // namespace detail
 }  // namespace padpose

@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "candidates.hpp"
+#include "corner_steps.hpp"
 #include "geometry.hpp"
 #include "padpose/image.hpp"
 #include "padpose/pose.hpp"
@@ -68,6 +69,413 @@ PadObservation paper_corners(const cv::Mat& roi_img, const cv::Point2d& org, con
     return obs;
 }
 
+WorkPatch::WorkPatch(const cv::Mat& img, const cv::Rect& rect, const Box& box, const Camera& camera,
+                     const CornerOptions& options, int kf_force)
+    : cam(camera), opt(options), img_size(img.cols, img.rows), resp(camera.response) {
+    maxside = std::max(box.w, box.h);
+    // (At most a quarter of the region's shorter side, so the shrunk patch keeps some pixels.)
+    kf = std::min(kf_force > 0 ? kf_force : std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9))),
+                  std::max(1, std::min(rect.width, rect.height) / 4));
+    r = 1.0 / kf;
+    const int pad_px = 8;
+    frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
+    camr = kf > 1 ? cam.scaled(r) : cam;
+    forg = cv::Point2d(frect.x * r, frect.y * r);
+    // Linear light. The camera's tone curve (cam.response) is undone before the patch is averaged,
+    // smoothed or an edge located: a lens and a pixel blur and sample light, and only in linear light is a
+    // blurred edge's profile antisymmetric about the edge. Through an sRGB curve the same profile moves a
+    // bright quadrant's edge outward and a dark one's inward by up to 0.7 px at the blur of a small camera.
+    // The refinement reads the linear patch as float: a full-resolution patch smoothed (sigma 0.7 px), a
+    // shrunk one as kf x kf block means.
+    f = linear_patch(img(frect), resp, kf);
+    if (kf == 1) cv::GaussianBlur(f, f, {0, 0}, 0.7);
+    // Sub-pixel edges are read on luma (through the response, see edge_points) plus down-weighted colour
+    // differences: 4:2:0 colour (JPEG, the camera's YUV) is half resolution and shifted: on plain BGR the red
+    // and blue quadrants' outer corners came out 0.13 px off on JPEG frames. A lower weight helps there more
+    // but loses to luma texture on real ground: 0.5. The labelling and the colour checks read the colours in
+    // the camera's levels (f's samples encoded again).
+
+    // At full resolution the colour differences ramp over about 4 px (4:2:0); a shrunk patch's colour is
+    // already a block mean over the colour grid, and its plateaus stay at luma's. On a small pad a plateau
+    // that far would reach across a quadrant: at most an eighth of the box.
+    chroma_reach = kf == 1 ? std::clamp(maxside / 8.0, 2.5, opt.edge_chroma_reach_px) : 2.5;
+    fmean = 0.5 * (cam.fx + cam.fy);
+}
+
+Outline WorkPatch::refine(const std::vector<cv::Point2d>& q, bool split) const {
+    Outline out;
+    std::array<cv::Point2d, 4>& cn = out.cn;
+    std::array<SplitLine, 4>& sides = out.sides;
+    double& edge_ss = out.edge_ss;
+    int& edge_n = out.edge_n;
+    for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
+    const int rounds = opt.subpixel ? std::max(1, opt.refine_iterations) : 0;
+    for (int it = 0; it < rounds; ++it) {
+        edge_ss = 0;
+        edge_n = 0;
+        std::array<SplitLine, 4> fitted;
+        // Where each side's two halves meet: the image of the model side's midpoint, through the homography
+        // of the current corners (a quadrant pad; a plain pad's sides are one line).
+        std::array<double, 4> t_mid{0.5, 0.5, 0.5, 0.5};
+        // Each corner's quadrant colour (linear light), from the current outline: what the inside of that
+        // corner's two half-sides must show.
+        std::array<std::array<double, 3>, 4> qcol{};
+        std::array<bool, 4> qok{};
+        if (split) {
+            std::vector<cv::Point2f> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}}, qn;
+            for (size_t i = 0; i < 4; ++i) qn.emplace_back(cv::Point2f(cn[i]));
+            const cv::Matx33d Hq(cv::getPerspectiveTransform(sq, qn));
+            const std::array<cv::Point2d, 4> mids{{{0.5, 0}, {1, 0.5}, {0.5, 1}, {0, 0.5}}};
+            for (size_t i = 0; i < 4; ++i) {
+                const cv::Vec3d h = Hq * cv::Vec3d(mids[i].x, mids[i].y, 1.0);
+                const cv::Point2d mp(h[0] / h[2], h[1] / h[2]), d = cn[(i + 1) % 4] - cn[i];
+                const double t = (mp - cn[i]).dot(d) / std::max(d.dot(d), 1e-30);
+                if (std::isfinite(t)) t_mid[i] = std::clamp(t, 0.2, 0.8);
+            }
+            const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
+            for (size_t i = 0; i < 4; ++i) {
+                int cnt = 0;
+                for (int da = -1; da <= 1; ++da)
+                    for (int db = -1; db <= 1; ++db) {
+                        const cv::Vec3d h = Hq * cv::Vec3d(qc[i].x + 0.08 * da, qc[i].y + 0.08 * db, 1.0);
+                        const cv::Point2d pr = camr.distort({h[0] / h[2], h[1] / h[2]});
+                        float v[3] = {0, 0, 0};
+                        if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
+                            for (int ch = 0; ch < f.channels(); ++ch) qcol[i][static_cast<size_t>(ch)] += v[ch];
+                            ++cnt;
+                        }
+                    }
+                qok[i] = cnt > 0;
+                for (auto& v : qcol[i]) v /= std::max(cnt, 1);
+            }
+        }
+        bool all = true;
+        for (size_t i = 0; i < 4; ++i) {
+            const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
+            const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
+            const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
+            if (!(len <= 2.0 * (f.cols + f.rows))) {  // also NaN: a side longer than the patch is no outline in it
+                out.reason = "outline leaves the search region";
+                return out;
+            }
+            const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
+            const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
+            const int ns = clamp_int(len, 8, 60);
+            double rms = 0;
+            size_t npts = 0;
+            if (split) {
+                // The two halves, kept off the junction with the inner line (its edge crosses the side there).
+                const double gap = std::min(0.1, std::max(1.5, 0.06 * len) / std::max(len, 1e-9));
+                const double tm = t_mid[i];
+                const int nh = std::max(4, ns / 2);
+                const auto ea = edge_points(f, forg, camr, a, b, margin, std::max(margin + 0.05, tm - gap), radius, nh,
+                                            chroma_reach, opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1);
+                const size_t j = (i + 1) % 4;
+                const auto eb = edge_points(f, forg, camr, a, b, std::min(1 - margin - 0.05, tm + gap), 1 - margin, radius, nh,
+                                            chroma_reach, opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1);
+                fitted[i] = fit_split_line(ea, eb, opt.max_side_kink_px / fmean * kf, &rms);
+                npts = ea.size() + eb.size();
+            } else {
+                const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach,
+                                             opt.edge_chroma_weight, resp, nullptr, kf > 1);
+                const Line L = fit_line(pts, &rms);
+                fitted[i].a = fitted[i].b = fitted[i].full = L;
+                fitted[i].ok = L.ok;
+                npts = pts.size();
+            }
+            if (!fitted[i].ok || npts < 4) {
+                all = false;
+                break;
+            }
+            edge_ss += rms * rms * static_cast<double>(npts);
+            edge_n += static_cast<int>(npts);
+        }
+        if (!all) {
+            out.reason = "pad edges not found around the outline";
+            return out;
+        }
+        // Corner i ends side i - 1 (its second half) and starts side i (its first half).
+        std::array<cv::Point2d, 4> nc;
+        for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4].b, fitted[i].a);
+        for (const auto& p : nc)
+            if (!std::isfinite(p.x) || !std::isfinite(p.y)) {
+                out.reason = "pad sides do not meet";
+                return out;
+            }
+        cn = nc;
+        sides = fitted;
+    }
+    out.found = true;
+    return out;
+}
+
+Labelling WorkPatch::label(const std::vector<cv::Point2d>& cpx, const PadModel& pad) const {
+    Labelling out;
+    std::array<int, 4>& order = out.order;
+    if (pad.has_quadrants() && opt.label) {
+        const cv::Mat H = cv::getPerspectiveTransform(
+            std::vector<cv::Point2f>{{0, 0}, {1, 0}, {1, 1}, {0, 1}},
+            std::vector<cv::Point2f>{cv::Point2f(cpx[0]), cv::Point2f(cpx[1]), cv::Point2f(cpx[2]), cv::Point2f(cpx[3])});
+        const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
+        std::array<cv::Vec3d, 4> col;
+        double within = 0;  // summed colour variance inside the quadrants
+        const bool grey = f.channels() == 1;
+        for (size_t i = 0; i < 4; ++i) {
+            std::vector<cv::Point2d> src, dst;
+            for (int a = -1; a <= 1; ++a)
+                for (int b = -1; b <= 1; ++b) src.emplace_back(qc[i].x + 0.1 * a, qc[i].y + 0.1 * b);
+            cv::perspectiveTransform(src, dst, H);
+            cv::Vec3d acc(0, 0, 0);
+            double acc2 = 0;
+            int cnt = 0;
+            for (const auto& p : dst) {
+                float v[3] = {0, 0, 0};
+                const cv::Point2d pr = to_patch_scale(p);
+                if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
+                    for (int ch = 0; ch < (grey ? 1 : 3); ++ch) v[ch] = static_cast<float>(resp.to_levels(v[ch]));
+                    const cv::Vec3d c = grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
+                    acc += c;
+                    acc2 += c.dot(c);
+                    ++cnt;
+                }
+            }
+            col[i] = cnt ? acc / cnt : cv::Vec3d(0, 0, 0);
+            within += cnt ? std::max(0.0, acc2 / cnt - col[i].dot(col[i])) : 0.0;
+        }
+        // Printed quadrants are uniform: the colour spread inside them is small against the contrast
+        // between them. Ground texture that happens to correlate with the pad's colours is not.
+        {
+            const cv::Vec3d m = 0.25 * (col[0] + col[1] + col[2] + col[3]);
+            double between = 0;
+            for (const auto& c : col) between += (c - m).dot(c - m);
+            out.colour_spread = std::sqrt(within / std::max(between, 1e-9));
+            if (out.colour_spread > opt.max_colour_spread) {
+                out.reason = "the outline's quadrants are not uniform colours";
+                return out;
+            }
+        }
+        // Pad order of quadrants around the corners: TL, TR, BR, BL -> quadrants[0], [1], [3], [2].
+        std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),
+                                     colour_bgr(pad.quadrants[3]), colour_bgr(pad.quadrants[2])};
+        if (grey)
+            for (auto& rc : ref) {
+                const double g = 0.114 * rc[0] + 0.587 * rc[1] + 0.299 * rc[2];
+                rc = {g, g, g};
+            }
+        auto centred = [](std::array<cv::Vec3d, 4> v) {
+            cv::Vec3d m = 0.25 * (v[0] + v[1] + v[2] + v[3]);
+            double n = 0;
+            for (auto& x : v) {
+                x -= m;
+                n += x.dot(x);
+            }
+            n = std::sqrt(std::max(n, 1e-12));
+            for (auto& x : v) x /= n;
+            return v;
+        };
+        const auto cc = centred(col), rr = centred(ref);
+        std::array<double, 4> score{};
+        for (int k = 0; k < 4; ++k)
+            for (int j = 0; j < 4; ++j) score[static_cast<size_t>(k)] += cc[static_cast<size_t>((k + j) % 4)].dot(rr[static_cast<size_t>(j)]);
+        std::array<int, 4> idx{0, 1, 2, 3};
+        std::sort(idx.begin(), idx.end(), [&](int x, int y) { return score[static_cast<size_t>(x)] > score[static_cast<size_t>(y)]; });
+        const int k = idx[0];
+        out.label_margin = 0.5 * (score[static_cast<size_t>(idx[0])] - score[static_cast<size_t>(idx[1])]);
+        if (score[static_cast<size_t>(k)] < 0.7) {
+            out.reason = "quadrant colours do not match the pad";
+            return out;
+        }
+        for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (k + j) % 4;
+        out.labelled = out.label_margin >= opt.min_label_margin;
+        if (!out.labelled) {
+            out.reason = "quadrant colours too ambiguous to label the corners";
+            return out;
+        }
+    } else {
+        auto len = [&](int i) {
+            const auto& a = cpx[static_cast<size_t>(i)];
+            const auto& b = cpx[static_cast<size_t>((i + 1) % 4)];
+            return std::hypot(b.x - a.x, b.y - a.y);
+        };
+        const bool first_long = len(0) + len(2) >= len(1) + len(3);
+        const bool want_long = pad.width_m >= pad.height_m;
+        // cpx[0] is nearest the image top-left; start there or at the next corner to put W first.
+        const int start = (first_long == want_long || std::abs(pad.width_m - pad.height_m) < 1e-9) ? 0 : 3;
+        for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (start + j) % 4;
+    }
+    return out;
+}
+
+void WorkPatch::inner_points(PadObservation& obs, const std::array<cv::Point2d, 4>& ocn, const std::array<Line, 4>& osides,
+                             const PadModel& pad) const {
+    std::vector<cv::Point2f> mdl, nrm;
+    const double W = pad.width_m, Hh = pad.height_m;
+    const std::vector<cv::Point2d> pc{{-W / 2, Hh / 2}, {W / 2, Hh / 2}, {W / 2, -Hh / 2}, {-W / 2, -Hh / 2}};
+    for (size_t j = 0; j < 4; ++j) {
+        mdl.emplace_back(cv::Point2f(pc[j]));
+        nrm.emplace_back(cv::Point2f(ocn[j]));
+    }
+    const cv::Mat Hm = cv::getPerspectiveTransform(mdl, nrm);
+    auto mapm = [&](double x, double y) {
+        std::vector<cv::Point2d> in{{x, y}}, out;
+        cv::perspectiveTransform(in, out, Hm);
+        return out[0];
+    };
+    auto cross_line = [&](const cv::Point2d& m0, const cv::Point2d& m1) {
+        // Two half-segments, avoiding the centre junction and the outer sides.
+        std::vector<cv::Point2d> pts;
+        for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
+            const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
+            const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
+            const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
+            const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
+            const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
+                                       chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1);
+            pts.insert(pts.end(), e.begin(), e.end());
+        }
+        return pts.size() >= 6 ? fit_line(pts) : Line{};
+    };
+    const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
+    const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
+    if (vert.ok && horz.ok) {
+        const std::array<cv::Point2d, 5> inner{intersect(vert, horz), intersect(vert, osides[0]), intersect(horz, osides[1]),
+                                               intersect(vert, osides[2]), intersect(horz, osides[3])};
+        bool good = true;
+        for (const auto& p : inner) good = good && std::isfinite(p.x) && std::isfinite(p.y);
+        if (good) {
+            const std::array<std::pair<const Line*, const Line*>, 5> meet{
+                {{&vert, &horz}, {&vert, &osides[0]}, {&horz, &osides[1]}, {&vert, &osides[2]}, {&horz, &osides[3]}}};
+            for (size_t j = 0; j < 5; ++j) {
+                obs.points.push_back(cam.distort(inner[j]));
+                obs.point_ids.push_back(kCentre + static_cast<int>(j));
+                obs.point_sigma_px.push_back(std::sqrt(intersection_var(*meet[j].first, *meet[j].second, inner[j])) * fmean);
+            }
+        }
+    }
+}
+
+PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pad, PadObservation obs) const {
+    q = order_clockwise(q);
+    // Refine: sub-pixel sides: edge points along each side's normal, straight lines fitted in
+    // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
+    const Outline outline = refine(q, pad.has_quadrants());
+    if (!outline.found) {
+        obs.reason = outline.reason;
+        return obs;
+    }
+    const std::array<cv::Point2d, 4>& cn = outline.cn;
+    const std::array<SplitLine, 4>& sides = outline.sides;
+    const double edge_ss = outline.edge_ss;
+    const int edge_n = outline.edge_n;
+    std::vector<cv::Point2d> cpx(4);
+    for (size_t i = 0; i < 4; ++i) cpx[i] = cam.distort(cn[i]);
+    if (!detail::is_convex(cpx)) {
+        obs.reason = "outline is not convex";
+        return obs;
+    }
+    obs.edge_points = edge_n;
+    obs.edge_rms_px = edge_n ? std::sqrt(edge_ss / edge_n) * fmean : 0.0;
+    // A true outline's sides are straight to a small fraction of a working pixel; sides fitted
+    // through scattered edges (a wrong outline) are not. And the pad must lie inside the image:
+    // corners beyond the border are extrapolations, not measurements.
+    if (obs.edge_rms_px > opt.max_edge_rms_px * kf) {
+        obs.reason = "pad sides are not straight";
+        return obs;
+    }
+    for (const auto& p : cpx)
+        if (p.x < -0.5 || p.y < -0.5 || p.x > img_size.width - 0.5 || p.y > img_size.height - 0.5) {
+            obs.reason = "pad not fully in the image";
+            return obs;
+        }
+
+    // Label: order. A quadrant pad: the rotation whose quadrant colours best match the pad's.
+    // A plain pad: by the image, the long side matching width_m first, from the top-left.
+    const Labelling lab = label(cpx, pad);
+    obs.colour_spread = lab.colour_spread;
+    obs.label_margin = lab.label_margin;
+    obs.labelled = lab.labelled;
+    if (!lab.reason.empty()) {
+        obs.reason = lab.reason;
+        return obs;
+    }
+    const std::array<int, 4>& order = lab.order;
+    std::array<cv::Point2d, 4> ocn;
+    std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners): whole sides
+    for (size_t j = 0; j < 4; ++j) {
+        ocn[j] = cn[static_cast<size_t>(order[j])];
+        osides[j] = sides[static_cast<size_t>(order[j])].full;
+    }
+    // A half or a quarter of the pad is a rectangle too: its aspect gives it away. Straight down and
+    // within the tilts a fixed camera sees, the apparent aspect is within 1.6x of the pad's; a camera
+    // looking obliquely (a gimbal, 50-60 deg off straight down) foreshortens it by more, and then the
+    // outline's own perspective gives the aspect back: the homography H from the unit square to the
+    // corners (normalised undistorted coordinates, K = I) is [r1 r2 t] diag(W, H, 1) up to scale, so
+    // |h1| / |h2| = W / H for any rectangle seen from anywhere.
+    {
+        auto dn = [&](size_t i, size_t j) { return std::hypot(ocn[i].x - ocn[j].x, ocn[i].y - ocn[j].y); };
+        const double want = pad.width_m / pad.height_m;
+        const double ar = (dn(0, 1) + dn(2, 3)) / std::max(dn(1, 2) + dn(3, 0), 1e-12);
+        bool aspect_ok = std::abs(std::log(ar / want)) <= std::log(1.6);
+        if (!aspect_ok) {
+            const std::vector<cv::Point2d> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+            const std::vector<cv::Point2d> quad(ocn.begin(), ocn.end());
+            Eigen::Matrix3d Hq;
+            if (fit_homography(sq, quad, Hq)) {
+                const double metric = Hq.col(0).norm() / std::max(Hq.col(1).norm(), 1e-300);
+                aspect_ok = std::isfinite(metric) && std::abs(std::log(metric / want)) <= std::log(1.6);
+            }
+        }
+        if (!aspect_ok) {
+            obs.reason = "outline's aspect does not match the pad";
+            return obs;
+        }
+    }
+    obs.corners.clear();
+    obs.points.clear();
+    obs.point_ids.clear();
+    obs.point_sigma_px.clear();
+    for (size_t j = 0; j < 4; ++j) {
+        obs.corners.push_back(cam.distort(ocn[j]));
+        obs.points.push_back(obs.corners.back());
+        obs.point_ids.push_back(static_cast<int>(j));
+        const size_t o = static_cast<size_t>(order[j]);
+        obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4].b, sides[o].a, cn[o])) * fmean);
+    }
+
+    // Inner points (quadrant pad).
+    if (pad.has_quadrants() && opt.inner_points && opt.subpixel) inner_points(obs, ocn, osides, pad);
+    obs.found = true;
+    obs.reason.clear();
+    return obs;
+}
+
+bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad) {
+    const PoseOptions popt;
+    const std::vector<cv::Point3d> mdl = pad.points(o.point_ids);
+    if (o.points.size() >= 6) {
+        std::vector<cv::Point2d> src, dst;
+        for (size_t i = 0; i < mdl.size(); ++i) {
+            src.emplace_back(mdl[i].x, mdl[i].y);
+            dst.push_back(cam.undistort(o.points[i]));
+        }
+        Eigen::Matrix3d H;
+        if (!fit_homography(src, dst, H)) return false;
+        double ss = 0;
+        for (size_t i = 0; i < src.size(); ++i) {
+            const Vec3 q = H * Vec3(src[i].x, src[i].y, 1.0);
+            if (!(std::abs(q.z()) > 1e-12)) return false;
+            const cv::Point2d u = cam.distort({q.x() / q.z(), q.y() / q.z()}) - o.points[i];
+            ss += u.dot(u);
+        }
+        return std::sqrt(ss / static_cast<double>(src.size())) <= reprojection_bound_px(o.points, popt);
+    }
+    try {
+        return estimate_pose(o, cam, pad, std::nullopt, popt).ok;
+    } catch (const std::invalid_argument&) {
+        return false;
+    }
+}
+
 }  // namespace detail
 
 std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts) {
@@ -105,6 +513,7 @@ PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& 
 PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
                                          const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior) {
     using namespace detail;
+    // STEP 1: the inputs, and the searched region (the paper's method goes its own way from there).
     detail::check_stage_inputs("corners", img, cam, pad, opt.roi_scale);
     if (opt.refine_iterations < 1 || opt.refine_iterations > 20)
         throw std::invalid_argument("corners: refine_iterations must be within 1 and 20");
@@ -128,51 +537,29 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     const cv::Point2d org(rect.x, rect.y);
     if (opt.method == CornerMethod::Paper) return paper_corners(roi_img, org, opt, head);
 
-    // The working patch: the ROI plus a margin (edge profiles reach radius + 2.5 px beyond the
-    // outline), shrunk for large pads by the smallest whole factor kf that brings the box
-    // to at most work_max_px. The sub-pixel fit stays far below a full-image pixel, and the time stays flat
-    // with pad size. Whole factors only: cv::resize's INTER_AREA has a fast path for them, while
-    // a fractional area resize cost more than everything else here together.
-    const double maxside = std::max(box.w, box.h);
-    // (At most a quarter of the region's shorter side, so the shrunk patch keeps some pixels.)
-    const int kf = std::min(kf_force > 0 ? kf_force : std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9))),
-                            std::max(1, std::min(rect.width, rect.height) / 4));
-    const double r = 1.0 / kf;
-    const int pad_px = 8;
-    const cv::Rect frect = (rect + cv::Size(2 * pad_px, 2 * pad_px) - cv::Point(pad_px, pad_px)) & cv::Rect(0, 0, img.cols, img.rows);
-    const Camera camr = kf > 1 ? cam.scaled(r) : cam;
-    const cv::Point2d forg(frect.x * r, frect.y * r);  // patch origin in the scaled image's pixels
-    auto to_patch_scale = [r](const cv::Point2d& p) { return cv::Point2d((p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5); };
-    // Step 0: linear light. The camera's tone curve (cam.response) is undone before the patch is averaged,
-    // smoothed or an edge located: a lens and a pixel blur and sample light, and only in linear light is a
-    // blurred edge's profile antisymmetric about the edge. Through an sRGB curve the same profile moves a
-    // bright quadrant's edge outward and a dark one's inward by up to 0.7 px at the blur of a small camera.
-    const Response resp(cam.response);
-    // The refinement reads the linear patch as float: a full-resolution patch smoothed (sigma 0.7 px), a
-    // shrunk one as kf x kf block means.
-    cv::Mat f = linear_patch(img(frect), resp, kf);
-    if (kf == 1) cv::GaussianBlur(f, f, {0, 0}, 0.7);
+    // STEP 2: the working patch (WorkPatch): the region and a margin in linear light, shrunk for large pads.
+    const WorkPatch w(img, rect, box, cam, opt, kf_force);
 
-    // Step 1: the initial quad, searched on the patch shrunk by kf (cropped to the ROI), or on the ROI
-    // upsampled 2x for small pads, in the camera's levels (built only when a search is needed).
-    double s = r;
+    // STEP 3: the search image for the candidate outlines: the patch shrunk by kf (cropped to the ROI), or the
+    // ROI upsampled 2x for small pads, in the camera's levels (built only when a search is needed).
+    double s = w.r;
     cv::Point2d sorg;  // full-image position of the search image's origin: full = (p + 0.5) / s - 0.5 + sorg
     cv::Rect srect;
-    if (maxside < 48) {
+    if (w.maxside < 48) {
         s = 2.0;
         sorg = cv::Point2d(rect.x, rect.y);
     } else {
-        const int ox = (rect.x - frect.x) / kf, oy = (rect.y - frect.y) / kf;
-        srect = cv::Rect(ox, oy, (rect.width + kf - 1) / kf, (rect.height + kf - 1) / kf);
-        sorg = cv::Point2d(frect.x + ox * kf, frect.y + oy * kf);
+        const int ox = (rect.x - w.frect.x) / w.kf, oy = (rect.y - w.frect.y) / w.kf;
+        srect = cv::Rect(ox, oy, (rect.width + w.kf - 1) / w.kf, (rect.height + w.kf - 1) / w.kf);
+        sorg = cv::Point2d(w.frect.x + ox * w.kf, w.frect.y + oy * w.kf);
     }
     auto make_search = [&]() {
         cv::Mat search;
-        if (maxside < 48) {
+        if (w.maxside < 48) {
             cv::resize(roi_img, search, {}, s, s, cv::INTER_LINEAR);
         } else {
-            cv::Mat small = img(frect);
-            if (kf > 1) cv::resize(img(frect), small, {}, r, r, cv::INTER_AREA);
+            cv::Mat small = img(w.frect);
+            if (w.kf > 1) cv::resize(img(w.frect), small, {}, w.r, w.r, cv::INTER_AREA);
             search = small(srect & cv::Rect(0, 0, small.cols, small.rows));
         }
         if (search.channels() == 1) cv::cvtColor(search, search, cv::COLOR_GRAY2BGR);
@@ -182,396 +569,38 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     const cv::Point2d b0 = to_search(box.x - 0.5, box.y - 0.5);
     const Box box_s{b0.x, b0.y, box.w * s, box.h * s};
     const double aspect = pad.width_m / pad.height_m;
-    // Sub-pixel edges are read on luma (through the response, see edge_points) plus down-weighted colour
-    // differences: 4:2:0 colour (JPEG, the camera's YUV) is half resolution and shifted: on plain BGR the red
-    // and blue quadrants' outer corners came out 0.13 px off on JPEG frames. A lower weight helps there more
-    // but loses to luma texture on real ground: 0.5. The labelling and the colour checks read the colours in
-    // the camera's levels (f's samples encoded again).
-
-    // At full resolution the colour differences ramp over about 4 px (4:2:0); a shrunk patch's colour is
-    // already a block mean over the colour grid, and its plateaus stay at luma's. On a small pad a plateau
-    // that far would reach across a quadrant: at most an eighth of the box.
-    const double chroma_reach = kf == 1 ? std::clamp(maxside / 8.0, 2.5, opt.edge_chroma_reach_px) : 2.5;
-
-    // Each candidate outline, best first, is refined and labelled; the first that passes wins.
-    auto attempt = [&](std::vector<cv::Point2d> q) -> PadObservation {
-        PadObservation obs = head;
+    auto to_full = [&](std::vector<cv::Point2d> q) {
         for (auto& p : q) p = cv::Point2d((p.x + 0.5) / s - 0.5 + sorg.x, (p.y + 0.5) / s - 0.5 + sorg.y);
-        q = order_clockwise(q);
-        // Step 2: sub-pixel sides: edge points along each side's normal, straight lines fitted in
-        // undistorted coordinates, corners at their intersections (repeated with a shrinking search).
-        std::array<cv::Point2d, 4> cn;  // corners, normalised
-        for (size_t i = 0; i < 4; ++i) cn[i] = cam.undistort(q[i]);
-        std::array<SplitLine, 4> sides;
-        const bool split = pad.has_quadrants();
-        double edge_ss = 0;
-        int edge_n = 0;
-        const double fmean = 0.5 * (cam.fx + cam.fy);
-        const int rounds = opt.subpixel ? std::max(1, opt.refine_iterations) : 0;
-        for (int it = 0; it < rounds; ++it) {
-            edge_ss = 0;
-            edge_n = 0;
-            std::array<SplitLine, 4> fitted;
-            // Where each side's two halves meet: the image of the model side's midpoint, through the homography
-            // of the current corners (a quadrant pad; a plain pad's sides are one line).
-            std::array<double, 4> t_mid{0.5, 0.5, 0.5, 0.5};
-            if (split) {
-                std::vector<cv::Point2f> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}}, qn;
-                for (size_t i = 0; i < 4; ++i) qn.emplace_back(cv::Point2f(cn[i]));
-                const cv::Matx33d Hq(cv::getPerspectiveTransform(sq, qn));
-                const std::array<cv::Point2d, 4> mids{{{0.5, 0}, {1, 0.5}, {0.5, 1}, {0, 0.5}}};
-                for (size_t i = 0; i < 4; ++i) {
-                    const cv::Vec3d h = Hq * cv::Vec3d(mids[i].x, mids[i].y, 1.0);
-                    const cv::Point2d mp(h[0] / h[2], h[1] / h[2]), d = cn[(i + 1) % 4] - cn[i];
-                    const double t = (mp - cn[i]).dot(d) / std::max(d.dot(d), 1e-30);
-                    if (std::isfinite(t)) t_mid[i] = std::clamp(t, 0.2, 0.8);
-                }
-            }
-            // Each corner's quadrant colour (linear light), from the current outline: what the inside of that
-            // corner's two half-sides must show.
-            std::array<std::array<double, 3>, 4> qcol{};
-            std::array<bool, 4> qok{};
-            if (split) {
-                std::vector<cv::Point2f> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}}, qn;
-                for (size_t i = 0; i < 4; ++i) qn.emplace_back(cv::Point2f(cn[i]));
-                const cv::Matx33d Hq(cv::getPerspectiveTransform(sq, qn));
-                const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
-                for (size_t i = 0; i < 4; ++i) {
-                    int cnt = 0;
-                    for (int da = -1; da <= 1; ++da)
-                        for (int db = -1; db <= 1; ++db) {
-                            const cv::Vec3d h = Hq * cv::Vec3d(qc[i].x + 0.08 * da, qc[i].y + 0.08 * db, 1.0);
-                            const cv::Point2d pr = camr.distort({h[0] / h[2], h[1] / h[2]});
-                            float v[3] = {0, 0, 0};
-                            if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
-                                for (int ch = 0; ch < f.channels(); ++ch) qcol[i][static_cast<size_t>(ch)] += v[ch];
-                                ++cnt;
-                            }
-                        }
-                    qok[i] = cnt > 0;
-                    for (auto& v : qcol[i]) v /= std::max(cnt, 1);
-                }
-            }
-            bool all = true;
-            for (size_t i = 0; i < 4; ++i) {
-                const cv::Point2d a = cn[i], b = cn[(i + 1) % 4];
-                const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
-                const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
-                if (!(len <= 2.0 * (f.cols + f.rows))) {  // also NaN: a side longer than the patch is no outline in it
-                    obs.reason = "outline leaves the search region";
-                    return obs;
-                }
-                const double margin = std::min(0.3, std::max(1.5, 0.08 * len) / std::max(len, 1e-9));
-                const double radius = it == 0 ? std::max(2.5, 0.08 * len) : 1.5;
-                const int ns = clamp_int(len, 8, 60);
-                double rms = 0;
-                size_t npts = 0;
-                if (split) {
-                    // The two halves, kept off the junction with the inner line (its edge crosses the side there).
-                    const double gap = std::min(0.1, std::max(1.5, 0.06 * len) / std::max(len, 1e-9));
-                    const double tm = t_mid[i];
-                    const int nh = std::max(4, ns / 2);
-                    const auto ea = edge_points(f, forg, camr, a, b, margin, std::max(margin + 0.05, tm - gap), radius, nh,
-                                                chroma_reach, opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1);
-                    const size_t j = (i + 1) % 4;
-                    const auto eb = edge_points(f, forg, camr, a, b, std::min(1 - margin - 0.05, tm + gap), 1 - margin, radius, nh,
-                                                chroma_reach, opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1);
-                    fitted[i] = fit_split_line(ea, eb, opt.max_side_kink_px / fmean * kf, &rms);
-                    npts = ea.size() + eb.size();
-                } else {
-                    const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach,
-                                                 opt.edge_chroma_weight, resp, nullptr, kf > 1);
-                    const Line L = fit_line(pts, &rms);
-                    fitted[i].a = fitted[i].b = fitted[i].full = L;
-                    fitted[i].ok = L.ok;
-                    npts = pts.size();
-                }
-                if (!fitted[i].ok || npts < 4) {
-                    all = false;
-                    break;
-                }
-                edge_ss += rms * rms * static_cast<double>(npts);
-                edge_n += static_cast<int>(npts);
-            }
-            if (!all) {
-                obs.reason = "pad edges not found around the outline";
-                return obs;
-            }
-            // Corner i ends side i - 1 (its second half) and starts side i (its first half).
-            std::array<cv::Point2d, 4> nc;
-            for (size_t i = 0; i < 4; ++i) nc[i] = intersect(fitted[(i + 3) % 4].b, fitted[i].a);
-            for (const auto& p : nc)
-                if (!std::isfinite(p.x) || !std::isfinite(p.y)) {
-                    obs.reason = "pad sides do not meet";
-                    return obs;
-                }
-            cn = nc;
-            sides = fitted;
-        }
-        std::vector<cv::Point2d> cpx(4);
-        for (size_t i = 0; i < 4; ++i) cpx[i] = cam.distort(cn[i]);
-        if (!detail::is_convex(cpx)) {
-            obs.reason = "outline is not convex";
-            return obs;
-        }
-        obs.edge_points = edge_n;
-        obs.edge_rms_px = edge_n ? std::sqrt(edge_ss / edge_n) * fmean : 0.0;
-        // A true outline's sides are straight to a small fraction of a working pixel; sides fitted
-        // through scattered edges (a wrong outline) are not. And the pad must lie inside the image:
-        // corners beyond the border are extrapolations, not measurements.
-        if (obs.edge_rms_px > opt.max_edge_rms_px * kf) {
-            obs.reason = "pad sides are not straight";
-            return obs;
-        }
-        for (const auto& p : cpx)
-            if (p.x < -0.5 || p.y < -0.5 || p.x > img.cols - 0.5 || p.y > img.rows - 0.5) {
-                obs.reason = "pad not fully in the image";
-                return obs;
-            }
-
-        // Step 3: order. A quadrant pad: the rotation whose quadrant colours best match the pad's.
-        // A plain pad: by the image, the long side matching width_m first, from the top-left.
-        std::array<int, 4> order{0, 1, 2, 3};
-        if (pad.has_quadrants() && opt.label) {
-            const cv::Mat H = cv::getPerspectiveTransform(
-                std::vector<cv::Point2f>{{0, 0}, {1, 0}, {1, 1}, {0, 1}},
-                std::vector<cv::Point2f>{cv::Point2f(cpx[0]), cv::Point2f(cpx[1]), cv::Point2f(cpx[2]), cv::Point2f(cpx[3])});
-            const std::array<cv::Point2d, 4> qc{{{0.25, 0.25}, {0.75, 0.25}, {0.75, 0.75}, {0.25, 0.75}}};
-            std::array<cv::Vec3d, 4> col;
-            double within = 0;  // summed colour variance inside the quadrants
-            const bool grey = img.channels() == 1;
-            for (size_t i = 0; i < 4; ++i) {
-                std::vector<cv::Point2d> src, dst;
-                for (int a = -1; a <= 1; ++a)
-                    for (int b = -1; b <= 1; ++b) src.emplace_back(qc[i].x + 0.1 * a, qc[i].y + 0.1 * b);
-                cv::perspectiveTransform(src, dst, H);
-                cv::Vec3d acc(0, 0, 0);
-                double acc2 = 0;
-                int cnt = 0;
-                for (const auto& p : dst) {
-                    float v[3] = {0, 0, 0};
-                    const cv::Point2d pr = to_patch_scale(p);
-                    if (sample(f, pr.x - forg.x, pr.y - forg.y, v)) {
-                        for (int ch = 0; ch < (grey ? 1 : 3); ++ch) v[ch] = static_cast<float>(resp.to_levels(v[ch]));
-                        const cv::Vec3d c = grey ? cv::Vec3d(v[0], v[0], v[0]) : cv::Vec3d(v[0], v[1], v[2]);
-                        acc += c;
-                        acc2 += c.dot(c);
-                        ++cnt;
-                    }
-                }
-                col[i] = cnt ? acc / cnt : cv::Vec3d(0, 0, 0);
-                within += cnt ? std::max(0.0, acc2 / cnt - col[i].dot(col[i])) : 0.0;
-            }
-            // Printed quadrants are uniform: the colour spread inside them is small against the contrast
-            // between them. Ground texture that happens to correlate with the pad's colours is not.
-            {
-                const cv::Vec3d m = 0.25 * (col[0] + col[1] + col[2] + col[3]);
-                double between = 0;
-                for (const auto& c : col) between += (c - m).dot(c - m);
-                obs.colour_spread = std::sqrt(within / std::max(between, 1e-9));
-                if (obs.colour_spread > opt.max_colour_spread) {
-                    obs.reason = "the outline's quadrants are not uniform colours";
-                    return obs;
-                }
-            }
-            // Pad order of quadrants around the corners: TL, TR, BR, BL -> quadrants[0], [1], [3], [2].
-            std::array<cv::Vec3d, 4> ref{colour_bgr(pad.quadrants[0]), colour_bgr(pad.quadrants[1]),
-                                         colour_bgr(pad.quadrants[3]), colour_bgr(pad.quadrants[2])};
-            if (grey)
-                for (auto& rc : ref) {
-                    const double g = 0.114 * rc[0] + 0.587 * rc[1] + 0.299 * rc[2];
-                    rc = {g, g, g};
-                }
-            auto centred = [](std::array<cv::Vec3d, 4> v) {
-                cv::Vec3d m = 0.25 * (v[0] + v[1] + v[2] + v[3]);
-                double n = 0;
-                for (auto& x : v) {
-                    x -= m;
-                    n += x.dot(x);
-                }
-                n = std::sqrt(std::max(n, 1e-12));
-                for (auto& x : v) x /= n;
-                return v;
-            };
-            const auto cc = centred(col), rr = centred(ref);
-            std::array<double, 4> score{};
-            for (int k = 0; k < 4; ++k)
-                for (int j = 0; j < 4; ++j) score[static_cast<size_t>(k)] += cc[static_cast<size_t>((k + j) % 4)].dot(rr[static_cast<size_t>(j)]);
-            std::array<int, 4> idx{0, 1, 2, 3};
-            std::sort(idx.begin(), idx.end(), [&](int x, int y) { return score[static_cast<size_t>(x)] > score[static_cast<size_t>(y)]; });
-            const int k = idx[0];
-            obs.label_margin = 0.5 * (score[static_cast<size_t>(idx[0])] - score[static_cast<size_t>(idx[1])]);
-            if (score[static_cast<size_t>(k)] < 0.7) {
-                obs.reason = "quadrant colours do not match the pad";
-                return obs;
-            }
-            for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (k + j) % 4;
-            obs.labelled = obs.label_margin >= opt.min_label_margin;
-            if (!obs.labelled) {
-                obs.reason = "quadrant colours too ambiguous to label the corners";
-                return obs;
-            }
-        } else {
-            auto len = [&](int i) {
-                const auto& a = cpx[static_cast<size_t>(i)];
-                const auto& b = cpx[static_cast<size_t>((i + 1) % 4)];
-                return std::hypot(b.x - a.x, b.y - a.y);
-            };
-            const bool first_long = len(0) + len(2) >= len(1) + len(3);
-            const bool want_long = pad.width_m >= pad.height_m;
-            // cpx[0] is nearest the image top-left; start there or at the next corner to put W first.
-            const int start = (first_long == want_long || std::abs(pad.width_m - pad.height_m) < 1e-9) ? 0 : 3;
-            for (int j = 0; j < 4; ++j) order[static_cast<size_t>(j)] = (start + j) % 4;
-        }
-        std::array<cv::Point2d, 4> ocn;
-        std::array<Line, 4> osides;  // top, right, bottom, left (between consecutive pad corners): whole sides
-        for (size_t j = 0; j < 4; ++j) {
-            ocn[j] = cn[static_cast<size_t>(order[j])];
-            osides[j] = sides[static_cast<size_t>(order[j])].full;
-        }
-        // A half or a quarter of the pad is a rectangle too: its aspect gives it away. Straight down and
-        // within the tilts a fixed camera sees, the apparent aspect is within 1.6x of the pad's; a camera
-        // looking obliquely (a gimbal, 50-60 deg off straight down) foreshortens it by more, and then the
-        // outline's own perspective gives the aspect back: the homography H from the unit square to the
-        // corners (normalised undistorted coordinates, K = I) is [r1 r2 t] diag(W, H, 1) up to scale, so
-        // |h1| / |h2| = W / H for any rectangle seen from anywhere.
-        {
-            auto dn = [&](size_t i, size_t j) { return std::hypot(ocn[i].x - ocn[j].x, ocn[i].y - ocn[j].y); };
-            const double want = pad.width_m / pad.height_m;
-            const double ar = (dn(0, 1) + dn(2, 3)) / std::max(dn(1, 2) + dn(3, 0), 1e-12);
-            bool aspect_ok = std::abs(std::log(ar / want)) <= std::log(1.6);
-            if (!aspect_ok) {
-                const std::vector<cv::Point2d> sq{{0, 0}, {1, 0}, {1, 1}, {0, 1}};
-                const std::vector<cv::Point2d> quad(ocn.begin(), ocn.end());
-                Eigen::Matrix3d Hq;
-                if (fit_homography(sq, quad, Hq)) {
-                    const double metric = Hq.col(0).norm() / std::max(Hq.col(1).norm(), 1e-300);
-                    aspect_ok = std::isfinite(metric) && std::abs(std::log(metric / want)) <= std::log(1.6);
-                }
-            }
-            if (!aspect_ok) {
-                obs.reason = "outline's aspect does not match the pad";
-                return obs;
-            }
-        }
-        obs.corners.clear();
-        obs.points.clear();
-        obs.point_ids.clear();
-        obs.point_sigma_px.clear();
-        for (size_t j = 0; j < 4; ++j) {
-            obs.corners.push_back(cam.distort(ocn[j]));
-            obs.points.push_back(obs.corners.back());
-            obs.point_ids.push_back(static_cast<int>(j));
-            const size_t o = static_cast<size_t>(order[j]);
-            obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4].b, sides[o].a, cn[o])) * fmean);
-        }
-
-        // Step 4: inner points (quadrant pad): the two lines between the quadrants, their crossing
-        // (the centre) and where they meet the sides (the edge midpoints).
-        if (pad.has_quadrants() && opt.inner_points && opt.subpixel) {
-            std::vector<cv::Point2f> mdl, nrm;
-            const double W = pad.width_m, Hh = pad.height_m;
-            const std::vector<cv::Point2d> pc{{-W / 2, Hh / 2}, {W / 2, Hh / 2}, {W / 2, -Hh / 2}, {-W / 2, -Hh / 2}};
-            for (size_t j = 0; j < 4; ++j) {
-                mdl.emplace_back(cv::Point2f(pc[j]));
-                nrm.emplace_back(cv::Point2f(ocn[j]));
-            }
-            const cv::Mat Hm = cv::getPerspectiveTransform(mdl, nrm);
-            auto mapm = [&](double x, double y) {
-                std::vector<cv::Point2d> in{{x, y}}, out;
-                cv::perspectiveTransform(in, out, Hm);
-                return out[0];
-            };
-            auto cross_line = [&](const cv::Point2d& m0, const cv::Point2d& m1) {
-                // Two half-segments, avoiding the centre junction and the outer sides.
-                std::vector<cv::Point2d> pts;
-                for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
-                    const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
-                    const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
-                    const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
-                    const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
-                    const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
-                                               chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1);
-                    pts.insert(pts.end(), e.begin(), e.end());
-                }
-                return pts.size() >= 6 ? fit_line(pts) : Line{};
-            };
-            const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
-            const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
-            if (vert.ok && horz.ok) {
-                const std::array<cv::Point2d, 5> inner{intersect(vert, horz), intersect(vert, osides[0]), intersect(horz, osides[1]),
-                                                       intersect(vert, osides[2]), intersect(horz, osides[3])};
-                bool good = true;
-                for (const auto& p : inner) good = good && std::isfinite(p.x) && std::isfinite(p.y);
-                if (good) {
-                    const std::array<std::pair<const Line*, const Line*>, 5> meet{
-                        {{&vert, &horz}, {&vert, &osides[0]}, {&horz, &osides[1]}, {&vert, &osides[2]}, {&horz, &osides[3]}}};
-                    for (size_t j = 0; j < 5; ++j) {
-                        obs.points.push_back(cam.distort(inner[j]));
-                        obs.point_ids.push_back(kCentre + static_cast<int>(j));
-                        obs.point_sigma_px.push_back(std::sqrt(intersection_var(*meet[j].first, *meet[j].second, inner[j])) * fmean);
-                    }
-                }
-            }
-        }
-        obs.found = true;
-        obs.reason.clear();
-        return obs;
+        return q;
     };
-    // Every candidate is tried: a single quadrant is also a rectangle of the pad's aspect, so the
-    // winner is the one that best explains the outline, the colours and the inner lines together.
-    std::string first_reason;
-    PadObservation best;
-    double best_q = -1e18;
-    // A labelled outline must also be an image of the pad through this camera: one side on a ground edge
-    // or a quadrant line still passes the colour checks but fits no pose (the pose stage's own test).
-    // With the inner points (6 or more) a plane homography is the cheaper test (the pose stage solves
-    // the pose again anyway); four points always fit a homography, so they get the pose's own test.
-    const PoseOptions popt;
-    auto fits_pose = [&](const PadObservation& o) {
-        const std::vector<cv::Point3d> mdl = pad.points(o.point_ids);
-        if (o.points.size() >= 6) {
-            std::vector<cv::Point2d> src, dst;
-            for (size_t i = 0; i < mdl.size(); ++i) {
-                src.emplace_back(mdl[i].x, mdl[i].y);
-                dst.push_back(cam.undistort(o.points[i]));
-            }
-            Eigen::Matrix3d H;
-            if (!fit_homography(src, dst, H)) return false;
-            double ss = 0;
-            for (size_t i = 0; i < src.size(); ++i) {
-                const Vec3 q = H * Vec3(src[i].x, src[i].y, 1.0);
-                if (!(std::abs(q.z()) > 1e-12)) return false;
-                const cv::Point2d u = cam.distort({q.x() / q.z(), q.y() / q.z()}) - o.points[i];
-                ss += u.dot(u);
-            }
-            return std::sqrt(ss / static_cast<double>(src.size())) <= reprojection_bound_px(o.points, popt);
-        }
-        try {
-            return estimate_pose(o, cam, pad, std::nullopt, popt).ok;
-        } catch (const std::invalid_argument&) {
-            return false;
-        }
-    };
-    // Step 0 (a tracked frame): the last frame's outline, refined where it is now (the first round's search
+
+    // STEP 4 (a tracked frame): the last frame's outline, refined where it is now (the first round's search
     // reaches 8 % of a side, at least 2.5 px). A full, labelled, well-fitted pad ends the search here; else
     // the outline is searched for as on a detector's box.
     if (!prior.empty()) {
         std::vector<cv::Point2d> q;
         for (const auto& p : prior) q.push_back(to_search(p.x, p.y));
-        PadObservation res = attempt(q);
+        PadObservation res = w.observe(to_full(q), pad, head);
         res.from_prior = true;
         const bool whole = !pad.has_quadrants() || !opt.label || (res.labelled && res.points.size() == kNumPadPoints);
-        if (res.found && whole && fits_pose(res)) return res;
+        if (res.found && whole && fits_pose(res, cam, pad)) return res;
     }
-    const auto cands = initial_quads(make_search(), box_s, aspect, 4);
+    // STEP 5, candidates: outlines from the search image, best first (candidates.hpp).
+    const auto cands = candidates(make_search(), box_s, aspect, 4);
     if (cands.empty()) {
         head.reason = "no pad outline (too few straight edges in the region)";
         return head;
     }
+    // STEP 6: each candidate refined, labelled and its inner points measured (WorkPatch::observe), and its points
+    // checked against the pad's image (fits_pose). Every candidate is tried: a single quadrant is also a rectangle of
+    // the pad's aspect, so the winner is the one that best explains the outline, the colours and the inner lines
+    // together.
+    std::string first_reason;
+    PadObservation best;
+    double best_q = -1e18;
     for (const auto& c : cands) {
-        PadObservation res = attempt(c.quad);
-        if (res.found && res.labelled && !fits_pose(res)) {
+        PadObservation res = w.observe(to_full(c.quad), pad, head);
+        if (res.found && res.labelled && !fits_pose(res, cam, pad)) {
             res.found = false;
             res.reason = "the outline fits no pose of the pad (a side on another edge)";
         }
@@ -592,7 +621,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     if (best.found) return best;
     // A box much larger than the pad (a tracker's box grown for fast motion) leaves the pad only a
     // few dozen working pixels at the shrink factor the box asks for: one retry at about half the factor.
-    if (kf_force == 0 && kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (kf + 1) / 2, {});
+    if (kf_force == 0 && w.kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (w.kf + 1) / 2, {});
     head.reason = first_reason;
     return head;
 }

@@ -8,7 +8,6 @@
 
 #include <cstdio>
 #include <cstdlib>
-#include <vector>
 
 int main(int argc, char** argv) {
     if (argc != 6) {
@@ -25,10 +24,7 @@ int main(int argc, char** argv) {
         std::printf("no pad: %s\n", obs.reason.c_str());
         return 1;
     }
-    std::vector<cv::Point3d> model;  // the pad-frame point of each measured point
-    for (int id : obs.point_ids) model.push_back(pad.points()[id]);
-    const padpose::PoseEstimate pose = padpose::estimate_pose(obs.points, model, cam, std::nullopt, {},
-                                                              obs.point_sigma_px);
+    const padpose::PoseEstimate pose = padpose::estimate_pose(obs, cam, pad);  // against the pad model
     std::printf("camera at %.3f %.3f %.3f m over the pad, reprojection %.2f px\n", pose.position_m[0],
                 pose.position_m[1], pose.position_m[2], pose.reprojection_rms_px);
     return pose.ok ? 0 : 1;

@@ -1,0 +1,89 @@
+#pragma once
+// The Lines method's steps after the candidates (corners.cpp; the pipeline: detect_corners_at, STEP 1 to 6):
+// the working patch, refine, label, inner points, and the pose check of an outline's points. Internal to the
+// core (padpose::detail): not installed; the selftest calls each step on its own.
+#include <array>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "geometry.hpp"
+#include "padpose/camera.hpp"
+#include "padpose/corners.hpp"
+#include "padpose/pad.hpp"
+#include "sampling.hpp"
+
+namespace padpose {
+namespace detail {
+
+/// A refined outline (WorkPatch::refine): corners and sides in undistorted normalised coordinates.
+struct Outline {
+    bool found = false;
+    std::string reason;                 ///< why not found
+    std::array<cv::Point2d, 4> cn;      ///< corners, clockwise in the image
+    std::array<SplitLine, 4> sides;     ///< side i from corner i to corner i + 1
+    double edge_ss = 0;                 ///< sum of squared edge-point residuals (normalised units^2)
+    int edge_n = 0;                     ///< edge points used
+};
+
+/// The pad order of an outline's corners (WorkPatch::label).
+struct Labelling {
+    std::string reason;                 ///< why not labelled (empty: labelled or a plain pad ordered by the image)
+    std::array<int, 4> order{0, 1, 2, 3};  ///< pad corner j (TL TR BR BL) is outline corner order[j]
+    bool labelled = false;              ///< by the quadrant colours
+    double label_margin = 0.0;          ///< colour-match margin of the chosen rotation (0-1)
+    double colour_spread = 0.0;         ///< colour spread inside the quadrants / contrast between them
+};
+
+/// The Lines method's working patch (STEP 2 of detect_corners_at) and the steps that read it: refine, label,
+/// inner points. The working patch: the ROI plus a margin (edge profiles reach radius + 2.5 px beyond the
+/// outline), shrunk for large pads by the smallest whole factor kf that brings the box
+/// to at most work_max_px. The sub-pixel fit stays far below a full-image pixel, and the time stays flat
+/// with pad size. Whole factors only: cv::resize's INTER_AREA has a fast path for them, while
+/// a fractional area resize cost more than everything else here together.
+struct WorkPatch {
+    WorkPatch(const cv::Mat& img, const cv::Rect& rect, const Box& box, const Camera& camera, const CornerOptions& options,
+              int kf_force);
+    const Camera& cam;
+    const CornerOptions& opt;
+    cv::Size img_size;
+    double maxside = 0;           ///< the box's longer side, full-image px
+    int kf = 1;                   ///< shrink factor
+    double r = 1;                 ///< 1 / kf
+    cv::Rect frect;               ///< the patch's rectangle in the full image
+    Camera camr;                  ///< the camera at the patch's scale
+    cv::Point2d forg;             ///< patch origin in the scaled image's pixels
+    Response resp;                ///< the camera's tone curve as tables
+    cv::Mat f;                    ///< the patch in linear light, CV_32F (1 or 3 channels)
+    double chroma_reach = 2.5;    ///< how far from an edge the colour differences' plateaus are read, px
+    double fmean = 1;             ///< mean focal length, px (normalised units to px)
+    cv::Point2d to_patch_scale(const cv::Point2d& p) const { return {(p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5}; }
+
+    /// Refine: the sides of an outline (4 corners, full-image pixels, clockwise) to sub-pixel, as straight lines
+    /// in undistorted coordinates (a quadrant pad's outer sides split in two halves, `split`), and the corners
+    /// at their intersections. Not found: reason set.
+    Outline refine(const std::vector<cv::Point2d>& q, bool split) const;
+    /// Label: the order of the refined corners (distorted pixels, clockwise from the image's top-left) that
+    /// puts them in the pad's order TL TR BR BL: a quadrant pad's by its quadrant colours (with the checks of
+    /// their uniformity and match), a plain one's by the image. Not labelled: reason set.
+    Labelling label(const std::vector<cv::Point2d>& cpx, const PadModel& pad) const;
+    /// Inner points: a quadrant pad's two lines between the quadrants, their crossing (the centre) and where
+    /// they meet the sides (the edge midpoints), appended to obs (points, PadPoint ids, 1-sigmas). ocn: the
+    /// corners in pad order, osides: the whole sides between them (undistorted).
+    void inner_points(PadObservation& obs, const std::array<cv::Point2d, 4>& ocn, const std::array<Line, 4>& osides,
+                      const PadModel& pad) const;
+    /// One outline (full-image pixels): refined, checked (convex, straight sides, inside the image), labelled,
+    /// checked against the pad's aspect, its corners and (opt.inner_points) inner points measured. obs: the
+    /// observation to fill (bbox, roi, method set); found or a reason.
+    PadObservation observe(std::vector<cv::Point2d> q, const PadModel& pad, PadObservation obs) const;
+};
+
+/// A labelled outline must also be an image of the pad through this camera: one side on a ground edge
+/// or a quadrant line still passes the colour checks but fits no pose (the pose stage's own test).
+/// With the inner points (6 or more) a plane homography is the cheaper test (the pose stage solves
+/// the pose again anyway); four points always fit a homography, so they get the pose's own test.
+bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad);
+
+}  // namespace detail
+}  // namespace padpose
