@@ -12,7 +12,8 @@ a message its dialect does not know (TARGET_RELATIVE, of the development dialect
 --t0: the Unix time of trajectory time 0 (frame 0's capture time), or ``auto``: the peer's first answered
   TIMESYNC + 1.5 s (written as a line ``{"event": "t0", "t0": T}``), so that however long a loaded machine takes
   to start the peer and the link, the peer streams and the link is in sync before frame 0 (until then the
-  trajectory time is negative).
+  trajectory time is negative); or ``@PATH``: the time written in the file PATH once it appears (acknowledged
+  by the same line), for a test that must know it before it starts the link.
 --bad-attitude A,B[,KIND]: between trajectory times A and B the ATTITUDE stream carries NaN roll and pitch
   (KIND nan, the default), an infinite roll (inf), a yaw of 1e30 with roll and pitch fine (huge).
 --faults: all along, garbage datagrams (random bytes) and ATTITUDE packets with a broken CRC between the
@@ -97,7 +98,8 @@ def main(argv=None) -> int:
     ap.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
     a = ap.parse_args(argv)
     auto_t0 = a.t0 == "auto"
-    a.t0 = time.time() + 3600.0 if auto_t0 else float(a.t0)
+    t0_file = a.t0[1:] if a.t0.startswith("@") else None
+    a.t0 = time.time() + 3600.0 if auto_t0 or t0_file else float(a.t0)
     from pymavlink import mavutil
 
     mav = mavutil.mavlink
@@ -159,6 +161,12 @@ def main(argv=None) -> int:
     synced = False
     end = time.time() + a.duration
     while time.time() < end:
+        if t0_file and os.path.exists(t0_file):
+            text = open(t0_file, encoding="utf-8").read().strip()
+            if text:
+                a.t0 = float(text)
+                t0_file = None
+                note(event="t0", t0=a.t0)
         now = time.time()
         boot_ms = int((now - boot0) * 1000)
         mode = mode_at(now - a.t0)

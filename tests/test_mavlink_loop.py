@@ -306,12 +306,12 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
         frames = frames + [(img, truth, tr)]
     kill = 1.0
     port = free_port(socket.SOCK_STREAM)
-    t0 = time.time() + 2.0
-    truth_file = write_frames(tmp_path / "frames", frames, t0)
+    write_frames(tmp_path / "frames", frames, 0.0)  # stamped once the peer has chosen time 0 (see fly)
     out1, out2 = tmp_path / "peer1.jsonl", tmp_path / "peer2.jsonl"
-    peer = start_peer(f"tcpin:127.0.0.1:{port}", t0, out1)
-    time.sleep(0.5)
+    peer = start_peer(f"tcpin:127.0.0.1:{port}", "auto", out1)
+    assert wait_peer_up(out1), "the peer process never started"
     link = MavLink(f"tcp:127.0.0.1:{port}", "ardupilot", link_timeout_s=0.4)
+    t0 = None
     import threading
 
     def chaos():
@@ -325,6 +325,9 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     holder = {}
     try:
         assert wait_link(link)
+        t0 = wait_peer_t0(out1)
+        assert t0 is not None, "the peer answered TIMESYNC but never chose time 0"
+        truth_file = restamp_frames(tmp_path / "frames", t0)
         while time.time() < t0 + 0.15:
             time.sleep(0.01)
         th = threading.Thread(target=chaos)
@@ -433,12 +436,14 @@ def test_through_mavproxy(tmp_path, descent):
     link = None
     try:
         assert proxy_forwards(p_master, p_out, timeout=60.0), "MAVProxy never forwarded a HEARTBEAT"
-        t0 = time.time() + 2.0
-        truth_file = write_frames(tmp_path / "frames", frames, t0)
+        write_frames(tmp_path / "frames", frames, 0.0)  # stamped once the peer has chosen time 0 (see fly)
         peer_out = tmp_path / "peer.jsonl"
-        peer = start_peer(f"udpout:127.0.0.1:{p_master}", t0, peer_out)
+        peer = start_peer(f"udpout:127.0.0.1:{p_master}", "auto", peer_out)
         link = MavLink(f"udpin:127.0.0.1:{p_out}", "ardupilot", link_timeout_s=2.0)
-        assert wait_link(link, timeout=12.0), "no autopilot traffic through MAVProxy"
+        assert wait_link(link, timeout=30.0), "no autopilot traffic through MAVProxy"
+        t0 = wait_peer_t0(peer_out)
+        assert t0 is not None, "the peer answered TIMESYNC but never chose time 0"
+        truth_file = restamp_frames(tmp_path / "frames", t0)
         while time.time() < t0 + 0.15:
             time.sleep(0.01)
         loop, log = make_loop(tmp_path, cam, pad, link, "ardupilot", truth_file, t0, tmp_path / "log")
@@ -604,9 +609,15 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     cam_file = tmp_path / "cam.yaml"
     padpose.save_camera(cam, str(cam_file))
     port = free_port()
-    t0 = time.time() + 3.5  # frame 0's capture time: the link has 3.5 s to come up
     peer_out = tmp_path / "peer.jsonl"
-    peer = start_peer(f"udpin:127.0.0.1:{port}", t0, peer_out)
+    # frame 0's capture time, chosen once the peer runs (a loaded machine takes seconds to start it), then
+    # handed to it: the link has 3.5 s from then to come up
+    t0_file = tmp_path / "t0.txt"
+    peer = start_peer(f"udpin:127.0.0.1:{port}", f"@{t0_file}", peer_out)
+    assert wait_peer_up(peer_out), "the peer process never started"
+    t0 = time.time() + 3.5
+    t0_file.write_text(repr(t0))
+    assert wait_peer_t0(peer_out) == t0
     argv = ["run", "--source", str(folder), "--fps", str(FPS_FAST), "--start-time", repr(t0), "--camera", str(cam_file),
             "--pad", "paper", "--mavlink", f"udpout:127.0.0.1:{port}", "--autopilot", "ardupilot",
             "--log", str(tmp_path / "logs"), "--save-frames", "png", "--quiet", "--json"]
