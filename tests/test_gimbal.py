@@ -241,6 +241,7 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
         deadline = time.time() + 30.0
         bad_sent = 0
         t_done = None
+        t_good = []  # when each good sample was sent (the link's rate is measured against what this loop sent)
         while time.time() < deadline:
             m = peer.recv_match(blocking=True, timeout=0.02)
             if m is not None and m.get_type() == "COMMAND_LONG":
@@ -253,6 +254,7 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
             peer.mav.attitude_send(boot_ms, 0.01, 0.02, 0.3, 0, 0, 0)
             peer.mav.gimbal_device_attitude_status_send(0, 0, boot_ms, 44, q_true, float("nan"), float("nan"),
                                                         float("nan"), 0)
+            t_good.append(time.monotonic())
             up = link.connected and {285, 30} <= asked
             if up and bad_sent < 5:
                 # broken ones: a zero-norm and a NaN quaternion, and another component's with other angles
@@ -276,7 +278,14 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
         assert got is not None and not got[1]
         assert G.angle_between(G.quat_to_matrix(got[0]), G.quat_to_matrix(q_true)) < 1e-3
         assert link.counts["bad_gimbal"] == 2 * bad_sent
-        assert link.streams.summary()["rates_hz"]["GIMBAL_DEVICE_ATTITUDE_STATUS"] > 20
+        # the rate the link measures over its window is the rate this loop sent at (a loaded machine slows it):
+        # within 3 Hz or 25 %
+        from padpose.streams import WINDOW_S
+
+        now = time.monotonic()
+        rate = link.streams.summary()["rates_hz"]["GIMBAL_DEVICE_ATTITUDE_STATUS"]
+        sent_hz = sum(1 for t in t_good if t > now - WINDOW_S) / WINDOW_S
+        assert sent_hz > 0 and abs(rate - sent_hz) <= max(3.0, 0.25 * sent_hz), (rate, sent_hz)
     finally:
         link.close()
         peer.close()

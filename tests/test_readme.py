@@ -153,5 +153,5 @@ def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
     found = sum(r["found"] for r in frames)
     assert run_summary["frames"] == len(frames)
     # most found frames are sent (not the track's first, nor a few the filter takes for jumps) and all arrive
-    assert got["received"] == run_summary["sent"] >= 0.8 * found, (got, run_summary)
+    assert got["received"] == run_summary["sent"] >= 0.8 * found, (got, run_summary["reasons"], run_summary)
     assert got["err_max_pct"] < 3.0 and got["err_median_pct"] < 1.0, got
