@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 import padpose as pp
+from padcases import assert_pad_files_refused
 from padpose.pipeline import estimate_frame
 
 
@@ -64,15 +65,11 @@ def test_pose_needs_four_finite_points(camera, pad):
 
 def test_pad_file_errors(tmp_path):
     f = tmp_path / "pad.yaml"
-    f.write_text("width_m: 1.0\n")
-    with pytest.raises(ValueError, match="height_m"):
-        pp.load_pad(str(f))
-    f.write_text("width_m: -1\nheight_m: 1\n")
-    with pytest.raises(ValueError, match="positive"):
-        pp.load_pad(str(f))
-    f.write_text("width_m: 1\nheight_m: 1\nquadrants: [red, blue]\n")
-    with pytest.raises(ValueError, match="four"):
-        pp.load_pad(str(f))
+    assert_pad_files_refused(f, {
+        "width_m: 1.0\n": "height_m",
+        "width_m: -1\nheight_m: 1\n": "positive",
+        "width_m: 1\nheight_m: 1\nquadrants: [red, blue]\n": "four",
+    })
     f.write_text("width_m: 0.8\nheight_m: 0.6\nquadrants: [red, blue, white, black]\n")
     p = pp.load_pad(str(f))
     assert (p.width_m, p.height_m) == (0.8, 0.6)

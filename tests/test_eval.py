@@ -20,12 +20,15 @@ def camera():
     return _core.camera_preset("rpi_v2_640x480")
 
 
-@pytest.fixture(scope="module")
-def full_by_method(camera):
+def _by_method(cases, camera):
     # Procedural grounds only, so the numbers do not depend on whether ../shared/data is present. Each
     # frame is rendered once and scored by both methods (same box).
-    return R.run_cases_methods(R.full_suite(24, seed=301, camera=camera), camera, R.Grounds(photos=False),
-                               ("lines", "sharp"))
+    return R.run_cases_methods(cases, camera, R.Grounds(photos=False), ("lines", "sharp"))
+
+
+@pytest.fixture(scope="module")
+def full_by_method(camera):
+    return _by_method(R.full_suite(24, seed=301, camera=camera), camera)
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +38,7 @@ def full_results(full_by_method):
 
 @pytest.fixture(scope="module")
 def quarter_by_method(camera):
-    return R.run_cases_methods(R.quarter_suite(16, seed=302, camera=camera), camera, R.Grounds(photos=False),
-                               ("lines", "sharp"))
+    return _by_method(R.quarter_suite(16, seed=302, camera=camera), camera)
 
 
 @pytest.fixture(scope="module")

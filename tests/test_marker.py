@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import padpose
+from padcases import assert_pad_files_refused, views
 from padpose import _core
 from padpose.pipeline import Pipeline
 from padpose.sim.plane import PlaneCamera, PlaneScene
@@ -38,24 +39,13 @@ def test_marker_pad_files(tmp_path):
         "kind: marker\nsize_m: 0.2\n": "unknown kind",
         "kind: aruco\ndictionary: DICT_4X4_50\nid: 1\nsize_m: 0.2\nquadrants: [red, blue, white, black]\n": "quadrants",
     }
-    for text, why in bad.items():
-        f.write_text(text)
-        with pytest.raises(ValueError, match=why):
-            _core.load_pad(str(f))
+    assert_pad_files_refused(f, bad)
     if _core.have_apriltag():
         f.write_text("kind: apriltag\nfamily: tag36h11\nid: 586\nsize_m: 0.1\n")
         assert _core.load_pad(str(f)).marker_id == 586
         f.write_text("kind: apriltag\nfamily: tag36h11\nid: 587\nsize_m: 0.1\n")
         with pytest.raises(ValueError, match="0 to 586"):
             _core.load_pad(str(f))
-
-
-def _views(seed, n, h_lo, h_hi):
-    rng = np.random.default_rng(seed)
-    for _ in range(n):
-        h = rng.uniform(h_lo, h_hi)
-        yield h, pose_from_attitude(h, rng.uniform(-0.25, 0.25) * h, rng.uniform(-0.2, 0.2) * h, rng.uniform(-3.1, 3.1),
-                                    rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2))
 
 
 @pytest.mark.parametrize("kind", ["aruco", pytest.param("apriltag", marks=needs_apriltag)])
@@ -67,7 +57,7 @@ def test_rendered_marker_corners_and_height(kind, camera):
     pc = PlaneCamera(camera, PlaneScene(pad, seed=3))
     pipe = Pipeline(camera, pad)
     errs, dh, found, n = [], [], 0, 0
-    for k, (h, (R, C)) in enumerate(_views(101 if kind == "aruco" else 102, 20, 0.5, 3.0)):
+    for k, (h, (R, C)) in enumerate(views(101 if kind == "aruco" else 102, 20, 0.5, 3.0, 0.25)):
         img, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
         if not truth["visible"]:
             continue

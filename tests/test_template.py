@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from padcases import assert_pad_files_refused, views
 from padpose import _core
 from padpose.pipeline import Pipeline
 from padpose.sim.helipad import h_pad, h_pad_image
@@ -29,22 +30,11 @@ def test_template_pad_files(tmp_path):
         "kind: template\nimage: h.png\nwidth_m: 0.4\n": "required",
         "image: h.png\nwidth_m: 0.4\nheight_m: 0.4\n": "image is only for kind template",
     }
-    for text, why in bad.items():
-        f.write_text(text)
-        with pytest.raises(ValueError, match=why):
-            _core.load_pad(str(f))
+    assert_pad_files_refused(f, bad)
     (tmp_path / "junk.png").write_bytes(b"not an image")
     f.write_text("kind: template\nimage: junk.png\nwidth_m: 0.4\nheight_m: 0.4\n")
     with pytest.raises(ValueError, match="cannot be read"):
         _core.load_pad(str(f))
-
-
-def _views(seed, n, h_lo, h_hi):
-    rng = np.random.default_rng(seed)
-    for _ in range(n):
-        h = rng.uniform(h_lo, h_hi)
-        yield pose_from_attitude(h, rng.uniform(-0.3, 0.3) * h, rng.uniform(-0.2, 0.2) * h, rng.uniform(-3.1, 3.1),
-                                 rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2))
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +53,7 @@ def test_rendered_h_pad_points_and_height(scene, camera):
     pc = PlaneCamera(camera, sc)
     pipe = Pipeline(camera, pad)
     errs, dh, tracked_errs, n, found = [], [], [], 0, 0
-    for k, (R, C) in enumerate(_views(301, 20, 0.8, 5.0)):
+    for k, (_, (R, C)) in enumerate(views(301, 20, 0.8, 5.0, 0.3)):
         img, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
         if not truth["visible"]:
             continue
@@ -134,7 +124,7 @@ def test_motion_blurred_frames_are_found(scene, camera):
     sharp_only.motion_blur_px = []
     errs = {"blurred": [], "sharp": []}
     found, n = 0, 0
-    for k, (R, C) in enumerate(_views(405, 10, 1.0, 3.0)):
+    for k, (_, (R, C)) in enumerate(views(405, 10, 1.0, 3.0, 0.3)):
         sensor = SensorModel(motion_blur_px=float(rng.uniform(14, 20)), motion_angle_deg=float(rng.uniform(0, 180)))
         img, truth = pc.capture(R, C, seed=k, sensor=sensor)
         if not truth["visible"]:
