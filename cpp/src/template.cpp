@@ -35,15 +35,21 @@ void quad_system(const Quad& q, Mat8& A, Vec8& b) {
     }
 }
 
-/// h (8, h33 = 1) mapping (Xn, Yn) to the quad's corners; false when degenerate.
-bool homography_from_quad(const Quad& q, Vec8& h) {
+/// Solves quad_system's A h = b: lu holds A's factors, h the solution; false (h untouched) when A is singular.
+bool solve_quad_system(const Quad& q, Eigen::FullPivLU<Mat8>& lu, Vec8& h) {
     Mat8 A;
     Vec8 b;
     quad_system(q, A, b);
-    Eigen::FullPivLU<Mat8> lu(A);
+    lu.compute(A);
     if (!lu.isInvertible()) return false;
     h = lu.solve(b);
-    return h.allFinite();
+    return true;
+}
+
+/// h (8, h33 = 1) mapping (Xn, Yn) to the quad's corners; false when degenerate.
+bool homography_from_quad(const Quad& q, Vec8& h) {
+    Eigen::FullPivLU<Mat8> lu;
+    return solve_quad_system(q, lu, h) && h.allFinite();
 }
 
 inline bool warp(const Vec8& h, double X, double Y, double& u, double& v, double& D) {
@@ -58,12 +64,9 @@ inline bool warp(const Vec8& h, double X, double Y, double& u, double& v, double
 /// A's row as -u (X, Y) in h's last two terms and b as u, so dh/du_k = A^-1 e_2k D_k, dh/dv_k = A^-1 e_2k+1 D_k,
 /// with D_k = h7 X_k + h8 Y_k + 1 the corner's projective depth.
 bool homography_jacobian(const Quad& q, Mat8& Dh) {
-    Mat8 A;
-    Vec8 b;
-    quad_system(q, A, b);
-    Eigen::FullPivLU<Mat8> lu(A);
-    if (!lu.isInvertible()) return false;
-    const Vec8 h = lu.solve(b);
+    Eigen::FullPivLU<Mat8> lu;
+    Vec8 h;
+    if (!solve_quad_system(q, lu, h)) return false;
     Dh = lu.inverse();
     for (int k = 0; k < 4; ++k) {
         const double D = h(6) * kSquare[k][0] + h(7) * kSquare[k][1] + 1.0;
@@ -739,6 +742,25 @@ PadObservation detect_template(const cv::Mat& img, const Box& box, const Camera&
     return match_template(img, box, cam, pad, opt, prior_corners).obs;
 }
 
+namespace {
+/// rectify_quad's checks on the corners and the output size (std::invalid_argument with the reason).
+void check_rectify_corners(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px) {
+    if (corners.size() != 4) throw std::invalid_argument("rectify_quad: needs the pad's 4 corners (TL TR BR BL)");
+    for (const auto& p : corners)
+        if (!(std::isfinite(p.x) && std::isfinite(p.y) && p.x >= -0.5 && p.y >= -0.5 && p.x <= photo.cols - 0.5 &&
+              p.y <= photo.rows - 0.5))
+            throw std::invalid_argument("rectify_quad: every corner must lie inside the " + std::to_string(photo.cols) + "x" +
+                                        std::to_string(photo.rows) + " photo");
+    Quad q;
+    for (int k = 0; k < 4; ++k) q[k] = corners[k];
+    if (!quad_ok(q, 4.0))
+        throw std::invalid_argument("rectify_quad: the corners must go TL, TR, BR, BL around a convex quadrilateral with sides of "
+                                    "at least 4 px (clockwise in the photo)");
+    if (width_px < 16 || height_px < 16 || width_px > 8192 || height_px > 8192)
+        throw std::invalid_argument("rectify_quad: the output must be 16 to 8192 px a side");
+}
+}  // namespace
+
 cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px,
                      const Camera& cam) {
     check_image(photo, "photo");
@@ -746,19 +768,8 @@ cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corne
     if (photo.cols != cam.width || photo.rows != cam.height)
         throw std::invalid_argument("rectify_quad: the photo is " + std::to_string(photo.cols) + "x" + std::to_string(photo.rows) +
                                     " but the camera is calibrated for " + std::to_string(cam.width) + "x" + std::to_string(cam.height));
-    if (corners.size() != 4) throw std::invalid_argument("rectify_quad: needs the pad's 4 corners (TL TR BR BL)");
-    for (const auto& p : corners)
-        if (!(std::isfinite(p.x) && std::isfinite(p.y) && p.x >= -0.5 && p.y >= -0.5 && p.x <= photo.cols - 0.5 &&
-              p.y <= photo.rows - 0.5))
-            throw std::invalid_argument("rectify_quad: every corner must lie inside the " + std::to_string(photo.cols) + "x" +
-                                        std::to_string(photo.rows) + " photo");
-    Quad q, qn;
-    for (int k = 0; k < 4; ++k) q[k] = corners[k];
-    if (!quad_ok(q, 4.0))
-        throw std::invalid_argument("rectify_quad: the corners must go TL, TR, BR, BL around a convex quadrilateral with sides of "
-                                    "at least 4 px (clockwise in the photo)");
-    if (width_px < 16 || height_px < 16 || width_px > 8192 || height_px > 8192)
-        throw std::invalid_argument("rectify_quad: the output must be 16 to 8192 px a side");
+    check_rectify_corners(photo, corners, width_px, height_px);
+    Quad qn;
     // The plane's homography holds in undistorted coordinates: output pixel -> (Xn, Yn) -> normalised -> distorted px.
     for (int k = 0; k < 4; ++k) {
         const cv::Point2d x = cam.undistort(corners[k]);
@@ -792,19 +803,7 @@ cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corne
 
 cv::Mat rectify_quad(const cv::Mat& photo, const std::vector<cv::Point2d>& corners, int width_px, int height_px) {
     check_image(photo, "photo");
-    if (corners.size() != 4) throw std::invalid_argument("rectify_quad: needs the pad's 4 corners (TL TR BR BL)");
-    for (const auto& p : corners)
-        if (!(std::isfinite(p.x) && std::isfinite(p.y) && p.x >= -0.5 && p.y >= -0.5 && p.x <= photo.cols - 0.5 &&
-              p.y <= photo.rows - 0.5))
-            throw std::invalid_argument("rectify_quad: every corner must lie inside the " + std::to_string(photo.cols) + "x" +
-                                        std::to_string(photo.rows) + " photo");
-    Quad q;
-    for (int k = 0; k < 4; ++k) q[k] = corners[k];
-    if (!quad_ok(q, 4.0))
-        throw std::invalid_argument("rectify_quad: the corners must go TL, TR, BR, BL around a convex quadrilateral with sides of "
-                                    "at least 4 px (clockwise in the photo)");
-    if (width_px < 16 || height_px < 16 || width_px > 8192 || height_px > 8192)
-        throw std::invalid_argument("rectify_quad: the output must be 16 to 8192 px a side");
+    check_rectify_corners(photo, corners, width_px, height_px);
     // Output pixel (j, i) covers [j - 0.5, j + 0.5]: the pad's corners are the output's outer pixel edges.
     const std::vector<cv::Point2f> dst{{-0.5f, -0.5f}, {width_px - 0.5f, -0.5f}, {width_px - 0.5f, height_px - 0.5f},
                                        {-0.5f, height_px - 0.5f}};

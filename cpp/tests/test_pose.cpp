@@ -23,9 +23,7 @@ std::vector<cv::Point2d> project_all(const Camera& cam, const std::vector<cv::Po
 TEST_CASE("pose/convention_straight_above") {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");
-    cv::Matx33d R;
-    cv::Vec3d t;
-    testutil::pose_above(10.0, 0, 0, 0, 0, 0, R, t);
+    const auto [R, t] = testutil::pose_above(10.0, 0, 0, 0, 0, 0);
     const auto px = project_all(cam, pad.points(), R, t, 0.0);
     const PoseEstimate pe = estimate_pose(px, pad.points(), cam);
     REQUIRE(pe.ok);
@@ -85,9 +83,7 @@ TEST_CASE("pose/noisy_points_with_attitude_beat_without") {
 TEST_CASE("pose/covariance_matches_scatter") {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");
-    cv::Matx33d R;
-    cv::Vec3d t;
-    testutil::pose_above(15.0, 0.3, 0.2, 0.7, 0.05, 0.05, R, t);
+    const auto [R, t] = testutil::pose_above(15.0, 0.3, 0.2, 0.7, 0.05, 0.05);
     const cv::Vec3d C = -(R.t() * t);
     double sz2 = 0, pred = 0;
     const int n = 200;

@@ -21,6 +21,13 @@ void tripod_pose(double alpha, double beta, double gamma, const cv::Vec3d& T_mm,
     t = T_mm * 1e-3;
 }
 
+/// The slides' tripod snapshot: alpha 10, beta -5, gamma -90 deg, T = (-50, 100, 1100) mm.
+testutil::CamPose tripod_snapshot() {
+    testutil::CamPose p;
+    tripod_pose(10, -5, -90, {-50, 100, 1100}, p.R, p.t);
+    return p;
+}
+
 cv::Point2d project(const Camera& cam, const cv::Matx33d& R, const cv::Vec3d& t, const cv::Point3d& X) {
     return cam.project(R * cv::Vec3d(X.x, X.y, X.z) + t);
 }
@@ -100,9 +107,7 @@ TEST_CASE("sharp/linear_pose_six_points") {
     // The six points the quadrant pad's white and black segments give, exact and with 0.3 px noise.
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper_quarter");
-    cv::Matx33d R;
-    cv::Vec3d t;
-    tripod_pose(10, -5, -90, {-50, 100, 1100}, R, t);
+    const auto [R, t] = tripod_snapshot();
     const std::vector<int> ids{kBR, kBL, kCentre, kMidRight, kMidBottom, kMidLeft};
     std::vector<cv::Point3d> X;
     std::vector<cv::Point2d> xn;
@@ -151,9 +156,7 @@ TEST_CASE("sharp/tripod_case") {
     // 1.6 deg and 5.6 / 3.7 / 79.9 mm; we require under 1 deg and under 1 % of the range.
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper_quarter");
-    cv::Matx33d R;
-    cv::Vec3d t;
-    tripod_pose(10, -5, -90, {-50, 100, 1100}, R, t);
+    const auto [R, t] = tripod_snapshot();
     const cv::Mat img = testutil::render_pad(cam, pad, R, t, 3);
     const PadObservation o = detect_corners_sharp(img, box_of(cam, pad, R, t), cam, pad);
     REQUIRE(o.found);

@@ -63,4 +63,17 @@ inline void pose_above(double h, double x, double y, double yaw, double pitch, d
     t_cam_pad = -(R_cam_pad * cv::Vec3d(x, y, h));
 }
 
+/// A camera's pose on the pad: R_cam_pad, t_cam_pad.
+struct CamPose {
+    cv::Matx33d R;
+    cv::Vec3d t;
+};
+
+/// pose_above's pose, returned.
+inline CamPose pose_above(double h, double x, double y, double yaw, double pitch, double roll) {
+    CamPose p;
+    pose_above(h, x, y, yaw, pitch, roll, p.R, p.t);
+    return p;
+}
+
 }  // namespace testutil
