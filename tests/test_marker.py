@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import padpose
-from padcases import assert_pad_files_refused, views
+from padcases import assert_pad_files_refused, processed_renders, views
 from padpose import _core
 from padpose.pipeline import Pipeline
 from padpose.sim.plane import PlaneCamera, PlaneScene
@@ -57,12 +57,8 @@ def test_rendered_marker_corners_and_height(kind, camera):
     pc = PlaneCamera(camera, PlaneScene(pad, seed=3))
     pipe = Pipeline(camera, pad)
     errs, dh, found, n = [], [], 0, 0
-    for k, (h, (R, C)) in enumerate(views(101 if kind == "aruco" else 102, 20, 0.5, 3.0, 0.25)):
-        img, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
-        if not truth["visible"]:
-            continue
+    for _, truth, C, res in processed_renders(pc, pipe, views(101 if kind == "aruco" else 102, 20, 0.5, 3.0, 0.25)):
         n += 1
-        res = pipe.process(img, box=truth["bbox"])
         if not res.found:
             continue
         found += 1

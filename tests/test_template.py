@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from padcases import assert_pad_files_refused, views
+from padcases import assert_pad_files_refused, processed_renders, views
 from padpose import _core
 from padpose.pipeline import Pipeline
 from padpose.sim.helipad import h_pad, h_pad_image
@@ -53,12 +53,8 @@ def test_rendered_h_pad_points_and_height(scene, camera):
     pc = PlaneCamera(camera, sc)
     pipe = Pipeline(camera, pad)
     errs, dh, tracked_errs, n, found = [], [], [], 0, 0
-    for k, (_, (R, C)) in enumerate(views(301, 20, 0.8, 5.0, 0.3)):
-        img, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
-        if not truth["visible"]:
-            continue
+    for img, truth, C, res in processed_renders(pc, pipe, views(301, 20, 0.8, 5.0, 0.3)):
         n += 1
-        res = pipe.process(img, box=truth["bbox"])
         if not res.found:
             continue
         found += 1
@@ -124,7 +120,7 @@ def test_motion_blurred_frames_are_found(scene, camera):
     sharp_only.motion_blur_px = []
     errs = {"blurred": [], "sharp": []}
     found, n = 0, 0
-    for k, (_, (R, C)) in enumerate(views(405, 10, 1.0, 3.0, 0.3)):
+    for k, (R, C) in enumerate(views(405, 10, 1.0, 3.0, 0.3)):
         sensor = SensorModel(motion_blur_px=float(rng.uniform(14, 20)), motion_angle_deg=float(rng.uniform(0, 180)))
         img, truth = pc.capture(R, C, seed=k, sensor=sensor)
         if not truth["visible"]:
