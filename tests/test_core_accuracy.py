@@ -35,16 +35,20 @@ SS = 3  # supersamples per pixel side
 BOXES = {"truth": 0.0, "jitter": 0.05}  # box_jitter of each scoring
 
 
+def _by_box(cases):
+    """Each case rendered once and scored with each of BOXES' boxes: {box name: [result per case]}."""
+    res = [run_case_boxes(c, tuple(BOXES.values()), supersample=SS) for c in cases]
+    return {name: [r[k] for r in res] for k, name in enumerate(BOXES)}
+
+
 @pytest.fixture(scope="module")
 def full_by_box():
-    res = [run_case_boxes(c, tuple(BOXES.values()), supersample=SS) for c in full_suite(40, seed=101)]
-    return {name: [r[k] for r in res] for k, name in enumerate(BOXES)}
+    return _by_box(full_suite(40, seed=101))
 
 
 @pytest.fixture(scope="module")
 def quarter_by_box():
-    res = [run_case_boxes(c, tuple(BOXES.values()), supersample=SS) for c in quarter_suite(24, seed=102)]
-    return {name: [r[k] for r in res] for k, name in enumerate(BOXES)}
+    return _by_box(quarter_suite(24, seed=102))
 
 
 @pytest.fixture(scope="module")
