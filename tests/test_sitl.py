@@ -382,6 +382,9 @@ def test_closed_loop_landing_on_a_moving_deck(tmp_path):
     print({k: v for k, v in r["vision"].items() if k != "target_error"})
     assert r["failed"] is None
     assert r["on_deck"] is True
-    assert r["touchdown"]["error_m"] <= 0.3
+    # The 10-run campaign (README): 0.046 m median, 0.078 m at most; the last target at 0.2-0.3 m of camera height
+    # (the inner lines and the range once the pad overfills the view).
+    assert r["touchdown"]["error_m"] <= 0.15
+    assert r["vision"]["last_target_height_m"] <= 0.5
     assert "PrecLand: Init Complete" in r["precland_status"]
     assert r["vision"]["sent"] > 100 and r["vision"]["target_error_m"]["median"] < 0.1
