@@ -197,3 +197,16 @@ def test_a_camera_file_opencv_cannot_parse_is_one_line(tmp_path):
         with pytest.raises(ValueError) as e:
             pp.load_camera(str(f))
         assert "\n" not in str(e.value) and str(f) in str(e.value)
+
+
+@pytest.mark.parametrize("text, match", [
+    (b"%YAML:1.0\ncamera_matrix: !!opencv-matrix\n   rows:\x00\x00\x00 3\n   cols: 3\n   dt: d\n   data: [1]\n", "not text"),
+    (b"%YAML:1.0\ncamera_matrix: !!opencv-matrix\n   rows: 99999999\n   cols: 3\n   dt: d\n   data: [1]\n", "a matrix of rows"),
+])
+def test_camera_file_that_would_make_the_parser_allocate_gigabytes(tmp_path, text, match):
+    """Found by the fuzz target (make sanitize): a NUL inside 'rows:' made OpenCV's parser ask for 48 GB. The
+    loader refuses such a file before the parser reads it."""
+    f = tmp_path / "cam.yaml"
+    f.write_bytes(text)
+    with pytest.raises(ValueError, match=match):
+        pp.load_camera(str(f))

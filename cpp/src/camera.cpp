@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <iterator>
+#include <regex>
 #include <stdexcept>
 #include <utility>
 
@@ -122,7 +125,38 @@ Camera Camera::scaled(double s) const {
 
 cv::Matx33d Camera::K() const { return {fx, 0, cx, 0, fy, cy, 0, 0, 1}; }
 
+namespace {
+/// A camera file is a small text file: refused before OpenCV's parser sees it when it holds a control byte (a
+/// NUL inside "rows:" made the parser allocate 48 GB) or a matrix larger than any camera file has.
+void check_camera_text(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) return;  // the parser says why it cannot be opened
+    std::string text;
+    try {
+        text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    } catch (const std::exception&) {
+        return;  // a directory or an unreadable file: the parser says it cannot be opened
+    }
+    constexpr size_t kMaxBytes = 1 << 20;
+    if (text.size() > kMaxBytes) throw std::invalid_argument("camera file '" + path + "': larger than 1 MB, not a camera file");
+    for (size_t i = 0; i < text.size(); ++i) {
+        const auto c = static_cast<unsigned char>(text[i]);
+        if (c < 0x20 && c != '\t' && c != '\n' && c != '\r')
+            throw std::invalid_argument("camera file '" + path + "': not text (byte " + std::to_string(c) + " at offset " +
+                                        std::to_string(i) + ")");
+    }
+    static const std::regex dim(R"((rows|cols)\s*(:|>)\s*"?\s*(\d+))");
+    for (std::sregex_iterator it(text.begin(), text.end(), dim), end; it != end; ++it) {
+        const std::string digits = (*it)[3].str();
+        if (digits.size() > 3 || std::stoi(digits) > 64)
+            throw std::invalid_argument("camera file '" + path + "': a matrix of " + (*it)[1].str() + " " + digits +
+                                        " (a camera matrix is 3 x 3, distortion at most 14 values)");
+    }
+}
+}  // namespace
+
 Camera load_camera(const std::string& path) {
+    check_camera_text(path);
     cv::FileStorage fs;
     try {
         if (!fs.open(path, cv::FileStorage::READ))
