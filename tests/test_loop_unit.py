@@ -148,11 +148,31 @@ def test_px4_gets_the_absolute_target_in_local_ned():
         assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - PAD_NED) < 0.05
 
 
-def test_a_frame_processed_too_late_sends_nothing():
+def test_a_frame_that_reaches_the_loop_too_late_is_not_estimated():
     loop, link, clock, pipe = make()
+    calls = []
+    process = pipe.process
+    pipe.process = lambda *a, **k: calls.append(1) or process(*a, **k)
     recs = fly(loop, link, clock, pipe, 10, latency=0.6)  # max_age_s 0.5
+    assert not link.sent and not calls
+    assert all(r["gates"] == ["too old: 0.60 s since capture > 0.5 s before it was estimated (the loop is behind "
+                              "the camera)"] for r in recs)
+
+
+def test_a_frame_whose_estimate_takes_it_past_the_age_limit_sends_nothing():
+    loop, link, clock, pipe = make()
+    process = pipe.process
+
+    def slow(*a, **k):  # the estimate takes 0.55 s of the loop's clock
+        clock.t += 0.55
+        return process(*a, **k)
+
+    pipe.process = slow
+    recs = fly(loop, link, clock, pipe, 10, latency=0.0)
     assert not link.sent
-    assert all("too old" in r["gates"][0] for r in recs[2:])
+    assert all(r["pose"] for r in recs)
+    assert all(r["gates"][0].startswith("too old: 0.55 s since capture > 0.5 s (the loop") for r in recs[1:]), \
+        [r["gates"] for r in recs]
 
 
 def test_missing_or_bad_attitude_sends_nothing():
@@ -270,3 +290,28 @@ def test_several_pads_the_loop_lands_on_the_first_confirmed_and_never_switches()
     assert recs[1]["landing_on"] == "paper" and all(r["pad"] == "paper" for r in recs)
     assert all(r["sent"] for r in recs[1:10])
     assert not any(r["sent"] for r in recs[10:])  # pad a is found there, and never used
+
+
+def test_a_frame_the_source_dropped_is_logged_with_its_lateness(tmp_path):
+    from padpose.flightlog import FlightLog, read_records
+
+    class Dropping:  # a source that dropped frame 1 (its reader was behind) before delivering frame 2
+        on_dropped = None
+
+        def __iter__(self):
+            self.on_dropped(1, "f1.png", 0.05, 0.07)
+            yield Frame(np.zeros((48, 64, 3), np.uint8), 0.1, 2, "f2.png")
+
+    cam = padpose.camera_preset("rpi_v2_640x480")
+    log = FlightLog(tmp_path / "log", meta={"test": True})
+    clock = Clock()
+    clock.t = 0.12
+    loop = FlightLoop(config_mod.validate({"print_every": 0}), Dropping(), cam, padpose.pad_preset("paper"),
+                      link=SimLink(boot_offset_s=BOOT), log=log, pipeline=ExactPipeline(cam, padpose.pad_preset("paper")),
+                      clock=clock)
+    stats = loop.run()
+    log.close()
+    recs = read_records(tmp_path / "log")
+    assert stats.dropped == 1 and stats.frames == 2 and [r["index"] for r in recs] == [1, 2]
+    assert recs[0]["gates"] == ["dropped: 0.07 s late (the loop was behind the camera; a newer frame was due)"]
+    assert recs[0]["t_capture"] == 0.05 and not recs[0]["sent"]

@@ -160,14 +160,14 @@ def peer_gaps(path):
 
 
 def unsent_by_load(recs, gaps):
-    """The frames not sent because the machine was loaded: "too old" (the loop fell behind the camera: the
-    lateness is measured and logged), and "no attitude at capture time" for a frame captured while the peer
+    """The frames not sent because the machine was loaded: "too old" and "dropped" (the loop fell behind the
+    camera: the lateness is measured and logged), and "no attitude at capture time" for a frame captured while the peer
     (which plays the autopilot in real time on the same machine) itself sent no ATTITUDE for more than the
     0.1 s hold."""
     out = []
     for r in recs:
         g = (r["gates"] or [""])[0]
-        if not r["sent"] and (g.startswith("too old: ") or (g == "no attitude at capture time" and any(
+        if not r["sent"] and (g.startswith(("too old: ", "dropped: ")) or (g == "no attitude at capture time" and any(
                 a - 0.1 < r["t_capture"] < b for a, b in gaps))):
             out.append(r["index"])
     return out
@@ -175,7 +175,8 @@ def unsent_by_load(recs, gaps):
 
 def unsent_unexplained(recs, gaps):
     """The frames not sent for a reason the loop's load does not explain. Explained: the track's confirmation
-    (its first frame), "too old" (the loop fell behind the camera: the lateness is measured and logged), and "no
+    (its first frame), "too old" and "dropped" (the loop fell behind the camera: the lateness is measured and
+    logged), and "no
     attitude at capture time" for a frame captured while the peer (which plays the autopilot in real time on the
     same loaded machine) itself sent no ATTITUDE for more than the 0.1 s hold."""
     out = []
@@ -183,12 +184,18 @@ def unsent_unexplained(recs, gaps):
         if r["sent"]:
             continue
         g = (r["gates"] or [""])[0]
-        if g.startswith("too old: ") or g.startswith("confirming new track (1/"):
+        if g.startswith(("too old: ", "dropped: ", "confirming new track (1/")):
             continue
         if g == "no attitude at capture time" and any(a - 0.1 < r["t_capture"] < b for a, b in gaps):
             continue
         out.append((r["index"], r["gates"]))
     return out
+
+
+def udp_receive_buffer_drops() -> int:
+    """The machine's UDP datagrams dropped for a full receive buffer so far (/proc/net/snmp RcvbufErrors)."""
+    rows = [line.split() for line in Path("/proc/net/snmp").read_text().splitlines() if line.startswith("Udp:")]
+    return int(rows[1][rows[0].index("RcvbufErrors")])
 
 
 def wait_link(link, timeout=8.0, need_mode=False):
@@ -296,10 +303,10 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     from padpose.sim import render
 
     cam, pad, frames = descent
-    # 4.8 s of the descent (48 frames at 10 fps, the 24 of the fixture and 24 more): the new peer's process
-    # takes up to a second to start, and 2.4 s left it too few frames (CI once saw 1 target before the
-    # kill at 0.5 s, and once none after the restart)
-    for i in range(len(frames), 2 * N_FRAMES):
+    # Up to 10 s of the descent (100 frames at 10 fps, the 24 of the fixture and 76 more); the flight stops
+    # 1.5 s after the new peer answered its first TIMESYNC: its process takes a second to start on an idle
+    # machine and several beside CPU hogs, and a fixed 4.8 s of frames once left it too few.
+    for i in range(len(frames), 100):
         tr = mavpeer.truth_frame(i / FPS)
         img, truth = render.render_frame(cam, pad, tr["R_pad_cam"], tr["position_m"], supersample=1, seed=100 + i,
                                          blur_sigma=0.5, noise_sigma=1.5)
@@ -333,6 +340,19 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
         th = threading.Thread(target=chaos)
         th.start()
         loop, log = make_loop(tmp_path, cam, pad, link, "ardupilot", truth_file, t0, tmp_path / "log")
+
+        def until_resumed(source):
+            for frame in source:
+                yield frame
+                try:
+                    heads = read_peer(out2)[0] if out2.exists() else []
+                except ValueError:  # a line the peer is still writing
+                    heads = []
+                t_sync = next((h["t"] for h in heads if h.get("event") == "first_timesync"), None)
+                if t_sync is not None and time.time() > t_sync + 1.5 and frame.index >= 2 * N_FRAMES - 1:
+                    return
+
+        loop.source = until_resumed(loop.source)
         stats = loop.run()
         log.close()
         th.join()
@@ -344,7 +364,7 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
                 p.kill()
                 p.wait()
     recs = read_records(tmp_path / "log")
-    assert [r["index"] for r in recs] == list(range(len(frames)))  # every frame logged, in order
+    assert [r["index"] for r in recs] == list(range(len(recs))) and len(recs) >= 2 * N_FRAMES  # every frame, in order
     assert link.counts["reconnects"] >= 1
     _, got1 = read_peer(out1)
     heads2, got2 = read_peer(out2)
@@ -656,24 +676,17 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
 
 @needs_pymavlink
 def test_a_loop_behind_the_camera_sends_nothing(tmp_path, descent):
-    """Frames processed 0.8 s after their capture (the loop fell behind): each is estimated and logged, but
-    too old to send (gates.max_age_s 0.5 s): the filter would have to predict 0.8 s ahead."""
+    """Frames reaching the loop 0.65 s after their capture (it fell behind): each is logged as too old
+    (gates.max_age_s 0.5 s) and not even estimated (that would only put the loop further behind), and
+    nothing is sent: the filter would have to predict 0.65 s ahead."""
     stats, recs, got, _, _, _ = fly(tmp_path, descent, "ardupilot", late_s=0.65)
     assert stats is not None and len(recs) == N_FRAMES
     assert stats.sent == 0 and got == []
-    old = [r for r in recs if r["gates"] and r["gates"][0].startswith("too old: ")]
-    # Every frame is too old but the track's first (it only confirms the track) and those captured while the
-    # peer itself stalled (no attitude then: nothing to estimate with, rightly); the frames' gates and lateness
-    # if not.
-    gaps = peer_gaps(tmp_path / "peer.jsonl")
-    no_att = [r for r in recs if r["gates"] == ["no attitude at capture time"]]
-    late = [(r["index"], round(r["t_start"] - r["t_capture"], 3), r["gates"]) for r in recs if r not in old]
-    assert unsent_unexplained(recs, gaps) == [], (late, gaps)
-    first = next(r for r in recs if r not in no_att)
-    assert first["gates"][0].startswith("confirming new track (1/"), (late, gaps)
-    assert len(old) == N_FRAMES - 1 - len(no_att) and all(r.get("pose") for r in old), (late, gaps)
-    assert len(no_att) <= N_FRAMES // 2, (late, gaps)  # the test is the loop's lateness, not the peer's stalls
-    assert all(0.5 < float(r["gates"][0].split()[2]) < 1.5 for r in old)
+    late = [(r["index"], round(r["t_start"] - r["t_capture"], 3), r["gates"]) for r in recs]
+    assert all(r["gates"][0].startswith("too old: ") and r["gates"][0].endswith(
+        "before it was estimated (the loop is behind the camera)") for r in recs), late
+    assert not any(r.get("pose") or r.get("box") for r in recs), late
+    assert all(0.5 < float(r["gates"][0].split()[2]) < 1.5 for r in recs), late
 
 
 @needs_pymavlink
@@ -888,8 +901,10 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     jumps 90 deg all along; between 1.2 and 1.8 s a yaw of 1e30 (roll and pitch fine) or an infinite roll. No
     target comes from a refused sample: the frames in that window send nothing, every target sent matches
     the truth, and the others are sent."""
+    drops0 = udp_receive_buffer_drops()
     stats, recs, got, boot0, t0, link = fly(tmp_path, descent, "ardupilot", ("--bad-attitude", f"1.2,1.8,{kind}",
                                                                               "--faults"))
+    drops = udp_receive_buffer_drops() - drops0
     assert stats is not None, "the loop's link never came up against the peer"
     recs = {r["index"]: r for r in recs}
     bad_att = [i for i in range(N_FRAMES) if 1.2 + 0.1 < i / FPS < 1.8]
@@ -903,6 +918,9 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     print(f"{kind}: peer sent {sent}, link received {link.counts['attitude']} ATTITUDE, refused "
           f"{link.counts['bad_attitude']}")
     assert lost >= 0 and sent["bad_attitude"] >= len(bad_att)
+    # every ATTITUDE lost was a datagram the kernel dropped (this machine's count, any socket): none was taken
+    # by the parser as the rest of a garbage datagram's cut packet
+    assert lost <= drops, (lost, drops, link.counts.get("cut_packets"))
     assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
     by_load = [i for i in unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl")) if i not in bad_att]
     assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6 - len(by_load), (stats.sent, stats.reasons)

@@ -155,7 +155,7 @@ def _fly_frames(tmp_path, poses, ground_seed, detector):
     detector.truths = truths
     cfg = config_mod.validate({"attitude.require": False, "print_every": 0})
     log = FlightLog(tmp_path / "log", meta={"test": True})
-    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0), cam, pad, link=None, log=log, box_source=detector)
+    loop = FlightLoop(cfg, FolderSource(folder, fps=10.0, fast=True), cam, pad, link=None, log=log, box_source=detector)
     loop.run()
     log.close()
     return truths, imgs, loop, read_records(tmp_path / "log")

@@ -129,29 +129,48 @@ def _free_udp_port():
 @pytest.mark.skipif(__import__("importlib").util.find_spec("pymavlink") is None, reason="needs pymavlink")
 def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
     """The README's last step: the flight loop on the demo's frames, the fake autopilot playing the demo's
-    vehicle; every LANDING_TARGET it receives is within 3 % of the distance of the truth (median 1 %)."""
+    vehicle; every LANDING_TARGET it receives is within 3 % of the distance of the truth (median 1 %).
+    The autopilot is started with ``--t0 +3`` (frame 0 three seconds after it is up, however long a loaded
+    machine takes to start it) and the loop with the T0 it prints."""
+    import threading
+
     out, summary, frames = demo
     ap_cmd = _try(summary, "python -m padpose.sim.autopilot")
     run_cmd = _try(summary, "padpose run")
     port = _free_udp_port()
-    t0 = time.time() + 4.0  # the autopilot and the loop start before frame 0's capture time
-    ap_argv = [a if a != "$T0" else repr(t0) for a in ap_cmd[3:] if a != "&"]
+    ap_argv = [a if a != "$T0" else "+3" for a in ap_cmd[3:] if a != "&"]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     peer = subprocess.Popen([sys.executable, "-m", "padpose.sim.autopilot", *ap_argv, "--url",
                              f"udpin:127.0.0.1:{port}", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
+    err_lines: list[str] = []
+    reader = threading.Thread(target=lambda: err_lines.extend(peer.stderr), daemon=True)
+    reader.start()
     try:
-        run_argv = [a if a != "$T0" else repr(t0) for a in run_cmd[1:]]
+        end = time.time() + 60
+        t0 = None
+        while t0 is None and time.time() < end and peer.poll() is None:
+            t0 = next((m.group(1) for m in map(re.compile(r"T0=([0-9.]+)").search, list(err_lines)) if m), None)
+            time.sleep(0.02)
+        assert t0 is not None, ("the fake autopilot never said its T0", err_lines)
+        run_argv = [a if a != "$T0" else t0 for a in run_cmd[1:]]
         assert main(run_argv + ["--mavlink", f"udpout:127.0.0.1:{port}", "--quiet", "--json"]) == 0
         run_summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-        stdout, stderr = peer.communicate(timeout=30)
+        peer.wait(timeout=30)
+        stdout = peer.stdout.read()
     finally:
         if peer.poll() is None:
             peer.kill()
-    assert peer.returncode == 0, stderr
+            peer.wait()
+        reader.join(timeout=5)
+        peer.stdout.close()
+        peer.stderr.close()
+    assert peer.returncode == 0, err_lines
     got = json.loads(stdout.strip().splitlines()[-1])
     found = sum(r["found"] for r in frames)
     assert run_summary["frames"] == len(frames)
-    # most found frames are sent (not the track's first, nor a few the filter takes for jumps) and all arrive
-    assert got["received"] == run_summary["sent"] >= 0.8 * found, (got, run_summary["reasons"], run_summary)
+    # most found frames are sent (not the track's first, nor a few the filter takes for jumps) and all arrive;
+    # a frame the source dropped because the loop was behind it (a loaded machine) could not be sent
+    assert got["received"] == run_summary["sent"] >= 0.8 * found - run_summary["dropped"], (got, run_summary)
+    assert run_summary["dropped"] <= 0.5 * len(frames), run_summary
     assert got["err_max_pct"] < 3.0 and got["err_median_pct"] < 1.0, got

@@ -110,6 +110,41 @@ def test_folder_counts_and_skips_corrupt_frames(tmp_path):
     assert [b[0] for b in bad] == [2, 4]
 
 
+def test_a_paced_folder_drops_what_a_slow_reader_missed_as_a_camera_does(tmp_path):
+    """A reader that takes 0.2 s a frame of a 50 fps folder gets the newest frame each time: the frames whose
+    successor was already due are dropped and reported with how late they were; the last frame always comes."""
+    img = np.full((8, 8, 3), 128, np.uint8)
+    for i in range(30):
+        padpose.imwrite(str(tmp_path / f"f{i:02d}.png"), img)
+    dropped = []
+    src = FolderSource(tmp_path, fps=50.0, start_time=100.0)
+    src.on_dropped = lambda *a: dropped.append(a)
+    got = []
+    for f in src:
+        got.append(f.index)
+        time.sleep(0.2)
+    assert got[0] == 0 and got[-1] == 29 and got == sorted(got)
+    assert 2 <= len(got) <= 4  # 30 frames in 0.6 s, read one per 0.2 s (fewer on a loaded machine)
+    assert sorted(got + [d[0] for d in dropped]) == list(range(30))
+    assert src.stats.missing == len(dropped) and src.stats.frames == len(got)
+    assert all(late > 0 and t == pytest.approx(100.0 + i / 50.0) and name == f"f{i:02d}.png"
+               for i, name, t, late in dropped)
+    fast = FolderSource(tmp_path, fps=50.0, fast=True)
+    assert [f.index for f in fast] == list(range(30)) and fast.stats.missing == 0
+
+
+def test_a_folder_started_after_its_start_time_drops_the_frames_already_past(tmp_path):
+    img = np.full((8, 8, 3), 128, np.uint8)
+    for i in range(20):
+        padpose.imwrite(str(tmp_path / f"f{i:02d}.png"), img)
+    src = FolderSource(tmp_path, fps=10.0, start_time=time.time() - 1.0)  # frame 0 was due a second ago
+    dropped = []
+    src.on_dropped = lambda *a: dropped.append(a[0])
+    got = [f.index for f in src]
+    assert got[0] == 0 and set(range(1, 9)) <= set(dropped) and got[-1] == 19
+    assert sorted(got + dropped) == list(range(20))
+
+
 def test_bad_sources_raise_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="no such file"):
         open_source(str(tmp_path / "missing.mp4"))

@@ -207,7 +207,7 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
         if log is not None:
             log.close()
     summary = {"frames": stats.frames, "sent": stats.sent, "gated": stats.gated, "inactive": stats.inactive,
-               "bad_frames": stats.bad_frames, "reasons": stats.reasons,
+               "bad_frames": stats.bad_frames, "dropped": stats.dropped, "reasons": stats.reasons,
                "log": str(log.folder) if log is not None else None,
                "link": dict(link.counts) if link is not None else None,
                "detector": loop.box_desc, "method": cfg["method"],
@@ -216,6 +216,7 @@ def run_config(cfg: dict, start_time=None, max_frames=None, as_json=False, out=N
         print(json.dumps(summary))
     else:
         print(f"padpose run: {stats.frames} frames, {stats.sent} targets sent, {stats.gated} gated, "
-              f"{stats.inactive} inactive, {stats.bad_frames} bad frames", file=sys.stderr)
+              f"{stats.inactive} inactive, {stats.bad_frames} bad frames"
+              + (f", {stats.dropped} dropped (the loop was behind the camera)" if stats.dropped else ""), file=sys.stderr)
     run_config.last_summary = summary
     return 0

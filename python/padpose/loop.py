@@ -51,6 +51,7 @@ class LoopStats:
     sent: int = 0
     gated: int = 0
     bad_frames: int = 0
+    dropped: int = 0          # frames the source dropped because the loop was behind it
     gimbal_commands: int = 0
     reasons: dict = field(default_factory=dict)
 
@@ -159,6 +160,8 @@ class FlightLoop:
         self._print_off = False
         self._gimbal_sent_at = -math.inf
         self._gimbal_yaw = 0.0
+        if getattr(source, "on_dropped", False) is None:
+            source.on_dropped = self.dropped_frame
 
     @property
     def tracker(self):
@@ -196,6 +199,18 @@ class FlightLoop:
             self.log.record(rec)
         self._print(rec)
 
+    def dropped_frame(self, index, name, t_capture, late_s):
+        """Called by the source for a frame it dropped because the loop was behind it: recorded, nothing sent."""
+        self.stats.dropped += 1
+        self.stats.frames += 1
+        rec = FrameRecord(int(index), name, float(t_capture), t_start=self.clock(),
+                          gates=[f"dropped: {late_s:.2f} s late (the loop was behind the camera; a newer frame "
+                                 "was due)"]).to_json()
+        self.stats.count(rec["gates"])
+        if self.log is not None:
+            self.log.record(rec)
+        self._print(rec)
+
     # -------------------------------------------------------------- one frame
     def process(self, frame) -> FrameRecord:
         import padpose
@@ -223,6 +238,12 @@ class FlightLoop:
         if not self._was_active:
             rec.activated = self.activation.reason
         self._was_active = True
+        if link is not None and rec.t_start - tc > self.gates.max_age_s:
+            # A frame held in a queue: too old to send whatever its estimate, which would only put the loop further
+            # behind. (With no link nothing is sent: a recording's frames are all estimated, whatever their stamps.)
+            rec.gates = [f"too old: {rec.t_start - tc:.2f} s since capture > {self.gates.max_age_s:g} s before it "
+                         "was estimated (the loop is behind the camera)"]
+            return rec
         if link is not None:
             rec.link = {"connected": link.connected, "mode": link.mode, "offset_s": link.offset_s}
         # Step 2: the attitude at capture time: the pose's prior.

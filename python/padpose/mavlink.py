@@ -273,10 +273,36 @@ class MavLink(LinkState):
                 raise ConnectionError("the autopilot closed the TCP connection")
             conn.handle_eof = closed
             conn.handle_disconnect = closed
+        if isinstance(conn, self.mavutil.mavudp):
+            self._datagram_bound(conn)
         if self.signing_key is not None:
             conn.setup_signing(self.signing_key, sign_outgoing=True)
         self._conn = conn
         self._last_rx = time.monotonic()
+
+    def _datagram_bound(self, conn) -> None:
+        """A UDP datagram carries whole MAVLink packets: bytes of an unfinished packet left from one datagram
+        (garbage holding a start byte, or a cut datagram) are dropped when the next arrives, instead of letting
+        pymavlink's parser take the next datagram's good packets as the rest of that one."""
+        recv, mav = conn.recv, conn.mav
+
+        def recv_datagram(n=None):
+            data = recv(n)
+            if data:
+                rest = mav.buf[mav.buf_index:]
+                if rest and rest[0] in (0xFD, 0xFE):
+                    if len(rest) < 3:
+                        need = 1 << 30
+                    elif rest[0] == 0xFD:  # MAVLink 2: 10-byte header, CRC, 13-byte signature when flagged
+                        need = rest[1] + 12 + (13 if rest[2] & 0x01 else 0)
+                    else:                  # MAVLink 1: 6-byte header and CRC
+                        need = rest[1] + 8
+                    if len(rest) < need:
+                        mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, 8
+                        self.counts["cut_packets"] = self.counts.get("cut_packets", 0) + 1
+            return data
+
+        conn.recv = recv_datagram
 
     def _close(self) -> None:
         c, self._conn = self._conn, None

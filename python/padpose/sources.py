@@ -16,6 +16,9 @@
   ``1/fps`` from ``start_time``. Paced like a file unless ``fast=True``.
 A frame that cannot be read or decoded is counted (``stats.corrupt``), skipped, and reported to the
 ``on_bad_frame`` callback; a source never raises on one bad frame.
+A paced file or folder plays as a camera does when its reader falls behind: a frame whose successor is
+already due is dropped (counted in ``stats.missing`` and reported to the ``on_dropped`` callback with how
+late it was), so the reader always gets the newest frame and never works through a backlog of old ones.
 """
 from __future__ import annotations
 
@@ -61,12 +64,20 @@ class FrameSource:
     def __init__(self, on_bad_frame: Callable[[int, str, str], None] | None = None):
         self.stats = SourceStats()
         self.on_bad_frame = on_bad_frame
+        #: called as ``on_dropped(index, name, t_capture, late_s)`` for a frame dropped because its reader was
+        #: behind (a paced file or folder; ``FlightLoop`` sets it to record the frame)
+        self.on_dropped: Callable[[int, str, float, float], None] | None = None
         self.fps = 0.0
 
     def _bad(self, index: int, name: str, reason: str) -> None:
         self.stats.note_bad(index, name, reason)
         if self.on_bad_frame is not None:
             self.on_bad_frame(index, name, reason)
+
+    def _drop(self, index: int, name: str, t_capture: float, late_s: float) -> None:
+        self.stats.missing += 1
+        if self.on_dropped is not None:
+            self.on_dropped(index, name, t_capture, late_s)
 
     def _frames(self) -> Iterator[Frame]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -89,8 +100,9 @@ class FrameSource:
 class _Pacer:
     """Sleeps so that frame times t (seconds of media time) are delivered at wall time start + t.
 
-    ``start_at``: a Unix time; when it lies in the future, the first frame waits for it (so a replay can
-    be lined up with a simulated autopilot); the rest follow at the source's rate."""
+    ``start_at``: a Unix time, when the first frame is due; when it lies in the future, the first frame waits
+    for it (so a replay can be lined up with a simulated autopilot); the rest follow at the source's rate,
+    each due at ``start_at`` + its media time (so, started late, the frames already past are late)."""
 
     def __init__(self, fast: bool, start_at: float | None = None):
         self.fast = fast
@@ -99,19 +111,28 @@ class _Pacer:
         self.media0 = 0.0
 
     def wait(self, media_t: float) -> None:
+        lag = 0.0  # how long ago start_at was (the first frame's due time), when it is in the past
         if self.wall0 is None and self.start_at is not None:
             delay = self.start_at - time.time()
             if 0 < delay < 3600:
                 time.sleep(delay)
+            elif -3600 < delay <= 0:
+                lag = -delay
         if self.fast:
             return
         now = time.monotonic()
         if self.wall0 is None:
-            self.wall0, self.media0 = now, media_t
+            self.wall0, self.media0 = now - lag, media_t
             return
         delay = (media_t - self.media0) - (now - self.wall0)
         if delay > 0:
             time.sleep(delay)
+
+    def late_s(self, media_t: float) -> float:
+        """How long ago media time ``media_t`` was due (<= 0: not yet; 0 when not paced or not started)."""
+        if self.fast or self.wall0 is None:
+            return 0.0
+        return (time.monotonic() - self.wall0) - (media_t - self.media0)
 
 
 def capture_time_from_name(name: str) -> float | None:
@@ -152,6 +173,9 @@ class FolderSource(FrameSource):
 
         pacer = _Pacer(self.fast, None if self.stamped else self._start_at)
         for i, (path, t) in enumerate(zip(self.files, self.times)):
+            if i + 1 < len(self.times) and pacer.late_s(self.times[i + 1]) > 0:
+                self._drop(i, path.name, float(t), pacer.late_s(t))  # its successor is due: a camera drops it
+                continue
             pacer.wait(t)
             try:
                 img = padpose.imread(str(path))
@@ -210,6 +234,9 @@ class VideoSource(FrameSource):
                 continue
             bad_in_row = 0
             if self.kind == "file":
+                if self.fps > 0 and pacer.late_s(t + 1.0 / self.fps) > 0:
+                    self._drop(int(index), "", self.start_time + t, pacer.late_s(t))
+                    continue
                 pacer.wait(t)
                 t = self.start_time + t
             yield Frame(img, float(t), int(index), "")

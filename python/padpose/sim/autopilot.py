@@ -3,6 +3,8 @@
     python -m padpose.sim.autopilot --flight out/demo/frames.jsonl --t0 T0 [--url udpin:127.0.0.1:14550]
     padpose run --source out/demo/frames --fps 10 --start-time T0
 
+(``--t0 +S`` instead: frame 0 S seconds after the autopilot is up; it prints ``T0=...`` on stderr.)
+
 It is the autopilot side of the link, over pymavlink: HEARTBEAT (1 Hz, an ArduCopter in LAND), and at
 ``--rate`` Hz the flight's ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at the current time,
 interpolated between the frames of ``frames.jsonl`` (``t`` = now - T0: frame 0 at T0, as
@@ -80,15 +82,19 @@ def pad_to_ned(v) -> np.ndarray:
 
 def compare(received: list[dict], flight: Flight, boot0: float, t0: float) -> dict:
     """Each received LANDING_TARGET against the truth at the time it describes; errors in % of the distance."""
-    errs = []
+    errs, worst = [], None
     for m in received:
         t_local = m["time_usec"] * 1e-6 + boot0  # ArduPilot's convention: the autopilot's boot clock
         truth = flight.target_body(t_local - t0)
         dist = float(np.linalg.norm(truth))
         errs.append(100.0 * float(np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - truth)) / dist)
+        if errs[-1] == max(errs):
+            worst = {"t": round(t_local - t0, 4), "age_s": round(m.get("t_rx", t_local) - t_local, 4),
+                     "got": [round(m[k], 4) for k in "xyz"], "truth": [round(float(v), 4) for v in truth]}
     out = {"received": len(received)}
     if errs:
-        out.update(err_median_pct=round(float(np.median(errs)), 3), err_max_pct=round(float(np.max(errs)), 3))
+        out.update(err_median_pct=round(float(np.median(errs)), 3), err_max_pct=round(float(np.max(errs)), 3),
+                   worst=worst)
     return out
 
 
@@ -162,8 +168,9 @@ def main(argv=None) -> int:
                "  padpose run --source out/demo/frames --fps 10 --start-time $T0",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--flight", default="out/demo/frames.jsonl", help="a padpose demo frames.jsonl (default %(default)s)")
-    ap.add_argument("--t0", type=float, default=None,
-                    help="Unix time of the flight's first frame: padpose run's --start-time (default: now + 5 s)")
+    ap.add_argument("--t0", default=None,
+                    help="Unix time of the flight's first frame: padpose run's --start-time; or +S: S seconds after "
+                         "this autopilot is up and listening (it prints 'T0=...' on stderr; default +5)")
     ap.add_argument("--url", default="udpin:127.0.0.1:14550",
                     help="where to listen (default %(default)s: padpose run's default --mavlink udpout:127.0.0.1:14550)")
     ap.add_argument("--rate", type=float, default=100.0,
@@ -173,9 +180,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     a = ap.parse_args(argv)
     try:
-        import pymavlink  # noqa: F401
+        from pymavlink import mavutil  # noqa: F401 - imported before T0 is chosen: it takes seconds on a loaded machine
     except ImportError:
         print("padpose.sim.autopilot: needs pymavlink (pip install pymavlink)", file=sys.stderr)
+        return 2
+    t0_arg = "+5" if a.t0 is None else str(a.t0).strip()
+    try:
+        lead = float(t0_arg[1:]) if t0_arg.startswith("+") else None
+        t0 = None if lead is not None else float(t0_arg)
+    except ValueError:
+        print(f"padpose.sim.autopilot: --t0 {t0_arg!r} is neither a Unix time nor +SECONDS", file=sys.stderr)
+        return 2
+    if not math.isfinite(lead if lead is not None else t0) or (lead is not None and lead < 0):
+        print(f"padpose.sim.autopilot: --t0 {t0_arg!r} must be a finite Unix time or +SECONDS >= 0", file=sys.stderr)
         return 2
     try:
         flight = Flight(a.flight)
@@ -185,9 +202,10 @@ def main(argv=None) -> int:
     if not a.rate > 0 or not a.linger >= 0:
         print("padpose.sim.autopilot: --rate must be positive and --linger not negative", file=sys.stderr)
         return 2
-    t0 = a.t0 if a.t0 is not None else math.floor(time.time()) + 5.0
+    if t0 is None:
+        t0 = round(time.time() + lead, 3)
     print(f"fake autopilot: {a.url}, flight {a.flight} ({len(flight.t)} frames, {flight.end:.1f} s), "
-          f"frame 0 at {t0:.0f}", file=sys.stderr, flush=True)
+          f"frame 0 at T0={t0:.3f}", file=sys.stderr, flush=True)
     out = open(a.out, "w", encoding="utf-8") if a.out else None
     try:
         res = serve(flight, a.url, t0, a.rate, a.linger, out, say=lambda s: print(s, file=sys.stderr, flush=True))
