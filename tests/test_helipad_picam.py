@@ -8,22 +8,38 @@ import pytest
 
 
 
-def test_template_pad_on_real_frames_against_the_imu(data_dir, tmp_path):
+@pytest.fixture(scope="module")
+def picam_result(data_dir, tmp_path_factory):
     if not (data_dir / "helipad-picam").is_dir():
         pytest.skip(f"{data_dir}/helipad-picam is absent")
     from padpose.eval import picam
 
-    pad, info = picam.make_pad(data_dir, tmp_path)
-    res = picam.evaluate(data_dir, pad)
+    pad, info = picam.make_pad(data_dir, tmp_path_factory.mktemp("picam"))
+    res = picam.evaluate(data_dir, pad, camera=info["camera"])
     print(res.summary())
+    return res, info
+
+
+def test_template_pad_on_real_frames_against_the_imu(picam_result):
+    res, info = picam_result
     f = res.fit
-    # Reached (the issue's targets are 90 % and 1.5 deg): found on 98 of the 117 frames judged in view (83.8 %),
-    # tilt median 2.2 deg. Asserted with a margin, so that a regression fails.
+    # Reached: found on 103 of the 117 frames judged in view (88.0 %), tilt median 1.89 deg (p90 4.70 deg) over
+    # 142 frames, the focal length fitted with the template x0.873. Asserted with a small margin.
     assert res.in_view == 117
-    assert res.found_in_view >= 0.78 * res.in_view
-    assert f.used >= 125
-    assert np.median(f.angle_deg) <= 2.6
+    assert res.found_in_view >= 101
+    assert f.used >= 135
+    assert np.median(f.angle_deg) <= 2.0
     assert abs(f.clock_offset_s) <= 0.5
+    # The plane-target calibration's focal length: the Pi camera v2's 62.2 deg field of view gives 530 px at 640 px.
+    assert 0.84 <= info["focal_scale"] <= 0.91
+
+
+@pytest.mark.xfail(strict=True, reason="the issue's targets, not reached: found 88.0 % of the frames in view "
+                                       "(target 90 %), tilt median 1.89 deg (target 1.5 deg)")
+def test_template_pad_on_real_frames_meets_the_issue_targets(picam_result):
+    res, _ = picam_result
+    assert res.found_in_view >= 0.9 * res.in_view
+    assert np.median(res.fit.angle_deg) <= 1.5
 
 
 def test_fit_recovers_a_known_mount_and_clock_offset(tmp_path):

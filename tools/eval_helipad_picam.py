@@ -40,10 +40,11 @@ def main(argv=None) -> int:
     out = args.out or tempfile.mkdtemp(prefix="padpose-picam-")
     os.makedirs(out, exist_ok=True)
     pad, info = picam.make_pad(args.data, out, refine=not args.no_refine)
-    res = picam.evaluate(args.data, pad)
+    cam = _core.load_camera(os.path.join(args.data, "helipad-picam", "camera.yaml"))
+    res = picam.evaluate(args.data, pad, camera=info["camera"])
     f = res.fit
     if args.json:
-        print(json.dumps({"pad": pad, "refine": info.get("correction"), "frames": res.frames, "found": res.found,
+        print(json.dumps({"pad": pad, "refine": info.get("correction"), "focal_scale": info["focal_scale"], "frames": res.frames, "found": res.found,
                           "in_view": res.in_view, "found_in_view": res.found_in_view,
                           "clock_offset_s": f.clock_offset_s, "mount_deg": f.mount_deg,
                           "tilt_median_deg": float(np.median(f.angle_deg)),
@@ -53,7 +54,8 @@ def main(argv=None) -> int:
     else:
         if "rigidity_before" in info:
             print(f"template: {info['frames']} frames; rigidity RMS {info['rigidity_before']:.4f} -> "
-                  f"{info['rigidity_after']:.4f} (aspect, skew, projective: {np.round(info['correction'], 4).tolist()})")
+                  f"{info['rigidity_after']:.4f} (aspect, skew, projective: {np.round(info['correction'], 4).tolist()}); "
+                  f"focal length x{info['focal_scale']:.4f} (fx {info['focal_scale'] * cam.fx:.1f} px)")
         print(f"pad file {pad}")
         print(res.summary())
         print("found: " + "".join("x" if k else "." for k in res.found_flags))

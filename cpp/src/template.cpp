@@ -722,8 +722,13 @@ TemplateMatch match_template_once(const cv::Mat& img, const Box& box, const Came
 
 }  // namespace
 
-TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                             const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
+namespace {
+
+/// match_template_once, then again with the template blurred to each of opt.motion_blur_px while the correlation
+/// stays under opt.motion_blur_below_ncc (a frame the camera's motion smeared by several px correlates poorly with
+/// the sharp template); the best correlation kept.
+TemplateMatch match_with_motion_blur(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                                     const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
     TemplateMatch best = match_template_once(img, box, cam, pad, opt, prior_corners, 0.0);
     // A frame the camera's motion smeared by several px correlates poorly with the sharp template: the alignment
     // is tried again with the template blurred to each of opt.motion_blur_px, the best correlation kept.
@@ -735,6 +740,29 @@ TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& c
         if (best.obs.found && best.ncc >= opt.motion_blur_below_ncc) break;
     }
     return best;
+}
+
+}  // namespace
+
+TemplateMatch match_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
+                             const TemplateOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
+    TemplateMatch first = match_with_motion_blur(img, box, cam, pad, opt, prior_corners);
+    if (!first.obs.found || first.obs.corners.size() != 4) return first;
+    // A box much larger than the pad (the whole frame, no detector) is aligned on a grid of max_work_px across
+    // the box: the pad then spans few of its px. The pad is aligned once more in its own box, from the outline
+    // found, on a grid that many px across the pad (as a tracked frame is); that alignment is kept when it holds.
+    double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+    for (const auto& c : first.obs.corners) x0 = std::min(x0, c.x), y0 = std::min(y0, c.y), x1 = std::max(x1, c.x), y1 = std::max(y1, c.y);
+    x0 = std::max(x0, 0.0), y0 = std::max(y0, 0.0), x1 = std::min(x1, img.cols - 1.0), y1 = std::min(y1, img.rows - 1.0);
+    const double pad_side = std::max(x1 - x0, y1 - y0), box_side = std::max(box.w, box.h);
+    if (!(pad_side >= 8.0) || box_side <= opt.max_work_px || box_side < 1.5 * std::max(pad_side, opt.max_work_px))
+        return first;
+    const Box own{x0, y0, x1 - x0, y1 - y0};
+    TemplateMatch fine = match_with_motion_blur(img, own, cam, pad, opt, first.obs.corners);
+    if (!fine.obs.found) return first;
+    fine.start = first.start;
+    fine.obs.from_prior = first.obs.from_prior;
+    return fine;
 }
 
 PadObservation detect_template(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,

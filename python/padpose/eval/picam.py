@@ -45,7 +45,7 @@ class PicamResult:
                 f"{self.ms_median:.1f} ms a frame (median)")
 
 
-def _pad_from_photo(data_dir, out, corners) -> str:
+def _pad_from_photo(data_dir, out, corners, camera=None) -> str:
     import contextlib
     import io
 
@@ -57,7 +57,7 @@ def _pad_from_photo(data_dir, out, corners) -> str:
     with contextlib.redirect_stdout(io.StringIO()):
         rc = main(["pad-from-photo", frames[TEMPLATE_FRAME], "--corners", c, "--width-m", str(SHEET_M[0]),
                    "--height-m", str(SHEET_M[1]), "--out", out, "--px", "400", "--camera",
-                   os.path.join(folder, "camera.yaml")])
+                   camera or os.path.join(folder, "camera.yaml")])
     if rc != 0:
         raise RuntimeError(f"pad-from-photo failed ({rc})")
     return out
@@ -91,28 +91,42 @@ def _correction(c):
     return np.array([[1.0 + a, k, 0.0], [0.0, 1.0, 0.0], [p, q, 1.0]])
 
 
-def refine_corners(cam, homographies, corners_px, size_m=SHEET_M, iterations=15):
+def focal_scaled(cam, s):
+    """The camera with its focal length scaled by s after the lens: undistorted normalised coordinates divided by s,
+    the same pixels (k1 k2 k3 scaled by s^2, s^4, s^6 and p1 p2 by s, so that every pixel keeps its ray's
+    distortion)."""
+    out = _core.Camera(cam.fx * s, cam.fy * s, cam.cx, cam.cy, list(cam.dist), cam.width, cam.height)
+    k1, k2, p1, p2, k3 = (list(cam.dist) + [0.0] * 5)[:5]
+    out.dist = [k1 * s ** 2, k2 * s ** 4, p1 * s, p2 * s, k3 * s ** 6]
+    out.response = cam.response
+    return out
+
+
+def refine_corners(cam, homographies, corners_px, size_m=SHEET_M, iterations=15, fit_focal=True):
     """The template frame's four corners corrected so that every frame's homography is a rigid plane's: Gauss-
     Newton on the columns' orthogonality and equal length over the template's aspect, skew and projective terms
-    (``_correction``). ``homographies``: H_norm_pad of each frame, aligned with the template made from
-    ``corners_px``. Returns the corners (px) and the RMS rigidity before and after."""
+    (``_correction``) and (``fit_focal``) the camera's focal-length scale (``focal_scaled``), as a plane-target
+    calibration does. ``homographies``: H_norm_pad of each frame, aligned with the template made from
+    ``corners_px``. Returns the corners (px), the RMS rigidity before and after, the correction and the focal scale."""
     q0 = np.array([cam.undistort(list(p)) for p in corners_px], float)
     Hq0 = _square_h(q0)
     S = np.diag([size_m[0] / 2, size_m[1] / 2, 1.0])
     Sinv = np.linalg.inv(S)
     Hs = [np.asarray(H, float) @ S for H in homographies]  # (Xn, Yn) of the first template -> normalised image
+    npar = 5 if fit_focal else 4
 
     def resid(c):
-        C = _correction(c)
-        return np.concatenate([_rigidity(H @ C @ Sinv) for H in Hs])
+        C = _correction(c[:4])
+        A = np.diag([np.exp(-c[4]), np.exp(-c[4]), 1.0]) if fit_focal else np.eye(3)
+        return np.concatenate([_rigidity(A @ H @ C @ Sinv) for H in Hs])
 
-    c = np.zeros(4)
+    c = np.zeros(npar)
     r = resid(c)
     before = float(np.sqrt(np.mean(r ** 2)))
     for _ in range(iterations):
-        J = np.empty((len(r), 4))
-        for k in range(4):
-            e = np.zeros(4)
+        J = np.empty((len(r), npar))
+        for k in range(npar):
+            e = np.zeros(npar)
             e[k] = 1e-6
             J[:, k] = (resid(c + e) - resid(c - e)) / 2e-6
         c2 = c + np.linalg.lstsq(J, -r, rcond=None)[0]
@@ -122,21 +136,23 @@ def refine_corners(cam, homographies, corners_px, size_m=SHEET_M, iterations=15)
         c, r = c2, r2
     after = float(np.sqrt(np.mean(r ** 2)))
     sq = np.array([[-1, 1, 1], [1, 1, 1], [1, -1, 1], [-1, -1, 1]], float).T
-    x = Hq0 @ _correction(c) @ sq
+    x = Hq0 @ _correction(c[:4]) @ sq
     q = (x[:2] / x[2]).T
-    return [list(cam.distort(list(p))) for p in q], before, after, c
+    # The corners' pixels are the same through the focal-scaled camera (its distortion keeps every pixel's ray).
+    return [list(cam.distort(list(p))) for p in q], before, after, c[:4], float(np.exp(c[4])) if fit_focal else 1.0
 
 
 def make_pad(data_dir, out_dir, refine=True) -> tuple[str, dict]:
     """The template pad file, made from TEMPLATE_FRAME by ``padpose pad-from-photo`` with the sheet's corners
-    read off it by eye, then (``refine``) with those corners moved so that the homographies of the frames the
-    first template aligns on are rigid planes' (``refine_corners``; no IMU data is used). Returns its path and
-    what the refinement did."""
+    read off it by eye, then (``refine``) with those corners moved, and the camera's focal length scaled, so that
+    the homographies of the frames the first template aligns on are rigid planes' (``refine_corners``; no IMU data
+    is used). The camera so fitted is written beside the pad file (``info["camera"]``; the data set's own without
+    ``refine``). Returns the pad file's path and what the refinement did."""
     folder = os.path.join(str(data_dir), "helipad-picam")
     cam = _core.load_camera(os.path.join(folder, "camera.yaml"))
     out = os.path.join(str(out_dir), "helipad_picam.yaml")
     _pad_from_photo(data_dir, out, TEMPLATE_CORNERS)
-    info = {"corners_px": TEMPLATE_CORNERS}
+    info = {"corners_px": TEMPLATE_CORNERS, "camera": os.path.join(folder, "camera.yaml"), "focal_scale": 1.0}
     if not refine:
         return out, info
     pad = _core.load_pad(out)
@@ -151,10 +167,12 @@ def make_pad(data_dir, out_dir, refine=True) -> tuple[str, dict]:
             prior = np.asarray(m.obs.corners)
         else:
             prior = None
-    corners, before, after, c = refine_corners(cam, Hs, TEMPLATE_CORNERS)
-    _pad_from_photo(data_dir, out, corners)
+    corners, before, after, c, fs = refine_corners(cam, Hs, TEMPLATE_CORNERS)
+    cam_path = os.path.join(str(out_dir), "camera_fitted.yaml")
+    _core.save_camera(focal_scaled(cam, fs), cam_path)
+    _pad_from_photo(data_dir, out, corners, cam_path)
     info.update({"frames": len(Hs), "rigidity_before": before, "rigidity_after": after, "corners_px": corners,
-                 "correction": c.tolist()})
+                 "correction": c.tolist(), "focal_scale": fs, "camera": cam_path})
     return out, info
 
 
@@ -163,11 +181,13 @@ def in_view_frames(n: int) -> list[bool]:
     return [any(lo <= i <= hi for lo, hi in IN_VIEW) for i in range(n)]
 
 
-def evaluate(data_dir, pad_path, progress=None, pose_options=None) -> PicamResult:
+def evaluate(data_dir, pad_path, progress=None, pose_options=None, camera=None) -> PicamResult:
+    """Every frame through the pipeline and vision against the IMU; ``camera``: the camera file (``make_pad``'s
+    ``info["camera"]``; default the data set's own)."""
     from ..pipeline import Pipeline, WholeFrame
 
     folder = os.path.join(str(data_dir), "helipad-picam")
-    cam = _core.load_camera(os.path.join(folder, "camera.yaml"))
+    cam = _core.load_camera(camera or os.path.join(folder, "camera.yaml"))
     pad = _core.load_pad(pad_path)
     imu = read_imu(os.path.join(folder, "eulang.txt"))
     names = sorted(glob.glob(os.path.join(folder, "*.jpg")))
