@@ -23,22 +23,21 @@ def picam_result(data_dir, tmp_path_factory):
 def test_template_pad_on_real_frames_against_the_imu(picam_result):
     res, info = picam_result
     f = res.fit
-    # Reached: found on 103 of the 117 frames judged in view (88.0 %), tilt median 1.89 deg (p90 4.70 deg) over
-    # 142 frames, the focal length fitted with the template x0.873. Asserted with a small margin.
+    # Reached: found on 107 of the 117 frames judged in view (91.5 %; the issue's target 90 %), tilt median
+    # 1.93 deg (p90 4.78 deg) over 150 frames, the focal length fitted with the template x0.873.
     assert res.in_view == 117
-    assert res.found_in_view >= 101
-    assert f.used >= 135
+    assert res.found_in_view >= 0.9 * res.in_view
+    assert res.found_in_view >= 106
+    assert f.used >= 145
     assert np.median(f.angle_deg) <= 2.0
     assert abs(f.clock_offset_s) <= 0.5
     # The plane-target calibration's focal length: the Pi camera v2's 62.2 deg field of view gives 530 px at 640 px.
     assert 0.84 <= info["focal_scale"] <= 0.91
 
 
-@pytest.mark.xfail(strict=True, reason="the issue's targets, not reached: found 88.0 % of the frames in view "
-                                       "(target 90 %), tilt median 1.89 deg (target 1.5 deg)")
-def test_template_pad_on_real_frames_meets_the_issue_targets(picam_result):
+@pytest.mark.xfail(strict=True, reason="the issue's tilt target, not reached: tilt median 1.93 deg (target 1.5 deg)")
+def test_template_pad_on_real_frames_meets_the_tilt_target(picam_result):
     res, _ = picam_result
-    assert res.found_in_view >= 0.9 * res.in_view
     assert np.median(res.fit.angle_deg) <= 1.5
 
 

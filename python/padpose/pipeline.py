@@ -213,6 +213,7 @@ METHOD_HELP = ("lines (sub-pixel, colour-labelled), paper (the seed paper's Cann
 
 GIVEN, TRACKED, DETECTOR, NONE, EDGES = "given", "tracked", "detector", "none", "edges"
 EDGE_TRACK_FRAMES = 3  # the edge tracker takes over for at most this many frames after the last find
+OUTLINE_FRAMES = 3  # a template pad lost: its last found outline starts the alignment for this many frames after
 
 
 @dataclass
@@ -374,6 +375,7 @@ class Pipeline:
         self.edge_track = bool(edge_track) and method != "sharp" and pad.has_quadrants()
         self.edge_options = edge_options
         self._last_pose = None        # the last found pose, the edge tracker's prior
+        self._last_outline = None     # its four corners (a template pad's re-acquisition start)
         self._since_found = 1 << 30   # frames since it
         self._edges_first = False     # the last find was the edge tracker's, or its outline left the image
         self._edges_refused = None    # why the edge tracker refused this frame
@@ -383,12 +385,14 @@ class Pipeline:
         if self.tracker is not None:
             self.tracker.reset()
         self._last_pose = None
+        self._last_outline = None
         self._since_found = 1 << 30
 
     def _remember(self, res: FrameResult, shape=None) -> FrameResult:
         if res.found and res.pose is not None:
             self._last_pose, self._since_found = res.pose, 0
             c = np.asarray(getattr(res.observation, "corners", []), float).reshape(-1, 2)
+            self._last_outline = c[:4].tolist() if len(c) >= 4 and np.isfinite(c[:4]).all() else None
             outside = shape is not None and len(c) and (c.min() < 0 or (c[:, 0] > shape[1] - 1).any()
                                                          or (c[:, 1] > shape[0] - 1).any())
             self._edges_first = res.step is not None and res.step.source == EDGES or bool(outside)
@@ -475,6 +479,14 @@ class Pipeline:
                                                    redetect if tracked else None)
         if res is None:  # the detector ran again and found nothing
             res = FrameResult(False, "no box: the detector found nothing")
+        if not res.found and tried and self.pad.kind == _core.PadKind.template and self._last_outline is not None \
+                and self._since_found < OUTLINE_FRAMES and self._last_outline != step.prior:
+            # A template pad lost (a smeared frame, or its last pose reprojected too far to be held): the alignment
+            # starts once more from the last found outline, in the box just tried; the correlation and the pose's
+            # bound verify it as they do any other start.
+            again = estimate(tried[k if k >= 0 else 0], self._last_outline)
+            if again.found:
+                res = again
         step.detector_runs = self.detector_runs
         if tried:
             step.box = tried[k]
