@@ -77,21 +77,23 @@ def quarter_truth(quarter_by_box):
 
 
 # ----------------------------------------------------------------------------- the issue's targets
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 97.5 % (39 of 40): the 37 px pad at 28 m on a "
+                          "photo of white dots under blur 1.1 px, where an outline turned by 30 deg was taken until "
+                          "the inner lines had to be where the outline puts them; it is refused now, as with the "
+                          "jittered box")
 def test_full_pad_found_99_percent_given_the_truth_box(full_truth):
-    assert full_truth["found_rate"] >= 0.99  # measured 40 of 40
+    assert full_truth["found_rate"] >= 0.99
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 97.5 % (39 of 40): a 37 px pad at 28 m on a "
-                          "photo of white dots under blur 1.1 px, pad edges not found around the outline (given the "
-                          "truth box, an outline turned by 30 deg is found there)")
+                          "photo of white dots under blur 1.1 px, pad edges not found around the outline")
 def test_full_pad_found_99_percent(full_results, full):
     assert full["found_rate"] >= 0.99, [r["reason"] for r in full_results if not r["found"]]
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured mean 0.48 / 0.71 px, p95 1.30 / 1.82 px, max 3.5 / "
-                          "12.4 px (5 % jitter / truth box; procedural ground 0.20 px, brick, gravel, tarmac, photos "
-                          "0.4-1.2 px; the 12.4 px: a 37 px pad at 28 m on a photo of white dots, an outline turned "
-                          "by 30 deg)")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured mean 0.46 / 0.48 px, p95 1.29 / 1.47 px, max 3.5 / "
+                          "2.9 px (5 % jitter / truth box; procedural ground 0.19-0.20 px, brick, gravel, tarmac, photos "
+                          "0.43-0.74 px)")
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_corner_error_targets(full_by_box, box):
     s = summarise(full_by_box[box])
@@ -102,16 +104,16 @@ def test_full_pad_corner_error_targets(full_by_box, box):
 
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_height_median_target(full_by_box, box):
-    assert summarise(full_by_box[box])["height_med"] <= 0.005  # measured 0.48 % (truth box), 0.38 % (jitter)
+    assert summarise(full_by_box[box])["height_med"] <= 0.005  # measured 0.46 % (truth box), 0.38 % (jitter)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured p95 3.32 % (truth box), 2.25 % (jitter)")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured p95 2.50 % (truth box), 2.25 % (jitter)")
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_height_p95_target(full_by_box, box):
     assert summarise(full_by_box[box])["height_p95"] <= 0.02
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured median 2.33 deg (truth box), 2.44 deg (jitter): "
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured median 2.16 deg (truth box), 2.44 deg (jitter): "
                           "no attitude, 30-60 px pads on busy ground")
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_rotation_target(full_by_box, box):
@@ -124,8 +126,8 @@ def test_full_pad_lateral_target(full_by_box, box):
     assert summarise(full_by_box[box])["lateral_med"] <= 0.015
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured bright +0.048 / dark +0.117 px: -0.069 px (truth "
-                          "box); +0.120 / -0.048 px: +0.168 px (jitter)")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured bright +0.078 / dark -0.013 px: +0.092 px (truth "
+                          "box); +0.120 / -0.040 px: +0.160 px (jitter)")
 @pytest.mark.parametrize("box", BOXES)
 def test_bright_and_dark_corners_are_not_moved_apart(full_by_box, box):
     # Each corner's signed shift along its diagonal (outward +), bright-on-dark against dark-on-bright.
@@ -151,13 +153,13 @@ def test_quarter_pad_with_attitude_height_and_lateral_targets(quarter_by_box, bo
 
 # ----------------------------------------------------------------------------- as reached (a step back fails)
 def test_full_pad_as_reached_with_box_jitter(full):
-    """Measured: found 39 of 40, corners mean 0.478 / p95 1.30 / max 3.48 px, bright +0.120 / dark -0.048 px,
+    """Measured: found 39 of 40, corners mean 0.464 / p95 1.29 / max 3.48 px, bright +0.120 / dark -0.040 px,
     height median 0.38 % / p95 2.25 %, rotation median 2.44 deg, lateral 0.06 %."""
     assert full["found"] >= 39
-    assert full["corner_mean_px"] <= 0.53
-    assert full["corner_p95_px"] <= 1.45
-    assert full["corner_max_px"] <= 4.0
-    assert abs(full["systematic_px"]) <= 0.19
+    assert full["corner_mean_px"] <= 0.49
+    assert full["corner_p95_px"] <= 1.36
+    assert full["corner_max_px"] <= 3.8
+    assert abs(full["systematic_px"]) <= 0.18
     assert full["height_med"] <= 0.0043
     assert full["height_p95"] <= 0.025
     assert full["rot_med_deg"] <= 2.7
@@ -165,19 +167,19 @@ def test_full_pad_as_reached_with_box_jitter(full):
 
 
 def test_full_pad_as_reached_given_the_truth_box(full_by_box, full_truth):
-    """Measured: found 40 of 40, corners mean 0.706 / p95 1.82 / max 12.4 px (one outline turned on a
-    dotted photo ground; four more frames with a corner 2.2-2.9 px off), bright +0.048 / dark +0.117 px,
-    height median 0.48 % / p95 3.32 %, rotation median 2.33 deg, lateral 0.06 %."""
+    """Measured: found 39 of 40 (the 37 px pad on a dotted photo ground refused: its outline, turned by 30 deg,
+    does not put the inner lines where they are), corners mean 0.476 / p95 1.47 / max 2.88 px, bright
+    +0.078 / dark -0.013 px, height median 0.46 % / p95 2.50 %, rotation median 2.16 deg, lateral 0.06 %."""
     s = full_truth
-    assert s["found"] == 40
-    assert s["corner_mean_px"] <= 0.78
-    assert s["corner_p95_px"] <= 2.0
-    assert s["corner_max_px"] <= 13.5
-    assert sum(max(r["corner_errs_px"]) > 2.0 for r in full_by_box["truth"] if r["found"]) <= 5
-    assert abs(s["systematic_px"]) <= 0.08
-    assert s["height_med"] <= 0.0053
-    assert s["height_p95"] <= 0.036
-    assert s["rot_med_deg"] <= 2.6
+    assert s["found"] >= 39
+    assert s["corner_mean_px"] <= 0.52
+    assert s["corner_p95_px"] <= 1.6
+    assert s["corner_max_px"] <= 3.2
+    assert sum(max(r["corner_errs_px"]) > 2.0 for r in full_by_box["truth"] if r["found"]) <= 4
+    assert abs(s["systematic_px"]) <= 0.10
+    assert s["height_med"] <= 0.005
+    assert s["height_p95"] <= 0.028
+    assert s["rot_med_deg"] <= 2.4
     assert s["lateral_med"] <= 0.001
 
 

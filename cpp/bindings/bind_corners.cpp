@@ -43,6 +43,9 @@ void bind_corners(py::module_& m) {
         .def_readwrite("edge_chroma_weight", &CornerOptions::edge_chroma_weight)
         .def_readwrite("edge_chroma_reach_px", &CornerOptions::edge_chroma_reach_px)
         .def_readwrite("max_side_kink_px", &CornerOptions::max_side_kink_px)
+        .def_readwrite("rebuild_corner_px", &CornerOptions::rebuild_corner_px)
+        .def_readwrite("rebuild_corner_ratio", &CornerOptions::rebuild_corner_ratio)
+        .def_readwrite("rebuild_rms_floor_px", &CornerOptions::rebuild_rms_floor_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin)
         .def_readwrite("sharp", &CornerOptions::sharp);
@@ -64,6 +67,7 @@ void bind_corners(py::module_& m) {
         .def_readonly("colour_spread", &PadObservation::colour_spread)
         .def_readonly("edge_points", &PadObservation::edge_points)
         .def_readonly("from_prior", &PadObservation::from_prior)
+        .def_readonly("rebuilt_corner", &PadObservation::rebuilt_corner)
         .def("__bool__", [](const PadObservation& o) { return o.found; });
 
     m.def("detect_corners", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,

@@ -73,6 +73,11 @@ struct WorkPatch {
     /// corners in pad order, osides: the whole sides between them (undistorted).
     void inner_points(PadObservation& obs, const std::array<cv::Point2d, 4>& ocn, const std::array<Line, 4>& osides,
                       const PadModel& pad) const;
+    /// A quadrant pad's nine points: the corner farthest from the homography of the other eight (relative to
+    /// their own scatter) replaced by that homography's image of it, when it lies more than
+    /// opt.rebuild_corner_px and opt.rebuild_corner_ratio times that scatter off; its sigma raised to twice the
+    /// scatter and obs.rebuilt_corner set.
+    void rebuild_lost_corner(PadObservation& obs, const PadModel& pad) const;
     /// One outline (full-image pixels): refined, checked (convex, straight sides, inside the image), labelled,
     /// checked against the pad's aspect, its corners and (opt.inner_points) inner points measured. obs: the
     /// observation to fill (bbox, roi, method set); found or a reason.

@@ -23,6 +23,8 @@ namespace padpose {
 
 namespace detail {
 
+constexpr double kInnerLinesRequiredPx = 24.0;  // box side from which a quadrant pad's inner lines must be found
+
 /// Paper 2.4 / 5.4: Canny, Hough, the 14 longest lines drawn back, Harris, the four extreme corners.
 PadObservation paper_corners(const cv::Mat& roi_img, const cv::Point2d& org, const CornerOptions& opt, PadObservation obs) {
     const cv::Mat gray = to_gray(roi_img);
@@ -442,11 +444,81 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
         obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4].b, sides[o].a, cn[o])) * fmean);
     }
 
-    // Inner points (quadrant pad).
-    if (pad.has_quadrants() && opt.inner_points && opt.subpixel) inner_points(obs, ocn, osides, pad);
+    // Inner points (quadrant pad). The lines between the quadrants are the pad's strongest edges, and the
+    // outline's homography says where they run: an outline whose inner lines are not there is not held by the
+    // pad (sides on ground texture beside it, an outline turned across dots: four points always fit a pose).
+    if (pad.has_quadrants() && opt.inner_points && opt.subpixel) {
+        inner_points(obs, ocn, osides, pad);
+        // (Below 24 px the inner lines' halves are 3-4 px of samples once their ends are left out: often lost to blur.)
+        if (opt.label && obs.points.size() != kNumPadPoints && maxside >= kInnerLinesRequiredPx) {
+            obs.reason = "the quadrants' inner lines are not where the outline puts them";
+            obs.corners.clear();
+            obs.points.clear();
+            obs.point_ids.clear();
+            obs.point_sigma_px.clear();
+            return obs;
+        }
+    }
+    if (obs.points.size() == kNumPadPoints) rebuild_lost_corner(obs, pad);
     obs.found = true;
     obs.reason.clear();
     return obs;
+}
+
+void WorkPatch::rebuild_lost_corner(PadObservation& obs, const PadModel& pad) const {
+    // Each corner against the plane homography of the other eight points (three corners, the centre, the four
+    // edge midpoints: the other sides and the inner lines). A corner whose own sides were pulled (a weak edge
+    // against same-coloured ground, noise on a low contrast, a ground line) lies off that prediction by far more
+    // than the eight points scatter about their own fit; it is replaced by the prediction, with a sigma that
+    // says it was not measured. At most one corner: two lost ones leave too little to rebuild from.
+    const std::vector<cv::Point3d> mdl = pad.points(obs.point_ids);
+    std::vector<cv::Point2d> src, dst;
+    for (size_t i = 0; i < mdl.size(); ++i) {
+        src.emplace_back(mdl[i].x, mdl[i].y);
+        dst.push_back(cam.undistort(obs.points[i]));
+    }
+    int worst = -1;
+    double worst_ratio = 0, worst_rms = 0, worst_off = 0;
+    cv::Point2d worst_pred;
+    for (size_t k = 0; k < 4; ++k) {
+        std::vector<cv::Point2d> s8, d8;
+        for (size_t i = 0; i < src.size(); ++i)
+            if (i != k) {
+                s8.push_back(src[i]);
+                d8.push_back(dst[i]);
+            }
+        Eigen::Matrix3d H;
+        if (!fit_homography(s8, d8, H)) return;
+        auto map = [&](const cv::Point2d& p, cv::Point2d& out) {
+            const Eigen::Vector3d q = H * Eigen::Vector3d(p.x, p.y, 1.0);
+            if (!(std::abs(q.z()) > 1e-12)) return false;
+            out = {q.x() / q.z(), q.y() / q.z()};
+            return true;
+        };
+        double ss = 0;
+        cv::Point2d u;
+        for (size_t i = 0; i < s8.size(); ++i) {
+            if (!map(s8[i], u)) return;
+            ss += (u - d8[i]).dot(u - d8[i]);
+        }
+        const double rms = std::sqrt(ss / static_cast<double>(s8.size())) * fmean;
+        if (!map(src[k], u)) return;
+        const double d = std::hypot(u.x - dst[k].x, u.y - dst[k].y) * fmean;
+        const double ratio = d / std::max(rms, opt.rebuild_rms_floor_px);
+        if (ratio > worst_ratio) {
+            worst_ratio = ratio;
+            worst = static_cast<int>(k);
+            worst_rms = rms;
+            worst_off = d;
+            worst_pred = u;
+        }
+    }
+    if (worst < 0 || !(worst_off > opt.rebuild_corner_px && worst_ratio > opt.rebuild_corner_ratio)) return;
+    const size_t w = static_cast<size_t>(worst);
+    obs.points[w] = cam.distort(worst_pred);
+    obs.corners[w] = obs.points[w];
+    obs.point_sigma_px[w] = std::max(obs.point_sigma_px[w], 2.0 * worst_rms);
+    obs.rebuilt_corner = worst;
 }
 
 bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad) {
@@ -529,6 +601,10 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         throw std::invalid_argument("corners: edge_chroma_reach_px must be in [2.5, 8]");
     if (!(opt.max_side_kink_px > 0.0 && opt.max_side_kink_px <= 10.0))
         throw std::invalid_argument("corners: max_side_kink_px must be in (0, 10]");
+    if (!(opt.rebuild_corner_px > 0.0 && std::isfinite(opt.rebuild_corner_px) && opt.rebuild_corner_ratio > 0.0 &&
+          std::isfinite(opt.rebuild_corner_ratio) && opt.rebuild_rms_floor_px > 0.0 && std::isfinite(opt.rebuild_rms_floor_px)))
+        throw std::invalid_argument("corners: rebuild_corner_px, rebuild_corner_ratio and rebuild_rms_floor_px must be positive "
+                                    "and finite");
     PadObservation head;
     head.method = opt.method;
     const cv::Rect rect = detail::open_region(head, box, opt.roi_scale, img, 6, "pad");

@@ -145,3 +145,34 @@ TEST_CASE("corner_steps/inner_points_and_the_pose_check") {
     found.points[kCentre] += cv::Point2d(4.0, 0.0);
     REQUIRE(!detail::fits_pose(found, s.cam, s.pad));
 }
+
+TEST_CASE("corner_steps/a_lost_corner_is_rebuilt_from_the_other_eight_points") {
+    const Scene s = scene(75.0);
+    const CornerOptions opt;
+    const detail::WorkPatch w(s.img, s.rect, s.box, s.cam, opt, 0);
+    PadObservation obs;
+    obs.points = s.points;  // the nine true points, in pad order
+    obs.corners = s.corners;
+    for (int k = 0; k < kNumPadPoints; ++k) obs.point_ids.push_back(k);
+    obs.point_sigma_px.assign(kNumPadPoints, 0.1);
+    // Every point where the pad's image puts it: nothing to rebuild.
+    PadObservation kept = obs;
+    w.rebuild_lost_corner(kept, s.pad);
+    REQUIRE(kept.rebuilt_corner == -1);
+    for (size_t k = 0; k < kNumPadPoints; ++k) REQUIRE(cv::norm(kept.points[k] - s.points[k]) < 1e-9);
+    // One corner pulled 3 px along a ground line: it comes back from the other eight, marked weaker.
+    PadObservation pulled = obs;
+    pulled.points[kBR] += cv::Point2d(2.4, -1.8);
+    pulled.corners[kBR] = pulled.points[kBR];
+    w.rebuild_lost_corner(pulled, s.pad);
+    REQUIRE(pulled.rebuilt_corner == kBR);
+    REQUIRE(cv::norm(pulled.points[kBR] - s.points[kBR]) < 0.05);  // px (the lens model's distortion only)
+    REQUIRE(cv::norm(pulled.corners[kBR] - pulled.points[kBR]) < 1e-12);
+    REQUIRE(pulled.point_sigma_px[kBR] >= 0.1);
+    // A corner 0.6 px off is within what the corner stage measures: left as measured.
+    PadObservation near = obs;
+    near.points[kTL] += cv::Point2d(0.6, 0.0);
+    w.rebuild_lost_corner(near, s.pad);
+    REQUIRE(near.rebuilt_corner == -1);
+    REQUIRE(cv::norm(near.points[kTL] - s.points[kTL] - cv::Point2d(0.6, 0.0)) < 1e-12);
+}

@@ -143,6 +143,9 @@ class CornerOptions:
     max_side_kink_px: float
     method: CornerMethod
     min_label_margin: float
+    rebuild_corner_px: float
+    rebuild_corner_ratio: float
+    rebuild_rms_floor_px: float
     refine_iterations: int
     roi_scale: float
     sharp: SharpOptions
@@ -316,6 +319,8 @@ class PadObservation:
     def points(self) -> numpy.typing.NDArray[Any]: ...
     @property
     def reason(self) -> str: ...
+    @property
+    def rebuilt_corner(self) -> int: ...
     @property
     def roi(self) -> Box: ...
 

@@ -60,6 +60,10 @@ struct CornerOptions {
     double max_side_kink_px = 1.0;  ///< quadrant pads: the two halves of an outer side (two quadrants, two contrasts
                                    ///< with the ground) may be offset by up to this (working px); a half farther off is
                                    ///< not its side (ground texture, a same-coloured ground) and the other half is extended
+    double rebuild_corner_px = 2.0;     ///< quadrant pads: a corner more than this (px) and ...
+    double rebuild_corner_ratio = 4.0;  ///< ... this many times the other eight points' RMS about their homography
+                                        ///< off that homography's prediction is rebuilt from it (a lost corner)
+    double rebuild_rms_floor_px = 0.05; ///< the RMS in that ratio is at least this (px)
     SharpOptions sharp;             ///< the Sharp method's own settings (its region: roi_scale above)
 };
 
@@ -81,6 +85,8 @@ struct PadObservation {
     double colour_spread = 0.0;            ///< quadrant pads: RMS colour spread inside the quadrants / between them
     int edge_points = 0;                   ///< edge points used in the fit
     bool from_prior = false;               ///< the outline came from the prior corners (the search was skipped)
+    int rebuilt_corner = -1;               ///< a corner (0-3) rebuilt from the other eight points, not measured
+                                           ///< (its point_sigma_px says so); -1: none
 };
 
 /// Finds the pad's corners inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey, of the camera's
