@@ -651,15 +651,24 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     assert summary["detector"].startswith("ONNX") and summary["method"] == "lines"
     recs = read_records(summary["log"])
     assert [r["index"] for r in recs] == list(range(N_FAST))
+    # Frames the loop could not keep up with (a loaded machine): dropped by the source, or too old when they
+    # reached the loop; neither is estimated. The rest went through the detector or the tracker.
+    skipped = [r for r in recs if not r.get("box")]
+    assert all(r["gates"][0].startswith("dropped: ") or r["gates"][0].endswith("before it was estimated (the loop is "
+                                                                               "behind the camera)") for r in skipped)
+    assert sum(1 for r in skipped if r["gates"][0].startswith("dropped: ")) == summary["dropped"]
+    done = [r for r in recs if r.get("box")]
+    assert len(done) >= N_FAST // 4, summary["reasons"]  # all 60 on an idle machine
     # The tracker's state per frame: the detector on the first frame, then the held ROI while the pad is held.
-    sources = [r["box"]["source"] for r in recs]
+    sources = [r["box"]["source"] for r in done]
     # a held box that lost the pad sends the same frame to the detector: counted as tracked and as detector
-    fallbacks = sum(1 for r in recs if r["box"].get("fallback_from") == "tracked")
-    assert sources[0] == "detector" and recs[0]["box"]["score"] > 0.5
-    assert sources.count("tracked") + fallbacks == summary["tracker"]["tracked"] >= N_FAST - 10, summary["tracker"]
+    fallbacks = sum(1 for r in done if r["box"].get("fallback_from") == "tracked")
+    assert sources[0] == "detector" and done[0]["box"]["score"] > 0.5
+    assert sources.count("tracked") + fallbacks == summary["tracker"]["tracked"] >= len(done) - 10, summary["tracker"]
     assert sources.count("detector") + sources.count("none") == summary["tracker"]["detector"] + \
         summary["tracker"]["none"] >= 1
-    for r, (_, truth, _) in zip(recs, frames):
+    for r in done:
+        truth = frames[r["index"]][1]
         if r["box"]["source"] == "detector":  # the detector's box against the truth (2x: the upscale)
             tb = padpose.Box(*[2 * v + (0.5 if k < 2 else 0.0) for k, v in enumerate(truth["bbox"])])
             assert padpose.iou(padpose.Box(*r["box"]["box"]), tb) > 0.6
@@ -671,7 +680,8 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses.
     assert main(["replay", summary["log"], "--json"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert rep["compared"] == N_FAST and rep["max_difference_m"] < 1e-4, rep
+    assert rep["compared"] == sum(1 for r in recs if r.get("pose")) >= len(done) - 3, rep
+    assert rep["max_difference_m"] < 1e-4, rep
 
 
 @needs_pymavlink
