@@ -24,18 +24,18 @@ def test_template_pad_on_real_frames_against_the_imu(picam_result):
     res, info = picam_result
     f = res.fit
     # Reached: found on 107 of the 117 frames judged in view (91.5 %; the issue's target 90 %), tilt median
-    # 1.93 deg (p90 4.78 deg) over 150 frames, the focal length fitted with the template x0.873.
+    # 1.81 deg (p90 4.90 deg) over 148 frames, the focal length fitted with the template x0.870.
     assert res.in_view == 117
     assert res.found_in_view >= 0.9 * res.in_view
     assert res.found_in_view >= 106
     assert f.used >= 145
-    assert np.median(f.angle_deg) <= 2.0
+    assert np.median(f.angle_deg) <= 1.9
     assert abs(f.clock_offset_s) <= 0.5
     # The plane-target calibration's focal length: the Pi camera v2's 62.2 deg field of view gives 530 px at 640 px.
     assert 0.84 <= info["focal_scale"] <= 0.91
 
 
-@pytest.mark.xfail(strict=True, reason="the issue's tilt target, not reached: tilt median 1.93 deg (target 1.5 deg)")
+@pytest.mark.xfail(strict=True, reason="the issue's tilt target, not reached: tilt median 1.81 deg (target 1.5 deg)")
 def test_template_pad_on_real_frames_meets_the_tilt_target(picam_result):
     res, _ = picam_result
     assert np.median(res.fit.angle_deg) <= 1.5

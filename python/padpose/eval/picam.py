@@ -115,25 +115,38 @@ def refine_corners(cam, homographies, corners_px, size_m=SHEET_M, iterations=15,
     Hs = [np.asarray(H, float) @ S for H in homographies]  # (Xn, Yn) of the first template -> normalised image
     npar = 5 if fit_focal else 4
 
-    def resid(c):
+    def per_frame(c):
         C = _correction(c[:4])
         A = np.diag([np.exp(-c[4]), np.exp(-c[4]), 1.0]) if fit_focal else np.eye(3)
-        return np.concatenate([_rigidity(A @ H @ C @ Sinv) for H in Hs])
+        return np.array([_rigidity(A @ H @ C @ Sinv) for H in Hs])  # N x 2
+
+    # Huber weights a frame (iteratively reweighted, k = 1.5 x the median frame's misfit): a frame whose alignment
+    # went wrong or that the rolling shutter sheared far (one frame 0.3 where the median is 0.02) does not pull the
+    # correction and the focal length.
+    w = np.ones(len(Hs))
+
+    def resid(c):
+        return (per_frame(c) * w[:, None]).ravel()
 
     c = np.zeros(npar)
-    r = resid(c)
-    before = float(np.sqrt(np.mean(r ** 2)))
-    for _ in range(iterations):
-        J = np.empty((len(r), npar))
-        for k in range(npar):
-            e = np.zeros(npar)
-            e[k] = 1e-6
-            J[:, k] = (resid(c + e) - resid(c - e)) / 2e-6
-        c2 = c + np.linalg.lstsq(J, -r, rcond=None)[0]
-        r2 = resid(c2)
-        if r2 @ r2 >= r @ r:
-            break
-        c, r = c2, r2
+    before = float(np.sqrt(np.mean(per_frame(c) ** 2)))
+    for _ in range(5):
+        r = resid(c)
+        for _ in range(iterations):
+            J = np.empty((len(r), npar))
+            for k in range(npar):
+                e = np.zeros(npar)
+                e[k] = 1e-6
+                J[:, k] = (resid(c + e) - resid(c - e)) / 2e-6
+            c2 = c + np.linalg.lstsq(J, -r, rcond=None)[0]
+            r2 = resid(c2)
+            if r2 @ r2 >= r @ r:
+                break
+            c, r = c2, r2
+        e = np.linalg.norm(per_frame(c), axis=1)
+        k_huber = 1.5 * float(np.median(e))
+        w = np.sqrt(np.where(e <= k_huber, 1.0, k_huber / np.maximum(e, 1e-12)))
+    r = per_frame(c)
     after = float(np.sqrt(np.mean(r ** 2)))
     sq = np.array([[-1, 1, 1], [1, 1, 1], [1, -1, 1], [-1, -1, 1]], float).T
     x = Hq0 @ _correction(c[:4]) @ sq
