@@ -170,3 +170,28 @@ def test_descent_goes_from_30_m_to_touchdown_and_its_truth_file_matches(tmp_path
     u, v = int(round(px[0])), int(round(px[1]))
     patch = first[v - 6:v + 7, u - 6:u + 7].astype(float)
     assert patch.std() > 30  # the centre is on the pad, not on plain ground
+
+
+def test_the_fake_autopilot_s_vehicle_flies_on_past_the_flight_s_last_frame(tmp_path):
+    """A target the loop predicts from the last frame to its send time (up to gates.max_age_s later) is judged
+    against where the vehicle has flown on to, not where the recording stopped; past COAST_S it is held."""
+    import json
+
+    from padpose.sim import autopilot
+
+    path = tmp_path / "frames.jsonl"
+    path.write_text("".join(json.dumps({"t": 0.1 * i, "true": [0.5 * 0.1 * i, 0.0, 30.0 - 3.0 * 0.1 * i],
+                                        "true_rpy_deg": [0.0, 0.0, 10.0]}) + "\n" for i in range(40)))
+    flight = autopilot.Flight(path)
+    end = flight.end
+    _, pos, vel = flight.at(end + 0.3)
+    assert pos == pytest.approx([0.5 * (end + 0.3), 0.0, 30.0 - 3.0 * (end + 0.3)]) and vel == pytest.approx([0.5, 0, -3])
+    _, pos, vel = flight.at(end + 5.0)
+    assert pos == pytest.approx([0.5 * (end + autopilot.COAST_S), 0.0, 30.0 - 3.0 * (end + autopilot.COAST_S)])
+    assert vel == pytest.approx([0, 0, 0])
+    _, pos, _ = flight.at(-0.2)
+    assert pos == pytest.approx([-0.1, 0.0, 30.6])
+    # a LANDING_TARGET describing end + 0.3 s with the vehicle's position then: no error
+    truth = flight.target_body(end + 0.3)
+    m = {"time_usec": int(round((end + 0.3) * 1e6)), "x": truth[0], "y": truth[1], "z": truth[2]}
+    assert autopilot.compare([m], flight, 0.0, 0.0)["err_max_pct"] < 1e-3

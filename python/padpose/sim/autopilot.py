@@ -33,13 +33,15 @@ os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2, as the flight loop speaks 
 
 HOME = (47.3977, 8.5456)          # lat, lon of the local NED origin (the pad), degrees
 COPTER_LAND = 9                   # ArduCopter's custom_mode for LAND
+COAST_S = 1.0                     # how long the vehicle flies on at its velocity past either end of the flight, s
 
 
 class Flight:
     """The vehicle's true state over time, from a ``padpose demo`` ``frames.jsonl``."""
 
     def __init__(self, path):
-        recs = [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+        with open(path, encoding="utf-8") as f:
+            recs = [json.loads(line) for line in f if line.strip()]
         recs = [r for r in recs if "true" in r and "true_rpy_deg" in r]
         if len(recs) < 2:
             raise ValueError(f"{path}: needs two or more frames with 'true' and 'true_rpy_deg' "
@@ -55,14 +57,18 @@ class Flight:
         return float(self.t[-1])
 
     def at(self, t: float):
-        """(roll, pitch, yaw) radians, the camera position in the pad frame and its velocity, at time t
-        (held at the ends)."""
+        """(roll, pitch, yaw) radians, the camera position in the pad frame and its velocity, at time t.
+        Up to ``COAST_S`` past either end the vehicle flies on at its velocity there (attitude held): the loop
+        rightly predicts its last frame's target to the instant it sends it, up to ``gates.max_age_s`` later,
+        and the truth then is where the vehicle has flown on to. Further out the vehicle is held."""
         tt = float(np.clip(t, self.t[0], self.t[-1]))
         rpy = np.array([np.interp(tt, self.t, self.rpy[:, k]) for k in range(3)])
         pos = np.array([np.interp(tt, self.t, self.pos[:, k]) for k in range(3)])
         k = int(np.clip(np.searchsorted(self.t, tt), 1, len(self.t) - 1))
         vel = (self.pos[k] - self.pos[k - 1]) / max(1e-9, self.t[k] - self.t[k - 1])
-        if t < self.t[0] or t > self.t[-1]:
+        past = t - tt  # < 0 before the first frame, > 0 after the last, else 0
+        pos = pos + vel * float(np.clip(past, -COAST_S, COAST_S))
+        if abs(past) > COAST_S:
             vel = np.zeros(3)
         return rpy, pos, vel
 
