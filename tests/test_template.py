@@ -138,3 +138,68 @@ def test_motion_blurred_frames_are_found(scene, camera):
           f"(the sharp template alone {np.mean(errs['sharp']):.3f} px)")
     assert n >= 8 and found == n
     assert np.mean(errs["blurred"]) <= 1.0 and np.mean(errs["blurred"]) < 0.7 * np.mean(errs["sharp"])
+
+
+def test_whole_frame_find_is_aligned_again_in_its_own_box(scene, camera):
+    """No detector (the whole frame as the box, ``WholeFrame``): the frame is aligned on a grid max_work_px (160)
+    across, where a 160-310 px pad spans 40-80 px; the pad found is aligned once more in its own box. Renders of the
+    H pad at 0.8-1.6 m: the nine points as close as from the truth box (reached: 0.015 px mean from the whole frame,
+    0.016 px from the truth box; 0.196 px with the whole frame's grid alone). Seed 501."""
+    pad, sc = scene
+    pc = PlaneCamera(camera, sc)
+    whole = _core.Box(0, 0, camera.width, camera.height)
+    e_whole, e_box, n = [], [], 0
+    for k, (R, C) in enumerate(views(501, 12, 0.8, 1.6, 0.2)):
+        img, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
+        if not truth["visible"]:
+            continue
+        n += 1
+        pts = np.asarray(truth["points_px"])
+        for errs, box in ((e_whole, whole), (e_box, _core.Box(*truth["bbox"]))):
+            m = _core.match_template(img, box, camera, pad)
+            if m.obs.found:
+                errs.append(np.mean(np.linalg.norm(np.asarray(m.obs.points) - pts[list(m.obs.point_ids)], axis=1)))
+    print(f"whole frame: found {len(e_whole)}/{n}, points {np.mean(e_whole):.3f} px; truth box {np.mean(e_box):.3f} px")
+    assert n >= 10 and len(e_whole) >= n - 1
+    assert np.mean(e_whole) <= 0.05 and np.mean(e_whole) <= 2 * np.mean(e_box)
+
+
+def test_lost_template_pad_restarts_from_its_last_outline(scene, camera, monkeypatch):
+    """The real Pi frames' case on renders: the pad found (whole frame, no detector), then lost on a frame without
+    it, then back smeared by an 18-24 px streak, the camera 3 cm on. The whole-frame search finds nothing on the
+    smeared frame; the alignment from the last found outline (``OUTLINE_FRAMES``) finds it, its points within 1.5 px
+    (reached: 0.86 px mean; the blur's own error, as from a tracked outline), and gives no pose on the bare frames
+    it is also tried on. Without it (OUTLINE_FRAMES 0) none of the smeared frames is found. Seed 601."""
+    import padpose.pipeline as pipeline_module
+    from padpose.pipeline import WholeFrame
+
+    pad, sc = scene
+    pc = PlaneCamera(camera, sc)
+    bare = PlaneCamera(camera, PlaneScene(pad, seed=7, draw_pad=False))
+    for frames in (pipeline_module.OUTLINE_FRAMES, 0):
+        monkeypatch.setattr(pipeline_module, "OUTLINE_FRAMES", frames)
+        rng = np.random.default_rng(77)
+        errs, n = [], 0
+        for k, (R, C) in enumerate(views(601, 8, 0.8, 1.6, 0.2)):
+            a, truth = pc.capture(R, C, seed=k, sensor=SensorModel())
+            if not truth["visible"]:
+                continue
+            pipe = Pipeline(camera, pad, detector=WholeFrame())
+            if not pipe.process(a).found:
+                continue
+            assert not pipe.process(bare.capture(R, C, seed=k, sensor=SensorModel())[0]).found
+            sensor = SensorModel(motion_blur_px=float(rng.uniform(18, 24)), motion_angle_deg=float(rng.uniform(0, 180)))
+            C2 = np.asarray(C, float) + [0.03, 0.0, 0.0]
+            img, truth = pc.capture(R, C2, seed=100 + k, sensor=sensor)
+            res = pipe.process(img)
+            n += 1
+            if res.found:
+                pts = np.asarray(truth["points_px"])[list(res.observation.point_ids)]
+                errs.append(np.mean(np.linalg.norm(np.asarray(res.observation.points) - pts, axis=1)))
+        print(f"OUTLINE_FRAMES {frames}: smeared frames found {len(errs)}/{n}"
+              + (f", points {np.mean(errs):.3f} px" if errs else ""))
+        assert n >= 5
+        if frames:
+            assert len(errs) == n and np.mean(errs) <= 1.5
+        else:
+            assert not errs
