@@ -6,7 +6,7 @@ tracker holds the pad), and the pad plane's roll and pitch against the IMU's (eu
 camera-mount rotation and one clock offset.
 
     PYTHONPATH=build/python nice -n 10 .venv/bin/python tools/eval_helipad_picam.py [--data ../shared/data]
-        [--no-refine] [--out DIR] [--json]
+        [--no-refine] [--template-reprojection-frac F] [--out DIR] [--json]
 """
 from __future__ import annotations
 
@@ -25,9 +25,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=os.path.join(here, "..", "..", "shared", "data"), help="the shared data folder")
     ap.add_argument("--no-refine", action="store_true", help="the template from the corners as read, uncorrected")
+    ap.add_argument("--template-reprojection-frac", type=float, default=None,
+                    help="the pose stage's reprojection bound for the template's points, a fraction of their extent "
+                         "(PoseOptions.template_reprojection_frac; default its own)")
     ap.add_argument("--out", default=None, help="keep the pad file (and its image) here")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.template_reprojection_frac is not None and not (0 < args.template_reprojection_frac < 1):
+        print("eval_helipad_picam: --template-reprojection-frac must be within 0 and 1", file=sys.stderr)
+        return 2
     if not os.path.isdir(os.path.join(args.data, "helipad-picam")):
         print(f"eval_helipad_picam: {args.data}/helipad-picam is absent", file=sys.stderr)
         return 2
@@ -41,7 +47,10 @@ def main(argv=None) -> int:
     os.makedirs(out, exist_ok=True)
     pad, info = picam.make_pad(args.data, out, refine=not args.no_refine)
     cam = _core.load_camera(os.path.join(args.data, "helipad-picam", "camera.yaml"))
-    res = picam.evaluate(args.data, pad, camera=info["camera"])
+    popt = _core.PoseOptions()
+    if args.template_reprojection_frac is not None:
+        popt.template_reprojection_frac = args.template_reprojection_frac
+    res = picam.evaluate(args.data, pad, pose_options=popt, camera=info["camera"])
     f = res.fit
     if args.json:
         print(json.dumps({"pad": pad, "refine": info.get("correction"), "focal_scale": info["focal_scale"], "frames": res.frames, "found": res.found,
