@@ -30,12 +30,16 @@ def test_template_pad_on_real_frames_against_the_imu(picam_result):
     assert res.found_in_view >= 106
     assert f.used >= 145
     assert np.median(f.angle_deg) <= 1.9
+    # On the 107 found frames with the sheet fully in view the tilt median is 1.42 deg (p90 2.73 deg); the 41 found
+    # with it cut by the image's edge (frames 0-8 and 36-89) are 3.35 deg and pull the whole set's median up.
+    assert len(res.tilt_in_view_deg) == res.found_in_view
+    assert np.median(res.tilt_in_view_deg) <= 1.5 and np.percentile(res.tilt_in_view_deg, 90) <= 3.0
     assert abs(f.clock_offset_s) <= 0.5
     # The plane-target calibration's focal length: the Pi camera v2's 62.2 deg field of view gives 530 px at 640 px.
     assert 0.84 <= info["focal_scale"] <= 0.91
 
 
-@pytest.mark.xfail(strict=True, reason="the issue's tilt target, not reached: tilt median 1.81 deg (target 1.5 deg)")
+@pytest.mark.xfail(strict=True, reason="the issue's tilt target, not reached on all found frames: tilt median 1.81 deg (target 1.5 deg; 1.42 deg on the frames in full view)")
 def test_template_pad_on_real_frames_meets_the_tilt_target(picam_result):
     res, _ = picam_result
     assert np.median(res.fit.angle_deg) <= 1.5

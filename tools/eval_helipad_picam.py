@@ -57,6 +57,7 @@ def main(argv=None) -> int:
                           "in_view": res.in_view, "found_in_view": res.found_in_view,
                           "clock_offset_s": f.clock_offset_s, "mount_deg": f.mount_deg,
                           "tilt_median_deg": float(np.median(f.angle_deg)),
+                          "tilt_in_view_median_deg": float(np.median(res.tilt_in_view_deg)),
                           "roll_median_deg": float(np.median(np.abs(f.d_roll_deg))),
                           "pitch_median_deg": float(np.median(np.abs(f.d_pitch_deg))),
                           "ms_median": res.ms_median}))

@@ -89,6 +89,7 @@ class AttitudeFit:
     angle_deg: np.ndarray = field(repr=False)   # per frame: angle between vision's and the IMU's up, degrees
     d_roll_deg: np.ndarray = field(repr=False)  # per frame: vision's body roll minus the IMU's, degrees
     d_pitch_deg: np.ndarray = field(repr=False)
+    used_index: np.ndarray = field(default=None, repr=False)  # the index (into times) of each frame above
 
 
 def fit_mount_and_clock(times, up_cam, imu, offsets=np.arange(-0.5, 0.5001, 0.005)) -> AttitudeFit:
@@ -131,7 +132,8 @@ def fit_mount_and_clock(times, up_cam, imu, offsets=np.arange(-0.5, 0.5001, 0.00
         ang.append(float(np.degrees(np.arccos(np.clip(float(n @ (R @ _up_body(imu, t + dt))), -1, 1)))))
     del P
     mount = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
-    return AttitudeFit(dt, R, mount, int(ok.sum()), np.array(ang), np.array(d_roll), np.array(d_pitch))
+    return AttitudeFit(dt, R, mount, int(ok.sum()), np.array(ang), np.array(d_roll), np.array(d_pitch),
+                       np.nonzero(ok)[0])
 
 
 __all__ = ["capture_time", "read_imu", "imu_at", "rot_zyx", "fit_mount_and_clock", "AttitudeFit"]

@@ -33,6 +33,7 @@ class PicamResult:
     ms_median: float            # the pipeline's time a frame, ms (median)
     names: list
     found_flags: list
+    tilt_in_view_deg: np.ndarray = None  # the fit's tilt angles on the found frames judged fully in view (IN_VIEW)
 
     def summary(self) -> str:
         f = self.fit
@@ -41,8 +42,9 @@ class PicamResult:
                 f"{f.clock_offset_s * 1e3:+.0f} ms (IMU minus frame), mount {f.mount_deg:.1f} deg from the body axes; "
                 f"vision vs IMU on {f.used} frames: tilt angle median {np.median(f.angle_deg):.2f} deg, "
                 f"|roll| median {np.median(np.abs(f.d_roll_deg)):.2f} deg, |pitch| median "
-                f"{np.median(np.abs(f.d_pitch_deg)):.2f} deg, p90 {np.percentile(f.angle_deg, 90):.2f} deg; "
-                f"{self.ms_median:.1f} ms a frame (median)")
+                f"{np.median(np.abs(f.d_pitch_deg)):.2f} deg, p90 {np.percentile(f.angle_deg, 90):.2f} deg; on the "
+                f"{len(self.tilt_in_view_deg)} found in full view: tilt median {np.median(self.tilt_in_view_deg):.2f} "
+                f"deg, p90 {np.percentile(self.tilt_in_view_deg, 90):.2f} deg; {self.ms_median:.1f} ms a frame (median)")
 
 
 def _pad_from_photo(data_dir, out, corners, camera=None) -> str:
@@ -205,7 +207,7 @@ def evaluate(data_dir, pad_path, progress=None, pose_options=None, camera=None) 
     imu = read_imu(os.path.join(folder, "eulang.txt"))
     names = sorted(glob.glob(os.path.join(folder, "*.jpg")))
     pipe = Pipeline(cam, pad, detector=WholeFrame(), pose_options=pose_options)
-    times, ups, corners, ms = [], [], [], []
+    times, ups, corners, ms, frame_of = [], [], [], [], []
     shape = None
     for k, name in enumerate(names):
         img = _core.imread(name)
@@ -214,6 +216,7 @@ def evaluate(data_dir, pad_path, progress=None, pose_options=None, camera=None) 
         ms.append(sum(res.ms.values()))
         if res.found:
             times.append(capture_time(name))
+            frame_of.append(k)
             ups.append(np.asarray(res.pose.R_cam_pad)[:, 2])
             corners.append(np.asarray(res.observation.corners))
         else:
@@ -223,8 +226,9 @@ def evaluate(data_dir, pad_path, progress=None, pose_options=None, camera=None) 
     fit = fit_mount_and_clock(times, ups, imu)
     view = in_view_frames(len(names))
     found_in_view = sum(1 for c, v in zip(corners, view) if v and c is not None)
+    in_view_fit = np.array([view[frame_of[i]] for i in fit.used_index], bool)
     return PicamResult(len(names), len(times), int(sum(view)), found_in_view, fit, float(np.median(ms)), names,
-                       [c is not None for c in corners])
+                       [c is not None for c in corners], fit.angle_deg[in_view_fit])
 
 
 __all__ = ["make_pad", "evaluate", "in_view_frames", "PicamResult", "TEMPLATE_CORNERS"]
