@@ -313,5 +313,5 @@ def test_a_frame_the_source_dropped_is_logged_with_its_lateness(tmp_path):
     log.close()
     recs = read_records(tmp_path / "log")
     assert stats.dropped == 1 and stats.frames == 2 and [r["index"] for r in recs] == [1, 2]
-    assert recs[0]["gates"] == ["dropped: 0.07 s late (the loop was behind the camera; a newer frame was due)"]
+    assert recs[0]["gates"] == ["dropped: 0.07 s late (the loop was behind the camera; newer frames were waiting)"]
     assert recs[0]["t_capture"] == 0.05 and not recs[0]["sent"]

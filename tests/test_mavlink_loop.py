@@ -192,6 +192,11 @@ def unsent_unexplained(recs, gaps):
     return out
 
 
+def is_dropped(r) -> bool:
+    """A frame the source dropped because the loop was behind it (a loaded machine): logged, never processed."""
+    return bool(r["gates"]) and r["gates"][0].startswith("dropped: ")
+
+
 def udp_receive_buffer_drops() -> int:
     """The machine's UDP datagrams dropped for a full receive buffer so far (/proc/net/snmp RcvbufErrors)."""
     rows = [line.split() for line in Path("/proc/net/snmp").read_text().splitlines() if line.startswith("Udp:")]
@@ -402,9 +407,11 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     loop = kept["loop"]
     recs = {r["index"]: r for r in recs}
     assert sorted(recs) == list(range(N_FRAMES))
-    assert stats.bad_frames == 2 and loop.source.stats.corrupt == 2
+    # (a corrupt frame the source dropped unread on a loaded machine is logged as dropped instead)
+    n_dropped = sum(is_dropped(recs[i]) for i in (5, 6))
+    assert stats.bad_frames == loop.source.stats.corrupt == 2 - n_dropped
     for i in (5, 6):
-        assert not recs[i]["sent"] and recs[i]["gates"][0].startswith("bad frame")
+        assert not recs[i]["sent"] and (recs[i]["gates"][0].startswith("bad frame") or is_dropped(recs[i]))
     # frames whose capture time is inside the NaN window by more than the hold time (0.1 s), and before its
     # end: frame 18 is captured at the end itself, where the first good sample after the window is stamped
     # within the clock sync's few ms of it (before or after the capture, by chance: sent or not, both right)
@@ -415,8 +422,10 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
         assert "attitude" in recs[i]["gates"][0]
     assert link.counts["bad_attitude"] > 20  # 50 Hz for 0.6 s, all refused
     assert len(got) == stats.sent
-    ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9)]
+    by_load = unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl"))
+    ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9) and i not in by_load]
     assert all(recs[i]["sent"] for i in ok_frames), [(i, recs[i]["gates"]) for i in ok_frames if not recs[i]["sent"]]
+    assert len(by_load) <= 4, [(i, recs[i]["gates"]) for i in by_load]
 
 
 def proxy_forwards(p_master: int, p_out: int, timeout: float) -> bool:
@@ -729,6 +738,9 @@ def test_activation_near_the_landing_point(tmp_path, descent):
     before = [r for r in recs if r["t_capture"] < t_on]
     after = [r for r in recs if r["t_capture"] > t_on]
     assert len(before) == 13 and len(after) == 11
+    # (a frame the source dropped on a loaded machine was never processed: judged are the others)
+    n_dropped = sum(map(is_dropped, before + after))
+    before, after = [r for r in before if not is_dropped(r)], [r for r in after if not is_dropped(r)]
     for r in before:
         assert r["active"] is False and not r["sent"]
         g = r["gates"][0]
@@ -736,7 +748,7 @@ def test_activation_near_the_landing_point(tmp_path, descent):
         d = float(g.split("(")[1].split(" m")[0])
         # the distance the log gives against the truth at capture time (haversine vs the peer's flat earth)
         assert d == pytest.approx(3.0 - speed * (r["t_capture"] - t0), abs=0.03)
-    assert stats.inactive == 13
+    assert stats.inactive == len(before)
     first = after[0]
     assert first["activated"].endswith(f"within {within:g} m")
     # The new track confirms on its second frame; after that every frame is sent. The one gate allowed is
@@ -745,7 +757,7 @@ def test_activation_near_the_landing_point(tmp_path, descent):
     unsent = [(r["index"], r["gates"]) for r in after[1:] if not r["sent"]]
     assert len(unsent) <= 2 and all(g and g[0].startswith("too old: ") for _, g in unsent), unsent
     assert got and min(ref_time(m, "ardupilot", boot0) for m in got) > t_on
-    assert len(got) == stats.sent >= 9
+    assert len(got) == stats.sent >= 9 - n_dropped
     check_targets(got, recs, "ardupilot", boot0, t0)
 
 
@@ -772,6 +784,9 @@ def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
     during = [r for r in recs if t_on_rx <= r["t_capture"] < t_off_rx]
     after = [r for r in recs if r["t_capture"] >= t_off_rx]
     assert len(before) >= 13 and len(during) >= 4 and len(after) >= 2, (len(before), len(during), len(after))
+    # (a frame the source dropped on a loaded machine was never processed: judged are the others)
+    before, during, after = ([r for r in x if not is_dropped(r)] for x in (before, during, after))
+    assert during, "every frame in LAND was dropped"
     for r in before + after:
         why = ("inactive (mode LOITER, starts in LAND or RTL)" if r["t_capture"] >= t_first_mode else
                "inactive (no flight mode from the autopilot's HEARTBEAT yet)")

@@ -111,8 +111,10 @@ def test_folder_counts_and_skips_corrupt_frames(tmp_path):
 
 
 def test_a_paced_folder_drops_what_a_slow_reader_missed_as_a_camera_does(tmp_path):
-    """A reader that takes 0.2 s a frame of a 50 fps folder gets the newest frame each time: the frames whose
-    successor was already due are dropped and reported with how late they were; the last frame always comes."""
+    """A reader that takes 0.2 s a frame of a 50 fps folder: at most QUEUE_FRAMES frames wait for it, the older
+    ones are dropped and reported with how late they were; the last frame always comes."""
+    from padpose.sources import QUEUE_FRAMES
+
     img = np.full((8, 8, 3), 128, np.uint8)
     for i in range(30):
         padpose.imwrite(str(tmp_path / f"f{i:02d}.png"), img)
@@ -124,7 +126,8 @@ def test_a_paced_folder_drops_what_a_slow_reader_missed_as_a_camera_does(tmp_pat
         got.append(f.index)
         time.sleep(0.2)
     assert got[0] == 0 and got[-1] == 29 and got == sorted(got)
-    assert 2 <= len(got) <= 4  # 30 frames in 0.6 s, read one per 0.2 s (fewer on a loaded machine)
+    assert 2 <= len(got) <= 6  # 30 frames in 0.6 s, read one per 0.2 s (fewer on a loaded machine)
+    assert all(b - a > QUEUE_FRAMES for a, b in zip(got[:-2], got[1:-1]))  # each read skipped a full queue
     assert sorted(got + [d[0] for d in dropped]) == list(range(30))
     assert src.stats.missing == len(dropped) and src.stats.frames == len(got)
     assert all(late > 0 and t == pytest.approx(100.0 + i / 50.0) and name == f"f{i:02d}.png"
@@ -141,7 +144,7 @@ def test_a_folder_started_after_its_start_time_drops_the_frames_already_past(tmp
     dropped = []
     src.on_dropped = lambda *a: dropped.append(a[0])
     got = [f.index for f in src]
-    assert got[0] == 0 and set(range(1, 9)) <= set(dropped) and got[-1] == 19
+    assert got[0] == 0 and set(range(1, 7)) <= set(dropped) and got[-1] == 19  # 1-6: 3 frames behind were due
     assert sorted(got + dropped) == list(range(20))
 
 

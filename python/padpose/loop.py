@@ -204,8 +204,8 @@ class FlightLoop:
         self.stats.dropped += 1
         self.stats.frames += 1
         rec = FrameRecord(int(index), name, float(t_capture), t_start=self.clock(),
-                          gates=[f"dropped: {late_s:.2f} s late (the loop was behind the camera; a newer frame "
-                                 "was due)"]).to_json()
+                          gates=[f"dropped: {late_s:.2f} s late (the loop was behind the camera; newer frames "
+                                 "were waiting)"]).to_json()
         self.stats.count(rec["gates"])
         if self.log is not None:
             self.log.record(rec)

@@ -16,9 +16,10 @@
   ``1/fps`` from ``start_time``. Paced like a file unless ``fast=True``.
 A frame that cannot be read or decoded is counted (``stats.corrupt``), skipped, and reported to the
 ``on_bad_frame`` callback; a source never raises on one bad frame.
-A paced file or folder plays as a camera does when its reader falls behind: a frame whose successor is
-already due is dropped (counted in ``stats.missing`` and reported to the ``on_dropped`` callback with how
-late it was), so the reader always gets the newest frame and never works through a backlog of old ones.
+A paced file or folder plays as a camera does when its reader falls behind: it holds at most
+``QUEUE_FRAMES`` frames waiting, as a camera's buffer queue does, and drops the oldest beyond them (counted
+in ``stats.missing`` and reported to the ``on_dropped`` callback with how late it was), so a reader that
+falls behind never works through a backlog of old frames.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+QUEUE_FRAMES = 3   # a paced file's frames kept waiting for a reader behind it (a camera's buffer queue)
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 _TIME_IN_NAME = re.compile(r"(\d{9,11}\.\d+)")
 
@@ -173,8 +175,9 @@ class FolderSource(FrameSource):
 
         pacer = _Pacer(self.fast, None if self.stamped else self._start_at)
         for i, (path, t) in enumerate(zip(self.files, self.times)):
-            if i + 1 < len(self.times) and pacer.late_s(self.times[i + 1]) > 0:
-                self._drop(i, path.name, float(t), pacer.late_s(t))  # its successor is due: a camera drops it
+            newest = min(i + QUEUE_FRAMES, len(self.times) - 1)
+            if newest > i and pacer.late_s(self.times[newest]) > 0:  # the queue behind it is full: a camera drops it
+                self._drop(i, path.name, float(t), pacer.late_s(t))
                 continue
             pacer.wait(t)
             try:
@@ -234,7 +237,7 @@ class VideoSource(FrameSource):
                 continue
             bad_in_row = 0
             if self.kind == "file":
-                if self.fps > 0 and pacer.late_s(t + 1.0 / self.fps) > 0:
+                if self.fps > 0 and pacer.late_s(t + QUEUE_FRAMES / self.fps) > 0:
                     self._drop(int(index), "", self.start_time + t, pacer.late_s(t))
                     continue
                 pacer.wait(t)
