@@ -110,6 +110,25 @@ def test_estimate_on_a_demo_frame_as_the_demo_says(demo, capsys):
     assert math.dist(est["position_m"], rec["true"]) < 0.01 * rec["true"][2]
 
 
+def test_replay_re_runs_the_demo_s_own_flight_log(demo, capsys):
+    """The demo's figures come from the flight loop's own log: ``padpose replay`` re-estimates each logged frame
+    with its logged box and attitude and gets the logged pose back, and the demo's found count is the log's."""
+    from padpose.flightlog import read_records
+
+    out, summary, frames = demo
+    recs = read_records(out / "log")
+    assert [r["index"] for r in recs] == list(range(len(frames)))
+    assert sum(1 for r in recs if r.get("pose")) == summary["found_frames"]
+    assert sum(1 for r in recs if r["sent"]) == summary["sent"]
+    capsys.readouterr()
+    assert main(["replay", str(out / "log"), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    # every logged pose but the edge tracker's (they start from the last pose, not a box: not replayed)
+    with_box = sum(1 for r in recs if r.get("pose") and (r.get("box") or {}).get("box"))
+    assert rep["compared"] == with_box >= 0.8 * summary["found_frames"], (rep, with_box)
+    assert rep["max_difference_m"] < 1e-5, rep  # the log's positions are rounded to 10 um (<= 8.7 um apart)
+
+
 def test_detect_on_a_demo_frame(demo, capsys):
     out, summary, frames = demo
     argv = _try(summary, "padpose detect")[1:]
