@@ -192,24 +192,23 @@ class FlightLoop:
     def bad_frame(self, index, name, reason):
         """Called by the source for a frame it could not read: recorded, nothing sent."""
         self.stats.bad_frames += 1
-        self.stats.frames += 1
-        rec = FrameRecord(int(index), name, self.clock(), gates=[f"bad frame: {reason}"]).to_json()
-        self.stats.count(rec["gates"])
-        if self.log is not None:
-            self.log.record(rec)
-        self._print(rec)
+        self._record_unprocessed(FrameRecord(int(index), name, self.clock(), gates=[f"bad frame: {reason}"]))
 
     def dropped_frame(self, index, name, t_capture, late_s):
         """Called by the source for a frame it dropped because the loop was behind it: recorded, nothing sent."""
         self.stats.dropped += 1
+        self._record_unprocessed(FrameRecord(
+            int(index), name, float(t_capture), t_start=self.clock(),
+            gates=[f"dropped: {late_s:.2f} s late (the loop was behind the camera; newer frames were waiting)"]))
+
+    def _record_unprocessed(self, rec: FrameRecord) -> None:
+        """A frame the source reported but never delivered: counted, logged and printed like any other."""
         self.stats.frames += 1
-        rec = FrameRecord(int(index), name, float(t_capture), t_start=self.clock(),
-                          gates=[f"dropped: {late_s:.2f} s late (the loop was behind the camera; newer frames "
-                                 "were waiting)"]).to_json()
-        self.stats.count(rec["gates"])
+        out = rec.to_json()
+        self.stats.count(out["gates"])
         if self.log is not None:
-            self.log.record(rec)
-        self._print(rec)
+            self.log.record(out)
+        self._print(out)
 
     # -------------------------------------------------------------- one frame
     def process(self, frame) -> FrameRecord:
