@@ -66,6 +66,17 @@ def truth_state(t: float):
     return roll, pitch, yaw, np.array([x, y, h]), np.array([-0.15, 0.1, -1.2])
 
 
+def body_rates(t: float):
+    """The vehicle's body rates (p, q, r) rad/s at trajectory time t: ATTITUDE's rollspeed, pitchspeed,
+    yawspeed, from the derivative of truth_state's angles."""
+    roll, pitch, _, _, _ = truth_state(t)
+    dr = math.radians(4.0) * 2 * math.pi * 0.4 * math.cos(2 * math.pi * 0.4 * t)
+    dp = -math.radians(3.0) * 2 * math.pi * 0.3 * math.sin(2 * math.pi * 0.3 * t)
+    dy = 0.05
+    return (dr - dy * math.sin(pitch), dp * math.cos(roll) + dy * math.sin(roll) * math.cos(pitch),
+            -dp * math.sin(roll) + dy * math.cos(roll) * math.cos(pitch))
+
+
 def rot_zyx(yaw, pitch, roll):
     cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
     return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -200,7 +211,7 @@ def main(argv=None) -> int:
                     sent["attitude"] += heard
                     sent["bad_attitude"] += heard
                     boot_ms += 1
-            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, *body_rates(tt))
             sent["attitude"] += heard
             fr = truth_frame(tt)
             v_ned = R_NED_PAD @ vel

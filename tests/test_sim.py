@@ -195,3 +195,29 @@ def test_the_fake_autopilot_s_vehicle_flies_on_past_the_flight_s_last_frame(tmp_
     truth = flight.target_body(end + 0.3)
     m = {"time_usec": int(round((end + 0.3) * 1e6)), "x": truth[0], "y": truth[1], "z": truth[2]}
     assert autopilot.compare([m], flight, 0.0, 0.0)["err_max_pct"] < 1e-3
+
+
+def test_the_fake_autopilot_s_vehicle_turns_smoothly_and_sends_its_body_rates(tmp_path):
+    """ATTITUDE carries the body rates of the attitude it plays (the flight loop bridges a stall with them):
+    the attitude passes through every frame's, and its body rates are those of its own change over time."""
+    import json
+
+    from padpose.link import euler_rates
+    from padpose.sim import autopilot
+
+    path = tmp_path / "frames.jsonl"
+    ts = 0.1 * np.arange(40)
+    rpy_deg = np.stack([10 * np.sin(2 * ts), 15 * np.sin(3 * ts), 20 * np.sin(1.5 * ts)], axis=1)
+    path.write_text("".join(json.dumps({"t": float(t), "true": [0.0, 0.0, 20.0], "true_rpy_deg": list(r)}) + "\n"
+                            for t, r in zip(ts, rpy_deg)))
+    flight = autopilot.Flight(path)
+    for k in (3, 17, 30):
+        assert np.degrees(flight.at(ts[k])[0]) == pytest.approx(rpy_deg[k], abs=1e-9)
+    for t in (0.55, 1.23, 2.71):
+        rpy = flight.at(t)[0]
+        num = (flight.at(t + 1e-5)[0] - flight.at(t - 1e-5)[0]) / 2e-5
+        assert euler_rates(rpy[0], rpy[1], *flight.body_rates(t)) == pytest.approx(num, abs=1e-5)
+        # and between the frames the attitude follows the smooth motion the frames sample (within 0.1 deg)
+        truth = np.array([10 * np.sin(2 * t), 15 * np.sin(3 * t), 20 * np.sin(1.5 * t)])
+        assert np.max(np.abs(np.degrees(rpy) - truth)) < 0.1
+    assert flight.body_rates(flight.end + 2.0) == (0.0, 0.0, 0.0)  # held past the flight: not turning

@@ -25,13 +25,35 @@ class AttitudeSample:
     yaw: float
 
 
-class History:
-    """Time-ordered samples (t, vector) with linear interpolation; angles columns unwrapped."""
+def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) rates, rad/s, of a ZYX attitude turning at body rates (p, q, r) rad/s (MAVLink
+    ATTITUDE's rollspeed, pitchspeed, yawspeed)."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    cp = max(1e-6, math.cos(pitch))
+    return (p + (q * sr + r * cr) * math.sin(pitch) / cp, q * cr - r * sr, (q * sr + r * cr) / cp)
 
-    def __init__(self, maxlen: int = 1000, angle_cols: tuple[int, ...] = ()):
+
+class History:
+    """Time-ordered samples (t, vector); angle columns unwrapped.
+
+    Between two samples a value is interpolated linearly, except for an angle column that has a rate column
+    (``rate_cols``: angle column -> the column holding its rate, per second): where both samples carry a rate
+    that agrees with the change between them, the angle follows the cubic with those end values and end rates
+    (Hermite), which is what lets the attitude bridge an autopilot's stall while the vehicle turns. Linear
+    interpolation across a gap of h seconds is off by up to A h^2 / 8 for an angular acceleration A (a
+    multicopter's 5-10 rad/s^2 give 1-3 deg across 0.4 s), the cubic by a term in h^4; so a gap is bridged
+    up to ``max_gap_s`` with agreeing rates and only up to ``max_linear_gap_s`` without them."""
+
+    RATE_AGREE_FRAC = 0.3    # rates agree with the change d across a gap when |d - h (w0 + w1) / 2| <= this * |d| ...
+    RATE_AGREE_ABS = 0.01    # ... or this many radians (a still vehicle's gyro noise across half a second)
+
+    def __init__(self, maxlen: int = 1000, angle_cols: tuple[int, ...] = (), rate_cols: dict[int, int] | None = None,
+                 max_linear_gap_s: float = 0.25):
         self.t: deque[float] = deque(maxlen=maxlen)
         self.v: deque[np.ndarray] = deque(maxlen=maxlen)
         self.angle_cols = angle_cols
+        self.rate_cols = dict(rate_cols or {})
+        self.max_linear_gap_s = float(max_linear_gap_s) if self.rate_cols else math.inf
         self.lock = threading.Lock()
 
     def clear(self) -> None:
@@ -69,7 +91,8 @@ class History:
 
     def at(self, t: float, max_hold_s: float = 0.1, max_gap_s: float = 0.5):
         """Value at t: interpolated between the samples around t; the last sample when t is at most
-        ``max_hold_s`` after it; None when t is outside the history or the bracketing gap is too long."""
+        ``max_hold_s`` after it; None when t is outside the history or the bracketing gap is too long to
+        bridge (``max_gap_s``; ``max_linear_gap_s`` where the rates are missing or disagree)."""
         with self.lock:
             if not self.t:
                 return None
@@ -77,20 +100,39 @@ class History:
             i = bisect.bisect_right(ts, t)
             if i == 0:
                 return None
+            if ts[i - 1] == t:
+                return self.v[i - 1].copy()  # a sample at t itself, however far its neighbours are
             if i == len(ts):
                 return self.v[-1].copy() if t - ts[-1] <= max_hold_s else None
             t0, t1 = ts[i - 1], ts[i]
-            if t1 - t0 > max_gap_s:
+            h = t1 - t0
+            if h > max_gap_s:
                 return None
-            a = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+            a = (t - t0) / h if h > 0 else 0.0
             v0, v1 = self.v[i - 1], self.v[i].copy()
-            for c in self.angle_cols:
-                d = v1[c] - v0[c]
-                v1[c] = v0[c] + (d + math.pi) % (2 * math.pi) - math.pi
-            out = (1 - a) * v0 + a * v1
-            for c in self.angle_cols:
-                out[c] = (out[c] + math.pi) % (2 * math.pi) - math.pi
-            return out
+        for c in self.angle_cols:
+            d = v1[c] - v0[c]
+            v1[c] = v0[c] + (d + math.pi) % (2 * math.pi) - math.pi
+        out = (1 - a) * v0 + a * v1
+        if self.rate_cols and h > 0:
+            cubic = {}
+            for c, k in self.rate_cols.items():
+                d, w0, w1 = v1[c] - v0[c], v0[k], v1[k]
+                if not (math.isfinite(w0) and math.isfinite(w1)):
+                    break
+                if abs(d - 0.5 * h * (w0 + w1)) > max(self.RATE_AGREE_FRAC * abs(d), self.RATE_AGREE_ABS):
+                    break  # rates that do not fit the motion (a sender that fills them with zeros)
+                s = a
+                cubic[c] = (v0[c] + (s ** 3 - 2 * s * s + s) * h * w0 + (3 * s * s - 2 * s ** 3) * d
+                            + (s ** 3 - s * s) * h * w1)
+            else:
+                out[list(cubic)] = list(cubic.values())
+                cubic = None
+            if cubic is not None and h > self.max_linear_gap_s:
+                return None
+        for c in self.angle_cols:
+            out[c] = (out[c] + math.pi) % (2 * math.pi) - math.pi
+        return out
 
 
 class LinkState:
@@ -100,7 +142,8 @@ class LinkState:
     wire, ``SimLink`` from the simulator."""
 
     def __init__(self, maxlen: int = 1000):
-        self.attitude = History(maxlen, angle_cols=(0, 1, 2))
+        # roll pitch yaw (rad), their rates (rad/s, NaN where the sender gave none)
+        self.attitude = History(maxlen, angle_cols=(0, 1, 2), rate_cols={0: 3, 1: 4, 2: 5})
         self.local_pos = History(maxlen)      # x y z vx vy vz (NED, m, m/s)
         self.global_pos = History(maxlen)     # lat lon (deg) alt relative_alt (m)
         self.distance = History(maxlen)       # metres
@@ -116,6 +159,14 @@ class LinkState:
         """Attitude interpolated at time t (``MavLink`` can also wait for a sample after t)."""
         v = self.attitude.at(t, max_hold_s=max_hold_s)
         return None if v is None else AttitudeSample(float(v[0]), float(v[1]), float(v[2]))
+
+    def add_attitude(self, t: float, rpy, body_rates=None) -> None:
+        """One attitude sample (roll, pitch, yaw rad), with the body rates (p, q, r) rad/s where known."""
+        roll, pitch, yaw = (float(x) for x in rpy)
+        rates = (math.nan,) * 3
+        if body_rates is not None and all(math.isfinite(float(x)) for x in body_rates):
+            rates = euler_rates(roll, pitch, *(float(x) for x in body_rates))
+        self.attitude.add(float(t), (roll, pitch, yaw, *rates))
 
     def add_gimbal(self, t: float, q, yaw_in_earth: bool = False) -> None:
         """One gimbal attitude sample (quaternion w, x, y, z; see ``padpose.gimbal``), kept on the same
@@ -202,8 +253,9 @@ class SimLink(LinkState):
         self.counts = {"sent_targets": 0, "sent_target_relative": 0, "gimbal_commands": 0}
 
     # ------------------------------------------------------------------ what the simulator feeds
-    def feed_attitude(self, t: float, roll: float, pitch: float, yaw: float) -> None:
-        self.attitude.add(float(t), (roll, pitch, yaw))
+    def feed_attitude(self, t: float, roll: float, pitch: float, yaw: float, rates=None) -> None:
+        """One attitude sample; ``rates``: body rates (p, q, r) rad/s, as ATTITUDE carries them, if known."""
+        self.add_attitude(float(t), (roll, pitch, yaw), rates)
 
     def feed_local_position(self, t: float, ned, vel=(0.0, 0.0, 0.0)) -> None:
         self.local_pos.add(float(t), tuple(ned) + tuple(vel))
@@ -250,4 +302,4 @@ class SimLink(LinkState):
         self.connected = False
 
 
-__all__ = ["AttitudeSample", "History", "LinkState", "AutopilotLink", "SimLink"]
+__all__ = ["AttitudeSample", "History", "euler_rates", "LinkState", "AutopilotLink", "SimLink"]

@@ -408,14 +408,16 @@ class MavLink(LinkState):
             self._check_reboot(msg.time_boot_ms)
         elif mtype == "ATTITUDE":
             self.counts["attitude"] += 1
-            self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw))
+            self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw),
+                               (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
         elif mtype == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
             n = math.sqrt(sum(x * x for x in q)) if all(math.isfinite(x) for x in q) else float("nan")
             if not abs(n - 1.0) < 0.01:  # not a rotation: never turned into angles
                 self.counts["bad_attitude"] += 1
                 return
-            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(*q))
+            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(*q),
+                               (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
         elif mtype == "LOCAL_POSITION_NED":
             self._check_reboot(msg.time_boot_ms)
             t = self._local_time(msg.time_boot_ms, t_rx)
@@ -482,7 +484,9 @@ class MavLink(LinkState):
             return t_rx
         return boot_ms * 1e-3 - off
 
-    def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
+    def _add_attitude(self, boot_ms: int, t_rx: float, rpy, body_rates=None) -> None:
+        """One attitude sample (roll, pitch, yaw rad) and its body rates (p, q, r rad/s; the interpolation
+        across a stall uses them)."""
         self._check_reboot(boot_ms)
         t = self._local_time(boot_ms, t_rx)
         sample = (t, *rpy)
@@ -498,21 +502,21 @@ class MavLink(LinkState):
             # (never interpolated across the jump).
             self.counts["bad_attitude"] += 1
             pend = self._att_pending
-            if pend and attitude_sample_ok(rpy, pend[-1], t):
-                pend.append(sample)
+            if pend and attitude_sample_ok(rpy, pend[-1][0], t):
+                pend.append((sample, body_rates))
             else:
-                self._att_pending = pend = [sample]
+                self._att_pending = pend = [(sample, body_rates)]
             if len(pend) < 3:
                 return
             self.attitude.clear()
-            for s in pend[:-1]:
-                self.attitude.add(s[0], s[1:])
+            for s, w in pend[:-1]:
+                self.add_attitude(s[0], s[1:], w)
             self._att_pending = []
             self._event("attitude jumped", text="the autopilot's attitude jumped (an estimator reset?): "
                         "the attitude history starts again")
         self._att_pending = []
         self._last_att_raw = sample
-        self.attitude.add(t, rpy)
+        self.add_attitude(t, rpy, body_rates)
         with self._new_attitude:
             self._new_attitude.notify_all()
 

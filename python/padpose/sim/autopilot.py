@@ -6,8 +6,9 @@
 (``--t0 +S`` instead: frame 0 S seconds after the autopilot is up; it prints ``T0=...`` on stderr.)
 
 It is the autopilot side of the link, over pymavlink: HEARTBEAT (1 Hz, an ArduCopter in LAND), and at
-``--rate`` Hz the flight's ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at the current time,
-interpolated between the frames of ``frames.jsonl`` (``t`` = now - T0: frame 0 at T0, as
+``--rate`` Hz the flight's ATTITUDE (with its body rates), LOCAL_POSITION_NED and GLOBAL_POSITION_INT at the
+current time, interpolated between the frames of ``frames.jsonl`` (the attitude by the cubic through the frames'
+attitudes and rates) (``t`` = now - T0: frame 0 at T0, as
 ``padpose run --start-time T0`` stamps it); it answers TIMESYNC on its own boot clock and accepts the
 loop's MAV_CMD_SET_MESSAGE_INTERVAL (the streams already come at ``--rate``). Local NED has its
 origin at the pad's centre with N = the pad's +y and E = its +x (the demo's "pad NED"). Each
@@ -51,10 +52,35 @@ class Flight:
         rpy = np.radians(np.array([r["true_rpy_deg"] for r in recs], float))
         rpy[:, 2] = np.unwrap(rpy[:, 2])
         self.rpy = rpy
+        self.rpy_rate = np.stack([np.gradient(rpy[:, k], self.t) for k in range(3)], axis=1)
 
     @property
     def end(self) -> float:
         return float(self.t[-1])
+
+    def _attitude(self, tt: float):
+        """(roll, pitch, yaw) and their rates at time tt within the flight: the cubic through the frames'
+        attitudes with their rates (central differences), so the attitude turns smoothly, as a vehicle's does."""
+        k = int(np.clip(np.searchsorted(self.t, tt), 1, len(self.t) - 1))
+        h = max(1e-9, float(self.t[k] - self.t[k - 1]))
+        s = float(np.clip((tt - self.t[k - 1]) / h, 0.0, 1.0))
+        a0, a1, m0, m1 = self.rpy[k - 1], self.rpy[k], self.rpy_rate[k - 1] * h, self.rpy_rate[k] * h
+        rpy = ((2 * s**3 - 3 * s * s + 1) * a0 + (s**3 - 2 * s * s + s) * m0 + (3 * s * s - 2 * s**3) * a1
+               + (s**3 - s * s) * m1)
+        rate = ((6 * s * s - 6 * s) * a0 + (3 * s * s - 4 * s + 1) * m0 + (6 * s - 6 * s * s) * a1
+                + (3 * s * s - 2 * s) * m1) / h
+        return rpy, rate
+
+    def body_rates(self, t: float) -> tuple[float, float, float]:
+        """The vehicle's body rates (p, q, r) rad/s at time t (ATTITUDE's rollspeed, pitchspeed, yawspeed);
+        zero where the attitude is held."""
+        tt = float(np.clip(t, self.t[0], self.t[-1]))
+        if tt != t:
+            return 0.0, 0.0, 0.0
+        (roll, pitch, _), (dr, dp, dy) = self._attitude(tt)
+        return (float(dr - dy * math.sin(pitch)),
+                float(dp * math.cos(roll) + dy * math.sin(roll) * math.cos(pitch)),
+                float(-dp * math.sin(roll) + dy * math.cos(roll) * math.cos(pitch)))
 
     def at(self, t: float):
         """(roll, pitch, yaw) radians, the camera position in the pad frame and its velocity, at time t.
@@ -62,7 +88,7 @@ class Flight:
         rightly predicts its last frame's target to the instant it sends it, up to ``gates.max_age_s`` later,
         and the truth then is where the vehicle has flown on to. Further out the vehicle is held."""
         tt = float(np.clip(t, self.t[0], self.t[-1]))
-        rpy = np.array([np.interp(tt, self.t, self.rpy[:, k]) for k in range(3)])
+        rpy, _ = self._attitude(tt)
         pos = np.array([np.interp(tt, self.t, self.pos[:, k]) for k in range(3)])
         k = int(np.clip(np.searchsorted(self.t, tt), 1, len(self.t) - 1))
         vel = (self.pos[k] - self.pos[k - 1]) / max(1e-9, self.t[k] - self.t[k - 1])
@@ -127,7 +153,7 @@ def serve(flight: Flight, url: str, t0: float, rate_hz: float = 100.0, linger_s:
                 next_hb = now + 1.0
             if now >= next_state:
                 (roll, pitch, yaw), pos, vel = flight.at(now - t0)
-                conn.mav.attitude_send(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
+                conn.mav.attitude_send(boot_ms, roll, pitch, yaw, *flight.body_rates(now - t0))
                 n, e, d = pad_to_ned(pos)
                 vn, ve, vd = pad_to_ned(vel)
                 conn.mav.local_position_ned_send(boot_ms, n, e, d, vn, ve, vd)
