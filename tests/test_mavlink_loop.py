@@ -420,7 +420,11 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     for i in bad_att:
         assert not recs[i]["sent"], recs[i]
         assert "attitude" in recs[i]["gates"][0]
-    assert link.counts["bad_attitude"] > 20  # 50 Hz for 0.6 s, all refused
+    # every NaN sample the peer sent (50 Hz for 0.6 s, fewer when it stalls) was refused, and no other
+    sent = next(h for h in read_peer(tmp_path / "peer.jsonl")[0] if h.get("event") == "sent")
+    lost = sent["attitude"] - link.counts["attitude"]
+    assert sent["bad_attitude"] >= 10 and lost >= 0
+    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
     assert len(got) == stats.sent
     by_load = unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl"))
     ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9) and i not in by_load]
@@ -915,6 +919,32 @@ def test_attitude_spike_after_a_stall_is_refused_and_a_real_jump_is_taken():
         assert a is not None and abs(a.yaw - 1.5) < 1e-6, a
         assert events.count("attitude jumped") == 1
         assert link.counts["bad_attitude"] == bad + 1 + 3   # the three samples that agreed, each a jump when it came
+    finally:
+        link.close()
+
+
+@needs_pymavlink
+def test_a_spike_as_the_first_sample_never_starts_the_history():
+    """The first ATTITUDE after link-up (or after a second without one) has nothing to be judged by: it waits for
+    the next sample to agree with it. A 90 deg spike arriving first is refused (counted once) and the history
+    starts at the good samples after it; a good first sample is kept once the next one agrees."""
+    link = MavLink("udpin:127.0.0.1:0")
+    try:
+        t0 = time.time()
+        link._add_attitude(0, t0, (0.0, 0.02, 0.5 + math.pi / 2))  # noqa: SLF001 - a spike, first
+        assert link.attitude_at(t0) is None
+        for k in range(1, 6):
+            link._add_attitude(10 * k, t0 + 0.01 * k, (0.0, 0.02, 0.5))  # noqa: SLF001
+        assert link.counts["bad_attitude"] == 1
+        assert link.attitude_at(t0) is None                               # the spike is not in the history
+        a = link.attitude_at(t0 + 0.01)                                   # the first good sample is
+        assert a is not None and abs(a.yaw - 0.5) < 1e-9, a
+        # after a 1.5 s gap the first sample waits again; a good one is kept when the next agrees
+        link._add_attitude(1550, t0 + 1.55, (0.0, 0.03, 0.5))  # noqa: SLF001
+        assert link.attitude.latest()[0] == pytest.approx(t0 + 0.05)
+        link._add_attitude(1560, t0 + 1.56, (0.0, 0.03, 0.5))  # noqa: SLF001
+        a = link.attitude_at(t0 + 1.55)
+        assert a is not None and abs(a.pitch - 0.03) < 1e-9 and link.counts["bad_attitude"] == 1
     finally:
         link.close()
 

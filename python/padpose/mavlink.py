@@ -235,6 +235,7 @@ class MavLink(LinkState):
                                     enabled=request_streams)
         self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE accepted
         self._att_pending: list = []             # samples refused as a jump from it that agree with each other
+        self._att_first: tuple | None = None      # (sample, rates) with nothing before it, waiting for one to agree
         self._next_rates_event = 0.0
         self._last_boot_ms = -1
         self._last_rx = 0.0
@@ -464,6 +465,7 @@ class MavLink(LinkState):
             self.clock.clear()
             self._timesync_now = True
             self._last_att_raw = None
+            self._att_first = None
             self.streams.restart("autopilot restarted")
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
@@ -496,7 +498,18 @@ class MavLink(LinkState):
         prev = self._last_att_raw
         if prev is not None and t - prev[0] > 1.0:
             prev = None  # after a gap in the stream, nothing to compare the rate with
-        if not attitude_sample_ok(rpy, prev, t):
+        if prev is None:
+            # Nothing to judge this sample by (link-up, a restart, a long gap): it waits for the next one to
+            # agree with it, so that a one-sample spike never starts the history. One that never finds a sample
+            # agreeing with it within 1 s is refused.
+            first, self._att_first = self._att_first, None
+            if first is None or not (0.0 < t - first[0][0] <= 1.0 and attitude_sample_ok(rpy, first[0], t)):
+                if first is not None:
+                    self.counts["bad_attitude"] += 1
+                self._att_first = (sample, body_rates)
+                return
+            self.add_attitude(first[0][0], first[0][1:], first[1])
+        elif not attitude_sample_ok(rpy, prev, t):
             # A jump from the last accepted sample: refused, unless it is the autopilot's estimate itself that
             # moved (an EKF reset): three samples in a row that agree with each other start a new history
             # (never interpolated across the jump).
@@ -540,6 +553,7 @@ class MavLink(LinkState):
             # The autopilot's clock jumped: it restarted (its boot clock began again) or was reset.
             self._event("timesync offset jumped", offset_s=offset)
             self._last_att_raw = None
+            self._att_first = None
             self.streams.restart("autopilot clock jumped")
             first = True
         if first:
