@@ -315,3 +315,55 @@ def test_a_frame_the_source_dropped_is_logged_with_its_lateness(tmp_path):
     assert stats.dropped == 1 and stats.frames == 2 and [r["index"] for r in recs] == [1, 2]
     assert recs[0]["gates"] == ["dropped: 0.07 s late (the loop was behind the camera; newer frames were waiting)"]
     assert recs[0]["t_capture"] == 0.05 and not recs[0]["sent"]
+
+
+HOME = (47.3977, 8.5456)  # lat, lon of local NED's origin (the pad)
+
+
+def _lat_lon(n, e):
+    return HOME[0] + n / 111320.0, HOME[1] + e / (111320.0 * math.cos(math.radians(HOME[0])))
+
+
+def test_activation_near_the_landing_point():
+    """activation.mode gps: the landing point lies 0.6 m beyond where the vehicle is at 1.025 s (between two
+    frames) on its track, and the radius is 0.6 m. Before that nothing is sent and each frame's log gives the
+    distance to the landing point, the truth's (haversine against the flat-earth fix); after it, targets."""
+    def ned(t):
+        C = truth(t)["C"]
+        return np.array([C[1], C[0]])  # N = pad +y, E = pad +x
+
+    t_on = 1.025
+    v = (ned(t_on) - ned(0.0)) / np.linalg.norm(ned(t_on) - ned(0.0))
+    point = ned(t_on) + 0.6 * v
+    loop, link, clock, pipe = make(**{"activation.mode": "gps", "activation.land_at": list(_lat_lon(*point)),
+                                      "activation.within_m": 0.6})
+    for k in range(0, 301):
+        t = -1.0 + k / 100.0
+        link.feed_global_position(t, *_lat_lon(*ned(t)))
+    recs = fly(loop, link, clock, pipe, 40)
+    before = [r for r in recs if r["t_capture"] < t_on]
+    after = [r for r in recs if r["t_capture"] > t_on]
+    assert len(before) == 21 and len(after) == 19
+    for r in before:
+        assert r["active"] is False and not r["sent"], r
+        g = r["gates"][0]
+        assert g.startswith("inactive (") and g.endswith("m from the landing point, starts within 0.6 m)"), g
+        d = float(g.split("(")[1].split(" m")[0])
+        assert d == pytest.approx(float(np.linalg.norm(point - ned(r["t_capture"]))), abs=0.01)
+    assert loop.stats.inactive == len(before)
+    assert after[0]["activated"].endswith("within 0.6 m") and not after[0]["sent"]  # a new track: confirmed next
+    assert all(r["active"] for r in after) and all(r["sent"] for r in after[1:])
+    assert len(link.sent) == loop.stats.sent == 18
+
+
+@pytest.mark.parametrize("autopilot,vehicle,custom,name", [
+    (3, 2, 9, "LAND"), (3, 2, 6, "RTL"), (3, 13, 5, "LOITER"), (3, 2, 99, "MODE(99)"),
+    (12, 2, (4 << 16) | (6 << 24), "LAND"), (12, 2, (4 << 16) | (5 << 24), "RTL"),
+    (12, 2, (4 << 16) | (3 << 24), "LOITER"), (12, 2, 3 << 16, "POSCTL")])
+def test_heartbeat_flight_mode_names(autopilot, vehicle, custom, name):
+    """The HEARTBEAT's numbers as each autopilot documents them: ArduCopter's custom_mode, PX4's main mode
+    (bits 16-23) and AUTO sub-mode (bits 24-31); no name without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED."""
+    from padpose.mavlink import flight_mode_name
+
+    assert flight_mode_name(autopilot, vehicle, 1 | 128, custom) == name
+    assert flight_mode_name(autopilot, vehicle, 128, custom) == ""

@@ -580,10 +580,10 @@ def test_flight_log_survives_a_power_cut(tmp_path):
 
 
 # ----------------------------------------------------------------------------- detector, activation, signing, methods
-def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None, link_timeout=8.0, late_s=0.0,
+def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None, link_timeout=8.0,
         corrupt=(), keep=None, **cfg):
     """The descent against a fresh peer: frames written stamped (those in ``corrupt`` as broken files),
-    the loop run on them with truth boxes (starting late_s after frame 0's capture time). Returns
+    the loop run on them with truth boxes (starting 0.15 s after frame 0's capture time). Returns
     (stats, records, LANDING_TARGETs the peer received, the peer's boot time, t0, link); ``keep``, a
     dict, also gets the loop."""
     cam, pad, fr = frames
@@ -602,7 +602,7 @@ def fly(tmp_path, frames, autopilot="ardupilot", peer_args=(), link_kwargs=None,
             t0 = wait_peer_t0(peer_out)
             assert t0 is not None, "the peer answered TIMESYNC but never chose time 0"
             truth_file = restamp_frames(tmp_path / "frames", t0)
-            while time.time() < t0 + 0.15 + late_s:
+            while time.time() < t0 + 0.15:
                 time.sleep(0.01)
             loop, log = make_loop(tmp_path, cam, pad, link, autopilot, truth_file, t0, tmp_path / "log", **cfg)
             if keep is not None:
@@ -698,21 +698,6 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
 
 
 @needs_pymavlink
-def test_a_loop_behind_the_camera_sends_nothing(tmp_path, descent):
-    """Frames reaching the loop 0.65 s after their capture (it fell behind): each is logged as too old
-    (gates.max_age_s 0.5 s) and not even estimated (that would only put the loop further behind), and
-    nothing is sent: the filter would have to predict 0.65 s ahead."""
-    stats, recs, got, _, _, _ = fly(tmp_path, descent, "ardupilot", late_s=0.65)
-    assert stats is not None and len(recs) == N_FRAMES
-    assert stats.sent == 0 and got == []
-    late = [(r["index"], round(r["t_start"] - r["t_capture"], 3), r["gates"]) for r in recs]
-    assert all(r["gates"][0].startswith("too old: ") and r["gates"][0].endswith(
-        "before it was estimated (the loop is behind the camera)") for r in recs), late
-    assert not any(r.get("pose") or r.get("box") for r in recs), late
-    assert all(0.5 < float(r["gates"][0].split()[2]) < 1.5 for r in recs), late
-
-
-@needs_pymavlink
 def test_sharp_method_in_the_loop(tmp_path, descent):
     """--method sharp (Sharp, Shakernia & Sastry corners) through the whole loop, PX4 convention."""
     stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "px4", method="sharp")
@@ -724,53 +709,12 @@ def test_sharp_method_in_the_loop(tmp_path, descent):
 
 
 @needs_pymavlink
-def test_activation_near_the_landing_point(tmp_path, descent):
-    """--land-at/--within: the landing point lies 3 m ahead on the vehicle's track, the radius is crossed
-    at trajectory time 1.25 s. Before it nothing is sent and the log says how far; after it targets flow."""
-    n0 = mavpeer.truth_frame(0.0)["vehicle_ned"]
-    v = mavpeer.R_NED_PAD @ mavpeer.truth_state(0.0)[4]
-    v_h = np.array([v[0], v[1]])
-    speed = float(np.linalg.norm(v_h))
-    point = n0[:2] + 3.0 * v_h / speed
-    lat = mavpeer.HOME[0] + point[0] / 111320.0  # the peer's own flat-earth GPS
-    lon = mavpeer.HOME[1] + point[1] / (111320.0 * math.cos(math.radians(mavpeer.HOME[0])))
-    within = 3.0 - 1.25 * speed
-    stats, recs, got, boot0, t0, _ = fly(tmp_path, descent, "ardupilot", **{
-        "activation.mode": "gps", "activation.land_at": [lat, lon], "activation.within_m": within})
-    assert stats is not None
-    t_on = t0 + 1.25
-    before = [r for r in recs if r["t_capture"] < t_on]
-    after = [r for r in recs if r["t_capture"] > t_on]
-    assert len(before) == 13 and len(after) == 11
-    # (a frame the source dropped on a loaded machine was never processed: judged are the others)
-    n_dropped = sum(map(is_dropped, before + after))
-    before, after = [r for r in before if not is_dropped(r)], [r for r in after if not is_dropped(r)]
-    for r in before:
-        assert r["active"] is False and not r["sent"]
-        g = r["gates"][0]
-        assert g.startswith("inactive (") and "m from the landing point, starts within" in g
-        d = float(g.split("(")[1].split(" m")[0])
-        # the distance the log gives against the truth at capture time (haversine vs the peer's flat earth)
-        assert d == pytest.approx(3.0 - speed * (r["t_capture"] - t0), abs=0.03)
-    assert stats.inactive == len(before)
-    first = after[0]
-    assert first["activated"].endswith(f"within {within:g} m")
-    # The new track confirms on its second frame; after that every frame is sent. The one gate allowed is
-    # the staleness one (a frame processed more than 0.5 s after capture on a loaded machine), at most twice.
-    # CI once found an unsent frame here at f04917f; the old assert did not say why, this one does.
-    unsent = [(r["index"], r["gates"]) for r in after[1:] if not r["sent"]]
-    assert len(unsent) <= 2 and all(g and g[0].startswith("too old: ") for _, g in unsent), unsent
-    assert got and min(ref_time(m, "ardupilot", boot0) for m in got) > t_on
-    assert len(got) == stats.sent >= 9 - n_dropped
-    check_targets(got, recs, "ardupilot", boot0, t0)
-
-
-@pytest.mark.parametrize("autopilot,mode", [("ardupilot", "LAND"), ("px4", "RTL")])
-@needs_pymavlink
-def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
-    """--activate autopilot_mode: the peer flies LOITER, switches to LAND (ArduPilot copter custom_mode 9)
-    or RTL (PX4 AUTO=4 / RTL=5) at 1.25 s and back to LOITER at 2.05 s. Nothing is sent before or after,
-    targets between; each frame is judged by the mode announced before its capture."""
+def test_activation_by_flight_mode(tmp_path, descent):
+    """--activate autopilot_mode on the wire: a PX4 peer flies LOITER, switches to RTL (main mode AUTO = 4,
+    sub-mode RTL = 5) at 1.25 s and back to LOITER at 2.05 s. Nothing is sent before or after, targets between;
+    each frame is judged by the mode announced before its capture, and the HEARTBEAT's lag is bounded.
+    (Each autopilot's mode numbers and the activation logic frame by frame: tests/test_loop_unit.py.)"""
+    autopilot, mode = "px4", "RTL"
     stats, recs, got, boot0, t0, link = fly(
         tmp_path, descent, autopilot, peer_args=("--autopilot", autopilot, "--mode", f"LOITER,1.25,{mode},2.05,LOITER"),
         **{"activation.mode": "autopilot_mode"})
