@@ -367,3 +367,28 @@ def test_heartbeat_flight_mode_names(autopilot, vehicle, custom, name):
 
     assert flight_mode_name(autopilot, vehicle, 1 | 128, custom) == name
     assert flight_mode_name(autopilot, vehicle, 128, custom) == ""
+
+
+def test_the_target_at_the_send_time_follows_the_vehicle_s_odometry():
+    """Frames reaching the loop 0.3 s after capture (a loaded computer), vision noise 0.5 px: the target is
+    carried to the send time by the vehicle's displacement from LOCAL_POSITION_NED (a still pad), not by the
+    track's velocity, which is the vision's noise differenced. Against the truth at the instant described:
+    within 1 % of the distance; with ``filter.pad_moves`` (the track's own prediction) several times that."""
+    def errors(**extra):
+        loop, link, clock, pipe = make(noise_px=0.5, **extra)
+        pipe.rng = np.random.default_rng(7)
+        recs = fly(loop, link, clock, pipe, 60, latency=0.3)
+        sent = [r for r in recs if r["sent"]]
+        assert len(sent) == len(link.sent) >= 50
+        out = []
+        for r, f in zip(sent, link.sent):
+            assert r["t_ref"] - r["t_capture"] == pytest.approx(0.3, abs=0.011)
+            want = body_truth(r["t_ref"])
+            out.append(100 * np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - want) / np.linalg.norm(want))
+        return np.array(out[5:])  # past the track's first frames
+
+    odo = errors()
+    own = errors(**{"filter.pad_moves": True})
+    print(f"odometry: median {np.median(odo):.2f} % max {np.max(odo):.2f} %; track: median {np.median(own):.2f} % max {np.max(own):.2f} %")
+    assert np.median(odo) < 0.5 and np.max(odo) < 1.0, (np.median(odo), np.max(odo))
+    assert np.median(own) > 2 * np.median(odo), (np.median(own), np.median(odo))

@@ -30,6 +30,9 @@ class FilterOptions:
     max_gap_s: float = option(1.0, "no accepted measurement for this long drops the track, s", min=0.01)
     reset_after: int = option(5, "this many rejected measurements in a row drop the track", min=1)
     confirm: int = option(2, "measurements a new track needs before anything is sent", min=1, max=100)
+    pad_moves: bool = option(False, "the pad moves (a ship's deck): the target at the send time is the track's own "
+                                    "prediction; otherwise the vehicle's displacement since capture (its LOCAL_POSITION_NED) "
+                                    "moves the capture-time estimate there")
 
 
 class ConstantVelocityKF:

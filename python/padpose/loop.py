@@ -362,6 +362,13 @@ class FlightLoop:
         t_att, _ = link.attitude.latest()
         t_ref = max(tc, min(t_send, t_att)) if t_att is not None else tc
         p_pred, _ = self.kf.predicted(t_ref)
+        if self.autopilot == "ardupilot" and m.R_nb is not None and not self.kf.opt.pad_moves:
+            # A still pad: from capture to the send time the pad-relative vector changes by the vehicle's own
+            # displacement, which the autopilot's odometry knows far better than the track's velocity (that
+            # velocity is the vision's noise differenced: 0.3 s ahead it was off by 2-4 % of the distance).
+            v0, v1 = link.local_position_at(tc), link.local_position_at(t_ref)
+            if v0 is not None and v1 is not None:
+                p_pred = self.kf.predicted(tc)[0] - (np.asarray(v1, float) - np.asarray(v0, float))
         att_s = link.attitude_at(t_ref, wait_s=0.0, max_hold_s=self.cfg["attitude.max_hold_s"])
         R_s = m.R_nb
         if att_s is not None and not attitude_gates(att_s, self.gates):

@@ -443,7 +443,8 @@ class _Vision:
             **({"gimbal.enabled": True, "gimbal.point": "track"} if gimbal is not None else {}),
             # A marker or template pad: the bundled detector knows the quadrant pad only; the whole frame is searched.
             **({"detector.model": "whole-frame"} if self.pad.kind != padpose._core.PadKind.quadrant else {}),
-            **({"activation.mode": "always", "activation.land_at": None} if deck is not None else {})})
+            **({"activation.mode": "always", "activation.land_at": None, "filter.pad_moves": True}
+               if deck is not None else {})})
         folder = out_dir / f"landing_{index}_log"
         if folder.exists():
             shutil.rmtree(folder)
