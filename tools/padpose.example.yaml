@@ -122,6 +122,8 @@ filter:
   reset_after: 5
   # measurements a new track needs before anything is sent
   confirm: 2
+  # the pad moves (a ship's deck): the target at the send time is the track's own prediction; otherwise the vehicle's displacement since capture (its LOCAL_POSITION_NED) moves the capture-time estimate there
+  pad_moves: false
 
 log:
   # folder for flight logs (one sub-folder per run); null: no log
