@@ -424,7 +424,8 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     sent = next(h for h in read_peer(tmp_path / "peer.jsonl")[0] if h.get("event") == "sent")
     lost = sent["attitude"] - link.counts["attitude"]
     assert sent["bad_attitude"] >= 10 and lost >= 0
-    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
+    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
+        (sent, link.counts, list(link.refused_attitude))
     assert len(got) == stats.sent
     by_load = unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl"))
     ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9) and i not in by_load]
@@ -920,7 +921,26 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     # every ATTITUDE lost was a datagram the kernel dropped (this machine's count, any socket): none was taken
     # by the parser as the rest of a garbage datagram's cut packet
     assert lost <= drops, (lost, drops, link.counts.get("cut_packets"))
-    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
+    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
+        (sent, link.counts, list(link.refused_attitude))
     by_load = [i for i in unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl")) if i not in bad_att]
     assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6 - len(by_load), (stats.sent, stats.reasons)
     check_targets(got, [r for r in recs.values()], "ardupilot", boot0, t0)
+
+
+@needs_pymavlink
+def test_a_good_first_sample_followed_by_a_spike_is_kept():
+    """After a gap: a good sample, then a one-sample spike, then good ones: the spike alone is refused."""
+    link = MavLink("udpin:127.0.0.1:0")
+    try:
+        t0 = time.time()
+        link._add_attitude(0, t0, (0.0, 0.02, 0.5))  # noqa: SLF001
+        link._add_attitude(9, t0 + 0.009, (0.0, 0.02, 0.5 + math.pi / 2))  # noqa: SLF001 - the spike
+        for k in range(1, 4):
+            link._add_attitude(10 * k, t0 + 0.01 * k, (0.0, 0.02, 0.5))  # noqa: SLF001
+        assert link.counts["bad_attitude"] == 1 and link.refused_attitude[-1][3] == "a jump from the samples that agree"
+        a = link.attitude_at(t0)
+        assert a is not None and abs(a.yaw - 0.5) < 1e-9
+        assert abs(link.attitude_at(t0 + 0.009).yaw - 0.5) < 1e-3  # interpolated between good samples only
+    finally:
+        link.close()

@@ -28,6 +28,7 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +88,12 @@ def attitude_sample_ok(rpy, prev=None, t: float | None = None) -> bool:
                 if d > MAX_BODY_RATE * min(dt, MAX_JUMP_WINDOW_S) + 0.05:
                     return False
     return True
+
+
+def _agree(a, b) -> bool:
+    """Whether two attitude samples (t, roll, pitch, yaw), in either order, can both be true."""
+    first, second = (a, b) if a[0] <= b[0] else (b, a)
+    return attitude_sample_ok(second[1:], first, second[0])
 
 
 def load_signing_key(path: str) -> bytes:
@@ -235,7 +242,8 @@ class MavLink(LinkState):
                                     enabled=request_streams)
         self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE accepted
         self._att_pending: list = []             # samples refused as a jump from it that agree with each other
-        self._att_first: tuple | None = None      # (sample, rates) with nothing before it, waiting for one to agree
+        self._att_first: list = []                # (sample, rates) with nothing before them, waiting for two to agree
+        self.refused_attitude: deque = deque(maxlen=64)  # (time, boot ms, values, why) of the last samples refused
         self._next_rates_event = 0.0
         self._last_boot_ms = -1
         self._last_rx = 0.0
@@ -415,7 +423,7 @@ class MavLink(LinkState):
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
             n = math.sqrt(sum(x * x for x in q)) if all(math.isfinite(x) for x in q) else float("nan")
             if not abs(n - 1.0) < 0.01:  # not a rotation: never turned into angles
-                self.counts["bad_attitude"] += 1
+                self._refuse_attitude(t_rx, msg.time_boot_ms, q, "not a rotation")
                 return
             self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(*q),
                                (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
@@ -465,7 +473,7 @@ class MavLink(LinkState):
             self.clock.clear()
             self._timesync_now = True
             self._last_att_raw = None
-            self._att_first = None
+            self._att_first = []
             self.streams.restart("autopilot restarted")
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
@@ -486,6 +494,10 @@ class MavLink(LinkState):
             return t_rx
         return boot_ms * 1e-3 - off
 
+    def _refuse_attitude(self, t, boot_ms, values, why: str) -> None:
+        self.counts["bad_attitude"] += 1
+        self.refused_attitude.append((t, boot_ms, tuple(float(x) for x in values), why))
+
     def _add_attitude(self, boot_ms: int, t_rx: float, rpy, body_rates=None) -> None:
         """One attitude sample (roll, pitch, yaw rad) and its body rates (p, q, r rad/s; the interpolation
         across a stall uses them)."""
@@ -493,27 +505,36 @@ class MavLink(LinkState):
         t = self._local_time(boot_ms, t_rx)
         sample = (t, *rpy)
         if not attitude_sample_ok(rpy):  # not an angle at all
-            self.counts["bad_attitude"] += 1
+            self._refuse_attitude(t, boot_ms, rpy, "not an angle")
             return
         prev = self._last_att_raw
         if prev is not None and t - prev[0] > 1.0:
             prev = None  # after a gap in the stream, nothing to compare the rate with
         if prev is None:
-            # Nothing to judge this sample by (link-up, a restart, a long gap): it waits for the next one to
-            # agree with it, so that a one-sample spike never starts the history. One that never finds a sample
-            # agreeing with it within 1 s is refused.
-            first, self._att_first = self._att_first, None
-            if first is None or not (0.0 < t - first[0][0] <= 1.0 and attitude_sample_ok(rpy, first[0], t)):
-                if first is not None:
-                    self.counts["bad_attitude"] += 1
-                self._att_first = (sample, body_rates)
+            # Nothing to judge this sample by (link-up, a restart, a long gap): the history starts at the first
+            # two samples that agree with each other, so that a one-sample spike never starts it. Those waiting
+            # that the pair disagrees with are refused.
+            waiting = [w for w in self._att_first if 0.0 < t - w[0][0] <= 1.0]
+            for w in self._att_first:
+                if w not in waiting:
+                    self._refuse_attitude(w[0][0], None, w[0][1:], "no sample agreed with it within 1 s")
+            match = next((w for w in reversed(waiting) if _agree(w[0], sample)), None)
+            if match is None:
+                self._att_first = (waiting + [(sample, body_rates)])[-3:]
+                for w in waiting[:-2]:
+                    self._refuse_attitude(w[0][0], None, w[0][1:], "no sample agreed with it")
                 return
-            self.add_attitude(first[0][0], first[0][1:], first[1])
+            for w in waiting:
+                if w is match or _agree(w[0], match[0]):
+                    self.add_attitude(w[0][0], w[0][1:], w[1])
+                else:
+                    self._refuse_attitude(w[0][0], None, w[0][1:], "a jump from the samples that agree")
+            self._att_first = []
         elif not attitude_sample_ok(rpy, prev, t):
             # A jump from the last accepted sample: refused, unless it is the autopilot's estimate itself that
             # moved (an EKF reset): three samples in a row that agree with each other start a new history
             # (never interpolated across the jump).
-            self.counts["bad_attitude"] += 1
+            self._refuse_attitude(t, boot_ms, rpy, "a jump from the last sample")
             pend = self._att_pending
             if pend and attitude_sample_ok(rpy, pend[-1][0], t):
                 pend.append((sample, body_rates))
@@ -553,7 +574,7 @@ class MavLink(LinkState):
             # The autopilot's clock jumped: it restarted (its boot clock began again) or was reset.
             self._event("timesync offset jumped", offset_s=offset)
             self._last_att_raw = None
-            self._att_first = None
+            self._att_first = []
             self.streams.restart("autopilot clock jumped")
             first = True
         if first:
