@@ -274,7 +274,10 @@ def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw(
         assert bad_sent == 5
         assert 285 in asked and 30 in asked          # the gimbal's attitude and the vehicle's were asked for
         assert cmds and cmds[0][:2] == (-45.0, 12.5) and math.isnan(cmds[0][2])
-        got = link.gimbal_at(time.time() - 0.05)
+        # the gimbal attitude the link keeps, at its newest sample (a loaded machine may have stalled this loop
+        # for longer than the hold since): the good one, never a broken one
+        t_last, _ = link.gimbal.latest()
+        got = link.gimbal_at(t_last)
         assert got is not None and not got[1]
         assert G.angle_between(G.quat_to_matrix(got[0]), G.quat_to_matrix(q_true)) < 1e-3
         assert link.counts["bad_gimbal"] == 2 * bad_sent

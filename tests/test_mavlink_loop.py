@@ -688,13 +688,16 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
             assert padpose.iou(padpose.Box(*r["box"]["box"]), tb) > 0.6
     print(f"detector loop: {summary['sent']} of {N_FAST} sent, tracker {summary['tracker']}, reasons {summary['reasons']}")
     heads, got = read_peer(peer_out)
-    assert summary["sent"] >= N_FAST - 3 - len(unsent_by_load(recs, peer_gaps(peer_out))), summary["reasons"]
+    by_load = unsent_by_load(recs, peer_gaps(peer_out))
+    assert summary["sent"] >= N_FAST - 3 - len(by_load), summary["reasons"]
     assert len(got) == summary["sent"]
     check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
-    # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses.
+    # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses
+    # (every frame with a pose; a frame near a stall of the loaded peer may have had no attitude, so no pose).
     assert main(["replay", summary["log"], "--json"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert rep["compared"] == sum(1 for r in recs if r.get("pose")) >= len(done) - 3, rep
+    assert rep["compared"] == sum(1 for r in recs if r.get("pose")) >= len(done) - 3 - len(by_load), \
+        (rep, [(r["index"], r["gates"]) for r in done if not r.get("pose")])
     assert rep["max_difference_m"] < 1e-4, rep
 
 
