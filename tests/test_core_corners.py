@@ -147,3 +147,39 @@ def test_oblique_views_from_a_gimbal_are_found(camera, pad):
             errs.append(float(np.linalg.norm(np.asarray(r.pose.t_cam_pad) - tt) / np.linalg.norm(tt)))
     assert n >= 12
     assert max(errs) <= 0.01, f"worst position error {max(errs):.2%} of the distance"
+
+
+def test_calibrated_point_sigmas_weigh_and_test_the_pose(camera, pad):
+    """PoseOptions.point_sigma_absolute (what an observation with sigma_calibrated gets): each point is weighed
+    by its own 1-sigma, and the fit is tested against them. Nine points of a pose at 12 m with Gaussian noise of
+    known, unequal sigmas (0.1-1.5 px per axis): sqrt(chi^2 / (2 n - 6)) is about 1 (its median over 200 draws: 0.95,
+    asserted within 0.85-1.1) and the pose is accepted 99 % of the time or more; with three times that noise it is
+    refused; the height sigma follows the sigmas (median 0.79x the errors' RMS)."""
+    from padpose.sim.render import project_points
+
+    rng = np.random.default_rng(5)
+    R, C = pose_from_attitude(12.0, 0.5, -0.3, 0.4, *np.deg2rad([5.0, -4.0]))
+    model = np.asarray(pad.points())
+    truth = project_points(camera, R, C, model)
+    sig = np.array([1.5, 0.3, 0.6, 0.2, 0.1, 0.3, 0.4, 0.3, 1.0])
+    popt = pp.PoseOptions()
+    popt.point_sigma_absolute = True
+    nrms, ok, dz, sz = [], [], [], []
+    for _ in range(200):
+        px = truth + rng.normal(0, 1, truth.shape) * sig[:, None]
+        pe = pp.estimate_pose(px, model, camera, None, popt, list(sig))
+        nrms.append(pe.normalised_rms)
+        ok.append(pe.ok)
+        dz.append(pe.position_m[2] - C[2])
+        sz.append(np.sqrt(np.asarray(pe.position_cov)[2, 2]))
+    print("normalised RMS median", np.median(nrms), "accepted", np.mean(ok),
+          "height sigma / error RMS", np.median(sz) / np.sqrt(np.mean(np.square(dz))))
+    assert 0.85 <= np.median(nrms) <= 1.1
+    assert np.mean(ok) >= 0.99
+    assert 0.7 <= np.median(sz) / np.sqrt(np.mean(np.square(dz))) <= 1.35  # measured 0.79
+    # Points three times noisier than they say: refused (a global test: sqrt(chi^2 / 12) about 3).
+    refused = []
+    for _ in range(50):
+        pe = pp.estimate_pose(truth + 3 * rng.normal(0, 1, truth.shape) * sig[:, None], model, camera, None, popt, list(sig))
+        refused.append(not pe.ok and "sigma" in pe.reason)
+    assert np.mean(refused) >= 0.9, np.mean(refused)

@@ -46,6 +46,11 @@ void bind_corners(py::module_& m) {
         .def_readwrite("rebuild_corner_px", &CornerOptions::rebuild_corner_px)
         .def_readwrite("rebuild_corner_ratio", &CornerOptions::rebuild_corner_ratio)
         .def_readwrite("rebuild_rms_floor_px", &CornerOptions::rebuild_rms_floor_px)
+        .def_readwrite("edge_noise_gain", &CornerOptions::edge_noise_gain)
+        .def_readwrite("edge_noise_corr_px", &CornerOptions::edge_noise_corr_px)
+        .def_readwrite("edge_bias_px", &CornerOptions::edge_bias_px)
+        .def_readwrite("inner_bias_frac", &CornerOptions::inner_bias_frac)
+        .def_readwrite("edge_bias_per_rms", &CornerOptions::edge_bias_per_rms)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin)
         .def_readwrite("sharp", &CornerOptions::sharp);
@@ -68,6 +73,7 @@ void bind_corners(py::module_& m) {
         .def_readonly("edge_points", &PadObservation::edge_points)
         .def_readonly("from_prior", &PadObservation::from_prior)
         .def_readonly("rebuilt_corner", &PadObservation::rebuilt_corner)
+        .def_readonly("sigma_calibrated", &PadObservation::sigma_calibrated)
         .def("__bool__", [](const PadObservation& o) { return o.found; });
 
     m.def("detect_corners", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,

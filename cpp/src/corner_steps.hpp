@@ -58,12 +58,20 @@ struct WorkPatch {
     cv::Mat f;                    ///< the patch in linear light, CV_32F (1 or 3 channels)
     double chroma_reach = 2.5;    ///< how far from an edge the colour differences' plateaus are read, px
     double fmean = 1;             ///< mean focal length, px (normalised units to px)
+    double noise_levels = 1;      ///< the region's pixel noise, the camera's levels (robust, on luma): what an edge
+                                  ///< point's location noise is predicted from (noise / its contrast)
     cv::Point2d to_patch_scale(const cv::Point2d& p) const { return {(p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5}; }
 
     /// Refine: the sides of an outline (4 corners, full-image pixels, clockwise) to sub-pixel, as straight lines
     /// in undistorted coordinates (a quadrant pad's outer sides split in two halves, `split`), and the corners
     /// at their intersections. Not found: reason set.
     Outline refine(const std::vector<cv::Point2d>& q, bool split) const;
+    /// A fitted line's variances (Line::var_off, var_ang) made what the image supports (CornerOptions' error
+    /// model): per point the larger of the fit's residual variance and the noise its edges' contrast predicts
+    /// (edge_noise_gain x noise_levels / contrast, working px), the points counted as independent only
+    /// edge_noise_corr_px apart along len_wp (the working px they span), plus a bias at each
+    /// end of bias_wp (working px) and extra_var (normalised units squared: a kink, a half lost).
+    void honest_line(Line& L, const std::vector<double>& contrast, double len_wp, double extra_var, double bias_wp) const;
     /// Label: the order of the refined corners (distorted pixels, clockwise from the image's top-left) that
     /// puts them in the pad's order TL TR BR BL: a quadrant pad's by its quadrant colours (with the checks of
     /// their uniformity and match), a plain one's by the image. Not labelled: reason set.

@@ -102,6 +102,50 @@ WorkPatch::WorkPatch(const cv::Mat& img, const cv::Rect& rect, const Box& box, c
     // that far would reach across a quadrant: at most an eighth of the box.
     chroma_reach = kf == 1 ? std::clamp(maxside / 8.0, 2.5, opt.edge_chroma_reach_px) : 2.5;
     fmean = 0.5 * (cam.fx + cam.fy);
+    // The region's pixel noise on luma (Immerkaer's mask, robust: the median absolute response, which pad edges
+    // and sparse texture do not move), on a grid of every kf-th pixel so that its cost stays flat with pad size.
+    {
+        const cv::Mat src = img(rect);
+        const int nc = src.channels(), step = kf;
+        std::vector<float> resp_abs;
+        resp_abs.reserve(static_cast<size_t>((src.rows / step + 1) * (src.cols / step + 1)));
+        auto luma = [&](int y, int x) {
+            const uchar* p = src.ptr<uchar>(y) + x * nc;
+            return nc == 1 ? static_cast<float>(p[0]) : 0.114f * p[0] + 0.587f * p[1] + 0.299f * p[2];
+        };
+        for (int y = 1; y + 1 < src.rows; y += step)
+            for (int x = 1; x + 1 < src.cols; x += step) {
+                const float v = luma(y - 1, x - 1) + luma(y - 1, x + 1) + luma(y + 1, x - 1) + luma(y + 1, x + 1) -
+                                2.0f * (luma(y - 1, x) + luma(y + 1, x) + luma(y, x - 1) + luma(y, x + 1)) + 4.0f * luma(y, x);
+                resp_abs.push_back(std::abs(v));
+            }
+        if (!resp_abs.empty()) {
+            std::nth_element(resp_abs.begin(), resp_abs.begin() + static_cast<long>(resp_abs.size() / 2), resp_abs.end());
+            // White noise of sigma s gives a response of sigma 6 s, whose median absolute value is 0.6745 of that.
+            noise_levels = std::max(0.5, static_cast<double>(resp_abs[resp_abs.size() / 2]) / (6.0 * 0.6745));
+        }
+    }
+}
+
+void WorkPatch::honest_line(Line& L, const std::vector<double>& contrast, double len_wp, double extra_var, double bias_wp) const {
+    if (!L.ok || contrast.empty()) return;
+    const double u = kf / fmean;  // normalised units per working px
+    const double nw = noise_levels / kf;  // a block mean of kf x kf pixels
+    double pred = 0;
+    for (double c : contrast) {
+        const double s = opt.edge_noise_gain * nw / std::max(c, 1.0);
+        pred += s * s;
+    }
+    pred = pred / static_cast<double>(contrast.size()) * u * u;
+    const double n = static_cast<double>(contrast.size());
+    const double spacing = std::max(len_wp, 1e-9) / n;
+    const double kappa = std::max(1.0, opt.edge_noise_corr_px / spacing);
+    const double ratio = std::max(1.0, pred / std::max(L.var_res, 1e-30));
+    // The bias: a floor, and a part that grows with the line's own scatter (ground texture, a weak edge in noise
+    // and JPEG scatter its points and move its fit alike).
+    const double b = std::hypot(bias_wp * u, opt.edge_bias_per_rms * std::sqrt(std::max(L.var_res, 0.0))), len = std::max(len_wp, 1.0) * u;
+    L.var_off = L.var_off * ratio * kappa + b * b + extra_var;
+    L.var_ang = L.var_ang * ratio * kappa + 2.0 * b * b / (len * len);
 }
 
 Outline WorkPatch::refine(const std::vector<cv::Point2d>& q, bool split) const {
@@ -170,17 +214,34 @@ Outline WorkPatch::refine(const std::vector<cv::Point2d>& q, bool split) const {
                 const double gap = std::min(0.1, std::max(1.5, 0.06 * len) / std::max(len, 1e-9));
                 const double tm = t_mid[i];
                 const int nh = std::max(4, ns / 2);
-                const auto ea = edge_points(f, forg, camr, a, b, margin, std::max(margin + 0.05, tm - gap), radius, nh,
-                                            chroma_reach, opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1);
+                const double ta1 = std::max(margin + 0.05, tm - gap), tb0 = std::min(1 - margin - 0.05, tm + gap);
+                std::vector<double> ca, cb;
+                const auto ea = edge_points(f, forg, camr, a, b, margin, ta1, radius, nh, chroma_reach,
+                                            opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1, &ca);
                 const size_t j = (i + 1) % 4;
-                const auto eb = edge_points(f, forg, camr, a, b, std::min(1 - margin - 0.05, tm + gap), 1 - margin, radius, nh,
-                                            chroma_reach, opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1);
-                fitted[i] = fit_split_line(ea, eb, opt.max_side_kink_px / fmean * kf, &rms);
+                const auto eb = edge_points(f, forg, camr, a, b, tb0, 1 - margin, radius, nh, chroma_reach,
+                                            opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1, &cb);
+                SplitLine& S = fitted[i];
+                S = fit_split_line(ea, eb, opt.max_side_kink_px / fmean * kf, &rms);
                 npts = ea.size() + eb.size();
+                if (S.ok) {
+                    // A kink between the halves is a bias the model of either half did not remove: half of it
+                    // each; a lost half is the other one extended (by up to the kink allowed).
+                    const double kink = std::abs(S.a.l.z() - S.b.l.z());
+                    const double lost = 0.5 * opt.max_side_kink_px / fmean * kf;
+                    const double ex = 0.25 * kink * kink + (S.a_lost || S.b_lost ? lost * lost : 0.0);
+                    std::vector<double> call = ca;
+                    call.insert(call.end(), cb.begin(), cb.end());
+                    honest_line(S.a, S.a_lost ? cb : ca, len * ((S.a_lost ? 1 - margin - tb0 : ta1 - margin)), ex, opt.edge_bias_px);
+                    honest_line(S.b, S.b_lost ? ca : cb, len * ((S.b_lost ? ta1 - margin : 1 - margin - tb0)), ex, opt.edge_bias_px);
+                    honest_line(S.full, call, len * (1 - 2 * margin), ex, opt.edge_bias_px);
+                }
             } else {
+                std::vector<double> cp;
                 const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach,
-                                             opt.edge_chroma_weight, resp, nullptr, kf > 1);
-                const Line L = fit_line(pts, &rms);
+                                             opt.edge_chroma_weight, resp, nullptr, kf > 1, &cp);
+                Line L = fit_line(pts, &rms);
+                honest_line(L, cp, len * (1 - 2 * margin), 0.0, opt.edge_bias_px);
                 fitted[i].a = fitted[i].b = fitted[i].full = L;
                 fitted[i].ok = L.ok;
                 npts = pts.size();
@@ -326,16 +387,25 @@ void WorkPatch::inner_points(PadObservation& obs, const std::array<cv::Point2d, 
     auto cross_line = [&](const cv::Point2d& m0, const cv::Point2d& m1) {
         // Two half-segments, avoiding the centre junction and the outer sides.
         std::vector<cv::Point2d> pts;
+        std::vector<double> cs, c1;
+        double span = 0;
         for (const auto& seg : {std::make_pair(m0, cv::Point2d(0, 0)), std::make_pair(cv::Point2d(0, 0), m1)}) {
             const cv::Point2d a = mapm(seg.first.x, seg.first.y), b = mapm(seg.second.x, seg.second.y);
             const cv::Point2d pa = camr.distort(a), pb = camr.distort(b);
             const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
             const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
             const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
-                                       chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1);
+                                       chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1, &c1);
             pts.insert(pts.end(), e.begin(), e.end());
+            cs.insert(cs.end(), c1.begin(), c1.end());
+            span += len * (1 - 2 * margin);
         }
-        return pts.size() >= 6 ? fit_line(pts) : Line{};
+        if (pts.size() < 6) return Line{};
+        Line L = fit_line(pts);
+        // Between two of the pad's own colours, both known, a quadrant line has no ground beside it: its bias is
+        // a fraction of an outer side's, in full-image px (what the shrunk patch's block means keep).
+        honest_line(L, cs, span, 0.0, opt.inner_bias_frac * opt.edge_bias_px / kf);
+        return L;
     };
     const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
     const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
@@ -460,6 +530,7 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
         }
     }
     if (obs.points.size() == kNumPadPoints) rebuild_lost_corner(obs, pad);
+    obs.sigma_calibrated = true;
     obs.found = true;
     obs.reason.clear();
     return obs;
@@ -532,14 +603,24 @@ bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad) 
         }
         Eigen::Matrix3d H;
         if (!fit_homography(src, dst, H)) return false;
-        double ss = 0;
+        double ss = 0, ssw = 0;
+        const bool cal = o.sigma_calibrated && o.point_sigma_px.size() == src.size();
         for (size_t i = 0; i < src.size(); ++i) {
             const Vec3 q = H * Vec3(src[i].x, src[i].y, 1.0);
             if (!(std::abs(q.z()) > 1e-12)) return false;
             const cv::Point2d u = cam.distort({q.x() / q.z(), q.y() / q.z()}) - o.points[i];
             ss += u.dot(u);
+            if (cal) {
+                const double si = std::max(o.point_sigma_px[i], popt.calibrated_sigma_floor_px);
+                ssw += u.dot(u) / (si * si);
+            }
         }
-        return std::sqrt(ss / static_cast<double>(src.size())) <= reprojection_bound_px(o.points, popt);
+        const double rms = std::sqrt(ss / static_cast<double>(src.size())), bound = reprojection_bound_px(o.points, popt);
+        // Calibrated sigmas: the pose stage's own two tests (pose.hpp), on the homography's 2 n - 8 degrees of freedom.
+        if (cal)
+            return std::sqrt(ssw / std::max(1.0, 2.0 * static_cast<double>(src.size()) - 8.0)) <= popt.max_normalised_rms &&
+                   rms <= std::max(bound, popt.max_calibrated_rms_px);
+        return rms <= bound;
     }
     try {
         return estimate_pose(o, cam, pad, std::nullopt, popt).ok;
@@ -605,6 +686,10 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
           std::isfinite(opt.rebuild_corner_ratio) && opt.rebuild_rms_floor_px > 0.0 && std::isfinite(opt.rebuild_rms_floor_px)))
         throw std::invalid_argument("corners: rebuild_corner_px, rebuild_corner_ratio and rebuild_rms_floor_px must be positive "
                                     "and finite");
+    if (!(opt.edge_noise_gain >= 0.0 && opt.edge_noise_gain <= 100.0 && opt.edge_noise_corr_px >= 0.0 &&
+          opt.edge_noise_corr_px <= 100.0 && opt.edge_bias_px >= 0.0 && opt.edge_bias_px <= 100.0 && opt.inner_bias_frac >= 0.0 &&
+          opt.inner_bias_frac <= 10.0 && opt.edge_bias_per_rms >= 0.0 && opt.edge_bias_per_rms <= 100.0))
+        throw std::invalid_argument("corners: edge_noise_gain, edge_noise_corr_px edge_bias_px and edge_bias_per_rms must be within 0 and 100, inner_bias_frac within 0 and 10");
     PadObservation head;
     head.method = opt.method;
     const cv::Rect rect = detail::open_region(head, box, opt.roi_scale, img, 6, "pad");

@@ -82,6 +82,7 @@ Line fit_line(const std::vector<cv::Point2d>& pts, double* rms) {
         L.dir = {b, -a};
         L.var_off = var / sw;
         L.var_ang = var / std::max(ws2, 1e-18);
+        L.var_res = var;
         std::vector<double> rs = r;
         std::nth_element(rs.begin(), rs.begin() + static_cast<long>(n / 2), rs.end());
         const double mad = std::max(rs[n / 2] * 1.4826, 1e-12);
@@ -179,6 +180,7 @@ SplitLine fit_split_line(const std::vector<cv::Point2d>& pa, const std::vector<c
             L.dir = {b, -a};
             L.var_off = var / std::max(swh, 1e-9);
             L.var_ang = var / std::max(ws2, 1e-18);
+            L.var_res = var;
             return L;
         };
         S.a = use_a ? make(da, ma, swa) : make(da, mb, swb);

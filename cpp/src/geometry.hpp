@@ -24,6 +24,7 @@ struct Line {
     // var_off + var_ang * ((p - centre) . dir)^2 (normalised coordinates squared).
     cv::Point2d centre, dir;
     double var_off = 0, var_ang = 0;
+    double var_res = 0;  // the fit's residual variance per point (normalised coordinates squared)
     double offset_var(const cv::Point2d& p) const {
         const double s = (p - centre).dot(dir);
         return var_off + var_ang * s * s;

@@ -60,8 +60,9 @@ cv::Mat linear_patch(const cv::Mat& src, const Response& resp, int kf) {
 std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
                                      const cv::Point2d& b, double t0, double t1, double radius, int nsamples,
                                      double chroma_reach, double chroma_weight, const Response& resp,
-                                     const double* inside_colour, bool colour_fine) {
+                                     const double* inside_colour, bool colour_fine, std::vector<double>* contrast) {
     std::vector<cv::Point2d> out;
+    if (contrast) contrast->clear();
     const int c = f.channels();
     const double step = 0.5;
     const int m = clamp_int(std::ceil(radius / step), 1, 1024);  // search half-width, samples
@@ -317,7 +318,10 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
     std::nth_element(s.begin(), s.begin() + static_cast<long>(s.size() / 2), s.end());
     const double thr = 0.15 * s[s.size() / 2];
     for (size_t i = 0; i < cand.size(); ++i)
-        if (strengths[i] >= thr && strengths[i] > 36.0) out.push_back(cand[i]);
+        if (strengths[i] >= thr && strengths[i] > 36.0) {
+            out.push_back(cand[i]);
+            if (contrast) contrast->push_back(std::sqrt(strengths[i]));
+        }
     return out;
 }
 

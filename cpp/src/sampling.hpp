@@ -35,10 +35,13 @@ cv::Mat linear_patch(const cv::Mat& src, const Response& resp, int kf);
 /// YUV) is subsampled there, at half resolution, and its plateaus are read chroma_reach px from the peak
 /// (luma's at 2-2.5 px): upsampled, it ramps over about 4 px, and a plateau read inside the ramp moves its
 /// edge with the edge's phase on the colour grid.
+/// contrast (optional): filled with each returned point's step across the edge in the camera's levels (luma and
+/// the weighted colour differences together), what the noise of its location scales with (noise / contrast).
 std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
                                      const cv::Point2d& b, double t0, double t1, double radius, int nsamples,
                                      double chroma_reach, double chroma_weight, const Response& resp,
-                                     const double* inside_colour = nullptr, bool colour_fine = false);
+                                     const double* inside_colour = nullptr, bool colour_fine = false,
+                                     std::vector<double>* contrast = nullptr);
 
 }  // namespace detail
 }  // namespace padpose

@@ -133,9 +133,14 @@ class CornerMethod:
 
 class CornerOptions:
     def __init__(self) -> None: ...
+    edge_bias_per_rms: float
+    edge_bias_px: float
     edge_chroma_reach_px: float
     edge_chroma_weight: float
+    edge_noise_corr_px: float
+    edge_noise_gain: float
     hough_keep: int
+    inner_bias_frac: float
     inner_points: bool
     label: bool
     max_colour_spread: float
@@ -323,6 +328,8 @@ class PadObservation:
     def rebuilt_corner(self) -> int: ...
     @property
     def roi(self) -> Box: ...
+    @property
+    def sigma_calibrated(self) -> bool: ...
 
 
 class PlaneRenderer:
@@ -363,6 +370,8 @@ class PoseEstimate:
     @property
     def n_points(self) -> int: ...
     @property
+    def normalised_rms(self) -> float: ...
+    @property
     def ok(self) -> bool: ...
     @property
     def pixel_sigma_px(self) -> float: ...
@@ -397,11 +406,16 @@ class PoseOptions:
     def __init__(self) -> None: ...
     R_body_cam: numpy.typing.NDArray[Any]
     attitude_sigma_deg: float
+    calibrated_sigma_floor_px: float
+    max_calibrated_rms_px: float
     max_iterations: int
+    max_normalised_rms: float
+    max_point_sigmas: float
     max_reprojection_frac: float
     max_reprojection_px: float
     method: PoseMethod
     pixel_sigma_floor: float
+    point_sigma_absolute: bool
     refine: bool
     template_reprojection_frac: float
 

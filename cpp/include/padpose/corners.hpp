@@ -64,6 +64,17 @@ struct CornerOptions {
     double rebuild_corner_ratio = 4.0;  ///< ... this many times the other eight points' RMS about their homography
                                         ///< off that homography's prediction is rebuilt from it (a lost corner)
     double rebuild_rms_floor_px = 0.05; ///< the RMS in that ratio is at least this (px)
+    // The error model of each fitted line (point_sigma_px): what the image says about a point's location.
+    double edge_noise_gain = 1.5;       ///< an edge point's location noise, working px = this x the region's pixel
+                                        ///< noise (levels, robust) / the point's contrast (levels); a line's residuals
+                                        ///< give it where they are larger
+    double edge_noise_corr_px = 2.0;    ///< edge points closer than this (working px) along a line share their noise
+                                        ///< (smoothing, demosaic, JPEG blocks): counted as one
+    double edge_bias_px = 0.05;         ///< a line's location bias at each end (working px) that more edge points do
+                                        ///< not average away (blur through the tone curve, 4:2:0 colour, texture)
+    double edge_bias_per_rms = 1.5;     ///< ... plus this x the line's residual RMS about its fit (in quadrature)
+    double inner_bias_frac = 1.0;       ///< a quadrant line's bias (between two pad colours, no ground beside it):
+                                        ///< this x edge_bias_px, in full-image px
     SharpOptions sharp;             ///< the Sharp method's own settings (its region: roi_scale above)
 };
 
@@ -77,8 +88,11 @@ struct PadObservation {
     std::vector<cv::Point2d> corners;      ///< 4 corners: TL TR BR BL (pad order when labelled, else image order)
     std::vector<cv::Point2d> points;       ///< every measured point (corners first)
     std::vector<int> point_ids;            ///< PadPoint index of each entry of points
-    std::vector<double> point_sigma_px;    ///< each point's 1-sigma from its two line fits' spread, px (the
-                                           ///< pose's relative weights; correlated edge noise makes it low)
+    std::vector<double> point_sigma_px;    ///< each point's 1-sigma per image axis, px: the Lines method's from its two
+                                           ///< lines' error model (CornerOptions::edge_noise_gain ...), calibrated
+                                           ///< against the truth (sigma_calibrated); other stages' relative weights
+    bool sigma_calibrated = false;         ///< point_sigma_px are absolute 1-sigmas: the pose weighs the points by them,
+                                           ///< tests its fit against them and scales its covariance by them
     bool labelled = false;                 ///< order follows the pad's colours, not the image
     double label_margin = 0.0;             ///< colour-match margin of the chosen labelling (0-1)
     double edge_rms_px = 0.0;              ///< RMS distance of edge points to the fitted sides, px

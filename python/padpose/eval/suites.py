@@ -190,6 +190,11 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
     out["corner_err_px"] = float(np.mean(ec))
     out["corner_errs_px"] = ec.tolist()
     out["corner_shift"] = corner_shifts(img, truth, np.asarray(res.observation.corners))
+    # Each point's error against its reported 1-sigma (per image axis): z = |error| / (sqrt 2 sigma).
+    tp, ids = np.asarray(truth["points_px"], float), np.asarray(res.observation.point_ids, int)
+    if len(res.observation.point_sigma_px) == len(ids) and ids.size and ids.max() < len(tp):
+        out["point_errs_px"] = np.linalg.norm(np.asarray(res.observation.points, float) - tp[ids], axis=1).tolist()
+        out["point_sigma_px"] = list(map(float, res.observation.point_sigma_px))
     p = res.pose
     pos = np.asarray(p.position_m)
     C = np.asarray(C, float)
@@ -253,7 +258,19 @@ def summarise(results):
         "shift_bright_px": float(np.mean(bright)) if bright else nan,
         "shift_dark_px": float(np.mean(dark)) if dark else nan,
         "systematic_px": float(np.mean(bright) - np.mean(dark)) if bright and dark else nan,
+        **sigma_calibration(ok),
     }
+
+
+def sigma_calibration(results):
+    """The reported point sigmas against the errors over the found frames of ``results``: z = |error| /
+    (sqrt 2 sigma) per point, {"z_rms", "z_median", "z_p90"} (an honest per-axis sigma: RMS 1; a 2-D Gaussian
+    gives a median of 0.83 and a p90 of 1.52)."""
+    z = np.asarray([e / (math.sqrt(2) * s_) for r in results if r.get("found")
+                    for e, s_ in zip(r.get("point_errs_px", []), r.get("point_sigma_px", [])) if s_ > 0])
+    nan = float("nan")
+    return {"z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else nan, "z_median": float(np.median(z)) if z.size else nan,
+            "z_p90": float(np.percentile(z, 90)) if z.size else nan}
 
 
 def by_group(results, key):
@@ -276,7 +293,7 @@ def size_bin(r):
 
 
 __all__ = ["Case", "GROUND_KINDS", "METHODS", "by_group", "corner_shifts", "frame_estimator", "full_suite", "make_ground",
-           "quarter_suite", "run_case", "run_case_boxes", "size_bin", "summarise", "suite_photos"]
+           "quarter_suite", "run_case", "run_case_boxes", "sigma_calibration", "size_bin", "summarise", "suite_photos"]
 
 
 def main(argv=None):
