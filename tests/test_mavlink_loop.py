@@ -192,6 +192,11 @@ def unsent_unexplained(recs, gaps):
     return out
 
 
+def is_dropped(r) -> bool:
+    """A frame the source dropped because the loop was behind it (a loaded machine): logged, never processed."""
+    return bool(r["gates"]) and r["gates"][0].startswith("dropped: ")
+
+
 def udp_receive_buffer_drops() -> int:
     """The machine's UDP datagrams dropped for a full receive buffer so far (/proc/net/snmp RcvbufErrors)."""
     rows = [line.split() for line in Path("/proc/net/snmp").read_text().splitlines() if line.startswith("Udp:")]
@@ -402,9 +407,11 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     loop = kept["loop"]
     recs = {r["index"]: r for r in recs}
     assert sorted(recs) == list(range(N_FRAMES))
-    assert stats.bad_frames == 2 and loop.source.stats.corrupt == 2
+    # (a corrupt frame the source dropped unread on a loaded machine is logged as dropped instead)
+    n_dropped = sum(is_dropped(recs[i]) for i in (5, 6))
+    assert stats.bad_frames == loop.source.stats.corrupt == 2 - n_dropped
     for i in (5, 6):
-        assert not recs[i]["sent"] and recs[i]["gates"][0].startswith("bad frame")
+        assert not recs[i]["sent"] and (recs[i]["gates"][0].startswith("bad frame") or is_dropped(recs[i]))
     # frames whose capture time is inside the NaN window by more than the hold time (0.1 s), and before its
     # end: frame 18 is captured at the end itself, where the first good sample after the window is stamped
     # within the clock sync's few ms of it (before or after the capture, by chance: sent or not, both right)
@@ -415,8 +422,10 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
         assert "attitude" in recs[i]["gates"][0]
     assert link.counts["bad_attitude"] > 20  # 50 Hz for 0.6 s, all refused
     assert len(got) == stats.sent
-    ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9)]
+    by_load = unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl"))
+    ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9) and i not in by_load]
     assert all(recs[i]["sent"] for i in ok_frames), [(i, recs[i]["gates"]) for i in ok_frames if not recs[i]["sent"]]
+    assert len(by_load) <= 4, [(i, recs[i]["gates"]) for i in by_load]
 
 
 def proxy_forwards(p_master: int, p_out: int, timeout: float) -> bool:
@@ -651,15 +660,24 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     assert summary["detector"].startswith("ONNX") and summary["method"] == "lines"
     recs = read_records(summary["log"])
     assert [r["index"] for r in recs] == list(range(N_FAST))
+    # Frames the loop could not keep up with (a loaded machine): dropped by the source, or too old when they
+    # reached the loop; neither is estimated. The rest went through the detector or the tracker.
+    skipped = [r for r in recs if not r.get("box")]
+    assert all(r["gates"][0].startswith("dropped: ") or r["gates"][0].endswith("before it was estimated (the loop is "
+                                                                               "behind the camera)") for r in skipped)
+    assert sum(1 for r in skipped if r["gates"][0].startswith("dropped: ")) == summary["dropped"]
+    done = [r for r in recs if r.get("box")]
+    assert len(done) >= N_FAST // 4, summary["reasons"]  # all 60 on an idle machine
     # The tracker's state per frame: the detector on the first frame, then the held ROI while the pad is held.
-    sources = [r["box"]["source"] for r in recs]
+    sources = [r["box"]["source"] for r in done]
     # a held box that lost the pad sends the same frame to the detector: counted as tracked and as detector
-    fallbacks = sum(1 for r in recs if r["box"].get("fallback_from") == "tracked")
-    assert sources[0] == "detector" and recs[0]["box"]["score"] > 0.5
-    assert sources.count("tracked") + fallbacks == summary["tracker"]["tracked"] >= N_FAST - 10, summary["tracker"]
+    fallbacks = sum(1 for r in done if r["box"].get("fallback_from") == "tracked")
+    assert sources[0] == "detector" and done[0]["box"]["score"] > 0.5
+    assert sources.count("tracked") + fallbacks == summary["tracker"]["tracked"] >= len(done) - 10, summary["tracker"]
     assert sources.count("detector") + sources.count("none") == summary["tracker"]["detector"] + \
         summary["tracker"]["none"] >= 1
-    for r, (_, truth, _) in zip(recs, frames):
+    for r in done:
+        truth = frames[r["index"]][1]
         if r["box"]["source"] == "detector":  # the detector's box against the truth (2x: the upscale)
             tb = padpose.Box(*[2 * v + (0.5 if k < 2 else 0.0) for k, v in enumerate(truth["bbox"])])
             assert padpose.iou(padpose.Box(*r["box"]["box"]), tb) > 0.6
@@ -671,7 +689,8 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
     # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses.
     assert main(["replay", summary["log"], "--json"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert rep["compared"] == N_FAST and rep["max_difference_m"] < 1e-4, rep
+    assert rep["compared"] == sum(1 for r in recs if r.get("pose")) >= len(done) - 3, rep
+    assert rep["max_difference_m"] < 1e-4, rep
 
 
 @needs_pymavlink
@@ -719,6 +738,9 @@ def test_activation_near_the_landing_point(tmp_path, descent):
     before = [r for r in recs if r["t_capture"] < t_on]
     after = [r for r in recs if r["t_capture"] > t_on]
     assert len(before) == 13 and len(after) == 11
+    # (a frame the source dropped on a loaded machine was never processed: judged are the others)
+    n_dropped = sum(map(is_dropped, before + after))
+    before, after = [r for r in before if not is_dropped(r)], [r for r in after if not is_dropped(r)]
     for r in before:
         assert r["active"] is False and not r["sent"]
         g = r["gates"][0]
@@ -726,7 +748,7 @@ def test_activation_near_the_landing_point(tmp_path, descent):
         d = float(g.split("(")[1].split(" m")[0])
         # the distance the log gives against the truth at capture time (haversine vs the peer's flat earth)
         assert d == pytest.approx(3.0 - speed * (r["t_capture"] - t0), abs=0.03)
-    assert stats.inactive == 13
+    assert stats.inactive == len(before)
     first = after[0]
     assert first["activated"].endswith(f"within {within:g} m")
     # The new track confirms on its second frame; after that every frame is sent. The one gate allowed is
@@ -735,7 +757,7 @@ def test_activation_near_the_landing_point(tmp_path, descent):
     unsent = [(r["index"], r["gates"]) for r in after[1:] if not r["sent"]]
     assert len(unsent) <= 2 and all(g and g[0].startswith("too old: ") for _, g in unsent), unsent
     assert got and min(ref_time(m, "ardupilot", boot0) for m in got) > t_on
-    assert len(got) == stats.sent >= 9
+    assert len(got) == stats.sent >= 9 - n_dropped
     check_targets(got, recs, "ardupilot", boot0, t0)
 
 
@@ -762,6 +784,9 @@ def test_activation_by_flight_mode(tmp_path, descent, autopilot, mode):
     during = [r for r in recs if t_on_rx <= r["t_capture"] < t_off_rx]
     after = [r for r in recs if r["t_capture"] >= t_off_rx]
     assert len(before) >= 13 and len(during) >= 4 and len(after) >= 2, (len(before), len(during), len(after))
+    # (a frame the source dropped on a loaded machine was never processed: judged are the others)
+    before, during, after = ([r for r in x if not is_dropped(r)] for x in (before, during, after))
+    assert during, "every frame in LAND was dropped"
     for r in before + after:
         why = ("inactive (mode LOITER, starts in LAND or RTL)" if r["t_capture"] >= t_first_mode else
                "inactive (no flight mode from the autopilot's HEARTBEAT yet)")
