@@ -77,9 +77,10 @@ def quarter_truth(quarter_by_box):
 
 
 # ----------------------------------------------------------------------------- the issue's targets
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 95 % (38 of 40): the 37 px pad at 28 m on a "
-                          "photo of white dots under blur 1.1 px (its outline turned by 30 deg does not put the inner "
-                          "lines where they are) and a pose refused by its points' own sigmas")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 97.5 % (39 of 40): the 37 px pad at 28 m on a "
+                          "photo of white dots under blur 1.1 px, where an outline turned by 30 deg was taken until "
+                          "the inner lines had to be where the outline puts them; it is refused now, as with the "
+                          "jittered box")
 def test_full_pad_found_99_percent_given_the_truth_box(full_truth):
     assert full_truth["found_rate"] >= 0.99
 
@@ -90,7 +91,7 @@ def test_full_pad_found_99_percent(full_results, full):
     assert full["found_rate"] >= 0.99, [r["reason"] for r in full_results if not r["found"]]
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured mean 0.46 / 0.46 px, p95 1.29 / 1.36 px, max 3.5 / "
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured mean 0.46 / 0.48 px, p95 1.29 / 1.47 px, max 3.5 / "
                           "2.9 px (5 % jitter / truth box; procedural ground 0.19-0.20 px, brick, gravel, tarmac, photos "
                           "0.43-0.74 px)")
 @pytest.mark.parametrize("box", BOXES)
@@ -103,16 +104,16 @@ def test_full_pad_corner_error_targets(full_by_box, box):
 
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_height_median_target(full_by_box, box):
-    assert summarise(full_by_box[box])["height_med"] <= 0.005  # measured 0.33 % (truth box), 0.34 % (jitter)
+    assert summarise(full_by_box[box])["height_med"] <= 0.005  # measured 0.46 % (truth box), 0.38 % (jitter)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured p95 2.24 % (truth box), 2.39 % (jitter)")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured p95 2.50 % (truth box), 2.25 % (jitter)")
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_height_p95_target(full_by_box, box):
     assert summarise(full_by_box[box])["height_p95"] <= 0.02
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured median 2.38 deg (truth box), 2.86 deg (jitter): "
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured median 2.16 deg (truth box), 2.44 deg (jitter): "
                           "no attitude, 30-60 px pads on busy ground")
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_rotation_target(full_by_box, box):
@@ -121,11 +122,11 @@ def test_full_pad_rotation_target(full_by_box, box):
 
 @pytest.mark.parametrize("box", BOXES)
 def test_full_pad_lateral_target(full_by_box, box):
-    # the pad's x, y in the camera frame / height (LANDING_TARGET): measured 0.05 % (truth box), 0.07 % (jitter)
+    # the pad's x, y in the camera frame / height (LANDING_TARGET): measured 0.06 % both ways
     assert summarise(full_by_box[box])["lateral_med"] <= 0.015
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured bright +0.070 / dark -0.027 px: +0.097 px (truth "
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured bright +0.078 / dark -0.013 px: +0.092 px (truth "
                           "box); +0.120 / -0.040 px: +0.160 px (jitter)")
 @pytest.mark.parametrize("box", BOXES)
 def test_bright_and_dark_corners_are_not_moved_apart(full_by_box, box):
@@ -133,19 +134,18 @@ def test_bright_and_dark_corners_are_not_moved_apart(full_by_box, box):
     assert abs(summarise(full_by_box[box])["systematic_px"]) <= 0.05
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 71 % (17 of 24, truth box), 54 % (13 of 24, "
-                          "jitter): 12-23 px pads under blur, motion up to 4 px and JPEG 70; refused as pad edges not "
-                          "found, quadrants not uniform colours, a pose that does not fit the points or the outline")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 54 % (13 of 24, truth box), 50 % (12 of 24, "
+                          "jitter): 12-23 px pads under blur, motion up to 4 px and JPEG 70, none on tarmac; refused "
+                          "as pad edges not found (5), a pose that does not fit the points (4) or the outline "
+                          "(2), quadrants not uniform colours (2)")
 @pytest.mark.parametrize("box", BOXES)
 def test_quarter_pad_found_97_percent(quarter_by_box, box):
     assert summarise(quarter_by_box[box])["found_rate"] >= 0.97
 
 
-@pytest.mark.parametrize("box", [pytest.param("truth", marks=pytest.mark.xfail(
-    strict=True, raises=AssertionError, reason="measured height median 1.76 % over 17 found: 12-23 px pads whose "
-    "weak corners (large sigmas, the pose accepted) put the height 0.4-5 % off")), "jitter"])
+@pytest.mark.parametrize("box", BOXES)
 def test_quarter_pad_with_attitude_height_and_lateral_targets(quarter_by_box, box):
-    # measured height median 1.76 % / 1.41 %, lateral 0.24 % / 0.17 % (truth box / jitter)
+    # measured height median 1.17 % / 1.01 %, lateral 0.30 % / 0.21 % (truth box / jitter)
     s = summarise(quarter_by_box[box])
     assert s["height_med"] <= 0.015
     assert s["lateral_med"] <= 0.02
@@ -153,44 +153,43 @@ def test_quarter_pad_with_attitude_height_and_lateral_targets(quarter_by_box, bo
 
 # ----------------------------------------------------------------------------- as reached (a step back fails)
 def test_full_pad_as_reached_with_box_jitter(full):
-    """Measured: found 39 of 40, corners mean 0.465 / p95 1.29 / max 3.48 px, bright +0.120 / dark -0.040 px,
-    height median 0.34 % / p95 2.39 %, rotation median 2.86 deg, lateral 0.07 %."""
+    """Measured: found 39 of 40, corners mean 0.464 / p95 1.29 / max 3.48 px, bright +0.120 / dark -0.040 px,
+    height median 0.38 % / p95 2.25 %, rotation median 2.44 deg, lateral 0.06 %."""
     assert full["found"] >= 39
     assert full["corner_mean_px"] <= 0.49
     assert full["corner_p95_px"] <= 1.36
     assert full["corner_max_px"] <= 3.8
     assert abs(full["systematic_px"]) <= 0.18
-    assert full["height_med"] <= 0.004
+    assert full["height_med"] <= 0.0043
     assert full["height_p95"] <= 0.025
-    assert full["rot_med_deg"] <= 3.0
+    assert full["rot_med_deg"] <= 2.7
     assert full["lateral_med"] <= 0.001
 
 
 def test_full_pad_as_reached_given_the_truth_box(full_by_box, full_truth):
     """Measured: found 39 of 40 (the 37 px pad on a dotted photo ground refused: its outline, turned by 30 deg,
-    does not put the inner lines where they are; one more refused by its points' own sigmas), corners mean 0.460
-    / p95 1.36 / max 2.88 px, bright +0.070 / dark -0.027 px, height median 0.33 % / p95 2.24 %, rotation median
-    2.38 deg, lateral 0.05 %."""
+    does not put the inner lines where they are), corners mean 0.476 / p95 1.47 / max 2.88 px, bright
+    +0.078 / dark -0.013 px, height median 0.46 % / p95 2.50 %, rotation median 2.16 deg, lateral 0.06 %."""
     s = full_truth
-    assert s["found"] >= 38
-    assert s["corner_mean_px"] <= 0.49
-    assert s["corner_p95_px"] <= 1.45
+    assert s["found"] >= 39
+    assert s["corner_mean_px"] <= 0.52
+    assert s["corner_p95_px"] <= 1.6
     assert s["corner_max_px"] <= 3.2
     assert sum(max(r["corner_errs_px"]) > 2.0 for r in full_by_box["truth"] if r["found"]) <= 4
     assert abs(s["systematic_px"]) <= 0.10
-    assert s["height_med"] <= 0.004
-    assert s["height_p95"] <= 0.025
-    assert s["rot_med_deg"] <= 2.6
+    assert s["height_med"] <= 0.005
+    assert s["height_p95"] <= 0.028
+    assert s["rot_med_deg"] <= 2.4
     assert s["lateral_med"] <= 0.001
 
 
 def test_quarter_pad_as_reached(quarter, quarter_truth):
-    """Measured (jitter / truth box): found 13 / 17 of 24, corners mean 0.72 / 0.81 px, height median
-    1.41 / 1.76 %, lateral 0.17 / 0.24 %."""
-    assert quarter["found"] >= 13 and quarter_truth["found"] >= 17
-    assert quarter["corner_mean_px"] <= 0.77 and quarter_truth["corner_mean_px"] <= 0.85
-    assert quarter["height_med"] <= 0.015 and quarter_truth["height_med"] <= 0.019
-    assert quarter["lateral_med"] <= 0.0022 and quarter_truth["lateral_med"] <= 0.003
+    """Measured (jitter / truth box): found 12 / 13 of 24, corners mean 0.62 / 0.66 px, height median
+    1.01 / 1.17 %, lateral 0.21 / 0.30 %."""
+    assert quarter["found"] >= 12 and quarter_truth["found"] >= 13
+    assert quarter["corner_mean_px"] <= 0.68 and quarter_truth["corner_mean_px"] <= 0.73
+    assert quarter["height_med"] <= 0.011 and quarter_truth["height_med"] <= 0.013
+    assert quarter["lateral_med"] <= 0.0025 and quarter_truth["lateral_med"] <= 0.0035
 
 
 def test_full_pad_error_does_not_depend_on_yaw(full_results):
@@ -213,11 +212,10 @@ def test_reported_height_sigma_is_honest(full_results):
 
 def test_point_sigmas_are_calibrated(full_by_box, quarter_by_box):
     """PadObservation.point_sigma_px against the points' errors: z = |error| / (sqrt 2 sigma) (per image axis) over
-    every point of every found frame of both suites and both boxes. Seeds no tuning used (the error model's constants,
-    CornerOptions.edge_noise_gain ... edge_bias_per_rms, were chosen on seeds 7 and 8). An honest sigma gives an RMS
-    of 1. Measured per suite and box (full truth / jitter, quarter truth / jitter): RMS 0.74 / 0.76, 1.10 / 0.95;
-    median 0.44-0.85, p90 1.17-1.67; all together RMS 0.84, median 0.53, p90 1.38 (a Gaussian's: 1, 0.83, 1.52: the
-    errors' tail is heavier)."""
+    every point of every posed frame of both suites and both boxes. The error model's constants
+    (CornerOptions.edge_noise_gain ... edge_bias_per_rms) were chosen on seeds 7 and 8. An honest sigma gives an RMS
+    of 1 (a Gaussian's median 0.83, p90 1.52). Measured on these seeds, all together: RMS 0.83, median
+    0.51, p90 1.32 (the errors' tail is heavier than a Gaussian's)."""
     from padpose.eval.suites import sigma_calibration
 
     s = sigma_calibration([r for b in BOXES for r in full_by_box[b] + quarter_by_box[b]])

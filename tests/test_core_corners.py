@@ -55,12 +55,14 @@ def test_pad_off_the_image_edge_is_not_found(camera, pad):
 
 
 def test_point_sigmas_follow_the_line_fits(camera, pad):
-    """PadObservation.point_sigma_px: one per point, from the spread of the two line fits that meet there.
-    A corner sits at the end of its sides (extrapolated), the centre in the middle of both inner lines; on
-    JPEG frames the red and blue corners (colour edges on the ground: 0.17 px off on these frames where the
-    white and black ones are 0.05 px off) get the larger sigmas, and the pose weighs the points by them."""
+    """PadObservation.point_sigma_px (the two lines' error model) and point_fit_sigma_px (their fits' spread
+    alone): one per point, from the two lines that meet there. A corner sits at the end of its sides
+    (extrapolated), the centre in the middle of both inner lines; on JPEG frames the red and blue corners
+    (colour edges on the ground: 0.17 px off on these frames where the white and black ones are 0.05 px off)
+    get the larger sigmas. The error model only adds to a fit's spread. The pose of an observation weighs the
+    points by point_fit_sigma_px."""
     rng = np.random.default_rng(2)
-    sig, err = [], []
+    sig, fit, err = [], [], []
     for k in range(12):
         R, C = pose_from_attitude(rng.uniform(14, 20), rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi),
                                   *np.deg2rad(rng.uniform(-10, 10, 2)))
@@ -69,14 +71,21 @@ def test_point_sigmas_follow_the_line_fits(camera, pad):
         x, y, w, h = truth["bbox"]
         obs = pp.detect_corners(img, pp.Box(x - 0.05 * w, y - 0.05 * h, 1.1 * w, 1.1 * h), camera, pad)
         assert obs.found and len(obs.points) == 9, obs.reason
-        s_ = np.asarray(obs.point_sigma_px)
-        assert s_.shape == (9,) and np.all(s_ > 0) and np.all(np.isfinite(s_))
+        s_, f_ = np.asarray(obs.point_sigma_px), np.asarray(obs.point_fit_sigma_px)
+        assert s_.shape == f_.shape == (9,) and np.all(f_ > 0) and np.all(np.isfinite(s_))
+        assert obs.sigma_calibrated and np.all(f_ <= s_)
         sig.append(s_)
+        fit.append(f_)
         err.append(np.linalg.norm(np.asarray(obs.points) - np.asarray(truth["points_px"]), axis=1))
-    sig, err = np.mean(sig, 0), np.mean(err, 0)
-    print("point sigma px", np.round(sig, 3), "error px", np.round(err, 3))
-    assert sig[4] < sig[:4].min()  # the centre, against every corner
-    assert sig[:2].mean() > 1.2 * sig[2:4].mean()  # red/blue corners against white/black ones
+        model = np.asarray(pad.points())[np.asarray(obs.point_ids)]
+        pe, by_fit = (pp.estimate_pose(obs, camera, pad),
+                      pp.estimate_pose(np.asarray(obs.points), model, camera, None, pp.PoseOptions(), list(f_)))
+        assert pe.ok and np.array_equal(np.asarray(pe.position_m), np.asarray(by_fit.position_m))
+    sig, fit, err = np.mean(sig, 0), np.mean(fit, 0), np.mean(err, 0)
+    print("point sigma px", np.round(sig, 3), "fit spread px", np.round(fit, 3), "error px", np.round(err, 3))
+    for s_ in (sig, fit):
+        assert s_[4] < s_[:4].min()  # the centre, against every corner
+        assert s_[:2].mean() > 1.2 * s_[2:4].mean()  # red/blue corners against white/black ones
     assert err[:2].mean() > 1.2 * err[2:4].mean()  # ... as their errors are
 
 
@@ -147,39 +156,3 @@ def test_oblique_views_from_a_gimbal_are_found(camera, pad):
             errs.append(float(np.linalg.norm(np.asarray(r.pose.t_cam_pad) - tt) / np.linalg.norm(tt)))
     assert n >= 12
     assert max(errs) <= 0.01, f"worst position error {max(errs):.2%} of the distance"
-
-
-def test_calibrated_point_sigmas_weigh_and_test_the_pose(camera, pad):
-    """PoseOptions.point_sigma_absolute (what an observation with sigma_calibrated gets): each point is weighed
-    by its own 1-sigma, and the fit is tested against them. Nine points of a pose at 12 m with Gaussian noise of
-    known, unequal sigmas (0.1-1.5 px per axis): sqrt(chi^2 / (2 n - 6)) is about 1 (its median over 200 draws: 0.95,
-    asserted within 0.85-1.1) and the pose is accepted 99 % of the time or more; with three times that noise it is
-    refused; the height sigma follows the sigmas (median 0.79x the errors' RMS)."""
-    from padpose.sim.render import project_points
-
-    rng = np.random.default_rng(5)
-    R, C = pose_from_attitude(12.0, 0.5, -0.3, 0.4, *np.deg2rad([5.0, -4.0]))
-    model = np.asarray(pad.points())
-    truth = project_points(camera, R, C, model)
-    sig = np.array([1.5, 0.3, 0.6, 0.2, 0.1, 0.3, 0.4, 0.3, 1.0])
-    popt = pp.PoseOptions()
-    popt.point_sigma_absolute = True
-    nrms, ok, dz, sz = [], [], [], []
-    for _ in range(200):
-        px = truth + rng.normal(0, 1, truth.shape) * sig[:, None]
-        pe = pp.estimate_pose(px, model, camera, None, popt, list(sig))
-        nrms.append(pe.normalised_rms)
-        ok.append(pe.ok)
-        dz.append(pe.position_m[2] - C[2])
-        sz.append(np.sqrt(np.asarray(pe.position_cov)[2, 2]))
-    print("normalised RMS median", np.median(nrms), "accepted", np.mean(ok),
-          "height sigma / error RMS", np.median(sz) / np.sqrt(np.mean(np.square(dz))))
-    assert 0.85 <= np.median(nrms) <= 1.1
-    assert np.mean(ok) >= 0.99
-    assert 0.7 <= np.median(sz) / np.sqrt(np.mean(np.square(dz))) <= 1.35  # measured 0.79
-    # Points three times noisier than they say: refused (a global test: sqrt(chi^2 / 12) about 3).
-    refused = []
-    for _ in range(50):
-        pe = pp.estimate_pose(truth + 3 * rng.normal(0, 1, truth.shape) * sig[:, None], model, camera, None, popt, list(sig))
-        refused.append(not pe.ok and "sigma" in pe.reason)
-    assert np.mean(refused) >= 0.9, np.mean(refused)

@@ -171,6 +171,11 @@ def test_options_that_size_time_or_memory_are_bounded(camera, pad):
     o.refine_iterations = 100000
     with pytest.raises(ValueError, match="refine_iterations must be within 1 and 20"):
         pp.detect_corners(img, box, camera, pad, o)
+    for name, bad in (("edge_noise_gain", float("nan")), ("edge_bias_px", -0.1), ("inner_bias_frac", 11.0)):
+        o = pp.CornerOptions()
+        setattr(o, name, bad)
+        with pytest.raises(ValueError, match="inner_bias_frac within 0 and 10"):
+            pp.detect_corners(img, box, camera, pad, o)
     s = pp.SharpOptions()
     s.edge_radius_px = 1e6
     with pytest.raises(ValueError, match="edge_radius_px"):

@@ -66,6 +66,7 @@ void bind_corners(py::module_& m) {
         .def_property_readonly("points", [](const PadObservation& o) { return to_array(o.points); }, "N x 2 pixels")
         .def_readonly("point_ids", &PadObservation::point_ids)
         .def_readonly("point_sigma_px", &PadObservation::point_sigma_px)
+        .def_readonly("point_fit_sigma_px", &PadObservation::point_fit_sigma_px)
         .def_readonly("labelled", &PadObservation::labelled)
         .def_readonly("label_margin", &PadObservation::label_margin)
         .def_readonly("edge_rms_px", &PadObservation::edge_rms_px)

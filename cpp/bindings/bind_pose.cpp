@@ -32,11 +32,6 @@ void bind_pose(py::module_& m) {
         .def_readwrite("max_reprojection_px", &PoseOptions::max_reprojection_px)
         .def_readwrite("max_reprojection_frac", &PoseOptions::max_reprojection_frac)
         .def_readwrite("template_reprojection_frac", &PoseOptions::template_reprojection_frac)
-        .def_readwrite("point_sigma_absolute", &PoseOptions::point_sigma_absolute)
-        .def_readwrite("max_normalised_rms", &PoseOptions::max_normalised_rms)
-        .def_readwrite("max_point_sigmas", &PoseOptions::max_point_sigmas)
-        .def_readwrite("calibrated_sigma_floor_px", &PoseOptions::calibrated_sigma_floor_px)
-        .def_readwrite("max_calibrated_rms_px", &PoseOptions::max_calibrated_rms_px)
         .def_property("R_body_cam", [](const PoseOptions& o) { return to_array(o.R_body_cam); },
                       [](PoseOptions& o, const py::handle& v) { o.R_body_cam = padpose::py_detail::matx33_in(v, "R_body_cam"); });
 
@@ -52,7 +47,6 @@ void bind_pose(py::module_& m) {
         .def_property_readonly("position_cov", [](const PoseEstimate& p) { return to_array(p.position_cov); })
         .def_property_readonly("t_cov", [](const PoseEstimate& p) { return to_array(p.t_cov); })
         .def_readonly("reprojection_rms_px", &PoseEstimate::reprojection_rms_px)
-        .def_readonly("normalised_rms", &PoseEstimate::normalised_rms)
         .def_readonly("pixel_sigma_px", &PoseEstimate::pixel_sigma_px)
         .def_readonly("attitude_used", &PoseEstimate::attitude_used)
         .def_readonly("gravity_error_deg", &PoseEstimate::gravity_error_deg)

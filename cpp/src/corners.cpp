@@ -421,6 +421,8 @@ void WorkPatch::inner_points(PadObservation& obs, const std::array<cv::Point2d, 
                 obs.points.push_back(cam.distort(inner[j]));
                 obs.point_ids.push_back(kCentre + static_cast<int>(j));
                 obs.point_sigma_px.push_back(std::sqrt(intersection_var(*meet[j].first, *meet[j].second, inner[j])) * fmean);
+                obs.point_fit_sigma_px.push_back(
+                    std::sqrt(intersection_var(*meet[j].first, *meet[j].second, inner[j], true)) * fmean);
             }
         }
     }
@@ -506,12 +508,14 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
     obs.points.clear();
     obs.point_ids.clear();
     obs.point_sigma_px.clear();
+    obs.point_fit_sigma_px.clear();
     for (size_t j = 0; j < 4; ++j) {
         obs.corners.push_back(cam.distort(ocn[j]));
         obs.points.push_back(obs.corners.back());
         obs.point_ids.push_back(static_cast<int>(j));
         const size_t o = static_cast<size_t>(order[j]);
         obs.point_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4].b, sides[o].a, cn[o])) * fmean);
+        obs.point_fit_sigma_px.push_back(std::sqrt(intersection_var(sides[(o + 3) % 4].b, sides[o].a, cn[o], true)) * fmean);
     }
 
     // Inner points (quadrant pad). The lines between the quadrants are the pad's strongest edges, and the
@@ -526,6 +530,7 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
             obs.points.clear();
             obs.point_ids.clear();
             obs.point_sigma_px.clear();
+            obs.point_fit_sigma_px.clear();
             return obs;
         }
     }
@@ -589,6 +594,7 @@ void WorkPatch::rebuild_lost_corner(PadObservation& obs, const PadModel& pad) co
     obs.points[w] = cam.distort(worst_pred);
     obs.corners[w] = obs.points[w];
     obs.point_sigma_px[w] = std::max(obs.point_sigma_px[w], 2.0 * worst_rms);
+    if (w < obs.point_fit_sigma_px.size()) obs.point_fit_sigma_px[w] = std::max(obs.point_fit_sigma_px[w], 2.0 * worst_rms);
     obs.rebuilt_corner = worst;
 }
 
@@ -603,24 +609,14 @@ bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad) 
         }
         Eigen::Matrix3d H;
         if (!fit_homography(src, dst, H)) return false;
-        double ss = 0, ssw = 0;
-        const bool cal = o.sigma_calibrated && o.point_sigma_px.size() == src.size();
+        double ss = 0;
         for (size_t i = 0; i < src.size(); ++i) {
             const Vec3 q = H * Vec3(src[i].x, src[i].y, 1.0);
             if (!(std::abs(q.z()) > 1e-12)) return false;
             const cv::Point2d u = cam.distort({q.x() / q.z(), q.y() / q.z()}) - o.points[i];
             ss += u.dot(u);
-            if (cal) {
-                const double si = std::max(o.point_sigma_px[i], popt.calibrated_sigma_floor_px);
-                ssw += u.dot(u) / (si * si);
-            }
         }
-        const double rms = std::sqrt(ss / static_cast<double>(src.size())), bound = reprojection_bound_px(o.points, popt);
-        // Calibrated sigmas: the pose stage's own two tests (pose.hpp), on the homography's 2 n - 8 degrees of freedom.
-        if (cal)
-            return std::sqrt(ssw / std::max(1.0, 2.0 * static_cast<double>(src.size()) - 8.0)) <= popt.max_normalised_rms &&
-                   rms <= std::max(bound, popt.max_calibrated_rms_px);
-        return rms <= bound;
+        return std::sqrt(ss / static_cast<double>(src.size())) <= reprojection_bound_px(o.points, popt);
     }
     try {
         return estimate_pose(o, cam, pad, std::nullopt, popt).ok;
@@ -689,7 +685,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     if (!(opt.edge_noise_gain >= 0.0 && opt.edge_noise_gain <= 100.0 && opt.edge_noise_corr_px >= 0.0 &&
           opt.edge_noise_corr_px <= 100.0 && opt.edge_bias_px >= 0.0 && opt.edge_bias_px <= 100.0 && opt.inner_bias_frac >= 0.0 &&
           opt.inner_bias_frac <= 10.0 && opt.edge_bias_per_rms >= 0.0 && opt.edge_bias_per_rms <= 100.0))
-        throw std::invalid_argument("corners: edge_noise_gain, edge_noise_corr_px edge_bias_px and edge_bias_per_rms must be within 0 and 100, inner_bias_frac within 0 and 10");
+        throw std::invalid_argument("corners: edge_noise_gain, edge_noise_corr_px, edge_bias_px and edge_bias_per_rms must be "
+                                    "within 0 and 100, inner_bias_frac within 0 and 10");
     PadObservation head;
     head.method = opt.method;
     const cv::Rect rect = detail::open_region(head, box, opt.roi_scale, img, 6, "pad");

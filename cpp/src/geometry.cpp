@@ -8,9 +8,10 @@
 namespace padpose {
 namespace detail {
 
-double intersection_var(const Line& a, const Line& b, const cv::Point2d& p) {
+double intersection_var(const Line& a, const Line& b, const cv::Point2d& p, bool fit_spread) {
     const double sn = std::abs(a.dir.x * b.dir.y - a.dir.y * b.dir.x);
-    return (a.offset_var(p) + b.offset_var(p)) / (2.0 * std::max(sn * sn, 1e-6));
+    const double v = fit_spread ? a.fit_offset_var(p) + b.fit_offset_var(p) : a.offset_var(p) + b.offset_var(p);
+    return v / (2.0 * std::max(sn * sn, 1e-6));
 }
 
 cv::Point2d intersect(const Line& a, const Line& b) {
@@ -83,6 +84,8 @@ Line fit_line(const std::vector<cv::Point2d>& pts, double* rms) {
         L.var_off = var / sw;
         L.var_ang = var / std::max(ws2, 1e-18);
         L.var_res = var;
+        L.fit_var_off = L.var_off;
+        L.fit_var_ang = L.var_ang;
         std::vector<double> rs = r;
         std::nth_element(rs.begin(), rs.begin() + static_cast<long>(n / 2), rs.end());
         const double mad = std::max(rs[n / 2] * 1.4826, 1e-12);
@@ -181,6 +184,8 @@ SplitLine fit_split_line(const std::vector<cv::Point2d>& pa, const std::vector<c
             L.var_off = var / std::max(swh, 1e-9);
             L.var_ang = var / std::max(ws2, 1e-18);
             L.var_res = var;
+            L.fit_var_off = L.var_off;
+            L.fit_var_ang = L.var_ang;
             return L;
         };
         S.a = use_a ? make(da, ma, swa) : make(da, mb, swb);

@@ -25,15 +25,21 @@ struct Line {
     cv::Point2d centre, dir;
     double var_off = 0, var_ang = 0;
     double var_res = 0;  // the fit's residual variance per point (normalised coordinates squared)
+    double fit_var_off = 0, fit_var_ang = 0;  // var_off, var_ang as the fit left them (an error model may raise those)
     double offset_var(const cv::Point2d& p) const {
         const double s = (p - centre).dot(dir);
         return var_off + var_ang * s * s;
+    }
+    double fit_offset_var(const cv::Point2d& p) const {
+        const double s = (p - centre).dot(dir);
+        return fit_var_off + fit_var_ang * s * s;
     }
 };
 
 /// Variance (mean of the two principal variances) of the intersection of a and b at p, from each
 /// line's offset variance there: an offset of one line moves the point along the other.
-double intersection_var(const Line& a, const Line& b, const cv::Point2d& p);
+/// fit_spread: from the fits' own spread (fit_offset_var) instead.
+double intersection_var(const Line& a, const Line& b, const cv::Point2d& p, bool fit_spread = false);
 
 cv::Point2d intersect(const Line& a, const Line& b);
 

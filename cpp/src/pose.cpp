@@ -232,11 +232,7 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     // Relative weights: each point's sigma, held within 3x of the median (a line fit's spread is itself
     // noisy), scaled to a mean square of 1 so that sigma_px keeps its meaning.
     std::vector<double> rel;
-    const bool absolute = opt.point_sigma_absolute && !point_sigma_px.empty();
-    if (absolute) {
-        // Calibrated 1-sigmas: the points' own, each at least the floor.
-        for (double v : point_sigma_px) rel.push_back(std::max(v, opt.calibrated_sigma_floor_px));
-    } else if (!point_sigma_px.empty()) {
+    if (!point_sigma_px.empty()) {
         std::vector<double> srt = point_sigma_px;
         std::nth_element(srt.begin(), srt.begin() + static_cast<long>(srt.size() / 2), srt.end());
         const double med = srt[srt.size() / 2];
@@ -260,10 +256,6 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         throw std::invalid_argument("pose: max_iterations must be within 0 and 1000");
     if (!(std::isfinite(opt.max_reprojection_px) && std::isfinite(opt.max_reprojection_frac)))
         throw std::invalid_argument("pose: max_reprojection_px and max_reprojection_frac must be finite");
-    if (!(std::isfinite(opt.max_normalised_rms) && std::isfinite(opt.max_calibrated_rms_px) && std::isfinite(opt.max_point_sigmas)))
-        throw std::invalid_argument("pose: max_normalised_rms, max_point_sigmas and max_calibrated_rms_px must be finite");
-    if (!(opt.calibrated_sigma_floor_px > 0 && opt.calibrated_sigma_floor_px <= 1e3))
-        throw std::invalid_argument("pose: calibrated_sigma_floor_px must be in (0, 1000]");
     const Mat3 Rbc = to_eigen(opt.R_body_cam);
     if (!Rbc.allFinite() || std::abs(Rbc.determinant() - 1.0) > 1e-6 ||
         (Rbc.transpose() * Rbc - Mat3::Identity()).norm() > 1e-6)
@@ -307,7 +299,7 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
 
     Problem prob{&px, &model, &cam};
     if (!rel.empty()) prob.rel = &rel;
-    prob.sigma_px = absolute ? 1.0 : opt.pixel_sigma_floor;
+    prob.sigma_px = opt.pixel_sigma_floor;
     prob.sigma_att = opt.attitude_sigma_deg * kDeg;
     const bool refine = opt.refine && opt.method != PoseMethod::Linear;
     const int dof_res = 2 * pe.n_points - 6;
@@ -332,15 +324,9 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         return pe;
     }
     pe.solutions_tried = static_cast<int>(cands.size());
-    if (absolute) {
-        // The sigmas' scale: 1, or the free fit's misfit in their units when that is larger (their pose then
-        // explains the points only that much worse: the covariance says so).
-        prob.sigma_px = dof_res > 0 ? std::max(1.0, std::sqrt(cost / dof_res)) : 1.0;
-    } else {
-        const double rms_free = std::sqrt(cost / (2.0 * pe.n_points)) * prob.sigma_px;
-        const double sigma_est = dof_res > 0 ? rms_free * std::sqrt(2.0 * pe.n_points / dof_res) : 0.0;
-        prob.sigma_px = std::max(opt.pixel_sigma_floor, sigma_est);
-    }
+    const double rms_free = std::sqrt(cost / (2.0 * pe.n_points)) * prob.sigma_px;
+    const double sigma_est = dof_res > 0 ? rms_free * std::sqrt(2.0 * pe.n_points / dof_res) : 0.0;
+    prob.sigma_px = std::max(opt.pixel_sigma_floor, sigma_est);
 
     // Step 3: with an attitude, gravity from the autopilot fixes roll and pitch (MAP with a prior of
     // attitude_sigma_deg); every candidate is refined again and the best posterior wins.
@@ -363,7 +349,6 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     const Vec3 t = sol.second;
     // Step 4: report, with the covariance from the whitened Gauss-Newton Hessian.
     double ss = 0, ssw = 0;  // plain and weighted (by the relative sigmas) squared residuals
-    double worst_z = 0;      // calibrated sigmas: the largest |error| / sigma of one point
     for (size_t i = 0; i < px.size(); ++i) {
         const cv::Point3d& X = model[i];
         const Vec3 Xc = R * Vec3(X.x, X.y, X.z) + t;
@@ -371,19 +356,11 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         const double e2 = (u.x - px[i].x) * (u.x - px[i].x) + (u.y - px[i].y) * (u.y - px[i].y);
         ss += e2;
         ssw += rel.empty() ? e2 : e2 / (rel[i] * rel[i]);
-        if (absolute) worst_z = std::max(worst_z, std::sqrt(e2) / rel[i]);
     }
     pe.ok = true;
     pe.reprojection_rms_px = std::sqrt(ss / static_cast<double>(px.size()));
     const double fit_rms = std::sqrt(ssw / static_cast<double>(px.size()));
-    if (absolute) {
-        double ms = 0;
-        for (double v : rel) ms += v * v;
-        pe.pixel_sigma_px = prob.sigma_px * std::sqrt(ms / static_cast<double>(rel.size()));
-        pe.normalised_rms = std::sqrt(ssw / std::max(dof_res, 1));
-    } else {
-        pe.pixel_sigma_px = prob.sigma_px;
-    }
+    pe.pixel_sigma_px = prob.sigma_px;
     pe.R_cam_pad = to_cv(R);
     pe.t_cam_pad = {t.x(), t.y(), t.z()};
     pe.R_pad_cam = pe.R_cam_pad.t();
@@ -424,28 +401,7 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     // With point sigmas the test is on the weighted RMS: the weighted fit leaves the noisier points off by
     // more, as it should.
     const double bound = reprojection_bound_px(px, opt);
-    if (absolute) {
-        // Calibrated sigmas: the points must agree with the pose within their own errors, and the plain misfit
-        // stays within a bound that weak points do not widen without end.
-        const double cap = std::max(bound, opt.max_calibrated_rms_px);
-        char buf[160];
-        if (!(pe.normalised_rms <= opt.max_normalised_rms)) {
-            pe.ok = false;
-            std::snprintf(buf, sizeof buf, "the pose does not fit the points (reprojection error RMS %.2f sigma > %.2f)",
-                          pe.normalised_rms, opt.max_normalised_rms);
-            pe.reason = buf;
-        } else if (!(worst_z <= opt.max_point_sigmas)) {
-            pe.ok = false;
-            std::snprintf(buf, sizeof buf, "the pose does not fit the points (a point %.1f sigma off > %.1f)", worst_z,
-                          opt.max_point_sigmas);
-            pe.reason = buf;
-        } else if (!(pe.reprojection_rms_px <= cap)) {
-            pe.ok = false;
-            std::snprintf(buf, sizeof buf, "the pose does not fit the points (reprojection RMS %.2f px > %.2f px)",
-                          pe.reprojection_rms_px, cap);
-            pe.reason = buf;
-        }
-    } else if (!(fit_rms <= bound)) {
+    if (!(fit_rms <= bound)) {
         pe.ok = false;
         char buf[128];
         std::snprintf(buf, sizeof buf, "the pose does not fit the points (%sreprojection RMS %.2f px > %.2f px)",
@@ -467,12 +423,12 @@ PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const P
         o.max_reprojection_frac = std::max(opt.max_reprojection_frac, opt.template_reprojection_frac);
         return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, o, obs.point_sigma_px);
     }
-    if (obs.sigma_calibrated && !obs.point_sigma_px.empty()) {
-        PoseOptions o = opt;
-        o.point_sigma_absolute = true;
-        return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, o, obs.point_sigma_px);
-    }
-    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, obs.point_sigma_px);
+    // The Lines method's points are weighed by their line fits' spread (point_fit_sigma_px): on the dev renders
+    // it gave a better height than its calibrated point_sigma_px, whose bias floors, shared by points on the
+    // same lines, make the weights nearly equal.
+    const std::vector<double>& w =
+        obs.point_fit_sigma_px.size() == obs.points.size() ? obs.point_fit_sigma_px : obs.point_sigma_px;
+    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, w);
 }
 
 }  // namespace padpose

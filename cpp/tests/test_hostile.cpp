@@ -175,6 +175,11 @@ TEST_CASE("hostile/options_that_size_time_or_memory_are_bounded") {
     REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.work_max_px = NAN; }));
     REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.roi_scale = 1e6; }));
     REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.max_edge_rms_px = NAN; }));
+    REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.edge_noise_gain = NAN; }));
+    REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.edge_noise_corr_px = -1; }));
+    REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.edge_bias_px = 1e9; }));
+    REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.edge_bias_per_rms = NAN; }));
+    REQUIRE_THROWS(corners_with([](CornerOptions& o) { o.inner_bias_frac = 11; }));
     REQUIRE(corners_with([](CornerOptions& o) { o.refine_iterations = 20; }).found);
     auto sharp_with = [&](auto change) {
         SharpOptions o;

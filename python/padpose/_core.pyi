@@ -317,6 +317,8 @@ class PadObservation:
     @property
     def method(self) -> CornerMethod: ...
     @property
+    def point_fit_sigma_px(self) -> list[float]: ...
+    @property
     def point_ids(self) -> list[int]: ...
     @property
     def point_sigma_px(self) -> list[float]: ...
@@ -370,8 +372,6 @@ class PoseEstimate:
     @property
     def n_points(self) -> int: ...
     @property
-    def normalised_rms(self) -> float: ...
-    @property
     def ok(self) -> bool: ...
     @property
     def pixel_sigma_px(self) -> float: ...
@@ -406,16 +406,11 @@ class PoseOptions:
     def __init__(self) -> None: ...
     R_body_cam: numpy.typing.NDArray[Any]
     attitude_sigma_deg: float
-    calibrated_sigma_floor_px: float
-    max_calibrated_rms_px: float
     max_iterations: int
-    max_normalised_rms: float
-    max_point_sigmas: float
     max_reprojection_frac: float
     max_reprojection_px: float
     method: PoseMethod
     pixel_sigma_floor: float
-    point_sigma_absolute: bool
     refine: bool
     template_reprojection_frac: float
 

@@ -91,8 +91,11 @@ struct PadObservation {
     std::vector<double> point_sigma_px;    ///< each point's 1-sigma per image axis, px: the Lines method's from its two
                                            ///< lines' error model (CornerOptions::edge_noise_gain ...), calibrated
                                            ///< against the truth (sigma_calibrated); other stages' relative weights
-    bool sigma_calibrated = false;         ///< point_sigma_px are absolute 1-sigmas: the pose weighs the points by them,
-                                           ///< tests its fit against them and scales its covariance by them
+    std::vector<double> point_fit_sigma_px;  ///< Lines method: each point's sigma from its two line fits' spread alone,
+                                           ///< px (too small by 4-7x: correlated edge noise and biases are not in
+                                           ///< it): the relative weights estimate_pose gives the points; else empty
+    bool sigma_calibrated = false;         ///< point_sigma_px are absolute 1-sigmas (the Lines method's), not only
+                                           ///< relative weights
     bool labelled = false;                 ///< order follows the pad's colours, not the image
     double label_margin = 0.0;             ///< colour-match margin of the chosen labelling (0-1)
     double edge_rms_px = 0.0;              ///< RMS distance of edge points to the fitted sides, px

@@ -49,20 +49,6 @@ struct PoseOptions {
     int max_iterations = 30;                 ///< LM iterations (0 to 1000)
     double max_reprojection_px = 1.0;        ///< RMS reprojection error (weighted when point sigmas are given)
     double max_reprojection_frac = 0.005;    ///< above max(this, this frac x the points' extent) makes the pose not ok
-    bool point_sigma_absolute = false;       ///< point_sigma_px are calibrated 1-sigmas per axis (PadObservation::
-                                             ///< sigma_calibrated; estimate_pose of an observation sets it): the points
-                                             ///< are weighed by them (each at least calibrated_sigma_floor_px; the
-                                             ///< pixel_sigma_floor is then not used), the covariance is
-                                             ///< theirs (scaled up by the fit's own misfit when that is larger), and the
-                                             ///< fit is tested against them: max_normalised_rms, max_point_sigmas, max_calibrated_rms_px
-    double calibrated_sigma_floor_px = 0.05; ///< calibrated sigmas: each point's at least this, px
-    double max_normalised_rms = 2.0;         ///< calibrated sigmas: sqrt(sum (error / sigma)^2 / (2 n - 6)) above this
-                                             ///< makes the pose not ok (the points do not agree with one pose of the pad)
-    double max_point_sigmas = 3.5;           ///< calibrated sigmas: one point farther than this many of its sigmas off the
-                                             ///< pose (|error| / sigma, both axes) makes it not ok (a corner lost to the
-                                             ///< ground, which the other points' fit hides in the sum above)
-    double max_calibrated_rms_px = 1.5;      ///< calibrated sigmas: the plain reprojection RMS above max(this, the bound of
-                                             ///< max_reprojection_px / _frac) makes the pose not ok, however weak the points
     double template_reprojection_frac = 0.012;  ///< the same fraction for a template pad's points (estimate_pose of an
                                              ///< observation): they come from one homography, whose correspondences its
                                              ///< correlation checks, so their misfit is that homography's departure from
@@ -79,7 +65,6 @@ struct PoseEstimate {
     cv::Vec3d position_m;                    ///< camera centre in the pad frame, metres
     cv::Vec3d rpy_deg;                       ///< body roll, pitch, yaw in the pad NED frame, degrees
     double reprojection_rms_px = 0.0;        ///< RMS reprojection error over the points, px
-    double normalised_rms = 0.0;             ///< calibrated sigmas: sqrt(sum (error / sigma)^2 / (2 n - 6)) (else 0)
     double pixel_sigma_px = 0.0;             ///< noise level used for the covariance, px
     cv::Matx33d position_cov = cv::Matx33d::zeros();  ///< covariance of position_m, m^2
     cv::Matx33d t_cov = cv::Matx33d::zeros();         ///< covariance of t_cam_pad, m^2
@@ -100,7 +85,8 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::
                            const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {});
 
 /// The pose from the corner stage's observation: its points (obs.points) of the pad's model points
-/// (pad.points() by obs.point_ids), weighed by obs.point_sigma_px. An observation of CornerMethod::Sharp gets
+/// (pad.points() by obs.point_ids), weighed by obs.point_fit_sigma_px where it has one per point, else by
+/// obs.point_sigma_px. An observation of CornerMethod::Sharp gets
 /// that method's pose (estimate_pose_sharp: the linear method refined by LM, and its reprojection bound).
 /// Throws std::invalid_argument when obs is not found, its points and ids differ in length, an id is not one
 /// of the pad's points, or as the overload above.
