@@ -235,6 +235,7 @@ class MavLink(LinkState):
                                     enabled=request_streams)
         self._last_att_raw: tuple | None = None  # (time, roll, pitch, yaw) of the last ATTITUDE accepted
         self._att_pending: list = []             # samples refused as a jump from it that agree with each other
+        self._att_first: tuple | None = None      # (sample, rates) with nothing before it, waiting for one to agree
         self._next_rates_event = 0.0
         self._last_boot_ms = -1
         self._last_rx = 0.0
@@ -408,14 +409,16 @@ class MavLink(LinkState):
             self._check_reboot(msg.time_boot_ms)
         elif mtype == "ATTITUDE":
             self.counts["attitude"] += 1
-            self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw))
+            self._add_attitude(msg.time_boot_ms, t_rx, (msg.roll, msg.pitch, msg.yaw),
+                               (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
         elif mtype == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
             n = math.sqrt(sum(x * x for x in q)) if all(math.isfinite(x) for x in q) else float("nan")
             if not abs(n - 1.0) < 0.01:  # not a rotation: never turned into angles
                 self.counts["bad_attitude"] += 1
                 return
-            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(*q))
+            self._add_attitude(msg.time_boot_ms, t_rx, quat_to_euler(*q),
+                               (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
         elif mtype == "LOCAL_POSITION_NED":
             self._check_reboot(msg.time_boot_ms)
             t = self._local_time(msg.time_boot_ms, t_rx)
@@ -462,6 +465,7 @@ class MavLink(LinkState):
             self.clock.clear()
             self._timesync_now = True
             self._last_att_raw = None
+            self._att_first = None
             self.streams.restart("autopilot restarted")
             self._event("autopilot clock restarted")
         self._last_boot_ms = boot_ms
@@ -482,7 +486,9 @@ class MavLink(LinkState):
             return t_rx
         return boot_ms * 1e-3 - off
 
-    def _add_attitude(self, boot_ms: int, t_rx: float, rpy) -> None:
+    def _add_attitude(self, boot_ms: int, t_rx: float, rpy, body_rates=None) -> None:
+        """One attitude sample (roll, pitch, yaw rad) and its body rates (p, q, r rad/s; the interpolation
+        across a stall uses them)."""
         self._check_reboot(boot_ms)
         t = self._local_time(boot_ms, t_rx)
         sample = (t, *rpy)
@@ -492,27 +498,38 @@ class MavLink(LinkState):
         prev = self._last_att_raw
         if prev is not None and t - prev[0] > 1.0:
             prev = None  # after a gap in the stream, nothing to compare the rate with
-        if not attitude_sample_ok(rpy, prev, t):
+        if prev is None:
+            # Nothing to judge this sample by (link-up, a restart, a long gap): it waits for the next one to
+            # agree with it, so that a one-sample spike never starts the history. One that never finds a sample
+            # agreeing with it within 1 s is refused.
+            first, self._att_first = self._att_first, None
+            if first is None or not (0.0 < t - first[0][0] <= 1.0 and attitude_sample_ok(rpy, first[0], t)):
+                if first is not None:
+                    self.counts["bad_attitude"] += 1
+                self._att_first = (sample, body_rates)
+                return
+            self.add_attitude(first[0][0], first[0][1:], first[1])
+        elif not attitude_sample_ok(rpy, prev, t):
             # A jump from the last accepted sample: refused, unless it is the autopilot's estimate itself that
             # moved (an EKF reset): three samples in a row that agree with each other start a new history
             # (never interpolated across the jump).
             self.counts["bad_attitude"] += 1
             pend = self._att_pending
-            if pend and attitude_sample_ok(rpy, pend[-1], t):
-                pend.append(sample)
+            if pend and attitude_sample_ok(rpy, pend[-1][0], t):
+                pend.append((sample, body_rates))
             else:
-                self._att_pending = pend = [sample]
+                self._att_pending = pend = [(sample, body_rates)]
             if len(pend) < 3:
                 return
             self.attitude.clear()
-            for s in pend[:-1]:
-                self.attitude.add(s[0], s[1:])
+            for s, w in pend[:-1]:
+                self.add_attitude(s[0], s[1:], w)
             self._att_pending = []
             self._event("attitude jumped", text="the autopilot's attitude jumped (an estimator reset?): "
                         "the attitude history starts again")
         self._att_pending = []
         self._last_att_raw = sample
-        self.attitude.add(t, rpy)
+        self.add_attitude(t, rpy, body_rates)
         with self._new_attitude:
             self._new_attitude.notify_all()
 
@@ -536,6 +553,7 @@ class MavLink(LinkState):
             # The autopilot's clock jumped: it restarted (its boot clock began again) or was reset.
             self._event("timesync offset jumped", offset_s=offset)
             self._last_att_raw = None
+            self._att_first = None
             self.streams.restart("autopilot clock jumped")
             first = True
         if first:
