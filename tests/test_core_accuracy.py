@@ -208,3 +208,17 @@ def test_reported_height_sigma_is_honest(full_results):
     z = [abs(r["err_z"]) / r["sigma_z"] for r in full_results if r["found"] and r["sigma_z"] > 0]
     assert 0.2 <= float(np.median(z)) <= 2.0
     assert np.mean(np.asarray(z) > 4.0) <= 0.1
+
+
+def test_point_sigmas_are_calibrated(full_by_box, quarter_by_box):
+    """PadObservation.point_sigma_px against the points' errors: z = |error| / (sqrt 2 sigma) (per image axis) over
+    every point of every posed frame of both suites and both boxes. The error model's constants
+    (CornerOptions.edge_noise_gain ... edge_bias_per_rms) were chosen on seeds 7 and 8. An honest sigma gives an RMS
+    of 1 (a Gaussian's median 0.83, p90 1.52). Measured on these seeds, all together: RMS 0.83, median
+    0.51, p90 1.32 (the errors' tail is heavier than a Gaussian's)."""
+    from padpose.eval.suites import sigma_calibration
+
+    s = sigma_calibration([r for b in BOXES for r in full_by_box[b] + quarter_by_box[b]])
+    print("point sigma calibration, both suites and boxes:", s)
+    assert 0.7 <= s["z_rms"] <= 1.3
+    assert 1.0 <= s["z_p90"] <= 2.0

@@ -423,7 +423,12 @@ PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const P
         o.max_reprojection_frac = std::max(opt.max_reprojection_frac, opt.template_reprojection_frac);
         return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, o, obs.point_sigma_px);
     }
-    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, obs.point_sigma_px);
+    // The Lines method's points are weighed by their line fits' spread (point_fit_sigma_px): on the dev renders
+    // it gave a better height than its calibrated point_sigma_px, whose bias floors, shared by points on the
+    // same lines, make the weights nearly equal.
+    const std::vector<double>& w =
+        obs.point_fit_sigma_px.size() == obs.points.size() ? obs.point_fit_sigma_px : obs.point_sigma_px;
+    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, w);
 }
 
 }  // namespace padpose

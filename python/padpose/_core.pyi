@@ -133,9 +133,14 @@ class CornerMethod:
 
 class CornerOptions:
     def __init__(self) -> None: ...
+    edge_bias_per_rms: float
+    edge_bias_px: float
     edge_chroma_reach_px: float
     edge_chroma_weight: float
+    edge_noise_corr_px: float
+    edge_noise_gain: float
     hough_keep: int
+    inner_bias_frac: float
     inner_points: bool
     label: bool
     max_colour_spread: float
@@ -312,6 +317,8 @@ class PadObservation:
     @property
     def method(self) -> CornerMethod: ...
     @property
+    def point_fit_sigma_px(self) -> list[float]: ...
+    @property
     def point_ids(self) -> list[int]: ...
     @property
     def point_sigma_px(self) -> list[float]: ...
@@ -323,6 +330,8 @@ class PadObservation:
     def rebuilt_corner(self) -> int: ...
     @property
     def roi(self) -> Box: ...
+    @property
+    def sigma_calibrated(self) -> bool: ...
 
 
 class PlaneRenderer:

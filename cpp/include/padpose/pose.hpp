@@ -85,7 +85,8 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::
                            const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {});
 
 /// The pose from the corner stage's observation: its points (obs.points) of the pad's model points
-/// (pad.points() by obs.point_ids), weighed by obs.point_sigma_px. An observation of CornerMethod::Sharp gets
+/// (pad.points() by obs.point_ids), weighed by obs.point_fit_sigma_px where it has one per point, else by
+/// obs.point_sigma_px. An observation of CornerMethod::Sharp gets
 /// that method's pose (estimate_pose_sharp: the linear method refined by LM, and its reprojection bound).
 /// Throws std::invalid_argument when obs is not found, its points and ids differ in length, an id is not one
 /// of the pad's points, or as the overload above.
