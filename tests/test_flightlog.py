@@ -106,7 +106,9 @@ def test_a_frame_image_is_written_only_after_its_record_is_on_disk(tmp_path):
 
 def test_several_pads_run_lands_on_the_one_in_view_and_replays(tmp_path):
     """--pad sharp_squares,paper over frames of the paper pad: every result is of the paper pad, the log says
-    which pad the loop chose (once), and replay re-estimates each frame with that pad, to the micrometre."""
+    which pad the loop chose (once), and replay re-estimates each frame with that pad, to the micrometre. The
+    folder plays as fast as it can (`--fast`): paced, a loaded machine would drop frames, which is not this test's
+    concern."""
     from padpose.sim.render import pose_from_attitude, render_frame
 
     cam, pad = padpose.camera_preset("rpi_v2_640x480"), padpose.pad_preset("paper")
@@ -119,7 +121,7 @@ def test_several_pads_run_lands_on_the_one_in_view_and_replays(tmp_path):
         truth[i] = 5.0 - 0.1 * i
     r = subprocess.run([sys.executable, "-m", "padpose", "run", "--source", str(tmp_path / "frames"), "--mavlink", "none",
                         "--no-attitude", "--pad", "sharp_squares,paper", "--log", str(tmp_path / "logs"),
-                        "--save-frames", "png", "--quiet"], capture_output=True, text=True, timeout=300)
+                        "--save-frames", "png", "--quiet", "--fast"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     folder = next((tmp_path / "logs").iterdir())
     recs = read_records(folder)
