@@ -92,8 +92,9 @@ struct PadObservation {
                                            ///< lines' error model (CornerOptions::edge_noise_gain ...), calibrated
                                            ///< against the truth (sigma_calibrated); other stages' relative weights
     std::vector<double> point_fit_sigma_px;  ///< Lines method: each point's sigma from its two line fits' spread alone,
-                                           ///< px (too small by 4-7x: correlated edge noise and biases are not in
-                                           ///< it): the relative weights estimate_pose gives the points; else empty
+                                           ///< px (a median 4-10x below point_sigma_px: correlated edge noise and
+                                           ///< biases are not in it): the relative weights estimate_pose gives the
+                                           ///< points; else empty
     bool sigma_calibrated = false;         ///< point_sigma_px are absolute 1-sigmas (the Lines method's), not only
                                            ///< relative weights
     bool labelled = false;                 ///< order follows the pad's colours, not the image
