@@ -424,7 +424,8 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     sent = next(h for h in read_peer(tmp_path / "peer.jsonl")[0] if h.get("event") == "sent")
     lost = sent["attitude"] - link.counts["attitude"]
     assert sent["bad_attitude"] >= 10 and lost >= 0
-    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
+    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
+        (sent, link.counts, list(link.refused_attitude))
     assert len(got) == stats.sent
     by_load = unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl"))
     ok_frames = [i for i in range(N_FRAMES) if i not in (0, 5, 6, 7) and not (1.2 <= i / FPS <= 1.9) and i not in by_load]
@@ -687,13 +688,16 @@ def test_cli_run_with_the_onnx_detector(tmp_path, descent20, capsys):
             assert padpose.iou(padpose.Box(*r["box"]["box"]), tb) > 0.6
     print(f"detector loop: {summary['sent']} of {N_FAST} sent, tracker {summary['tracker']}, reasons {summary['reasons']}")
     heads, got = read_peer(peer_out)
-    assert summary["sent"] >= N_FAST - 3 - len(unsent_by_load(recs, peer_gaps(peer_out))), summary["reasons"]
+    by_load = unsent_by_load(recs, peer_gaps(peer_out))
+    assert summary["sent"] >= N_FAST - 3 - len(by_load), summary["reasons"]
     assert len(got) == summary["sent"]
     check_targets(got, recs, "ardupilot", heads[0]["peer_boot0"], t0)
-    # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses.
+    # The flight replays from its log: the tracker's boxes and the attitude it used give the same poses
+    # (every frame with a pose; a frame near a stall of the loaded peer may have had no attitude, so no pose).
     assert main(["replay", summary["log"], "--json"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert rep["compared"] == sum(1 for r in recs if r.get("pose")) >= len(done) - 3, rep
+    assert rep["compared"] == sum(1 for r in recs if r.get("pose")) >= len(done) - 3 - len(by_load), \
+        (rep, [(r["index"], r["gates"]) for r in done if not r.get("pose")])
     assert rep["max_difference_m"] < 1e-4, rep
 
 
@@ -920,7 +924,26 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     # every ATTITUDE lost was a datagram the kernel dropped (this machine's count, any socket): none was taken
     # by the parser as the rest of a garbage datagram's cut packet
     assert lost <= drops, (lost, drops, link.counts.get("cut_packets"))
-    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], (sent, link.counts)
+    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
+        (sent, link.counts, list(link.refused_attitude))
     by_load = [i for i in unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl")) if i not in bad_att]
     assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6 - len(by_load), (stats.sent, stats.reasons)
     check_targets(got, [r for r in recs.values()], "ardupilot", boot0, t0)
+
+
+@needs_pymavlink
+def test_a_good_first_sample_followed_by_a_spike_is_kept():
+    """After a gap: a good sample, then a one-sample spike, then good ones: the spike alone is refused."""
+    link = MavLink("udpin:127.0.0.1:0")
+    try:
+        t0 = time.time()
+        link._add_attitude(0, t0, (0.0, 0.02, 0.5))  # noqa: SLF001
+        link._add_attitude(9, t0 + 0.009, (0.0, 0.02, 0.5 + math.pi / 2))  # noqa: SLF001 - the spike
+        for k in range(1, 4):
+            link._add_attitude(10 * k, t0 + 0.01 * k, (0.0, 0.02, 0.5))  # noqa: SLF001
+        assert link.counts["bad_attitude"] == 1 and link.refused_attitude[-1][3] == "a jump from the samples that agree"
+        a = link.attitude_at(t0)
+        assert a is not None and abs(a.yaw - 0.5) < 1e-9
+        assert abs(link.attitude_at(t0 + 0.009).yaw - 0.5) < 1e-3  # interpolated between good samples only
+    finally:
+        link.close()
