@@ -271,6 +271,7 @@ def check_targets(got, recs, autopilot, boot0, t0):
             assert m["frame"] == 1  # MAV_FRAME_LOCAL_NED
             err = np.linalg.norm(np.array([m["x"], m["y"], m["z"]]) - mavpeer.PAD_NED)
         errs.append(err / dist)
+    assert errs, "no LANDING_TARGET to check (every frame went unsent)"
     print(f"{autopilot}: {len(got)} targets, error / distance max {max(errs):.4f} median {np.median(errs):.4f}, "
           f"angle error max {max(ang):.4f} median {np.median(ang):.4f} rad")
     assert float(np.median(ang)) < 0.005
@@ -920,6 +921,8 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     lost = sent["attitude"] - link.counts["attitude"]
     print(f"{kind}: peer sent {sent}, link received {link.counts['attitude']} ATTITUDE, refused "
           f"{link.counts['bad_attitude']}")
+    for r in link.refused_attitude:
+        print("refused", r)
     assert lost >= 0 and sent["bad_attitude"] >= len(bad_att)
     # every ATTITUDE lost was a datagram the kernel dropped (this machine's count, any socket): none was taken
     # by the parser as the rest of a garbage datagram's cut packet

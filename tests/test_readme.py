@@ -190,6 +190,7 @@ def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
     assert run_summary["frames"] == len(frames)
     # most found frames are sent (not the track's first, nor a few the filter takes for jumps) and all arrive;
     # a frame the source dropped because the loop was behind it (a loaded machine) could not be sent
-    assert got["received"] == run_summary["sent"] >= 0.8 * found - run_summary["dropped"], (got, run_summary)
+    assert got["received"] == run_summary["sent"] >= 0.8 * found - run_summary["dropped"], \
+        (got, run_summary.get("reasons"), run_summary)
     assert run_summary["dropped"] <= 0.5 * len(frames), run_summary
     assert got["err_max_pct"] < 3.0 and got["err_median_pct"] < 1.0, got
