@@ -384,11 +384,15 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     assert all(t0 + kill <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
                                                           round(r["t_start"] - t0, 3)) for r in dead]
     # targets resume within 1 s of the new autopilot answering the loop's first TIMESYNC (its first
-    # HEARTBEAT goes out as soon as the loop connects: earlier still)
+    # HEARTBEAT goes out as soon as the loop connects: earlier still), plus however long the new peer itself
+    # stalled its ATTITUDE stream in that time (it plays the autopilot in real time on the loaded machine)
     t_sync2 = next(h["t"] for h in heads2 if h.get("event") == "first_timesync")
-    resume = min(m["t_rx"] for m in got2) - t_sync2
-    print(f"targets resumed {resume:.2f} s after the new autopilot's first TIMESYNC")
-    assert resume <= 1.0, resume
+    t_resume = min(m["t_rx"] for m in got2)
+    resume = t_resume - t_sync2
+    stalled = sum(max(0.0, min(b, t_resume) - max(a, t_sync2)) for a, b in peer_gaps(out2))
+    print(f"targets resumed {resume:.2f} s after the new autopilot's first TIMESYNC (its stream stalled "
+          f"{stalled:.2f} s of that)")
+    assert resume <= 1.0 + stalled, (resume, stalled)
     # after the restart the new peer's clock is used (its boot time restarted): each target's time within the
     # bound the loop logged for it (from the new peer's round trips)
     boot2 = heads2[0]["peer_boot0"]
