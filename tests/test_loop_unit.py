@@ -392,3 +392,22 @@ def test_the_target_at_the_send_time_follows_the_vehicle_s_odometry():
     print(f"odometry: median {np.median(odo):.2f} % max {np.max(odo):.2f} %; track: median {np.median(own):.2f} % max {np.max(own):.2f} %")
     assert np.median(odo) < 0.5 and np.max(odo) < 1.0, (np.median(odo), np.max(odo))
     assert np.median(own) > 2 * np.median(odo), (np.median(own), np.median(odo))
+
+
+def test_a_local_position_reset_between_capture_and_send_is_not_taken_for_flight():
+    """LOCAL_POSITION_NED jumping 50 m (an estimator reset) between a frame's capture and its send: the target
+    is the track's own prediction, still within 1 % of the truth, never one moved by the jump."""
+    loop, link, clock, pipe = make()
+    fly(loop, link, clock, pipe, 20, latency=0.1)
+    t = 20 / FPS
+    feed(link, t - 1.0 / FPS + 0.01, t + 0.1)
+    for k in range(1, 11):  # the reset: the local position 50 m north from just after the capture on
+        C = truth(t + 0.01 * k)["C"]
+        link.feed_local_position(t + 0.01 * k, (C[1] + 50.0, C[0], -C[2]))
+    clock.t = t + 0.1
+    pipe.t, pipe.index = t, 20
+    rec = loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, 20, "")).to_json()
+    assert rec["sent"], rec["gates"]
+    f = link.sent[-1]
+    want = body_truth(rec["t_ref"])
+    assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - want) < 0.01 * np.linalg.norm(want)

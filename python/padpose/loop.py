@@ -44,6 +44,8 @@ def range_reading(distance_m: float):
     return (distance_m, max(RANGE_SIGMA_FRAC * distance_m, RANGE_SIGMA_MIN_M))
 
 
+MAX_SPEED_M_S = 30.0  # a local-position change faster than this between capture and send is a reset, not flight
+
 @dataclass
 class LoopStats:
     frames: int = 0
@@ -368,7 +370,10 @@ class FlightLoop:
             # velocity is the vision's noise differenced: 0.3 s ahead it was off by 2-4 % of the distance).
             v0, v1 = link.local_position_at(tc), link.local_position_at(t_ref)
             if v0 is not None and v1 is not None:
-                p_pred = self.kf.predicted(tc)[0] - (np.asarray(v1, float) - np.asarray(v0, float))
+                moved = np.asarray(v1, float) - np.asarray(v0, float)
+                # (a displacement no vehicle makes in that time is the estimator's reset, not flight)
+                if np.linalg.norm(moved) <= MAX_SPEED_M_S * (t_ref - tc) + 0.2:
+                    p_pred = self.kf.predicted(tc)[0] - moved
         att_s = link.attitude_at(t_ref, wait_s=0.0, max_hold_s=self.cfg["attitude.max_hold_s"])
         R_s = m.R_nb
         if att_s is not None and not attitude_gates(att_s, self.gates):
