@@ -23,6 +23,10 @@ DESCRIPTION = ("Train the project's small detector from scratch on your pad's la
 DEFAULT_EPOCHS = 120
 DEFAULT_TIME_LIMIT = 1020.0
 
+#: The threshold is set clear of at least this many pad-free val frames: none of 3000 passing it bounds
+#: the rate at <= 1 per 1000 with 95 % confidence (the rule of three), which fewer frames cannot show.
+THRESHOLD_PAD_FREE_FRAMES = 3000
+
 
 def register(subparsers) -> None:
     import argparse
@@ -58,6 +62,12 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=bounded(int, 1, 256), default=1,
                    help="torch CPU threads, 1 to 256 (default 1: on a busy machine more threads are slower)")
     p.add_argument("--crop", default="none", help="train on crops WxH of the canvas, or 'none': whole canvases (default none)")
+    p.add_argument("--zoom", default="0.5,3", metavar="LO,HI",
+                   help="zoom range of the augmentation, log-uniform (default 0.5,3: the training pads from half to "
+                        "three times their size, as a descent brings the pad closer)")
+    p.add_argument("--context", type=bounded(int, 0, 4), default=1,
+                   help="extra 3x3 convolutions at stride 32, 0 to 4 (default 1; each one widens what an output "
+                        "cell sees by 64 px: 207 px of the input with none, 271 with one)")
     p.add_argument("--no-flip", action="store_true", help="no mirror images (for a chiral pad)")
     p.add_argument("--negatives", action="append", default=[], metavar="FOLDER",
                    help="pad-free images to mine negatives from (repeatable; adds to DATA.yaml's negatives:)")
@@ -69,7 +79,9 @@ def register(subparsers) -> None:
                    help="probability that a training image gets a pad pasted onto it at another place and scale "
                         "(default 0.5; 0: off)")
     p.add_argument("--pad-free-crops", type=bounded(int, 0, 100), default=12,
-                   help="pad-free windows per val/test image for the threshold and the false-positive rate (default 12)")
+                   help="pad-free windows per test image for --evaluate's false-positive rate (default 12); the "
+                        "threshold takes at least this many per val image, and more (up to 100) for about "
+                        f"{THRESHOLD_PAD_FREE_FRAMES} pad-free val frames")
     p.add_argument("--score", type=bounded(float, 0, 1), default=None,
                    help="score threshold for --evaluate (default: the model's own recommendation)")
     p.add_argument("--verbose", action="store_true", help="log each epoch's losses and each mining round")
@@ -151,14 +163,22 @@ def _negatives(samples, size, per_image: int, seed: int):
     return out
 
 
+def threshold_windows(n_images: int, pad_free_crops: int, frames: int = THRESHOLD_PAD_FREE_FRAMES) -> int:
+    """Pad-free windows per val image for the threshold: ``pad_free_crops``, or more (up to 100) so
+    that the val images give about ``frames`` pad-free frames."""
+    need = -(-frames // max(1, n_images))
+    return int(min(100, max(pad_free_crops, need)))
+
+
 def _choose_threshold(det, val, pad_free_crops: int, seed: int) -> dict:
     """The score threshold, on held-out frames: the best F1 at IoU 0.5 on the val pads, raised when
-    needed to just above the best score on the val split's pad-free frames."""
+    needed to just above the best score on the val split's pad-free frames (about
+    THRESHOLD_PAD_FREE_FRAMES of them: ``threshold_windows`` per image)."""
     from padpose.train.evaluate import pad_free_frames, pick_threshold, threshold_above_pad_free
 
     labelled = [s for s in val if len(s.boxes)]
     t_f1, f1 = pick_threshold(det, [s.image_path for s in labelled], [s.boxes for s in labelled]) if labelled else (0.3, float("nan"))
-    free = pad_free_frames(val, pad_free_crops, seed=seed)
+    free = pad_free_frames(val, threshold_windows(len(val), pad_free_crops), seed=seed)
     t_free, worst = threshold_above_pad_free(det, free) if free else (0.3, 0.0)
     return {"score_threshold": max(t_f1, t_free), "best_f1_threshold": t_f1, "val_f1": f1,
             "pad_free_threshold": t_free, "pad_free_best_score": worst, "pad_free_frames": len(free)}
@@ -191,14 +211,20 @@ def run(args) -> int:
         crop = None if str(args.crop).lower() == "none" else parse_imgsz(args.crop)
     except ValueError:
         raise UsageError(f"--crop {args.crop!r}: expected WxH or none") from None
+    try:
+        zoom = tuple(float(v) for v in str(args.zoom).split(","))
+        if len(zoom) != 2 or not 0.05 <= zoom[0] <= zoom[1] <= 20:
+            raise ValueError
+    except ValueError:
+        raise UsageError(f"--zoom {args.zoom!r}: expected LO,HI with 0.05 <= LO <= HI <= 20") from None
     if max(size) > 2048:
         raise UsageError(f"--imgsz {args.imgsz!r}: at most 2048 px a side")
     if crop and (crop[0] > size[0] or crop[1] > size[1]):
         crop = None
     cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
                       threads=args.threads, time_limit_s=args.time_limit or None, neg_fraction=args.neg_fraction,
-                      paste_p=args.paste,
-                      augment=AugmentOptions(hflip=0.0 if args.no_flip else 0.5, scale=(0.5, 2.0)))
+                      paste_p=args.paste, context=args.context,
+                      augment=AugmentOptions(hflip=0.0 if args.no_flip else 0.5, scale=zoom))
     train_items, val_items, val_samples, negatives = [], [], [], []
     if args.data:
         try:

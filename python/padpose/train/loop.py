@@ -43,6 +43,7 @@ class TrainConfig:
     #                                    and training stops when either is used up
     widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64)
     stem: str = "s2"                 # "s2": half-resolution input, stride 8; "s4": full resolution, stride 16
+    context: int = 0                 # extra 3x3 convs at stride 32 (PadNet(context=)): a wider view for large pads
     ignore_cut: bool = True          # pads the crop cuts are left out of the background term, not taught as it
     iou_ignore: float = 0.6          # non-positive cells predicting a target at this IoU are not background
     neg_fraction: float = 0.0        # share of each batch drawn from the pad-free pool (``negatives``), by hardness
@@ -133,7 +134,7 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
     torch.set_num_threads(max(1, cfg.threads))
     g = torch.Generator().manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    net = PadNet(cfg.widths, cfg.stem).to(memory_format=torch.channels_last)
+    net = PadNet(cfg.widths, cfg.stem, cfg.context).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(cfg.min_steps_per_epoch, int(math.ceil(len(train_items) / n_pos)))
     total = steps_per_epoch * cfg.epochs

@@ -39,10 +39,13 @@ class PadNet(nn.Module):
     H and W: multiples of 4 * stride.
     """
 
-    def __init__(self, widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64), stem: str = "s2"):
+    def __init__(self, widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64), stem: str = "s2",
+                 context: int = 0):
         super().__init__()
         if stem not in STEMS:
             raise ValueError(f"PadNet: stem must be one of {STEMS}, not {stem!r}")
+        if not 0 <= int(context) <= 4:
+            raise ValueError(f"PadNet: context must be 0 to 4, not {context!r}")
         a, b, c, d, e = widths
         self.widths = tuple(widths)
         self.stem = stem
@@ -51,7 +54,10 @@ class PadNet(nn.Module):
             nn.Conv2d(3, a, 4, 4, 0, bias=False), nn.BatchNorm2d(a), nn.ReLU(inplace=True))
         self.s8 = nn.Sequential(first, _cbr(a, b, 2), _cbr(b, c, 2), _cbr(c, c))
         self.s16 = nn.Sequential(_cbr(c, d, 2), _cbr(d, d))
-        self.s32 = nn.Sequential(_cbr(d, e, 2), _cbr(e, e))
+        self.context = int(context)
+        # ``context`` more 3x3 convs at stride 32: each widens an output cell's receptive field by 64
+        # input pixels (s2: 207 px wide without, 271 with one), for pads that fill most of the input
+        self.s32 = nn.Sequential(_cbr(d, e, 2), _cbr(e, e), *[_cbr(e, e) for _ in range(self.context)])
         self.lat16 = nn.Conv2d(d, c, 1)
         self.lat32 = nn.Conv2d(e, c, 1)
         self.neck = _cbr(c, c)
@@ -229,7 +235,7 @@ def export_onnx(net: PadNet, path: str | Path, input_size: tuple[int, int], meta
                           dynamic_axes={"images": {1: "height", 2: "width"}, "grid": {2: "gh", 3: "gw"}})
     model = onnx.load_from_string(buf.getvalue())
     meta = {"padpose_layout": LAYOUT, "stride": str(net.stride), "input_size": f"{w}x{h}", "classes": "pad",
-            "widths": ",".join(str(v) for v in net.widths), "stem": net.stem}
+            "widths": ",".join(str(v) for v in net.widths), "stem": net.stem, "context": str(net.context)}
     meta.update({k: str(v) for k, v in (metadata or {}).items()})
     del model.metadata_props[:]
     for k, v in meta.items():
