@@ -27,9 +27,12 @@ def body_rates(rpy, rate):
 
 
 def test_euler_rates_undo_the_body_rates():
+    from padpose.link import body_rates as link_body_rates
+
     for t in np.linspace(0.0, 3.0, 13):
         rpy, rate = truth(t)
         assert euler_rates(rpy[0], rpy[1], *body_rates(rpy, rate)) == pytest.approx(rate, abs=1e-12)
+        assert link_body_rates(rpy[0], rpy[1], *rate) == pytest.approx(body_rates(rpy, rate), abs=1e-12)
 
 
 def _stalled_link(gap_s, with_rates=True, rates_scale=1.0, stall_at=1.0):

@@ -33,6 +33,22 @@ def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tupl
     return (p + (q * sr + r * cr) * math.sin(pitch) / cp, q * cr - r * sr, (q * sr + r * cr) / cp)
 
 
+def body_rates(roll: float, pitch: float, droll: float, dpitch: float, dyaw: float) -> tuple[float, float, float]:
+    """The body rates (p, q, r) rad/s of a ZYX attitude whose angles change at (droll, dpitch, dyaw) rad/s:
+    what ATTITUDE's rollspeed, pitchspeed, yawspeed carry (``euler_rates`` undoes it)."""
+    sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
+    return droll - dyaw * sp, dpitch * cr + dyaw * sr * cp, -dpitch * sr + dyaw * cr * cp
+
+
+def hermite(v0, v1, m0, m1, s):
+    """The cubic from v0 to v1 with end slopes m0, m1 (per unit of s) at s in [0, 1]: (value, slope per unit
+    of s). Scalars or numpy arrays."""
+    s2, s3 = s * s, s * s * s
+    value = (2 * s3 - 3 * s2 + 1) * v0 + (s3 - 2 * s2 + s) * m0 + (3 * s2 - 2 * s3) * v1 + (s3 - s2) * m1
+    slope = (6 * s2 - 6 * s) * v0 + (3 * s2 - 4 * s + 1) * m0 + (6 * s - 6 * s2) * v1 + (3 * s2 - 2 * s) * m1
+    return value, slope
+
+
 class History:
     """Time-ordered samples (t, vector); angle columns unwrapped.
 
@@ -60,6 +76,13 @@ class History:
         with self.lock:
             self.t.clear()
             self.v.clear()
+
+    def _rates_fit(self, v0, v1, h: float, c: int, k: int) -> bool:
+        """Whether both samples carry the rate (column k) of angle column c, and those rates agree with the
+        angle's change over the h seconds between them (a sender that fills them with zeros does not)."""
+        d, w0, w1 = v1[c] - v0[c], v0[k], v1[k]
+        return (math.isfinite(w0) and math.isfinite(w1)
+                and abs(d - 0.5 * h * (w0 + w1)) <= max(self.RATE_AGREE_FRAC * abs(d), self.RATE_AGREE_ABS))
 
     def add(self, t: float, v) -> None:
         v = np.asarray(v, dtype=float)
@@ -115,20 +138,10 @@ class History:
             v1[c] = v0[c] + (d + math.pi) % (2 * math.pi) - math.pi
         out = (1 - a) * v0 + a * v1
         if self.rate_cols and h > 0:
-            cubic = {}
-            for c, k in self.rate_cols.items():
-                d, w0, w1 = v1[c] - v0[c], v0[k], v1[k]
-                if not (math.isfinite(w0) and math.isfinite(w1)):
-                    break
-                if abs(d - 0.5 * h * (w0 + w1)) > max(self.RATE_AGREE_FRAC * abs(d), self.RATE_AGREE_ABS):
-                    break  # rates that do not fit the motion (a sender that fills them with zeros)
-                s = a
-                cubic[c] = (v0[c] + (s ** 3 - 2 * s * s + s) * h * w0 + (3 * s * s - 2 * s ** 3) * d
-                            + (s ** 3 - s * s) * h * w1)
-            else:
-                out[list(cubic)] = list(cubic.values())
-                cubic = None
-            if cubic is not None and h > self.max_linear_gap_s:
+            if all(self._rates_fit(v0, v1, h, c, k) for c, k in self.rate_cols.items()):
+                for c, k in self.rate_cols.items():
+                    out[c] = hermite(v0[c], v1[c], h * v0[k], h * v1[k], a)[0]
+            elif h > self.max_linear_gap_s:
                 return None
         for c in self.angle_cols:
             out[c] = (out[c] + math.pi) % (2 * math.pi) - math.pi
@@ -302,4 +315,4 @@ class SimLink(LinkState):
         self.connected = False
 
 
-__all__ = ["AttitudeSample", "History", "euler_rates", "LinkState", "AutopilotLink", "SimLink"]
+__all__ = ["AttitudeSample", "History", "euler_rates", "body_rates", "hermite", "LinkState", "AutopilotLink", "SimLink"]

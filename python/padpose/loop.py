@@ -46,6 +46,7 @@ def range_reading(distance_m: float):
 
 MAX_SPEED_M_S = 30.0  # a local-position change faster than this between capture and send is a reset, not flight
 
+
 @dataclass
 class LoopStats:
     frames: int = 0
@@ -363,7 +364,7 @@ class FlightLoop:
             return
         t_att, _ = link.attitude.latest()
         t_ref = max(tc, min(t_send, t_att)) if t_att is not None else tc
-        p_pred, _ = self.kf.predicted(t_ref)
+        p_pred = None
         if self.autopilot == "ardupilot" and m.R_nb is not None and not self.kf.opt.pad_moves:
             # A still pad: from capture to the send time the pad-relative vector changes by the vehicle's own
             # displacement, which the autopilot's odometry knows far better than the track's velocity (that
@@ -374,6 +375,8 @@ class FlightLoop:
                 # (a displacement no vehicle makes in that time is the estimator's reset, not flight)
                 if np.linalg.norm(moved) <= MAX_SPEED_M_S * (t_ref - tc) + 0.2:
                     p_pred = self.kf.predicted(tc)[0] - moved
+        if p_pred is None:
+            p_pred, _ = self.kf.predicted(t_ref)
         att_s = link.attitude_at(t_ref, wait_s=0.0, max_hold_s=self.cfg["attitude.max_hold_s"])
         R_s = m.R_nb
         if att_s is not None and not attitude_gates(att_s, self.gates):

@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 
+from ..link import body_rates, hermite
 from .render import DEFAULT_MOUNT  # R_body_cam, camera straight down
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2, as the flight loop speaks it
@@ -64,12 +65,8 @@ class Flight:
         k = int(np.clip(np.searchsorted(self.t, tt), 1, len(self.t) - 1))
         h = max(1e-9, float(self.t[k] - self.t[k - 1]))
         s = float(np.clip((tt - self.t[k - 1]) / h, 0.0, 1.0))
-        a0, a1, m0, m1 = self.rpy[k - 1], self.rpy[k], self.rpy_rate[k - 1] * h, self.rpy_rate[k] * h
-        rpy = ((2 * s**3 - 3 * s * s + 1) * a0 + (s**3 - 2 * s * s + s) * m0 + (3 * s * s - 2 * s**3) * a1
-               + (s**3 - s * s) * m1)
-        rate = ((6 * s * s - 6 * s) * a0 + (3 * s * s - 4 * s + 1) * m0 + (6 * s - 6 * s * s) * a1
-                + (3 * s * s - 2 * s) * m1) / h
-        return rpy, rate
+        rpy, slope = hermite(self.rpy[k - 1], self.rpy[k], self.rpy_rate[k - 1] * h, self.rpy_rate[k] * h, s)
+        return rpy, slope / h
 
     def body_rates(self, t: float) -> tuple[float, float, float]:
         """The vehicle's body rates (p, q, r) rad/s at time t (ATTITUDE's rollspeed, pitchspeed, yawspeed);
@@ -77,10 +74,8 @@ class Flight:
         tt = float(np.clip(t, self.t[0], self.t[-1]))
         if tt != t:
             return 0.0, 0.0, 0.0
-        (roll, pitch, _), (dr, dp, dy) = self._attitude(tt)
-        return (float(dr - dy * math.sin(pitch)),
-                float(dp * math.cos(roll) + dy * math.sin(roll) * math.cos(pitch)),
-                float(-dp * math.sin(roll) + dy * math.cos(roll) * math.cos(pitch)))
+        (roll, pitch, _), rates = self._attitude(tt)
+        return tuple(float(x) for x in body_rates(roll, pitch, *rates))
 
     def at(self, t: float):
         """(roll, pitch, yaw) radians, the camera position in the pad frame and its velocity, at time t.
