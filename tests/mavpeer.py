@@ -186,8 +186,13 @@ def main(argv=None) -> int:
             last_mode = mode
             next_hb = now + 1.0
         if now >= next_att:
-            tt = now - a.t0
+            # before time 0 is chosen the vehicle hovers in the state it starts the trajectory from (T0_LEAD_S
+            # before time 0), so the first samples are those the trajectory then continues from
+            held = now - a.t0 < -T0_LEAD_S
+            tt = max(now - a.t0, -T0_LEAD_S)
             roll, pitch, yaw, pos, vel = truth_state(tt)
+            if held:
+                vel = np.zeros(3)
             if last_att is not None and now - last_att > 0.1:
                 note(event="attitude_gap", **{"from": last_att, "to": now})
             last_att = now
@@ -211,7 +216,7 @@ def main(argv=None) -> int:
                     sent["attitude"] += heard
                     sent["bad_attitude"] += heard
                     boot_ms += 1
-            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, *body_rates(tt))
+            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, *((0.0, 0.0, 0.0) if held else body_rates(tt)))
             sent["attitude"] += heard
             fr = truth_frame(tt)
             v_ned = R_NED_PAD @ vel

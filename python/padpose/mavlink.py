@@ -578,9 +578,13 @@ class MavLink(LinkState):
             self.streams.restart("autopilot clock jumped")
             first = True
         if first:
-            # Samples stamped on the receive clock, or on the clock before the jump, sit on another clock.
+            # Samples stamped on the receive clock, or on the clock before the jump, sit on another clock: the
+            # histories, and the ATTITUDE samples kept to judge the next ones by, start again on this one.
             for h in (self.attitude, self.local_pos, self.global_pos, self.distance, self.gimbal):
                 h.clear()
+            self._last_att_raw = None
+            self._att_first = []
+            self._att_pending = []
         self.rtt_s = rtt
 
     # ------------------------------------------------------------------ send
