@@ -22,3 +22,19 @@ def camera():
     import padpose
 
     return padpose.camera_preset("rpi_v2_640x480")
+
+
+@pytest.fixture(scope="session")
+def descent20():
+    """The real-peer loop tests' rendered descent (test_mavlink_loop.render_descent20), rendered once a session."""
+    from test_mavlink_loop import render_descent20
+
+    return render_descent20()
+
+
+@pytest.fixture(scope="session")
+def descent(descent20):
+    """Every other frame of ``descent20``: the loop tests' N_FRAMES frames at FPS."""
+    from test_mavlink_loop import every_other
+
+    return every_other(descent20)

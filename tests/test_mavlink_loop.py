@@ -50,11 +50,11 @@ FPS_FAST = 20.0           # the detector test's camera rate
 N_FAST = 60               # frames of it (3 s of the descent)
 
 
-@pytest.fixture(scope="module")
-def descent20():
+def render_descent20():
     """N_FAST rendered frames of the descent at FPS_FAST (320x240) and their truth. Supersampled 2 x 2: at
     one sample a pixel each edge is quantised to the pixel grid, which moves a 35 px pad's corners by up to
-    0.3 px together (the pose then errs by more than the noise its residuals show)."""
+    0.3 px together (the pose then errs by more than the noise its residuals show). Rendered once a session:
+    the fixtures ``descent20`` and ``descent`` (every other frame) are in conftest.py."""
     from padpose.sim import render
 
     cam = padpose.camera_preset("rpi_v2_640x480").scaled(0.5)
@@ -68,8 +68,7 @@ def descent20():
     return cam, pad, frames
 
 
-@pytest.fixture(scope="module")
-def descent(descent20):
+def every_other(descent20):
     """N_FRAMES frames of the descent at FPS (every other frame of descent20) and their truth."""
     cam, pad, frames = descent20
     step = int(round(FPS_FAST / FPS))

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_mavlink_loop import descent, descent20, fly, mavpeer, needs_pymavlink, peer_gaps, unsent_by_load  # noqa: F401
+from test_mavlink_loop import fly, mavpeer, needs_pymavlink, peer_gaps, unsent_by_load
 
 # The definition, as the MAVLink development dialect publishes it (message 511 and its frame enum).
 TARGET_RELATIVE_XML = """<?xml version="1.0"?>
@@ -105,7 +105,7 @@ def _rot(q):
 
 
 @needs_pymavlink
-def test_target_relative_in_the_flight_loop_matches_truth(tmp_path, descent, dev_dialect):  # noqa: F811
+def test_target_relative_in_the_flight_loop_matches_truth(tmp_path, descent, dev_dialect):
     """The loop against a pymavlink peer, PX4 convention, TARGET_RELATIVE on: each message decoded with the
     generated dialect and checked against the simulator's truth at its capture time."""
     from padpose.targets import quaternion_of
