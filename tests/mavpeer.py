@@ -132,10 +132,11 @@ def main(argv=None) -> int:
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=refuse_unsigned)
     sent = {"attitude": 0, "bad_attitude": 0}
 
+    stopping = []
+
     def on_term(*_):
-        note(event="sent", **sent)
-        out.close()
-        os._exit(0)
+        # only noted here: the loop stops at its next turn, so that a packet is never sent and left uncounted
+        stopping.append(True)
     signal.signal(signal.SIGTERM, on_term)
     bad_parts = a.bad_attitude.split(",") if a.bad_attitude else []
     bad = [float(x) for x in bad_parts[:2]] if bad_parts else None
@@ -171,7 +172,7 @@ def main(argv=None) -> int:
     heard = False
     synced = False
     end = time.time() + a.duration
-    while time.time() < end:
+    while time.time() < end and not stopping:
         if t0_file and os.path.exists(t0_file):
             text = open(t0_file, encoding="utf-8").read().strip()
             if text:
@@ -257,6 +258,8 @@ def main(argv=None) -> int:
                                       "raw": bytes(msg.get_msgbuf()).hex()}) + "\n")
                 out.flush()
             msg = conn.recv_match(blocking=False)
+    if stopping:
+        note(event="sent", **sent)
     out.close()
     return 0
 
