@@ -17,11 +17,10 @@ DESCRIPTION = ("Train the project's small detector from scratch on your pad's la
                "positives on pad-free frames. Needs PyTorch: pip install 'padpose[train]'.")
 
 
-#: The default schedule: at most this many passes, and training stops after DEFAULT_TIME_LIMIT s
-#: (the cosine schedule follows whichever ends first), so that `padpose train` with its defaults,
-#: data loading, mining and the threshold included, fits 20 minutes on a shared 2-core machine.
-DEFAULT_EPOCHS = 120
-DEFAULT_TIME_LIMIT = 1020.0
+#: The default schedule: this many optimiser steps (warm-up, then cosine to zero), so that the result
+#: does not depend on the machine's load and `padpose train` with its defaults, data loading, mining
+#: and the threshold included, fits 20 minutes on 2 idle cores (the batches are built on the second).
+DEFAULT_STEPS = 3000
 
 #: The threshold is set clear of at least this many pad-free val frames: none of 3000 passing it bounds
 #: the rate at <= 1 per 1000 with 95 % confidence (the rule of three), which fewer frames cannot show.
@@ -48,11 +47,14 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=None, help="the ONNX model to write (a loss curve PNG is written beside it)")
     p.add_argument("--evaluate", default=None, metavar="MODEL.onnx",
                    help="evaluate this model on the test folder (else the val folder)")
-    p.add_argument("--epochs", type=bounded(int, 1, 10000), default=DEFAULT_EPOCHS,
-                   help=f"passes over the training images, 1 to 10000 (default {DEFAULT_EPOCHS})")
-    p.add_argument("--time-limit", type=bounded(float, 0, 1e6), default=DEFAULT_TIME_LIMIT, metavar="S",
-                   help=f"training stops after S seconds, the learning-rate schedule following whichever of the "
-                        f"epochs and the clock ends first; 0: no limit (default {DEFAULT_TIME_LIMIT:g})")
+    p.add_argument("--steps", type=bounded(int, 1, 10000000), default=DEFAULT_STEPS,
+                   help=f"optimiser steps, the learning-rate schedule's length (default {DEFAULT_STEPS})")
+    p.add_argument("--epochs", type=bounded(int, 1, 10000), default=None,
+                   help="passes over the training images instead of --steps, 1 to 10000 (default: --steps)")
+    p.add_argument("--time-limit", type=bounded(float, 0, 1e6), default=0.0, metavar="S",
+                   help="also stop after S seconds of training, the learning-rate schedule following whichever of "
+                        "the steps and the clock ends first (the result then depends on the machine's load); "
+                        "0: no limit (default 0)")
     p.add_argument("--imgsz", default="320x256", help="network input WxH or width (default 320x256)")
     p.add_argument("--renders", type=bounded(int, 0, 1000000), default=0,
                    help="simulator renders of the default pad to mix in (default 0; a tenth as many more for val)")
@@ -221,7 +223,8 @@ def run(args) -> int:
         raise UsageError(f"--imgsz {args.imgsz!r}: at most 2048 px a side")
     if crop and (crop[0] > size[0] or crop[1] > size[1]):
         crop = None
-    cfg = TrainConfig(input_size=size, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
+    cfg = TrainConfig(input_size=size, epochs=args.epochs or 1, steps=None if args.epochs else args.steps,
+                      batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
                       threads=args.threads, time_limit_s=args.time_limit or None, neg_fraction=args.neg_fraction,
                       paste_p=args.paste, context=args.context,
                       augment=AugmentOptions(hflip=0.0 if args.no_flip else 0.5, scale=zoom))
@@ -273,7 +276,7 @@ def run(args) -> int:
           f"{pick['best_f1_threshold']:.2f}" + (f"; pad-free best score {pick['pad_free_best_score']:.3f}"
                                                   if "pad_free_best_score" in pick else "") + ")", file=sys.stderr)
     summary = {"model": files["model"], "loss_png": files["loss_png"], "train_seconds": hist["train_seconds"],
-               "steps": hist["steps"], "final_train_loss": hist["train_loss"][-1],
+               "train_cpu_seconds": hist["train_cpu_seconds"], "steps": hist["steps"], "final_train_loss": hist["train_loss"][-1],
                "final_val_loss": hist["val_loss"][-1], **pick}
     print(json.dumps(summary) if args.json else
           f"wrote {files['model']} ({hist['train_seconds']} s of training, {hist['steps']} steps; loss curve "

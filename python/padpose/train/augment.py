@@ -113,23 +113,74 @@ def _gaussian_kernel(sigma: float) -> torch.Tensor:
 
 
 def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Gaussian blur of an N x 3 x H x W batch."""
-    k = _gaussian_kernel(sigma)
-    r = k.numel() // 2
-    x = F.conv2d(F.pad(img, (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1).repeat(3, 1, 1, 1), groups=3)
-    return F.conv2d(F.pad(x, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1).repeat(3, 1, 1, 1), groups=3)
+    """Gaussian blur of an N x 3 x H x W batch: separable, as one weighted sum of shifted views per
+    axis (on CPU about a third faster than the grouped convolutions, the same result)."""
+    k = _gaussian_kernel(sigma).tolist()
+    r = len(k) // 2
+    _, _, h, w = img.shape
+    p = F.pad(img, (r, r, r, r), mode="replicate")
+    x = p[:, :, :, 0:w] * k[0]
+    for i in range(1, len(k)):
+        x.add_(p[:, :, :, i:i + w], alpha=k[i])
+    out = x[:, :, 0:h] * k[0]
+    for i in range(1, len(k)):
+        out.add_(x[:, :, i:i + h], alpha=k[i])
+    return out
+
+
+def _motion_kernel(length: float, angle: float) -> dict[tuple[int, int], float]:
+    """The taps (dy, dx) -> weight of a linear motion blur of ``length`` px at ``angle`` rad: the
+    line sampled every half pixel, each sample rounded to its pixel."""
+    taps: dict[tuple[int, int], float] = {}
+    n = max(2, int(length * 2))
+    for j in range(n):
+        t = -length / 2 + length * j / (n - 1)
+        key = (int(round(t * math.sin(angle))), int(round(t * math.cos(angle))))
+        taps[key] = taps.get(key, 0.0) + 1.0 / n
+    return taps
 
 
 def _motion_blur(img: torch.Tensor, length: float, angle: float) -> torch.Tensor:
-    """Linear motion blur of an N x 3 x H x W batch."""
-    r = max(1, int(math.ceil(length / 2)))
-    size = 2 * r + 1
-    k = torch.zeros(size, size)
-    for t in torch.linspace(-length / 2, length / 2, steps=max(2, int(length * 2))):
-        x, y = r + float(t) * math.cos(angle), r + float(t) * math.sin(angle)
-        k[int(round(y)), int(round(x))] += 1
-    k /= k.sum()
-    return F.conv2d(F.pad(img, (r, r, r, r), mode="replicate"), k.view(1, 1, size, size).repeat(3, 1, 1, 1), groups=3)
+    """Linear motion blur of an N x 3 x H x W batch (a weighted sum of shifted views, one per tap)."""
+    taps = _motion_kernel(length, angle)
+    r = max(max(abs(dy), abs(dx)) for dy, dx in taps)
+    _, _, h, w = img.shape
+    p = F.pad(img, (r, r, r, r), mode="replicate")
+    out = torch.zeros_like(img)
+    for (dy, dx), wt in taps.items():
+        out.add_(p[:, :, r + dy:r + dy + h, r + dx:r + dx + w], alpha=wt)
+    return out
+
+
+_NOISE_SLABS = 8
+_NOISE_MARGIN = 32
+_noise_cache: dict[tuple[int, int], torch.Tensor] = {}
+
+
+def _noise_bank(h: int, w: int) -> torch.Tensor:
+    """A fixed bank of unit Gaussian noise, ``_NOISE_SLABS`` x 3 x (h + margin) x (w + margin), drawn
+    once per size with its own seed; each image takes a window of a slab at a random offset (fresh
+    noise for every batch would cost about an eighth of a training step)."""
+    key = (h, w)
+    if key not in _noise_cache:
+        g = torch.Generator().manual_seed(0x5EED)
+        _noise_cache[key] = torch.randn((_NOISE_SLABS, 3, h + _NOISE_MARGIN, w + _NOISE_MARGIN), generator=g)
+    return _noise_cache[key]
+
+
+def colour_matrices(mean: torch.Tensor, contrast: torch.Tensor, saturation: torch.Tensor,
+                    gain: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The colour jitter as one affine map per image, ``out = M @ pixel + b``: contrast ``k`` about the
+    image's mean ``m``, saturation ``s`` about the pixel's grey, then per-channel gain ``D``:
+    M = D (s I + (1 - s) J) k (J: the 3 x 3 channel mean), b = D (1 - k) m (the grey of a constant
+    is itself). mean, contrast, saturation: N; gain: N x 3. Returns M (N x 3 x 3) and b (N x 3)."""
+    n = mean.shape[0]
+    eye = torch.eye(3).expand(n, 3, 3)
+    j = torch.full((n, 3, 3), 1.0 / 3.0)
+    s = saturation.view(n, 1, 1)
+    m = gain.view(n, 3, 1) * (s * eye + (1 - s) * j) * contrast.view(n, 1, 1)
+    b = gain * ((1 - contrast) * mean).view(n, 1)
+    return m, b
 
 
 def _crop_offsets(n: int, boxes: list[torch.Tensor], m: torch.Tensor, size: tuple[int, int],
@@ -182,22 +233,29 @@ def augment_batch(images: torch.Tensor, boxes: list[torch.Tensor], corners: list
     new_boxes = [clip_boxes(warp_boxes(b, m[i], corners[i]), cw, ch, opt.min_size, dropped=ignore)
                  for i, b in enumerate(boxes)]
 
-    def u(lo: float, hi: float, shape=(n, 1, 1, 1)) -> torch.Tensor:
+    def u(lo: float, hi: float, shape=(n,)) -> torch.Tensor:
         return lo + torch.rand(shape, generator=g) * (hi - lo)
 
-    mean = out.mean(dim=(1, 2, 3), keepdim=True)
-    out = (out - mean) * u(1 - opt.contrast, 1 + opt.contrast) + mean
-    grey = out.mean(dim=1, keepdim=True)
-    out = grey + (out - grey) * u(1 - opt.saturation, 1 + opt.saturation)
-    out = out * u(1 - opt.brightness, 1 + opt.brightness) * u(1 - opt.channel_gain, 1 + opt.channel_gain, (n, 3, 1, 1))
+    # contrast, saturation, brightness and white balance: one 3 x 3 map per image, one pass
+    k = u(1 - opt.contrast, 1 + opt.contrast)
+    s = u(1 - opt.saturation, 1 + opt.saturation)
+    gain = u(1 - opt.brightness, 1 + opt.brightness).view(n, 1) * u(1 - opt.channel_gain, 1 + opt.channel_gain, (n, 3))
+    cm, cb = colour_matrices(out.mean(dim=(1, 2, 3)), k, s, gain)
+    out = torch.baddbmm(cb.view(n, 3, 1), cm, out.reshape(n, 3, ch * cw)).view(n, 3, ch, cw)
     r = torch.rand(n, generator=g)
     blur = torch.nonzero(r < opt.blur_p).flatten()
-    if blur.numel():  # one sigma per batch keeps this one convolution
+    if blur.numel():  # one sigma per batch keeps this one pass
         out[blur] = _blur(out[blur], 0.3 + float(torch.rand(1, generator=g)) * (opt.blur_sigma - 0.3))
     motion = torch.nonzero((r >= opt.blur_p) & (r < opt.blur_p + opt.motion_p)).flatten()
     if motion.numel():
         out[motion] = _motion_blur(out[motion], 2 + float(torch.rand(1, generator=g)) * (opt.motion_len - 2),
                                    float(torch.rand(1, generator=g)) * math.pi)
     if opt.noise > 0:
-        out = out + torch.randn(out.shape, generator=g) * u(0, opt.noise)
+        bank = _noise_bank(ch, cw)
+        sig = u(0, opt.noise)
+        slab = torch.randint(0, bank.shape[0], (n,), generator=g).tolist()
+        oy = torch.randint(0, _NOISE_MARGIN + 1, (n,), generator=g).tolist()
+        ox = torch.randint(0, _NOISE_MARGIN + 1, (n,), generator=g).tolist()
+        for i in range(n):
+            out[i].add_(bank[slab[i], :, oy[i]:oy[i] + ch, ox[i]:ox[i] + cw], alpha=float(sig[i]))
     return out.clamp_(0, 1), new_boxes

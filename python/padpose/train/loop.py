@@ -31,6 +31,7 @@ class Item:
 class TrainConfig:
     input_size: tuple[int, int] = (320, 256)  # network input (width, height), multiples of 32
     epochs: int = 30
+    steps: int | None = None         # optimiser steps in all (the schedule's length); None: epochs x steps per epoch
     batch: int = 32
     lr: float = 4e-3                 # AdamW peak learning rate
     weight_decay: float = 5e-4
@@ -39,8 +40,11 @@ class TrainConfig:
     crop: tuple[int, int] | None = (192, 160)  # train on crops this size (w, h; multiples of 32), None: whole canvas
     threads: int = 1                 # torch CPU threads (1 is fastest on a shared 2-core machine)
     seed: int = 0
-    time_limit_s: float | None = None  # wall-clock budget: the schedule runs on max(step, time) progress
-    #                                    and training stops when either is used up
+    time_limit_s: float | None = None  # optional wall-clock budget: the schedule runs on max(step, time)
+    #                                    progress and training stops when either is used up (results then
+    #                                    depend on the machine's load; None: the steps alone end it)
+    prefetch: bool = True            # build the next batch (paste, augmentation) in a second thread while
+    #                                  this one trains: the same batches as without, on a second core
     widths: tuple[int, int, int, int, int] = (16, 24, 32, 64, 64)
     stem: str = "s2"                 # "s2": half-resolution input, stride 8; "s4": full resolution, stride 16
     context: int = 0                 # extra 3x3 convs at stride 32 (PadNet(context=)): a wider view for large pads
@@ -114,16 +118,26 @@ def evaluate_loss(net: PadNet, items: list[Item], batch: int = 64, iou_ignore: f
     return tot / n
 
 
+def batch_seed(seed: int, step: int) -> int:
+    """The seed of step ``step``'s paste and augmentation draws: each batch is the same whichever
+    thread builds it and whenever it is built."""
+    return (int(seed) * 1_000_003 + int(step) * 7919 + 12345) % (1 << 62)
+
+
 def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, progress: bool = True,
           log=None, negatives: list[np.ndarray] | None = None) -> tuple[PadNet, dict]:
     """Trains a PadNet; returns it and the history (per-epoch train and val loss, timings).
 
-    ``negatives``: pad-free canvases at the input size (``padpose.train.mining``); with
-    ``cfg.neg_fraction`` > 0 that share of every batch comes from them, drawn by how high the
-    network scores them (rescored every ``cfg.mine_every`` steps). With ``cfg.paste_p`` > 0 the
-    training pads are pasted onto other images and negatives (``mining.PatchBank``)."""
+    The schedule is ``cfg.steps`` optimiser steps (else ``cfg.epochs`` passes), warm-up then cosine
+    to zero; ``cfg.time_limit_s``, when set, can end it earlier. ``negatives``: pad-free canvases at
+    the input size (``padpose.train.mining``); with ``cfg.neg_fraction`` > 0 that share of every batch
+    comes from them, drawn by how high the network scores them (rescored every ``cfg.mine_every``
+    steps). With ``cfg.paste_p`` > 0 the training pads are pasted onto other images and negatives
+    (``mining.PatchBank``). With ``cfg.prefetch`` the next batch is built in a second thread."""
     if not train_items:
         raise ValueError("train: no training images")
+    from concurrent.futures import ThreadPoolExecutor
+
     from .mining import NegativePool, PatchBank
 
     pool = NegativePool(list(negatives)) if negatives is not None and len(negatives) and cfg.neg_fraction > 0 else None
@@ -132,13 +146,14 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
     bank = PatchBank(train_items) if cfg.paste_p > 0 else None
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
-    g = torch.Generator().manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     net = PadNet(cfg.widths, cfg.stem, cfg.context).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(cfg.min_steps_per_epoch, int(math.ceil(len(train_items) / n_pos)))
-    total = steps_per_epoch * cfg.epochs
+    total = int(cfg.steps) if cfg.steps else steps_per_epoch * cfg.epochs
+    n_epochs = int(math.ceil(total / steps_per_epoch))
     t0 = time.monotonic()
+    cpu0 = time.thread_time()
 
     def progress_fraction(step: int) -> float:
         f = step / total
@@ -150,67 +165,95 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
         opt, lambda s: min(1.0, (s + 1) / max(1, cfg.warmup_steps)) * 0.5 * (1 + math.cos(math.pi * progress_fraction(s))))
     hist: dict = {"epoch": [], "train_loss": [], "val_loss": [], "step_loss": [], "config": _config_dict(cfg),
                   "parameters": count_parameters(net), "train_images": len(train_items), "val_images": len(val_items),
-                  "negatives": len(pool) if pool else 0, "pasteable_pads": len(bank) if bank else 0, "mining_rounds": 0}
+                  "negatives": len(pool) if pool else 0, "pasteable_pads": len(bank) if bank else 0, "mining_rounds": 0,
+                  "planned_steps": total}
     bar = Progress(total, "train") if progress else None
     order = rng.permutation(len(train_items))
     pos = 0
+
+    def draw(step: int):
+        """Which images make step ``step``'s batch (this thread: the pool's hardness as it is now)."""
+        nonlocal order, pos
+        if pos + n_pos > len(order):
+            order = rng.permutation(len(train_items))
+            pos = 0
+        idx = order[pos:pos + n_pos] if len(order) >= n_pos else rng.integers(0, len(order), n_pos)
+        pos += n_pos
+        neg = pool.draw(n_neg, rng) if n_neg else []
+        return step, [int(i) for i in idx], [int(j) for j in neg]
+
+    def build(spec):
+        """The batch of a draw: pasted, augmented tensors (any thread; its own generator)."""
+        step, idx, neg = spec
+        g = torch.Generator().manual_seed(batch_seed(cfg.seed, step))
+        batch_items = [train_items[i] for i in idx] + [Item(pool.canvases[j], np.zeros((0, 4), np.float32)) for j in neg]
+        imgs, boxes, corners = _batch_tensors(batch_items)
+        if bank:
+            r = torch.rand(len(batch_items), generator=g)
+            for i in torch.nonzero(r < cfg.paste_p).flatten().tolist():
+                nb = bank.paste(imgs[i], boxes[i], g, cfg.paste_side)
+                if len(nb) != len(boxes[i]):
+                    boxes[i], corners[i] = nb, None
+        cut: list = []
+        imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop, ignore=cut)
+        return imgs.contiguous(memory_format=torch.channels_last), boxes, cut
+
+    worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="padpose-batch") if cfg.prefetch else None
+    pending = None
     step = 0
-    for ep in range(cfg.epochs):
-        net.train()
-        ep_loss = 0.0
-        done = 0
-        for _ in range(steps_per_epoch):
-            if progress_fraction(step) >= 1.0:
+    try:
+        for ep in range(n_epochs):
+            net.train()
+            ep_loss = 0.0
+            done = 0
+            for _ in range(steps_per_epoch):
+                if step >= total or progress_fraction(step) >= 1.0:
+                    break
+                if pool and step and step % max(1, cfg.mine_every) == 0:
+                    pool.rescore(net)
+                    hist["mining_rounds"] += 1
+                    if log:
+                        log(f"step {step}: mined {len(pool)} negatives, best score {pool.hardness.max():.3f}, "
+                            f"{int((pool.hardness > 0.5).sum())} above 0.5")
+                if pending is None:
+                    pending = worker.submit(build, draw(step)) if worker else draw(step)
+                imgs, boxes, cut = pending.result() if worker else build(pending)
+                # the next batch's draw now, in this thread (deterministic), built while this one trains
+                pending = None
+                if step + 1 < total:
+                    pending = worker.submit(build, draw(step + 1)) if worker else draw(step + 1)
+                loss, parts = detection_loss(net(imgs), boxes, net.stride,
+                                             ignore=cut if cfg.ignore_cut else None, iou_ignore=cfg.iou_ignore)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+                opt.step()
+                sched.step()
+                step += 1
+                done += 1
+                ep_loss += float(loss.detach())
+                hist["step_loss"].append(float(loss.detach()))
+                if bar:  # the bar follows whichever of the steps and the clock is further along
+                    bar.update(max(1, int(progress_fraction(step) * total) - bar.n),
+                               f"ep {ep + 1}/{n_epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
+            if done == 0:
                 break
-            if pos + n_pos > len(order):
-                order = rng.permutation(len(train_items))
-                pos = 0
-            idx = order[pos:pos + n_pos] if len(order) >= n_pos else rng.integers(0, len(order), n_pos)
-            pos += n_pos
-            if pool and step and step % max(1, cfg.mine_every) == 0:
-                pool.rescore(net)
-                hist["mining_rounds"] += 1
-                if log:
-                    log(f"step {step}: mined {len(pool)} negatives, best score {pool.hardness.max():.3f}, "
-                        f"{int((pool.hardness > 0.5).sum())} above 0.5")
-            batch_items = [train_items[i] for i in idx]
-            if n_neg:
-                batch_items += [Item(pool.canvases[j], np.zeros((0, 4), np.float32)) for j in pool.draw(n_neg, rng)]
-            imgs, boxes, corners = _batch_tensors(batch_items)
-            if bank:
-                r = torch.rand(len(batch_items), generator=g)
-                for i in torch.nonzero(r < cfg.paste_p).flatten().tolist():
-                    nb = bank.paste(imgs[i], boxes[i], g, cfg.paste_side)
-                    if len(nb) != len(boxes[i]):
-                        boxes[i], corners[i] = nb, None
-            cut: list = []
-            imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop, ignore=cut)
-            loss, parts = detection_loss(net(imgs.contiguous(memory_format=torch.channels_last)), boxes, net.stride,
-                                         ignore=cut if cfg.ignore_cut else None, iou_ignore=cfg.iou_ignore)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-            opt.step()
-            sched.step()
-            step += 1
-            done += 1
-            ep_loss += float(loss.detach())
-            hist["step_loss"].append(float(loss.detach()))
-            if bar:  # the bar follows whichever of the steps and the clock is further along
-                bar.update(max(1, int(progress_fraction(step) * total) - bar.n),
-                           f"ep {ep + 1}/{cfg.epochs} loss {float(loss.detach()):.3f} iou {parts['iou']:.2f}")
-        if done == 0:
-            break
-        val = evaluate_loss(net, val_items, iou_ignore=cfg.iou_ignore)
-        hist["epoch"].append(ep + 1)
-        hist["train_loss"].append(ep_loss / done)
-        hist["val_loss"].append(val)
-        if log:
-            log(f"epoch {ep + 1}: train loss {ep_loss / done:.4f}, val loss {val:.4f}, {step} steps, "
-                f"{time.monotonic() - t0:.0f} s")
+            val = evaluate_loss(net, val_items, iou_ignore=cfg.iou_ignore)
+            hist["epoch"].append(ep + 1)
+            hist["train_loss"].append(ep_loss / done)
+            hist["val_loss"].append(val)
+            if log:
+                log(f"epoch {ep + 1}: train loss {ep_loss / done:.4f}, val loss {val:.4f}, {step} steps, "
+                    f"{time.monotonic() - t0:.0f} s")
+    finally:
+        if worker:
+            if pending is not None:
+                pending.cancel()
+            worker.shutdown(wait=True)
     if bar:
         bar.close()
     hist["train_seconds"] = round(time.monotonic() - t0, 1)
+    hist["train_cpu_seconds"] = round(time.thread_time() - cpu0, 1)  # this thread's CPU time (not the batch thread's)
     hist["steps"] = step
     if pool:
         hist["final_negative_hardness"] = {"max": round(float(pool.hardness.max()), 4),
@@ -232,7 +275,7 @@ def save_outputs(net: PadNet, hist: dict, out: str | Path, cfg: TrainConfig, met
     from .plot import loss_curve_png
 
     out = Path(out)
-    meta = {"train_seconds": hist.get("train_seconds", ""), "epochs": cfg.epochs}
+    meta = {"train_seconds": hist.get("train_seconds", ""), "steps": hist.get("steps", "")}
     meta.update(metadata or {})
     export_onnx(net, out, cfg.input_size, meta)
     hist_path = out.with_suffix(".history.json")
