@@ -132,6 +132,24 @@ def main(argv=None) -> int:
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=refuse_unsigned)
     sent = {"attitude": 0, "bad_attitude": 0}
 
+    def record(msg):
+        """A LANDING_TARGET, or a message this dialect does not know (TARGET_RELATIVE), written for the test."""
+        t = msg.get_type()
+        if t == "LANDING_TARGET":
+            d = msg.to_dict()
+            d["q"] = list(d["q"])
+            d["t_rx"] = time.time()
+            d["signed"] = bool(getattr(msg, "_signed", False))
+            d["link_id"] = getattr(msg, "_link_id", None)
+            d["raw"] = bytes(msg.get_msgbuf()).hex()
+            out.write(json.dumps(d) + "\n")
+            out.flush()
+        elif t.startswith("UNKNOWN_"):
+            # the packet, for the test to decode
+            out.write(json.dumps({"mavpackettype": "UNKNOWN", "t_rx": time.time(),
+                                  "raw": bytes(msg.get_msgbuf()).hex()}) + "\n")
+            out.flush()
+
     stopping = []
 
     def on_term(*_):
@@ -243,22 +261,16 @@ def main(argv=None) -> int:
                         a.t0 = time.time() + T0_LEAD_S
                         note(event="t0", t0=a.t0)
                     note(event="first_timesync", t=time.time())
-            elif t == "LANDING_TARGET":
-                d = msg.to_dict()
-                d["q"] = list(d["q"])
-                d["t_rx"] = time.time()
-                d["signed"] = bool(getattr(msg, "_signed", False))
-                d["link_id"] = getattr(msg, "_link_id", None)
-                d["raw"] = bytes(msg.get_msgbuf()).hex()
-                out.write(json.dumps(d) + "\n")
-                out.flush()
-            elif t.startswith("UNKNOWN_"):
-                # A message this dialect does not know (TARGET_RELATIVE): the packet, for the test to decode.
-                out.write(json.dumps({"mavpackettype": "UNKNOWN", "t_rx": time.time(),
-                                      "raw": bytes(msg.get_msgbuf()).hex()}) + "\n")
-                out.flush()
+            else:
+                record(msg)
             msg = conn.recv_match(blocking=False)
     if stopping:
+        # what the loop sent before the peer was stopped is still read and kept (a stalled peer had not yet)
+        drain_end = time.time() + 1.0
+        msg = conn.recv_match(blocking=True, timeout=0.05)
+        while msg is not None and time.time() < drain_end:
+            record(msg)
+            msg = conn.recv_match(blocking=True, timeout=0.05)
         note(event="sent", **sent)
     out.close()
     return 0

@@ -428,6 +428,8 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     # every NaN sample the peer sent (50 Hz for 0.6 s, fewer when it stalls) was refused, and no other
     sent = next(h for h in read_peer(tmp_path / "peer.jsonl")[0] if h.get("event") == "sent")
     lost = sent["attitude"] - link.counts["attitude"]
+    for r in link.refused_attitude:
+        print("refused", r)
     assert sent["bad_attitude"] >= 10 and lost >= 0
     assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
         (sent, link.counts, list(link.refused_attitude))
