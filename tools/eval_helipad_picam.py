@@ -6,7 +6,7 @@ tracker holds the pad), and the pad plane's roll and pitch against the IMU's (eu
 camera-mount rotation and one clock offset.
 
     PYTHONPATH=build/python nice -n 10 .venv/bin/python tools/eval_helipad_picam.py [--data ../shared/data]
-        [--no-refine] [--template-reprojection-frac F] [--out DIR] [--json]
+        [--no-refine] [--lens radial|focal] [--template-reprojection-frac F] [--out DIR] [--json]
 """
 from __future__ import annotations
 
@@ -28,6 +28,10 @@ def main(argv=None) -> int:
     ap.add_argument("--template-reprojection-frac", type=float, default=None,
                     help="the pose stage's reprojection bound for the template's points, a fraction of their extent "
                          "(PoseOptions.template_reprojection_frac; default its own)")
+    ap.add_argument("--lens", choices=("radial", "focal"), default="radial",
+                    help="what the template's refinement fits of the camera, from the frames' rigidity alone: the focal "
+                         "length and a radial lens k1 k2 on every frame found (radial, the default), or the focal "
+                         "length alone with the data set's lens, on the frames with the whole sheet in view (focal)")
     ap.add_argument("--out", default=None, help="keep the pad file (and its image) here")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -45,7 +49,7 @@ def main(argv=None) -> int:
     _core.set_num_threads(1)
     out = args.out or tempfile.mkdtemp(prefix="padpose-picam-")
     os.makedirs(out, exist_ok=True)
-    pad, info = picam.make_pad(args.data, out, refine=not args.no_refine)
+    pad, info = picam.make_pad(args.data, out, refine=not args.no_refine, lens=args.lens)
     cam = _core.load_camera(os.path.join(args.data, "helipad-picam", "camera.yaml"))
     popt = _core.PoseOptions()
     if args.template_reprojection_frac is not None:
@@ -53,7 +57,7 @@ def main(argv=None) -> int:
     res = picam.evaluate(args.data, pad, pose_options=popt, camera=info["camera"])
     f = res.fit
     if args.json:
-        print(json.dumps({"pad": pad, "refine": info.get("correction"), "focal_scale": info["focal_scale"], "frames": res.frames, "found": res.found,
+        print(json.dumps({"pad": pad, "refine": info.get("correction"), "focal_scale": info["focal_scale"], "dist": info.get("dist"), "frames": res.frames, "found": res.found,
                           "in_view": res.in_view, "found_in_view": res.found_in_view,
                           "clock_offset_s": f.clock_offset_s, "mount_deg": f.mount_deg,
                           "tilt_median_deg": float(np.median(f.angle_deg)),
@@ -63,9 +67,13 @@ def main(argv=None) -> int:
                           "ms_median": res.ms_median}))
     else:
         if "rigidity_before" in info:
-            print(f"template: {info['frames']} frames; rigidity RMS {info['rigidity_before']:.4f} -> "
-                  f"{info['rigidity_after']:.4f} (aspect, skew, projective: {np.round(info['correction'], 4).tolist()}); "
-                  f"focal length x{info['focal_scale']:.4f} (fx {info['focal_scale'] * cam.fx:.1f} px)")
+            print(f"template: focal length on {info['focal_frames']} frames with the whole sheet in view: rigidity RMS "
+                  f"{info['rigidity_before']:.4f} -> {info['rigidity_after']:.4f} (aspect, skew, projective: "
+                  f"{np.round(info['focal_correction'], 4).tolist()}), x{info['focal_scale']:.4f} (fx {info['fx']:.1f} px)")
+            if "lens_rigidity" in info:
+                print(f"template: radial lens on {info['frames']} frames found: median frame's rigidity misfit {info['lens_rigidity'][0]:.4f} -> "
+                      f"{info['lens_rigidity'][1]:.4f} (correction {np.round(info['correction'], 4).tolist()}); lens k1 k2 p1 p2 k3 "
+                      f"{np.round(info['dist'], 4).tolist()}")
         print(f"pad file {pad}")
         print(res.summary())
         print("found: " + "".join("x" if k else "." for k in res.found_flags))
