@@ -132,10 +132,11 @@ def main(argv=None) -> int:
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=refuse_unsigned)
     sent = {"attitude": 0, "bad_attitude": 0}
 
+    stopping = []
+
     def on_term(*_):
-        note(event="sent", **sent)
-        out.close()
-        os._exit(0)
+        # only noted here: the loop stops at its next turn, so that a packet is never sent and left uncounted
+        stopping.append(True)
     signal.signal(signal.SIGTERM, on_term)
     bad_parts = a.bad_attitude.split(",") if a.bad_attitude else []
     bad = [float(x) for x in bad_parts[:2]] if bad_parts else None
@@ -171,7 +172,7 @@ def main(argv=None) -> int:
     heard = False
     synced = False
     end = time.time() + a.duration
-    while time.time() < end:
+    while time.time() < end and not stopping:
         if t0_file and os.path.exists(t0_file):
             text = open(t0_file, encoding="utf-8").read().strip()
             if text:
@@ -186,8 +187,13 @@ def main(argv=None) -> int:
             last_mode = mode
             next_hb = now + 1.0
         if now >= next_att:
-            tt = now - a.t0
+            # before time 0 is chosen the vehicle hovers in the state it starts the trajectory from (T0_LEAD_S
+            # before time 0), so the first samples are those the trajectory then continues from
+            held = now - a.t0 < -T0_LEAD_S
+            tt = max(now - a.t0, -T0_LEAD_S)
             roll, pitch, yaw, pos, vel = truth_state(tt)
+            if held:
+                vel = np.zeros(3)
             if last_att is not None and now - last_att > 0.1:
                 note(event="attitude_gap", **{"from": last_att, "to": now})
             last_att = now
@@ -211,7 +217,7 @@ def main(argv=None) -> int:
                     sent["attitude"] += heard
                     sent["bad_attitude"] += heard
                     boot_ms += 1
-            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, *body_rates(tt))
+            conn.mav.attitude_send(boot_ms, roll, pitch, yaw, *((0.0, 0.0, 0.0) if held else body_rates(tt)))
             sent["attitude"] += heard
             fr = truth_frame(tt)
             v_ned = R_NED_PAD @ vel
@@ -252,6 +258,8 @@ def main(argv=None) -> int:
                                       "raw": bytes(msg.get_msgbuf()).hex()}) + "\n")
                 out.flush()
             msg = conn.recv_match(blocking=False)
+    if stopping:
+        note(event="sent", **sent)
     out.close()
     return 0
 
