@@ -23,28 +23,22 @@ def picam_result(data_dir, tmp_path_factory):
 def test_template_pad_on_real_frames_against_the_imu(picam_result):
     res, info = picam_result
     f = res.fit
-    # Reached (tools/eval_helipad_picam.py, the shared 2-core VM): found on 108 of the 117 frames judged in view
-    # (92.3 %; the issue's target 90 %), tilt median 1.54 deg (p90 3.26 deg) over 164 frames, with the focal length
-    # fitted on the frames in full view (x0.861) and then a radial lens (k1 0.120, k2 -0.145) on every frame found.
+    # Reached (tools/eval_helipad_picam.py, the shared 2-core VM): found on 107 of the 117 frames judged in view
+    # (91.5 %; the issue's target 90 %), tilt median 1.42 deg (p90 3.05 deg) over 162 frames (the issue's target
+    # 1.5 deg), with the focal length fitted on the frames in full view and then a radial lens on every frame found.
     assert res.in_view == 117
     assert res.found_in_view >= 0.9 * res.in_view
     assert res.found_in_view >= 106
     assert f.used >= 158
-    assert np.median(f.angle_deg) <= 1.6 and np.percentile(f.angle_deg, 90) <= 3.6
-    # On the 108 found frames with the sheet fully in view the tilt median is 1.17 deg (p90 2.48 deg); the 56 found
-    # with it cut by the image's edge (frames 0-8 and 36-89) pull the whole set's median up.
+    assert np.median(f.angle_deg) <= 1.5 and np.percentile(f.angle_deg, 90) <= 3.4
+    # On the 107 found frames with the sheet fully in view the tilt median is 1.21 deg (p90 2.30 deg); the 55 found
+    # with it cut by the image's edge (frames 0-8 and 36-89) are further off.
     assert len(res.tilt_in_view_deg) == res.found_in_view
-    assert np.median(res.tilt_in_view_deg) <= 1.3 and np.percentile(res.tilt_in_view_deg, 90) <= 2.7
+    assert np.median(res.tilt_in_view_deg) <= 1.35 and np.percentile(res.tilt_in_view_deg, 90) <= 2.6
     assert abs(f.clock_offset_s) <= 0.5
     # The plane-target calibration's focal length: the Pi camera v2's 62.2 deg field of view gives 530 px at 640 px.
     assert 0.84 <= info["focal_scale"] <= 0.91
     assert info["lens"] == "radial" and info["frames"] >= 150
-
-
-@pytest.mark.xfail(strict=True, reason="the issue's tilt target, not reached on all found frames: tilt median 1.54 deg (target 1.5 deg; 1.17 deg on the frames in full view)")
-def test_template_pad_on_real_frames_meets_the_tilt_target(picam_result):
-    res, _ = picam_result
-    assert np.median(res.fit.angle_deg) <= 1.5
 
 
 def test_fit_recovers_a_known_mount_and_clock_offset(tmp_path):

@@ -178,7 +178,7 @@ struct Fit {
     double ncc = -1, rms = 0;
     int n = 0;
     int stride = 1;              // the template samples' grid step (level px)
-    Eigen::Matrix<double, 10, 10> cov = Eigen::Matrix<double, 10, 10>::Zero();  // corners (level px), gain, offset
+    Eigen::Matrix<double, 12, 12> cov = Eigen::Matrix<double, 12, 12>::Zero();  // corners (level px), gain, offset, gain's slopes
 };
 
 /// Levenberg-Marquardt on sum rho(gain * T + offset - I(H(x))) over the samples, the homography parametrised by
@@ -224,22 +224,28 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
         if (!(gain > 0.02)) gain = 0.02;  // the pad is printed positive: a negative gain is another picture
         offset = (si - gain * st) / n;
     }
+    // The gain varies linearly over the pad (sx, sy per unit of Xn, Yn): the lens's vignetting and the light's
+    // fall-off across a sheet, strongest at the image's edge.
+    double sx = 0, sy = 0;
+    const auto pred = [&](size_t i, double g, double o, double gx_, double gy_) {
+        return (g + gx_ * S.xy[i].x + gy_ * S.xy[i].y) * S.T[i] + o;
+    };
     std::vector<double> absr;
     absr.reserve(N);
     const auto huber_k = [&](double g, double o) {
         absr.clear();
         for (size_t i = 0; i < N; ++i)
-            if (cur.in[i]) absr.push_back(std::abs(g * S.T[i] + o - cur.I[i]));
+            if (cur.in[i]) absr.push_back(std::abs(pred(i, g, o, sx, sy) - cur.I[i]));
         if (absr.empty()) return 1e-3;
         std::nth_element(absr.begin(), absr.begin() + absr.size() / 2, absr.end());
         return std::max(2.0 * 1.4826 * absr[absr.size() / 2], 1e-4);
     };
-    const auto cost = [&](const Warped& w, double g, double o, double k, int& cnt) {
+    const auto cost = [&](const Warped& w, double g, double o, double gx_, double gy_, double k, int& cnt) {
         double c = 0;
         cnt = 0;
         for (size_t i = 0; i < N; ++i) {
             if (!w.in[i]) continue;
-            const double r = std::abs(g * S.T[i] + o - w.I[i]);
+            const double r = std::abs(pred(i, g, o, gx_, gy_) - w.I[i]);
             c += r <= k ? 0.5 * r * r : k * (r - 0.5 * k);
             ++cnt;
         }
@@ -247,14 +253,14 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
     };
     double lambda = 1e-3;
     double k = huber_k(gain, offset);
-    Eigen::Matrix<double, 10, 10> A;
+    Eigen::Matrix<double, 12, 12> A;
     for (int it = 0; it < iterations; ++it) {
         Mat8 Dh;
         if (!homography_jacobian(q, Dh)) return f;
         // Step 1: the normal equations in the homography's own 8 parameters (and gain, offset): per sample
         // J_h = -grad I . d(u, v)/dh; the corners' are J_h Dh, so A = P' A_h P with P = diag(Dh, 1, 1), exactly.
         // Summed in float over blocks of samples (columns of 12, which vectorise), each block added in double.
-        double Ah[10][10] = {}, gh[10] = {};
+        double Ah[12][12] = {}, gh[12] = {};
         double c0 = 0;
         int cnt = 0;
         Eigen::Matrix<float, 12, 12> Ab;
@@ -264,9 +270,9 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
         J.setZero();
         int in_block = 0;
         const auto flush = [&]() {
-            for (int p = 0; p < 10; ++p) {
+            for (int p = 0; p < 12; ++p) {
                 gh[p] += gb(p);
-                for (int m = p; m < 10; ++m) Ah[p][m] += Ab(m, p);
+                for (int m = p; m < 12; ++m) Ah[p][m] += Ab(m, p);
             }
             Ab.setZero();
             gb.setZero();
@@ -278,33 +284,39 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
             const float iD = cur.iD[i], u = cur.u[i], v = cur.v[i];
             const float gx = cur.Ix[i] * iD, gy = cur.Iy[i] * iD, gw = -(gx * u + gy * v);
             J(0) = -gx * X, J(1) = -gx * Y, J(2) = -gx, J(3) = -gy * X, J(4) = -gy * Y, J(5) = -gy;
-            J(6) = -gw * X, J(7) = -gw * Y, J(8) = S.T[i], J(9) = 1.f;
-            const double r = gain * S.T[i] + offset - cur.I[i];
+            J(6) = -gw * X, J(7) = -gw * Y, J(8) = S.T[i], J(9) = 1.f, J(10) = S.T[i] * X, J(11) = S.T[i] * Y;
+            const double r = pred(i, gain, offset, sx, sy) - cur.I[i];
             const double ar = std::abs(r);
             const float w = static_cast<float>(ar <= k ? 1.0 : k / ar);
             c0 += ar <= k ? 0.5 * r * r : k * (ar - 0.5 * k);
             ++cnt;
             gb.noalias() += (w * static_cast<float>(r)) * J;
-            for (int p = 0; p < 10; ++p) Ab.col(p).noalias() += (w * J(p)) * J;
+            for (int p = 0; p < 12; ++p) Ab.col(p).noalias() += (w * J(p)) * J;
             if (++in_block == 256) flush();
         }
         flush();
         c0 /= std::max(cnt, 1);
-        Eigen::Matrix<double, 10, 10> Ahm;
-        Eigen::Matrix<double, 10, 1> ghv;
-        for (int p = 0; p < 10; ++p) {
+        Eigen::Matrix<double, 12, 12> Ahm;
+        Eigen::Matrix<double, 12, 1> ghv;
+        for (int p = 0; p < 12; ++p) {
             ghv(p) = gh[p];
-            for (int m = p; m < 10; ++m) Ahm(p, m) = Ahm(m, p) = Ah[p][m];
+            for (int m = p; m < 12; ++m) Ahm(p, m) = Ahm(m, p) = Ah[p][m];
         }
-        Eigen::Matrix<double, 10, 10> P = Eigen::Matrix<double, 10, 10>::Identity();
+        Eigen::Matrix<double, 12, 12> P = Eigen::Matrix<double, 12, 12>::Identity();
         P.block<8, 8>(0, 0) = Dh;
         A.noalias() = P.transpose() * Ahm * P;
-        const Eigen::Matrix<double, 10, 1> g = P.transpose() * ghv;
+        Eigen::Matrix<double, 12, 1> g = P.transpose() * ghv;
+        if (init_photometric) {
+            // A start from afar (the box, the features) fits one gain: the slopes only refine an aligned pad.
+            A.row(10).setZero(), A.row(11).setZero(), A.col(10).setZero(), A.col(11).setZero();
+            A(10, 10) = A(11, 11) = 1.0;
+            g(10) = g(11) = 0.0;
+        }
         bool stepped = false;
         for (int tries = 0; tries < 6 && !stepped; ++tries) {
-            Eigen::Matrix<double, 10, 10> Ad = A;
-            for (int d = 0; d < 10; ++d) Ad(d, d) += lambda * std::max(A(d, d), 1e-12);
-            const Eigen::Matrix<double, 10, 1> delta = Ad.ldlt().solve(-g);
+            Eigen::Matrix<double, 12, 12> Ad = A;
+            for (int d = 0; d < 12; ++d) Ad(d, d) += lambda * std::max(A(d, d), 1e-12);
+            const Eigen::Matrix<double, 12, 1> delta = Ad.ldlt().solve(-g);
             if (!delta.allFinite()) return f;
             Quad q2 = q;
             double shift = 0;
@@ -313,12 +325,12 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
                 q2[c].y += delta(2 * c + 1);
                 shift = std::max(shift, std::hypot(delta(2 * c), delta(2 * c + 1)));
             }
-            const double g2 = gain + delta(8), o2 = offset + delta(9);
+            const double g2 = gain + delta(8), o2 = offset + delta(9), sx2 = sx + delta(10), sy2 = sy + delta(11);
             const int n2 = sample(q2, trial);
             int cnt2 = 0;
-            const double c1 = n2 >= static_cast<int>(0.5 * N) ? cost(trial, g2, o2, k, cnt2) / std::max(cnt2, 1) : 1e300;
+            const double c1 = n2 >= static_cast<int>(0.5 * N) ? cost(trial, g2, o2, sx2, sy2, k, cnt2) / std::max(cnt2, 1) : 1e300;
             if (c1 <= c0) {
-                q = q2, gain = g2, offset = o2, n = n2;
+                q = q2, gain = g2, offset = o2, sx = sx2, sy = sy2, n = n2;
                 std::swap(cur, trial);
                 lambda = std::max(lambda / 3, 1e-7);
                 stepped = true;
@@ -335,7 +347,7 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
     for (size_t i = 0; i < N; ++i) {
         if (!in[i]) continue;
         st += S.T[i], si += Iv[i], stt += double(S.T[i]) * S.T[i], sii += double(Iv[i]) * Iv[i], sti += double(S.T[i]) * Iv[i];
-        const double r = gain * S.T[i] + offset - Iv[i];
+        const double r = pred(i, gain, offset, sx, sy) - Iv[i];
         ss += r * r;
     }
     const double vt = stt - st * st / n, vi = sii - si * si / n;
@@ -346,8 +358,8 @@ Fit align(const Level& L, const Samples& S, Quad q, double gain, double offset, 
     f.offset = offset;
     f.n = n;
     f.stride = S.stride;
-    const double s2 = ss / std::max(1, n - 10);
-    Eigen::Matrix<double, 10, 10> Ainv = A.ldlt().solve(Eigen::Matrix<double, 10, 10>::Identity());
+    const double s2 = ss / std::max(1, n - 12);
+    Eigen::Matrix<double, 12, 12> Ainv = A.ldlt().solve(Eigen::Matrix<double, 12, 12>::Identity());
     f.cov = s2 * Ainv;
     f.ok = f.cov.allFinite();
     return f;

@@ -2,7 +2,8 @@
 // Any flat pad from its picture: the pad's image (straight on, its printed size known) is found inside the
 // detector's box and aligned to the frame by a homography, refined to sub-pixel by direct image alignment
 // (Gauss-Newton / Levenberg-Marquardt on the intensities, Lucas & Kanade 1981, Baker & Matthews 2004, with a
-// gain and an offset for the lighting), coarse to fine, in undistorted coordinates and linear light. Its
+// gain and an offset for the lighting, and once aligned a gain that varies linearly over the pad for the lens's
+// vignetting and the light's fall-off across it), coarse to fine, in undistorted coordinates and linear light. Its
 // starting point: the tracked frame's outline, else OpenCV ORB features matched to the template (Rublee et
 // al. 2011) with a RANSAC homography, else the box itself at several headings. The corners, the centre and
 // the edge midpoints through the homography, with 1-sigmas from the alignment's covariance, go to the same
@@ -45,7 +46,8 @@ struct TemplateMatch {
                                                ///< (PadPoint ids) that lie in the image, 1-sigmas
     cv::Matx33d H_norm_pad = cv::Matx33d::eye(); ///< pad-frame (X, Y, 1), metres, to normalised undistorted image coordinates
     double ncc = 0.0;                          ///< normalised correlation of the aligned template with the frame (-1..1)
-    double gain = 0.0, offset = 0.0;           ///< frame = gain * template + offset, linear light (0-1)
+    double gain = 0.0, offset = 0.0;           ///< frame = gain * template + offset, linear light (0-1), at the pad's
+                                               ///< centre (the gain's slopes over the pad are fitted, not reported)
     double residual_rms = 0.0;                 ///< RMS intensity residual at the finest level (linear light, 0-1)
     int samples = 0;                           ///< template samples in the finest level's fit
     std::string start;                         ///< where the alignment started: prior, features or box
