@@ -213,7 +213,7 @@ def _rigidities(H):
 
 def refine_camera(cam, homographies, corners_px, size_m=SHEET_M, grid=(15, 11), iterations=8, fit_focal=True):
     """As ``refine_corners`` (the template frame's corners corrected so that every frame's homography is a rigid
-    plane's, Huber-weighted Gauss-Newton), with the lens fitted too: the focal length, and a radial lens (k1, k2 of
+    plane's, Huber-weighted; here Levenberg-Marquardt), with the lens fitted too: the focal length, and a radial lens (k1, k2 of
     OpenCV's model, the other terms 0) in place of the camera's own, as a plane-target calibration does, from the
     rigidity of the frames alone (no IMU). Each frame's homography (H_norm_pad of the template made from
     ``corners_px``, through ``cam``) gives its correspondences: a grid of the sheet's points, in the frame's pixels
@@ -320,11 +320,11 @@ def _homographies_of_frames(folder, cam, pad):
 def make_pad(data_dir, out_dir, refine=True, lens="radial", passes=1) -> tuple[str, dict]:
     """The template pad file, made from TEMPLATE_FRAME by ``padpose pad-from-photo`` with the sheet's corners
     read off it by eye, then (``refine``) with those corners moved, and the camera refitted, so that the
-    homographies of the frames the first template aligns on are rigid planes' (no IMU data is used): ``lens``
-    "radial" fits the focal length and a radial lens (k1, k2) on every frame found (``refine_camera``), "focal" the
-    focal length alone, the camera's own lens kept, on the frames with the whole sheet in view (``refine_corners``).
-    With "radial", ``passes`` rounds: each aligns the frames with the last round's template and camera and fits
-    again (the fit is to first order in the lens's change, so a second round takes in what the first left).
+    homographies of the frames the first template aligns on are rigid planes' (no IMU data is used): first the
+    focal length, the camera's own lens kept, on the frames with the whole sheet in view (``refine_corners``); then
+    with ``lens`` "radial" (``lens`` "focal": not) a radial lens (k1, k2) in place of the camera's own, the focal
+    length held, on every frame found (``refine_camera``), in ``passes`` rounds, each aligning the frames with the
+    last round's template and camera (the fit is to first order in the lens's change).
     The camera so fitted is written beside the pad file (``info["camera"]``; the data set's own without
     ``refine``). Returns the pad file's path and what the refinement did."""
     if lens not in ("radial", "focal"):
