@@ -210,6 +210,43 @@ def test_reported_height_sigma_is_honest(full_results):
     assert np.mean(np.asarray(z) > 4.0) <= 0.1
 
 
+def _pose_z(by_box):
+    from padpose.eval.suites import pose_calibration
+
+    s = pose_calibration([r for b in BOXES for r in by_box[b]])
+    print("pose z RMS", {k: round(v, 2) for k, v in s["pose_z_rms"].items()},
+          "p90", {k: round(v, 2) for k, v in s["pose_z_p90"].items()})
+    return s
+
+
+@pytest.mark.parametrize("suite", ["full", "quarter"])
+def test_pose_covariance_is_calibrated(suite, full_by_box, quarter_by_box):
+    """PoseEstimate.t_cov against the pad centre's error in the camera frame (what LANDING_TARGET and
+    TARGET_RELATIVE carry), per axis, over both boxes: z = error / sigma (suites.pose_z) has an RMS within 0.5-1.5
+    and a p90 within 0.8-2.0 (a Gaussian's: 1.64). With the attitude given (the quarter pad) the rotation's axes
+    too (R_cov; p90 up to 2.5). The covariance is the fit-spread-weighted estimate's under the corner stage's point_sigma_px (a
+    sandwich, plus the planar pose's other minima); nothing in it was chosen on these seeds. Measured here (x, y, z):
+    full RMS 0.63 / 0.64 / 0.64, p90 1.02 / 1.07 / 1.07; quarter RMS 0.86 / 0.90 / 0.93, p90 1.19 / 1.31 / 1.37,
+    rotation RMS 1.02 / 1.16 / 1.25. The weights' own inverse Hessian gave (per box) full 1.22-1.49, p90 1.96-2.57,
+    quarter 1.34-2.43. On other seeds the RMS moves with the point sigmas' own calibration (README, Accuracy):
+    held-out 611 / 612 give full 0.62-1.33, quarter 1.67-1.95 (its points' z RMS 1.27)."""
+    s = _pose_z(full_by_box if suite == "full" else quarter_by_box)
+    axes = ("x", "y", "z") + (("rx", "ry", "rz") if suite == "quarter" else ())
+    for a in axes:
+        assert 0.5 <= s["pose_z_rms"][a] <= 1.5, a
+        assert 0.8 <= s["pose_z_p90"][a] <= (2.5 if a.startswith("r") else 2.0), a
+
+
+def test_full_pad_rotation_covariance_as_reached(full_by_box):
+    """R_cov without the attitude: a far pad's tilt is not linear in its points (its sigma a few degrees, two
+    tilts fit nearly alike), which the covariance counts only through the other minima the candidates reach.
+    Measured here RMS 1.36 / 1.15 / 1.03 (rx, ry, rz); dev seed 7 up to 1.78, held-out 611 up to 2.07 (ry); the
+    weights' inverse Hessian gave 1.7-7.4 here."""
+    s = _pose_z(full_by_box)
+    for a in ("rx", "ry", "rz"):
+        assert 0.5 <= s["pose_z_rms"][a] <= 2.5, a
+
+
 def test_point_sigmas_are_calibrated(full_by_box, quarter_by_box):
     """PadObservation.point_sigma_px against the points' errors: z = |error| / (sqrt 2 sigma) (per image axis) over
     every point of every posed frame of both suites and both boxes. The error model's constants

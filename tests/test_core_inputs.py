@@ -63,6 +63,18 @@ def test_pose_needs_four_finite_points(camera, pad):
         pp.estimate_pose(np.zeros((9, 3)), model, camera)
 
 
+def test_pose_noise_sigmas_are_checked(camera, pad):
+    """noise_sigma_px (the points' absolute 1-sigmas, for the covariance): one positive finite value a point."""
+    model = np.asarray(pad.points())
+    px = model[:, :2] * 50 + 300
+    for bad, msg in (([0.3] * 8, "one value per point"), ([0.3] * 8 + [-1.0], "positive"),
+                     ([0.3] * 8 + [float("nan")], "positive"), ([0.3] * 8 + [1e4], "at most 1000")):
+        with pytest.raises(ValueError, match=msg):
+            pp.estimate_pose(px, model, camera, noise_sigma_px=bad)
+    pe = pp.estimate_pose(px, model, camera, point_sigma_px=[0.1] * 9, noise_sigma_px=[0.3] * 9)
+    assert np.all(np.isfinite(pe.t_cov)) and np.all(np.isfinite(pe.R_cov))
+
+
 def test_pad_file_errors(tmp_path):
     f = tmp_path / "pad.yaml"
     assert_pad_files_refused(f, {

@@ -155,12 +155,13 @@ def test_target_relative_in_the_flight_loop_matches_truth(tmp_path, descent, dev
           f"within 2 sigma per axis {np.mean(z <= 2, axis=0)}")
     assert max(errs) < 0.005 and float(np.median(errs)) < 0.001  # measured 0.0013 and 0.0003
     # pos_std is not under-reported: at least 90 % of the errors within 2 sigma on every axis; nor inflated
-    # past use: the median sigma at most 3.5x the errors' RMS. (On these renders the corners are about 0.05 px
-    # off, a third of PoseOptions.pixel_sigma_floor, 0.15 px, the least corner noise the pose assumes of a
-    # real camera: measured 2.6, 2.9, 3.1 on x, y, z.)
+    # past use: the median sigma at most 4.5x the errors' RMS. (pos_std is the pose's covariance under the corner
+    # stage's point_sigma_px, which is calibrated on the physically ordered renders of padpose.eval.suites; these
+    # renders have no sensor chain, their points are about 0.05 px off, and point_sigma_px says 0.11 px (median):
+    # point error / sigma RMS 0.28 on 19 of these frames. Measured 2.9, 3.5, 3.2 on x, y, z.)
     assert np.all(np.mean(z <= 2, axis=0) >= 0.9)
     sig = np.array([s for s, _ in sig_err])
     err = np.array([e for _, e in sig_err])
     ratio = np.median(sig, axis=0) / np.sqrt(np.mean(err ** 2, axis=0))
     print("median pos_std / error RMS per axis", ratio)
-    assert np.all(ratio <= 3.5)
+    assert np.all(ratio <= 4.5)

@@ -46,6 +46,7 @@ void bind_pose(py::module_& m) {
         .def_property_readonly("rpy_deg", [](const PoseEstimate& p) { return to_array(p.rpy_deg); })
         .def_property_readonly("position_cov", [](const PoseEstimate& p) { return to_array(p.position_cov); })
         .def_property_readonly("t_cov", [](const PoseEstimate& p) { return to_array(p.t_cov); })
+        .def_property_readonly("R_cov", [](const PoseEstimate& p) { return to_array(p.R_cov); })
         .def_readonly("reprojection_rms_px", &PoseEstimate::reprojection_rms_px)
         .def_readonly("pixel_sigma_px", &PoseEstimate::pixel_sigma_px)
         .def_readonly("attitude_used", &PoseEstimate::attitude_used)
@@ -62,18 +63,22 @@ void bind_pose(py::module_& m) {
     }, py::arg("observation"), py::arg("camera"), py::arg("pad"), py::arg("attitude") = py::none(),
        py::arg("options") = PoseOptions{},
        "Camera pose from the corner stage's PadObservation: its points of the pad's model points (by point_ids), "
-       "weighed by its point_sigma_px; a sharp observation gets that method's pose (estimate_pose_sharp).");
+       "weighed by its point_fit_sigma_px (else point_sigma_px), its covariance under the noise point_sigma_px when "
+       "sigma_calibrated; a sharp observation gets that method's pose (estimate_pose_sharp).");
     m.def("estimate_pose", [](const py::handle& px, const py::handle& model, const Camera& cam,
-                              std::optional<Attitude> att, const PoseOptions& opt, std::optional<std::vector<double>> sig) {
+                              std::optional<Attitude> att, const PoseOptions& opt, std::optional<std::vector<double>> sig,
+                              std::optional<std::vector<double>> noise) {
         const auto p = padpose::py_detail::points2_in(px, "image_points");
         const auto X = padpose::py_detail::points3_in(model, "model_points");
         const std::vector<double> s = sig ? *sig : std::vector<double>{};
+        const std::vector<double> n = noise ? *noise : std::vector<double>{};
         py::gil_scoped_release nogil;
-        return estimate_pose(p, X, cam, att, opt, s);
+        return estimate_pose(p, X, cam, att, opt, s, n);
     }, py::arg("image_points"), py::arg("model_points"), py::arg("camera"), py::arg("attitude") = py::none(),
-       py::arg("options") = PoseOptions{}, py::arg("point_sigma_px") = py::none(),
+       py::arg("options") = PoseOptions{}, py::arg("point_sigma_px") = py::none(), py::arg("noise_sigma_px") = py::none(),
        "Camera pose from N >= 4 pixel points of pad model points (z = 0); point_sigma_px (one per point, e.g. "
-       "PadObservation.point_sigma_px) weighs them by their relative noise.");
+       "PadObservation.point_fit_sigma_px) weighs them by their relative noise; noise_sigma_px (one absolute 1-sigma "
+       "per point and image axis, px) makes the covariance that estimate's under that noise (the sandwich).");
     m.def("solve_pose_linear", [](const py::handle& xn, const py::handle& model) {
         const auto p = padpose::py_detail::points2_in(xn, "normalised_points");
         const auto X = padpose::py_detail::points3_in(model, "model_points");

@@ -881,9 +881,11 @@ EdgeTrack track_edges(const cv::Mat& img, const Camera& cam, const PadModel& pad
         JC.rightCols<3>() = -pose.R.transpose();
         out.pose.position_cov = to_cv(JC * S * JC.transpose());
         out.pose.t_cov = to_cv(S.block<3, 3>(3, 3));
+        out.pose.R_cov = to_cv(Mat3(S.block<3, 3>(0, 0)));
     } else {
         out.pose.position_cov = cv::Matx33d(inf, 0, 0, 0, inf, 0, 0, 0, inf);
         out.pose.t_cov = out.pose.position_cov;
+        out.pose.R_cov = out.pose.position_cov;
     }
 
     // Step 5: what the measurements do not support is refused.

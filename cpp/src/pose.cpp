@@ -223,12 +223,17 @@ double reprojection_bound_px(const std::vector<cv::Point2d>& px, const PoseOptio
 
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model, const Camera& cam,
                            const std::optional<Attitude>& attitude, const PoseOptions& opt,
-                           const std::vector<double>& point_sigma_px) {
+                           const std::vector<double>& point_sigma_px, const std::vector<double>& noise_sigma_px) {
     check_inputs(px, model);
     if (!point_sigma_px.empty() && point_sigma_px.size() != px.size())
         throw std::invalid_argument("pose: point_sigma_px needs one value per point");
     for (double v : point_sigma_px)
         if (!(std::isfinite(v) && v > 0)) throw std::invalid_argument("pose: point_sigma_px must be positive and finite");
+    if (!noise_sigma_px.empty() && noise_sigma_px.size() != px.size())
+        throw std::invalid_argument("pose: noise_sigma_px needs one value per point");
+    for (double v : noise_sigma_px)
+        if (!(std::isfinite(v) && v > 0 && v <= 1e3))
+            throw std::invalid_argument("pose: noise_sigma_px must be positive, finite and at most 1000 px");
     // Relative weights: each point's sigma, held within 3x of the median (a line fit's spread is itself
     // noisy), scaled to a mean square of 1 so that sigma_px keeps its meaning.
     std::vector<double> rel;
@@ -305,12 +310,15 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     const int dof_res = 2 * pe.n_points - 6;
 
     // Step 2: refine every candidate on reprojection error alone; keep the best.
+    std::vector<std::pair<Mat3, Vec3>> minima;  // every candidate as the last best_of left it (refined)
     auto best_of = [&](const Problem& p) {
         double best = std::numeric_limits<double>::infinity();
         std::pair<Mat3, Vec3> bestc = cands.front();
+        minima.clear();
         for (auto c : cands) {
             if (c.second.z() <= 0) continue;
             const double cost = refine ? p.refine(c.first, c.second, opt.max_iterations) : p.residuals(c.first, c.second).squaredNorm();
+            if (std::isfinite(cost)) minima.push_back(c);
             if (cost < best) {
                 best = cost;
                 bestc = c;
@@ -373,11 +381,65 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         const Vec3 g_pred = R * Vec3(0, 0, -1);
         pe.gravity_error_deg = std::acos(std::clamp(g_pred.dot(prob.g_meas_cam), -1.0, 1.0)) / kDeg;
     }
+    // The estimate minimises |r|^2 with r the whitened residuals (pixels over sigma_px x each point's relative
+    // weight; the attitude prior's rows over attitude_sigma_deg), so to first order its error is
+    // -(J^T J)^-1 J^T r and its covariance (J^T J)^-1 J^T Cov(r) J (J^T J)^-1. Without noise_sigma_px the
+    // weights are taken as the noise (Cov(r) = I): the Gauss-Newton inverse Hessian. With it, the points' rows
+    // carry their own variance, (noise_i / (sigma_px rel_i))^2 per image axis, and the prior's rows 1 (the
+    // autopilot's tilt has attitude_sigma_deg per axis; the prior's residual lies across gravity, as its rows
+    // do): the sandwich of the weights used and the noise reported.
     const Eigen::MatrixXd J = prob.jacobian(R, t);
     const Mat6 A = J.transpose() * J;
     Eigen::FullPivLU<Mat6> lu(A);
     if (lu.isInvertible()) {
-        const Mat6 S = lu.inverse();
+        Mat6 S = lu.inverse();
+        if (!noise_sigma_px.empty()) {
+            Eigen::VectorXd v = Eigen::VectorXd::Ones(J.rows());
+            for (size_t i = 0; i < px.size(); ++i) {
+                const double si = rel.empty() ? prob.sigma_px : prob.sigma_px * rel[i];
+                const double q = noise_sigma_px[i] / si;
+                v(2 * static_cast<long>(i)) = v(2 * static_cast<long>(i) + 1) = q * q;
+            }
+            const Mat6 B = J.transpose() * v.asDiagonal() * J;
+            S = S * B * S;
+            S = 0.5 * (S + S.transpose());
+        }
+        // A plane seen from afar fits two tilts nearly alike (the two IPPE solutions, or two minima of the
+        // prior's posterior): the other local minima the candidates reached are poses the data also allow, with
+        // probabilities pi_k proportional to exp(-chi2_k / 2) (chi2 under the noise: noise_sigma_px, else the
+        // weights' sigmas; the prior's rows as they are), the chosen one included. The expected squared error
+        // about the chosen pose is then S + sum_k pi_k d_k d_k^T, d_k the other minimum's offset from it (each
+        // minimum's own covariance taken as the chosen one's).
+        {
+            Problem pn = prob;
+            std::vector<double> nrel;
+            if (!noise_sigma_px.empty()) {
+                for (double v : noise_sigma_px) nrel.push_back(v / prob.sigma_px);
+                pn.rel = &nrel;
+            }
+            const double chi0 = pn.residuals(R, t).squaredNorm();
+            std::vector<Vec6> offs;
+            std::vector<double> chis;
+            for (const auto& m : minima) {
+                Vec6 d;
+                const Eigen::AngleAxisd aa(m.first * R.transpose());
+                d.head<3>() = aa.angle() * aa.axis();
+                d.tail<3>() = m.second - t;
+                if (d.head<3>().norm() < 1e-4 && d.tail<3>().norm() < 1e-4 * t.norm()) continue;  // the chosen minimum
+                bool dup = false;
+                for (const auto& o : offs) dup = dup || ((o - d).head<3>().norm() < 1e-4 && (o - d).tail<3>().norm() < 1e-4 * t.norm());
+                if (dup) continue;
+                offs.push_back(d);
+                chis.push_back(pn.residuals(m.first, m.second).squaredNorm());
+            }
+            double wsum = 1.0;
+            std::vector<double> wk;
+            for (double c : chis) {
+                wk.push_back(std::exp(-0.5 * std::clamp(c - chi0, -700.0, 700.0)));
+                wsum += wk.back();
+            }
+            for (size_t k = 0; k < offs.size(); ++k) S += (wk[k] / wsum) * offs[k] * offs[k].transpose();
+        }
         Eigen::Matrix<double, 3, 6> JC;
         const double h = 1e-6;
         for (int k = 0; k < 6; ++k) {
@@ -391,10 +453,12 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         const Mat3 PT = S.block<3, 3>(3, 3);
         pe.position_cov = to_cv(PC);
         pe.t_cov = to_cv(PT);
+        pe.R_cov = to_cv(Mat3(S.block<3, 3>(0, 0)));
     } else {
         const double inf = std::numeric_limits<double>::infinity();
         pe.position_cov = cv::Matx33d(inf, 0, 0, 0, inf, 0, 0, 0, inf);
         pe.t_cov = pe.position_cov;
+        pe.R_cov = pe.position_cov;
     }
     // A pose that does not explain its own points is not a measurement (wrong correspondences, an
     // outline that is not the pad). The bound grows with the points' extent, for lens-model error.
@@ -425,10 +489,13 @@ PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const P
     }
     // The Lines method's points are weighed by their line fits' spread (point_fit_sigma_px): on the dev renders
     // it gave a better height than its calibrated point_sigma_px, whose bias floors, shared by points on the
-    // same lines, make the weights nearly equal.
-    const std::vector<double>& w =
-        obs.point_fit_sigma_px.size() == obs.points.size() ? obs.point_fit_sigma_px : obs.point_sigma_px;
-    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, w);
+    // same lines, make the weights nearly equal. The covariance is that weighting's under the calibrated
+    // sigmas (sigma_calibrated: point_sigma_px as noise_sigma_px).
+    const bool fit_w = obs.point_fit_sigma_px.size() == obs.points.size();
+    const std::vector<double>& w = fit_w ? obs.point_fit_sigma_px : obs.point_sigma_px;
+    const bool noise = obs.sigma_calibrated && obs.point_sigma_px.size() == obs.points.size();
+    return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, w,
+                         noise ? obs.point_sigma_px : std::vector<double>{});
 }
 
 }  // namespace padpose

@@ -1,3 +1,10 @@
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <optional>
+
+#include <opencv2/calib3d.hpp>
+
 #include "padpose/pose.hpp"
 #include "selftest.hpp"
 #include "test_util.hpp"
@@ -98,6 +105,81 @@ TEST_CASE("pose/covariance_matches_scatter") {
     }
     // Reported depth variance within a factor 2 of the observed scatter.
     REQUIRE(pred > 0.5 * sz2 && pred < 2.0 * sz2);
+}
+
+namespace {
+// Monte Carlo of a pose whose points have their own noise (noise_i, px per image axis) but are weighed by
+// other, smaller and differently shaped sigmas (weight_i), as the corner stage's fit-spread weights are:
+// each axis's RMS of error / reported sigma (t_cam_pad x, y, z; the rotation's camera-frame x, y, z).
+std::array<double, 6> covariance_z_rms(bool give_noise, bool attitude, double height, int n) {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    const std::vector<double> noise{0.1, 0.16, 0.32, 0.12, 0.2, 0.12, 0.24, 0.14, 0.36};
+    const std::vector<double> weight{0.02, 0.09, 0.05, 0.03, 0.04, 0.08, 0.02, 0.06, 0.1};
+    std::normal_distribution<double> N(0, 1);
+    std::array<double, 6> z2{};
+    for (int k = 0; k < n; ++k) {
+        cv::Matx33d R;
+        cv::Vec3d t;
+        const double roll = 0.1 * N(selftest::rng()), pitch = 0.1 * N(selftest::rng());
+        testutil::pose_above(height, 0.8, -0.5, 0.6, pitch, roll, R, t);
+        std::vector<cv::Point2d> px;
+        const auto X = pad.points();
+        for (size_t i = 0; i < X.size(); ++i) {
+            cv::Point2d u = cam.project(R * cv::Vec3d(X[i].x, X[i].y, X[i].z) + t);
+            px.push_back({u.x + noise[i] * N(selftest::rng()), u.y + noise[i] * N(selftest::rng())});
+        }
+        PoseOptions o;
+        o.attitude_sigma_deg = 0.5;
+        std::optional<Attitude> att;
+        if (attitude) att = Attitude{roll + 0.5 * M_PI / 180 * N(selftest::rng()), pitch + 0.5 * M_PI / 180 * N(selftest::rng()), 0};
+        const PoseEstimate pe = estimate_pose(px, X, cam, att, o, weight, give_noise ? noise : std::vector<double>{});
+        REQUIRE(pe.ok);
+        cv::Vec3d w;
+        cv::Rodrigues(cv::Mat(R * pe.R_cam_pad.t()), w);  // R_true = exp([w]x) R_est
+        for (int a = 0; a < 3; ++a) {
+            z2[a] += std::pow(pe.t_cam_pad[a] - t[a], 2) / pe.t_cov(a, a) / n;
+            z2[3 + a] += w[a] * w[a] / pe.R_cov(a, a) / n;
+        }
+    }
+    for (double& v : z2) v = std::sqrt(v);
+    return z2;
+}
+}  // namespace
+
+TEST_CASE("pose/sandwich_covariance_is_calibrated_under_other_weights") {
+    // With the points' noise given, the covariance is the weighted estimate's own: error / sigma has an RMS of
+    // 1 on every axis (600 draws: the RMS's own spread is about 0.03), without the attitude prior at 6 m and
+    // with it at 14 m. (At 14 m without it the tilt's sigma is about 2.6 deg and the tilt is no longer linear
+    // in the points: the rotation's z RMS is 1.5-2.4 there.) Without the noise, the weights' inverse Hessian
+    // (scaled by the residuals) is not that estimate's covariance.
+    for (bool att : {false, true}) {
+        const double h = att ? 14.0 : 6.0;
+        const auto z = covariance_z_rms(true, att, h, 600);
+        const auto z0 = covariance_z_rms(false, att, h, 600);
+        std::printf("pose z RMS (t x y z, rot x y z), attitude %d: sandwich %.2f %.2f %.2f %.2f %.2f %.2f; "
+                    "weights alone %.2f %.2f %.2f %.2f %.2f %.2f\n", att, z[0], z[1], z[2], z[3], z[4], z[5],
+                    z0[0], z0[1], z0[2], z0[3], z0[4], z0[5]);
+        for (int a = 0; a < 6; ++a) {
+            REQUIRE(z[a] > 0.88);
+            REQUIRE(z[a] < 1.12);
+        }
+    }
+}
+
+TEST_CASE("pose/noise_sigma_px_bad_input_throws") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    const auto [R, t] = testutil::pose_above(10.0, 0, 0, 0, 0, 0);
+    const auto px = project_all(cam, pad.points(), R, t, 0.0);
+    const std::vector<double> w(9, 0.1);
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, std::vector<double>(8, 0.3)));
+    for (double bad : {0.0, -1.0, double(NAN), double(INFINITY), 1e4}) {
+        std::vector<double> s(9, 0.3);
+        s[4] = bad;
+        REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, s));
+    }
+    REQUIRE(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, std::vector<double>(9, 0.3)).ok);
 }
 
 TEST_CASE("pose/bad_input_throws") {

@@ -65,9 +65,12 @@ struct PoseEstimate {
     cv::Vec3d position_m;                    ///< camera centre in the pad frame, metres
     cv::Vec3d rpy_deg;                       ///< body roll, pitch, yaw in the pad NED frame, degrees
     double reprojection_rms_px = 0.0;        ///< RMS reprojection error over the points, px
-    double pixel_sigma_px = 0.0;             ///< noise level used for the covariance, px
+    double pixel_sigma_px = 0.0;             ///< noise level of the weights, px (the covariance's, unless
+                                             ///< estimate_pose was given noise_sigma_px)
     cv::Matx33d position_cov = cv::Matx33d::zeros();  ///< covariance of position_m, m^2
     cv::Matx33d t_cov = cv::Matx33d::zeros();         ///< covariance of t_cam_pad, m^2
+    cv::Matx33d R_cov = cv::Matx33d::zeros();         ///< covariance of R_cam_pad's error as a small rotation in the
+                                                      ///< camera frame (R_true = exp([w]x) R_cam_pad, w in rad), rad^2
     bool attitude_used = false;
     double gravity_error_deg = 0.0;          ///< angle between the solved and the given gravity, degrees
     int n_points = 0;
@@ -79,14 +82,24 @@ constexpr size_t kMaxPosePoints = 10000;
 
 /// Full pose: image points (distorted pixels) of model points (pad frame, z = 0).
 /// Needs 4 to kMaxPosePoints points. point_sigma_px (optional, one per point; PadObservation::point_sigma_px)
-/// weighs the points by their relative noise; empty: all alike. Throws std::invalid_argument on bad input.
+/// weighs the points by their relative noise; empty: all alike.
+/// The covariances (t_cov, R_cov, position_cov): without noise_sigma_px, the weights' own (the inverse
+/// Gauss-Newton Hessian, the noise level pixel_sigma_px from the residuals, at least opt.pixel_sigma_floor);
+/// with noise_sigma_px (one absolute 1-sigma per point and image axis, px, at most 1000), the estimate's
+/// covariance under that noise: (J^T W J)^-1 J^T W S W J (J^T W J)^-1 with W the weights used and
+/// S = diag(noise_sigma_px^2) (the attitude prior counted at attitude_sigma_deg). Either way, the other local
+/// minima the candidates reach (a far plane's second tilt) add p_k d_k d_k^T, d_k their offset from the chosen
+/// pose and p_k their probability from exp(-chi^2 / 2) under that noise. Throws std::invalid_argument on bad
+/// input.
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::vector<cv::Point3d>& model,
                            const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,
-                           const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {});
+                           const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {},
+                           const std::vector<double>& noise_sigma_px = {});
 
 /// The pose from the corner stage's observation: its points (obs.points) of the pad's model points
 /// (pad.points() by obs.point_ids), weighed by obs.point_fit_sigma_px where it has one per point, else by
-/// obs.point_sigma_px. An observation of CornerMethod::Sharp gets
+/// obs.point_sigma_px; when obs.sigma_calibrated, its covariance is that estimate's under the noise
+/// obs.point_sigma_px (the overload above's noise_sigma_px). An observation of CornerMethod::Sharp gets
 /// that method's pose (estimate_pose_sharp: the linear method refined by LM, and its reprojection bound).
 /// Throws std::invalid_argument when obs is not found, its points and ids differ in length, an id is not one
 /// of the pad's points, or as the overload above.

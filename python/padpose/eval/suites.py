@@ -210,7 +210,37 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
                         100 * abs((C[1] - pos[1]) / C[1]) if abs(C[1]) > 1e-9 else float("nan")]
     out["sigma_z"] = float(math.sqrt(max(np.asarray(p.position_cov)[2, 2], 0)))
     out["err_z"] = float(pos[2] - C[2])
+    out["pose_z"] = pose_z(p, t_true, np.asarray(R, float).T)
     return out, res
+
+
+def rotation_log(R):
+    """The rotation vector w (rad) of a rotation matrix: R = exp([w]x)."""
+    R = np.asarray(R, float)
+    c = float(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
+    a = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
+    if a < 1e-8:
+        return v
+    if a > math.pi - 1e-6:  # a half turn: the axis from the symmetric part
+        k = int(np.argmax(np.diag(R)))
+        axis = (R[:, k] + np.eye(3)[k]) / math.sqrt(2 * (1 + R[k, k]))
+        return a * axis
+    return v * (a / math.sin(a))
+
+
+POSE_AXES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def pose_z(pose, t_cam_pad_true, R_cam_pad_true):
+    """A pose's errors against its reported covariance, per axis (POSE_AXES): the pad centre in the camera
+    frame (t_cam_pad - truth) / sqrt(diag t_cov), and the rotation error w (R_true = exp([w]x) R_cam_pad,
+    camera frame) / sqrt(diag R_cov). An honest covariance gives each axis an RMS of 1 over many frames."""
+    et = np.asarray(pose.t_cam_pad, float) - np.asarray(t_cam_pad_true, float)
+    w = rotation_log(np.asarray(R_cam_pad_true, float) @ np.asarray(pose.R_cam_pad, float).T)
+    st = np.sqrt(np.clip(np.diag(np.asarray(pose.t_cov, float)), 1e-300, None))
+    sr = np.sqrt(np.clip(np.diag(np.asarray(pose.R_cov, float)), 1e-300, None))
+    return [float(v) for v in np.concatenate([et / st, w / sr])]
 
 
 def corner_shifts(img, truth, corners):
@@ -259,6 +289,7 @@ def summarise(results):
         "shift_dark_px": float(np.mean(dark)) if dark else nan,
         "systematic_px": float(np.mean(bright) - np.mean(dark)) if bright and dark else nan,
         **sigma_calibration(ok),
+        **pose_calibration(ok),
     }
 
 
@@ -271,6 +302,16 @@ def sigma_calibration(results):
     nan = float("nan")
     return {"z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else nan, "z_median": float(np.median(z)) if z.size else nan,
             "z_p90": float(np.percentile(z, 90)) if z.size else nan}
+
+
+def pose_calibration(results):
+    """The reported pose covariance against the errors over the found frames of ``results`` (``pose_z``):
+    {"pose_z_rms": {axis: RMS}, "pose_z_p90": {axis: p90 of |z|}} per POSE_AXES (honest: RMS 1, p90 1.64 of a
+    Gaussian)."""
+    z = np.asarray([r["pose_z"] for r in results if r.get("found") and r.get("pose_z")], float).reshape(-1, len(POSE_AXES))
+    nan = float("nan")
+    return {"pose_z_rms": {a: float(np.sqrt(np.mean(z[:, k] ** 2))) if len(z) else nan for k, a in enumerate(POSE_AXES)},
+            "pose_z_p90": {a: float(np.percentile(np.abs(z[:, k]), 90)) if len(z) else nan for k, a in enumerate(POSE_AXES)}}
 
 
 def by_group(results, key):
@@ -292,8 +333,9 @@ def size_bin(r):
     return "?"
 
 
-__all__ = ["Case", "GROUND_KINDS", "METHODS", "by_group", "corner_shifts", "frame_estimator", "full_suite", "make_ground",
-           "quarter_suite", "run_case", "run_case_boxes", "sigma_calibration", "size_bin", "summarise", "suite_photos"]
+__all__ = ["Case", "GROUND_KINDS", "METHODS", "POSE_AXES", "by_group", "corner_shifts", "frame_estimator", "full_suite",
+           "make_ground", "pose_calibration", "pose_z", "quarter_suite", "rotation_log", "run_case", "run_case_boxes",
+           "sigma_calibration", "size_bin", "summarise", "suite_photos"]
 
 
 def main(argv=None):
@@ -348,6 +390,11 @@ def format_summary(name, s):
     lines = [f"### {name}", "", head, row("all", s)]
     lines += [row(f"ground {g}", v) for g, v in s["by_ground"].items()]
     lines += [row(f"pad {g}", v) for g, v in s["by_size"].items()]
+    if s.get("found"):
+        zr, zp = s["pose_z_rms"], s["pose_z_p90"]
+        lines += ["", "pose error / reported sigma (t_cam_pad x, y, z; rotation rx, ry, rz): RMS " +
+                  " / ".join(f"{zr[a]:.2f}" for a in POSE_AXES) + ", p90 " + " / ".join(f"{zp[a]:.2f}" for a in POSE_AXES) +
+                  f"; point error / point_sigma_px: RMS {s['z_rms']:.2f}, p90 {s['z_p90']:.2f}"]
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""Is the pose's reported covariance honest? Renders the accuracy suites' frames (``padpose.eval.suites``:
+the full pad without attitude, the quarter pad with it), scores each with the suites' own
+``score_frame`` (the truth box, or a jittered one: ``--box-jitter``) and compares every found pose's error
+with its covariance per axis (``suites.pose_z``): the pad centre in the camera frame (t_cam_pad, against
+``PoseEstimate.t_cov``: what LANDING_TARGET and TARGET_RELATIVE carry) and the rotation (a small rotation in
+the camera frame, against ``PoseEstimate.R_cov``). Prints per suite and axis the RMS and p90 of
+z = error / sigma (honest: RMS 1, p90 1.64), the same for the points (``point_sigma_px``), and the height and
+rotation errors (medians), so a covariance change that moves the pose shows.
+
+    PYTHONPATH=build/python .venv/bin/python tools/pose_calibration.py [--seed-full 7] [--seed-quarter 8]
+        [--n-full 40] [--n-quarter 24] [--box-jitter 0 0.05] [--cache DIR] [--json]
+
+``--cache DIR`` keeps the renders (one pickle a case) so that a rebuilt core is scored on the same frames.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import sys
+
+import numpy as np
+
+
+def _frames(cases, cache):
+    from padpose import _core
+    from padpose.eval.suites import make_ground
+    from padpose.sim.render import pose_from_attitude, render_frame
+
+    camera = _core.camera_preset("rpi_v2_640x480")
+    for c in cases:
+        path = os.path.join(cache, f"{c.pad}_{c.seed}.pkl") if cache else None
+        if path and os.path.exists(path):
+            with open(path, "rb") as fh:
+                yield c, *pickle.load(fh)
+            continue
+        R, C = pose_from_attitude(c.height, c.x, c.y, c.yaw, c.pitch, c.roll)
+        img, truth = render_frame(camera, _core.pad_preset(c.pad), R, C, ground=make_ground(c.ground, c.seed),
+                                  supersample=3, seed=c.seed, **c.render)
+        if path:
+            with open(path, "wb") as fh:
+                pickle.dump((img, truth, R, C), fh)
+        yield c, img, truth, R, C
+
+
+def score(cases, box_jitters, cache):
+    """{box_jitter: [score dict per case]} (suites.score_frame's)."""
+    from padpose import _core
+    from padpose.eval.suites import score_frame
+
+    camera = _core.camera_preset("rpi_v2_640x480")
+    out = {j: [] for j in box_jitters}
+    for c, img, truth, R, C in _frames(cases, cache):
+        pad = _core.pad_preset(c.pad)
+        for j in box_jitters:
+            out[j].append(score_frame(c, img, truth, pad, R, C, camera, j)[0])
+    return out
+
+
+def summary(results):
+    from padpose.eval.suites import POSE_AXES, pose_calibration, sigma_calibration
+
+    ok = [r for r in results if r["found"]]
+    pc = pose_calibration(ok)
+    return {"n": len(results), "found": len(ok),
+            "pose_z_rms": {a: round(pc["pose_z_rms"][a], 3) for a in POSE_AXES},
+            "pose_z_p90": {a: round(pc["pose_z_p90"][a], 3) for a in POSE_AXES},
+            "point_z_rms": round(sigma_calibration(ok)["z_rms"], 3),
+            "height_med_pct": round(100 * float(np.median([r["height_err"] for r in ok])), 3) if ok else None,
+            "rot_med_deg": round(float(np.median([r["rot_err_deg"] for r in ok])), 3) if ok else None}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seed-full", type=int, default=7)
+    ap.add_argument("--seed-quarter", type=int, default=8)
+    ap.add_argument("--n-full", type=int, default=40)
+    ap.add_argument("--n-quarter", type=int, default=24)
+    ap.add_argument("--box-jitter", type=float, nargs="+", default=[0.0, 0.05])
+    ap.add_argument("--cache", default="", help="a folder that keeps the renders between runs")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    from padpose.eval.suites import POSE_AXES, full_suite, quarter_suite
+
+    if a.cache:
+        os.makedirs(a.cache, exist_ok=True)
+    for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full) if a.n_full else []),
+                        ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter) if a.n_quarter else [])):
+        if not cases:
+            continue
+        for j, res in score(cases, a.box_jitter, a.cache).items():
+            s = summary(res)
+            if a.json:
+                print(name, json.dumps({"box_jitter": j, **s}), flush=True)
+                continue
+            rms = " / ".join("%.2f" % s["pose_z_rms"][k] for k in POSE_AXES)
+            p90 = " / ".join("%.2f" % s["pose_z_p90"][k] for k in POSE_AXES)
+            print(f"{name}, box jitter {j}: {s['found']} of {s['n']} posed; z = error / sigma (x, y, z, rx, ry, rz) "
+                  f"RMS {rms}, p90 {p90}; point z RMS {s['point_z_rms']:.2f}; "
+                  f"height median {s['height_med_pct']:.2f} %, rotation median {s['rot_med_deg']:.2f} deg", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
