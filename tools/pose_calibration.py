@@ -18,41 +18,19 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import pickle
 import sys
 
 import numpy as np
 
 
-def _frames(cases, cache):
-    from padpose import _core
-    from padpose.eval.suites import make_ground
-    from padpose.sim.render import pose_from_attitude, render_frame
-
-    camera = _core.camera_preset("rpi_v2_640x480")
-    for c in cases:
-        path = os.path.join(cache, f"{c.pad}_{c.seed}.pkl") if cache else None
-        if path and os.path.exists(path):
-            with open(path, "rb") as fh:
-                yield c, *pickle.load(fh)
-            continue
-        R, C = pose_from_attitude(c.height, c.x, c.y, c.yaw, c.pitch, c.roll)
-        img, truth = render_frame(camera, _core.pad_preset(c.pad), R, C, ground=make_ground(c.ground, c.seed),
-                                  supersample=3, seed=c.seed, **c.render)
-        if path:
-            with open(path, "wb") as fh:
-                pickle.dump((img, truth, R, C), fh)
-        yield c, img, truth, R, C
-
-
 def score(cases, box_jitters, cache):
     """{box_jitter: [score dict per case]} (suites.score_frame's)."""
     from padpose import _core
-    from padpose.eval.suites import score_frame
+    from padpose.eval.suites import render_cases, score_frame
 
     camera = _core.camera_preset("rpi_v2_640x480")
     out = {j: [] for j in box_jitters}
-    for c, img, truth, R, C in _frames(cases, cache):
+    for c, img, truth, R, C in render_cases(cases, cache):
         pad = _core.pad_preset(c.pad)
         for j in box_jitters:
             out[j].append(score_frame(c, img, truth, pad, R, C, camera, j)[0])

@@ -19,40 +19,19 @@ import argparse
 import json
 import math
 import os
-import pickle
 import sys
 from collections import Counter
 
 import numpy as np
 
 
-def _frames(cases, cache):
-    from padpose import _core
-    from padpose.eval.suites import make_ground
-    from padpose.sim.render import pose_from_attitude, render_frame
-
-    camera = _core.camera_preset("rpi_v2_640x480")
-    for i, c in enumerate(cases):
-        path = os.path.join(cache, f"{c.pad}_{c.seed}.pkl") if cache else None
-        if path and os.path.exists(path):
-            with open(path, "rb") as fh:
-                yield c, *pickle.load(fh)
-            continue
-        R, C = pose_from_attitude(c.height, c.x, c.y, c.yaw, c.pitch, c.roll)
-        img, truth = render_frame(camera, _core.pad_preset(c.pad), R, C, ground=make_ground(c.ground, c.seed),
-                                  supersample=3, seed=c.seed, **c.render)
-        if path:
-            with open(path, "wb") as fh:
-                pickle.dump((img, truth, R, C), fh)
-        yield c, img, truth, R, C
-
-
 def score(cases, box_jitter, cache, corner_options=None):
     from padpose import _core
+    from padpose.eval.suites import render_cases
 
     camera = _core.camera_preset("rpi_v2_640x480")
     z, za, err, sig, reasons, rows = [], [], [], [], Counter(), []
-    for c, img, truth, R, C in _frames(cases, cache):
+    for c, img, truth, R, C in render_cases(cases, cache):
         if truth.get("bbox") is None or not truth.get("visible"):
             reasons["pad not fully in view"] += 1
             continue

@@ -150,12 +150,38 @@ def run_case_boxes(case: Case, box_jitters=(0.0, 0.05), camera=None, ground=None
     once per box jitter (0: the truth box): a list of score dicts in the order of ``box_jitters``."""
     camera = camera or _core.camera_preset("rpi_v2_640x480")
     pad = _core.pad_preset(case.pad)
-    R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
-    kind = ground or case.ground or "procedural"
-    img, truth = render_frame(camera, pad, R, C, ground=make_ground(kind, case.seed, photos), supersample=supersample,
-                              seed=case.seed, **case.render)
+    img, truth, R, C = render_case(case, camera, ground, photos, supersample)
     return [score_frame(case, img, truth, pad, R, C, camera, j, corner_options, pose_options, method)[0]
             for j in box_jitters]
+
+
+def render_case(case: Case, camera=None, ground=None, photos=None, supersample=3):
+    """A case's frame on its own ground kind (or ``ground`` when given): (image, truth, R, C)."""
+    camera = camera or _core.camera_preset("rpi_v2_640x480")
+    R, C = pose_from_attitude(case.height, case.x, case.y, case.yaw, case.pitch, case.roll)
+    kind = ground or case.ground or "procedural"
+    img, truth = render_frame(camera, _core.pad_preset(case.pad), R, C, ground=make_ground(kind, case.seed, photos),
+                              supersample=supersample, seed=case.seed, **case.render)
+    return img, truth, R, C
+
+
+def render_cases(cases, cache=""):
+    """(case, image, truth, R, C) for each case (``render_case``); with ``cache`` a folder that keeps each
+    render as a pickle (by pad and seed), so that a rebuilt core is scored on the same frames."""
+    import os
+    import pickle
+
+    for c in cases:
+        path = os.path.join(cache, f"{c.pad}_{c.seed}.pkl") if cache else None
+        if path and os.path.exists(path):
+            with open(path, "rb") as fh:
+                yield c, *pickle.load(fh)
+            continue
+        frame = render_case(c)
+        if path:
+            with open(path, "wb") as fh:
+                pickle.dump(frame, fh)
+        yield c, *frame
 
 
 def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corner_options=None, pose_options=None,
