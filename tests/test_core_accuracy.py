@@ -224,12 +224,12 @@ def test_pose_covariance_is_calibrated(suite, full_by_box, quarter_by_box):
     """PoseEstimate.t_cov against the pad centre's error in the camera frame (what LANDING_TARGET and
     TARGET_RELATIVE carry), per axis, over both boxes: z = error / sigma (suites.pose_z) has an RMS within 0.5-1.5
     and a p90 within 0.8-2.0 (a Gaussian's: 1.64). With the attitude given (the quarter pad) the rotation's axes
-    too (R_cov; p90 up to 2.5). The covariance is the fit-spread-weighted estimate's under the corner stage's point_sigma_px (a
-    sandwich, plus the planar pose's other minima); nothing in it was chosen on these seeds. Measured here (x, y, z):
-    full RMS 0.63 / 0.64 / 0.64, p90 1.02 / 1.07 / 1.07; quarter RMS 0.86 / 0.90 / 0.93, p90 1.19 / 1.31 / 1.37,
-    rotation RMS 1.02 / 1.16 / 1.25. The weights' own inverse Hessian gave (per box) full 1.22-1.49, p90 1.96-2.57,
-    quarter 1.34-2.43. On other seeds the RMS moves with the point sigmas' own calibration (README, Accuracy):
-    held-out 611 / 612 give full 0.62-1.33, quarter 1.67-1.95 (its points' z RMS 1.27)."""
+    too (R_cov; p90 up to 2.5). The covariance is the fit-spread-weighted estimate's under the corner stage's joint
+    point covariance (point_cov_px: a sandwich, plus the planar pose's other minima); nothing in it was chosen on
+    these seeds (line_error_shared and edge_bias_len_px on 301 / 302 and 401 / 402; these printed beside). Measured here (x, y, z): full
+    RMS 0.72 / 0.75 / 0.72, p90 1.21 / 1.22 / 1.15; quarter RMS 0.65 / 0.68 / 0.70, p90 0.88 / 1.02 / 1.05, rotation
+    RMS 0.98 / 1.14 / 1.21. The weights' own inverse Hessian gave (per box) full 1.22-1.49, p90 1.96-2.57, quarter
+    1.34-2.43. Held-out 611 / 612 (README, Accuracy): full 0.68-0.97, quarter 1.18-1.28."""
     s = _pose_z(full_by_box if suite == "full" else quarter_by_box)
     axes = ("x", "y", "z") + (("rx", "ry", "rz") if suite == "quarter" else ())
     for a in axes:
@@ -240,8 +240,8 @@ def test_pose_covariance_is_calibrated(suite, full_by_box, quarter_by_box):
 def test_full_pad_rotation_covariance_as_reached(full_by_box):
     """R_cov without the attitude: a far pad's tilt is not linear in its points (its sigma a few degrees, two
     tilts fit nearly alike), which the covariance counts only through the other minima the candidates reach.
-    Measured here RMS 1.36 / 1.15 / 1.03 (rx, ry, rz); dev seed 7 up to 1.78, held-out 611 up to 2.07 (ry); the
-    weights' inverse Hessian gave 1.7-7.4 here."""
+    Measured here RMS 2.21 / 1.35 / 1.36 (rx, ry, rz; one frame of the jittered box makes most of rx), held-out 611
+    up to 2.70 (ry); the weights' inverse Hessian gave 1.7-7.4 here."""
     s = _pose_z(full_by_box)
     for a in ("rx", "ry", "rz"):
         assert 0.5 <= s["pose_z_rms"][a] <= 2.5, a
@@ -250,9 +250,9 @@ def test_full_pad_rotation_covariance_as_reached(full_by_box):
 def test_point_sigmas_are_calibrated(full_by_box, quarter_by_box):
     """PadObservation.point_sigma_px against the points' errors: z = |error| / (sqrt 2 sigma) (per image axis) over
     every point of every posed frame of both suites and both boxes. The error model's constants
-    (CornerOptions.edge_noise_gain ... edge_bias_per_rms) were chosen on seeds 7 and 8. An honest sigma gives an RMS
-    of 1 (a Gaussian's median 0.83, p90 1.52). Measured on these seeds, all together: RMS 0.83, median
-    0.51, p90 1.32 (the errors' tail is heavier than a Gaussian's)."""
+    (CornerOptions.edge_noise_gain ... edge_bias_per_rms) were chosen on seeds 7 and 8, edge_bias_len_px on 401 / 402.
+    An honest sigma gives an RMS of 1 (a Gaussian's median 0.83, p90 1.52). Measured on these seeds, all together:
+    RMS 0.91, median 0.62, p90 1.48 (the errors' tail is heavier than a Gaussian's)."""
     from padpose.eval.suites import sigma_calibration
 
     s = sigma_calibration([r for b in BOXES for r in full_by_box[b] + quarter_by_box[b]])

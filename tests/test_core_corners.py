@@ -89,6 +89,49 @@ def test_point_sigmas_follow_the_line_fits(camera, pad):
     assert err[:2].mean() > 1.2 * err[2:4].mean()  # ... as their errors are
 
 
+def test_point_covariance_shares_the_lines(camera, pad):
+    """PadObservation.point_cov_px: the nine points' joint covariance (18 x 18, px^2) from the lines they are built
+    on. Symmetric and positive semi-definite; each point's 2 x 2 block has point_sigma_px's variance (within the
+    lens's local Jacobian, 6 %); points that share a line are correlated (a corner and the midpoint of its side,
+    the centre and a midpoint on the same inner line) by CornerOptions.line_error_shared of what the lines give,
+    and points that share none are not (a corner and the opposite side's midpoint, two opposite corners). The pose
+    of the observation is the sandwich under that matrix (estimate_pose's noise_cov_px)."""
+    rng = np.random.default_rng(2)
+    o0, o1 = pp.CornerOptions(), pp.CornerOptions()
+    o0.line_error_shared, o1.line_error_shared = 0.0, 1.0
+    for k in range(4):
+        R, C = pose_from_attitude(rng.uniform(14, 20), rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-np.pi, np.pi),
+                                  *np.deg2rad(rng.uniform(-10, 10, 2)))
+        img, truth = render_frame(camera, pad, R, C, ground=Ground("procedural", seed=50 + k), supersample=3, seed=k,
+                                  blur_sigma=0.5, noise_sigma=1.5, jpeg_quality=85)
+        x, y, w, h = truth["bbox"]
+        box = pp.Box(x - 0.05 * w, y - 0.05 * h, 1.1 * w, 1.1 * h)
+        obs = pp.detect_corners(img, box, camera, pad)
+        assert obs.found and list(obs.point_ids) == list(range(9)), obs.reason
+        cov, s_ = np.asarray(obs.point_cov_px), np.asarray(obs.point_sigma_px)
+        assert cov.shape == (18, 18) and np.array_equal(cov, cov.T)
+        assert np.linalg.eigvalsh(cov).min() > -1e-12 * np.abs(cov).max()
+        ratio = np.diag(cov).reshape(9, 2).mean(1) / s_ ** 2
+        assert np.all(np.abs(ratio - 1) < 0.06), ratio
+
+        def block(c, i, j):
+            return np.linalg.norm(c[2 * i:2 * i + 2, 2 * j:2 * j + 2])
+
+        full = np.asarray(pp.detect_corners(img, box, camera, pad, o1).point_cov_px)
+        none = np.asarray(pp.detect_corners(img, box, camera, pad, o0).point_cov_px)
+        for i, j in ((0, 5), (0, 1), (4, 5), (4, 6)):  # TL-top midpoint, TL-TR (the top side), centre-midpoints
+            assert block(full, i, j) > 0.05 * block(full, i, i)
+            assert block(cov, i, j) == pytest.approx(pp.CornerOptions().line_error_shared * block(full, i, j), rel=1e-9)
+            assert block(none, i, j) == 0
+        for i, j in ((0, 7), (0, 2), (1, 3)):  # TL-bottom midpoint, opposite corners: no line in common
+            assert block(full, i, j) == 0
+        model = np.asarray(pad.points())[np.asarray(obs.point_ids)]
+        pe = pp.estimate_pose(obs, camera, pad)
+        by_cov = pp.estimate_pose(np.asarray(obs.points), model, camera, None, pp.PoseOptions(), list(obs.point_fit_sigma_px),
+                                  noise_cov_px=cov)
+        assert pe.ok and np.allclose(np.asarray(pe.t_cov), np.asarray(by_cov.t_cov), rtol=1e-9, atol=0)
+
+
 def test_edges_on_luma_survive_jpeg_colour_subsampling(camera, pad):
     """JPEG (and the camera's YUV) carry colour at half resolution: upsampled, a colour edge ramps over
     about 4 px, and a plateau read 2-2.5 px from it moves the edge with its phase on the colour grid (up

@@ -75,6 +75,28 @@ def test_pose_noise_sigmas_are_checked(camera, pad):
     assert np.all(np.isfinite(pe.t_cov)) and np.all(np.isfinite(pe.R_cov))
 
 
+def test_pose_noise_covariance_is_checked(camera, pad):
+    """noise_cov_px (the points' joint covariance, px^2): 2N x 2N, finite, symmetric, positive semi-definite, every
+    point with some variance, and not together with noise_sigma_px."""
+    model = np.asarray(pad.points())
+    px = model[:, :2] * 50 + 300
+    good = np.eye(18) * 0.09
+    asym, indef, zero, nan = good.copy(), good.copy(), good.copy(), good.copy()
+    asym[0, 1] = 0.05
+    indef[0, 1] = indef[1, 0] = 0.5
+    zero[0, 0] = zero[1, 1] = 0.0
+    nan[3, 3] = float("nan")
+    for bad, msg in ((np.eye(16), "2N x 2N"), (np.ones((18, 17)), "2N x 2N"), ("x", "2N x 2N"), (asym, "symmetric"),
+                     (indef, "positive semi-definite"), (zero, "variances must be positive"), (nan, "finite")):
+        with pytest.raises(ValueError, match=msg):
+            pp.estimate_pose(px, model, camera, noise_cov_px=bad)
+    with pytest.raises(ValueError, match="not both"):
+        pp.estimate_pose(px, model, camera, noise_sigma_px=[0.3] * 9, noise_cov_px=good)
+    pe = pp.estimate_pose(px, model, camera, point_sigma_px=[0.1] * 9, noise_cov_px=good)
+    ref = pp.estimate_pose(px, model, camera, point_sigma_px=[0.1] * 9, noise_sigma_px=[0.3] * 9)
+    assert np.allclose(pe.t_cov, ref.t_cov, rtol=1e-9) and np.allclose(pe.R_cov, ref.R_cov, rtol=1e-9)
+
+
 def test_pad_file_errors(tmp_path):
     f = tmp_path / "pad.yaml"
     assert_pad_files_refused(f, {
@@ -183,10 +205,11 @@ def test_options_that_size_time_or_memory_are_bounded(camera, pad):
     o.refine_iterations = 100000
     with pytest.raises(ValueError, match="refine_iterations must be within 1 and 20"):
         pp.detect_corners(img, box, camera, pad, o)
-    for name, bad in (("edge_noise_gain", float("nan")), ("edge_bias_px", -0.1), ("inner_bias_frac", 11.0)):
+    for name, bad in (("edge_noise_gain", float("nan")), ("edge_bias_px", -0.1), ("inner_bias_frac", 11.0),
+                      ("line_error_shared", 1.5), ("line_error_shared", -0.1), ("edge_bias_len_px", -1.0)):
         o = pp.CornerOptions()
         setattr(o, name, bad)
-        with pytest.raises(ValueError, match="inner_bias_frac within 0 and 10"):
+        with pytest.raises(ValueError, match="line_error_shared within 0 and 1, edge_bias_len_px within 0 and 10000"):
             pp.detect_corners(img, box, camera, pad, o)
     s = pp.SharpOptions()
     s.edge_radius_px = 1e6

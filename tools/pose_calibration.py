@@ -5,7 +5,8 @@ the full pad without attitude, the quarter pad with it), scores each with the su
 with its covariance per axis (``suites.pose_z``): the pad centre in the camera frame (t_cam_pad, against
 ``PoseEstimate.t_cov``: what LANDING_TARGET and TARGET_RELATIVE carry) and the rotation (a small rotation in
 the camera frame, against ``PoseEstimate.R_cov``). Prints per suite and axis the RMS and p90 of
-z = error / sigma (honest: RMS 1, p90 1.64), the same for the points (``point_sigma_px``), and the height and
+z = error / sigma (honest: RMS 1, p90 1.64), the same for the points (``point_sigma_px``; and their joint
+covariance ``point_cov_px``: ``suites.joint_calibration``), and the height and
 rotation errors (medians), so a covariance change that moves the pose shows.
 
     PYTHONPATH=build/python .venv/bin/python tools/pose_calibration.py [--seed-full 7] [--seed-quarter 8]
@@ -46,6 +47,7 @@ def summary(results):
             "pose_z_rms": {a: round(pc["pose_z_rms"][a], 3) for a in POSE_AXES},
             "pose_z_p90": {a: round(pc["pose_z_p90"][a], 3) for a in POSE_AXES},
             "point_z_rms": round(sigma_calibration(ok)["z_rms"], 3),
+            **{k: round(v, 3) for k, v in sigma_calibration(ok).items() if k.startswith(("mean_z", "joint_z"))},
             "height_med_pct": round(100 * float(np.median([r["height_err"] for r in ok])), 3) if ok else None,
             "rot_med_deg": round(float(np.median([r["rot_err_deg"] for r in ok])), 3) if ok else None}
 
@@ -76,7 +78,8 @@ def main(argv=None):
             rms = " / ".join("%.2f" % s["pose_z_rms"][k] for k in POSE_AXES)
             p90 = " / ".join("%.2f" % s["pose_z_p90"][k] for k in POSE_AXES)
             print(f"{name}, box jitter {j}: {s['found']} of {s['n']} posed; z = error / sigma (x, y, z, rx, ry, rz) "
-                  f"RMS {rms}, p90 {p90}; point z RMS {s['point_z_rms']:.2f}; "
+                  f"RMS {rms}, p90 {p90}; point z RMS {s['point_z_rms']:.2f} (their mean per axis "
+                  f"{s['mean_z_rms']:.2f}, as if independent {s['mean_z_rms_indep']:.2f}; joint {s['joint_z_rms']:.2f}); "
                   f"height median {s['height_med_pct']:.2f} %, rotation median {s['rot_med_deg']:.2f} deg", flush=True)
     return 0
 

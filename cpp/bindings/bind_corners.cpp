@@ -51,6 +51,8 @@ void bind_corners(py::module_& m) {
         .def_readwrite("edge_bias_px", &CornerOptions::edge_bias_px)
         .def_readwrite("inner_bias_frac", &CornerOptions::inner_bias_frac)
         .def_readwrite("edge_bias_per_rms", &CornerOptions::edge_bias_per_rms)
+        .def_readwrite("line_error_shared", &CornerOptions::line_error_shared)
+        .def_readwrite("edge_bias_len_px", &CornerOptions::edge_bias_len_px)
         .def_readwrite("refine_iterations", &CornerOptions::refine_iterations)
         .def_readwrite("min_label_margin", &CornerOptions::min_label_margin)
         .def_readwrite("sharp", &CornerOptions::sharp);
@@ -67,6 +69,14 @@ void bind_corners(py::module_& m) {
         .def_readonly("point_ids", &PadObservation::point_ids)
         .def_readonly("point_sigma_px", &PadObservation::point_sigma_px)
         .def_readonly("point_fit_sigma_px", &PadObservation::point_fit_sigma_px)
+        .def_property_readonly("point_cov_px", [](const PadObservation& o) {
+            const size_t n2 = 2 * o.points.size();
+            const bool has = n2 > 0 && o.point_cov_px.size() == n2 * n2;
+            const py::ssize_t k = has ? static_cast<py::ssize_t>(n2) : 0;
+            py::array_t<double> out({k, k});
+            if (has) std::copy(o.point_cov_px.begin(), o.point_cov_px.end(), out.mutable_data());
+            return out;
+        }, "2N x 2N joint covariance of the points over (x0, y0, x1, y1, ...), px^2 (the Lines method); 0 x 0 when none")
         .def_readonly("labelled", &PadObservation::labelled)
         .def_readonly("label_margin", &PadObservation::label_margin)
         .def_readonly("edge_rms_px", &PadObservation::edge_rms_px)

@@ -28,6 +28,7 @@ void bind_pose(py::module_& m) {
         .def_readwrite("refine", &PoseOptions::refine)
         .def_readwrite("attitude_sigma_deg", &PoseOptions::attitude_sigma_deg)
         .def_readwrite("pixel_sigma_floor", &PoseOptions::pixel_sigma_floor)
+        .def_readwrite("residual_variance_factor", &PoseOptions::residual_variance_factor)
         .def_readwrite("max_iterations", &PoseOptions::max_iterations)
         .def_readwrite("max_reprojection_px", &PoseOptions::max_reprojection_px)
         .def_readwrite("max_reprojection_frac", &PoseOptions::max_reprojection_frac)
@@ -49,6 +50,7 @@ void bind_pose(py::module_& m) {
         .def_property_readonly("R_cov", [](const PoseEstimate& p) { return to_array(p.R_cov); })
         .def_readonly("reprojection_rms_px", &PoseEstimate::reprojection_rms_px)
         .def_readonly("pixel_sigma_px", &PoseEstimate::pixel_sigma_px)
+        .def_readonly("noise_factor", &PoseEstimate::noise_factor)
         .def_readonly("attitude_used", &PoseEstimate::attitude_used)
         .def_readonly("gravity_error_deg", &PoseEstimate::gravity_error_deg)
         .def_readonly("n_points", &PoseEstimate::n_points)
@@ -67,18 +69,28 @@ void bind_pose(py::module_& m) {
        "sigma_calibrated; a sharp observation gets that method's pose (estimate_pose_sharp).");
     m.def("estimate_pose", [](const py::handle& px, const py::handle& model, const Camera& cam,
                               std::optional<Attitude> att, const PoseOptions& opt, std::optional<std::vector<double>> sig,
-                              std::optional<std::vector<double>> noise) {
+                              std::optional<std::vector<double>> noise, const py::handle& cov) {
         const auto p = padpose::py_detail::points2_in(px, "image_points");
         const auto X = padpose::py_detail::points3_in(model, "model_points");
         const std::vector<double> s = sig ? *sig : std::vector<double>{};
         const std::vector<double> n = noise ? *noise : std::vector<double>{};
+        std::vector<double> c;
+        if (!cov.is_none()) {
+            const auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(cov);
+            if (!a || a.ndim() != 2 || a.shape(0) != a.shape(1) || a.shape(0) != static_cast<py::ssize_t>(2 * p.size()))
+                throw std::invalid_argument("pose: noise_cov_px must be a 2N x 2N array of numbers for N points");
+            c.assign(a.data(), a.data() + a.size());
+        }
         py::gil_scoped_release nogil;
-        return estimate_pose(p, X, cam, att, opt, s, n);
+        return estimate_pose(p, X, cam, att, opt, s, n, c);
     }, py::arg("image_points"), py::arg("model_points"), py::arg("camera"), py::arg("attitude") = py::none(),
        py::arg("options") = PoseOptions{}, py::arg("point_sigma_px") = py::none(), py::arg("noise_sigma_px") = py::none(),
+       py::arg("noise_cov_px") = py::none(),
        "Camera pose from N >= 4 pixel points of pad model points (z = 0); point_sigma_px (one per point, e.g. "
        "PadObservation.point_fit_sigma_px) weighs them by their relative noise; noise_sigma_px (one absolute 1-sigma "
-       "per point and image axis, px) makes the covariance that estimate's under that noise (the sandwich).");
+       "per point and image axis, px) makes the covariance that estimate's under that noise (the sandwich); "
+       "noise_cov_px (instead: the points' 2N x 2N joint covariance, px^2, e.g. PadObservation.point_cov_px) the same "
+       "under correlated noise.");
     m.def("solve_pose_linear", [](const py::handle& xn, const py::handle& model) {
         const auto p = padpose::py_detail::points2_in(xn, "normalised_points");
         const auto X = padpose::py_detail::points3_in(model, "model_points");

@@ -79,8 +79,20 @@ struct WorkPatch {
     /// Inner points: a quadrant pad's two lines between the quadrants, their crossing (the centre) and where
     /// they meet the sides (the edge midpoints), appended to obs (points, PadPoint ids, 1-sigmas). ocn: the
     /// corners in pad order, osides: the whole sides between them (undistorted).
+    /// lines (optional): the two inner lines (vertical, horizontal) as fitted, for point_covariance.
     void inner_points(PadObservation& obs, const std::array<cv::Point2d, 4>& ocn, const std::array<Line, 4>& osides,
-                      const PadModel& pad) const;
+                      const PadModel& pad, std::array<Line, 2>* lines = nullptr) const;
+    /// The points' joint covariance (obs.point_cov_px, full-image px^2) from the lines they are built on: every
+    /// line's error along its normal, e(p) = offset + angle x (p - centre) . dir, with the variances honest_line
+    /// gave it, as a sum over independent unit normals shared by the lines fitted from the same edge points (a
+    /// split side's two halves and its whole line share the direction; the halves' offsets are correlated so
+    /// that their weighted mean, the whole line's offset, has the whole line's variance). A point (the
+    /// intersection of two lines) moves by the inverse of the 2 x 2 matrix of their normals times their two
+    /// errors there, through the lens's local Jacobian. Points that share a line share its error. split: the
+    /// sides are split lines (a quadrant pad); order: Labelling::order; inner: the inner lines of the five
+    /// inner points when obs has them.
+    void point_covariance(PadObservation& obs, const std::array<SplitLine, 4>& sides, const std::array<int, 4>& order,
+                          bool split, const std::array<Line, 2>* inner) const;
     /// A quadrant pad's nine points: the corner farthest from the homography of the other eight (relative to
     /// their own scatter) replaced by that homography's image of it, when it lies more than
     /// opt.rebuild_corner_px and opt.rebuild_corner_ratio times that scatter off; its sigma raised to twice the

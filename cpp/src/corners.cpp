@@ -143,7 +143,12 @@ void WorkPatch::honest_line(Line& L, const std::vector<double>& contrast, double
     const double ratio = std::max(1.0, pred / std::max(L.var_res, 1e-30));
     // The bias: a floor, and a part that grows with the line's own scatter (ground texture, a weak edge in noise
     // and JPEG scatter its points and move its fit alike).
-    const double b = std::hypot(bias_wp * u, opt.edge_bias_per_rms * std::sqrt(std::max(L.var_res, 0.0))), len = std::max(len_wp, 1.0) * u;
+    // The scatter's part averages down along the line like texture of a fixed grain: sqrt(edge_bias_len_px / the
+    // line's span in full-image px).
+    const double span_px = std::max(len_wp, 1.0) * kf;
+    const double grain = opt.edge_bias_len_px > 0 ? std::sqrt(opt.edge_bias_len_px / span_px) : 1.0;
+    const double b = std::hypot(bias_wp * u, opt.edge_bias_per_rms * grain * std::sqrt(std::max(L.var_res, 0.0))),
+                 len = std::max(len_wp, 1.0) * u;
     L.var_off = L.var_off * ratio * kappa + b * b + extra_var;
     L.var_ang = L.var_ang * ratio * kappa + 2.0 * b * b / (len * len);
 }
@@ -370,7 +375,7 @@ Labelling WorkPatch::label(const std::vector<cv::Point2d>& cpx, const PadModel& 
 }
 
 void WorkPatch::inner_points(PadObservation& obs, const std::array<cv::Point2d, 4>& ocn, const std::array<Line, 4>& osides,
-                             const PadModel& pad) const {
+                             const PadModel& pad, std::array<Line, 2>* lines) const {
     std::vector<cv::Point2f> mdl, nrm;
     const double W = pad.width_m, Hh = pad.height_m;
     const std::vector<cv::Point2d> pc{{-W / 2, Hh / 2}, {W / 2, Hh / 2}, {W / 2, -Hh / 2}, {-W / 2, -Hh / 2}};
@@ -409,6 +414,7 @@ void WorkPatch::inner_points(PadObservation& obs, const std::array<cv::Point2d, 
     };
     const Line vert = cross_line({0, Hh / 2}, {0, -Hh / 2});
     const Line horz = cross_line({-W / 2, 0}, {W / 2, 0});
+    if (lines) *lines = {vert, horz};
     if (vert.ok && horz.ok) {
         const std::array<cv::Point2d, 5> inner{intersect(vert, horz), intersect(vert, osides[0]), intersect(horz, osides[1]),
                                                intersect(vert, osides[2]), intersect(horz, osides[3])};
@@ -509,6 +515,7 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
     obs.point_ids.clear();
     obs.point_sigma_px.clear();
     obs.point_fit_sigma_px.clear();
+    obs.point_cov_px.clear();
     for (size_t j = 0; j < 4; ++j) {
         obs.corners.push_back(cam.distort(ocn[j]));
         obs.points.push_back(obs.corners.back());
@@ -521,8 +528,9 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
     // Inner points (quadrant pad). The lines between the quadrants are the pad's strongest edges, and the
     // outline's homography says where they run: an outline whose inner lines are not there is not held by the
     // pad (sides on ground texture beside it, an outline turned across dots: four points always fit a pose).
+    std::array<Line, 2> inner_lines;
     if (pad.has_quadrants() && opt.inner_points && opt.subpixel) {
-        inner_points(obs, ocn, osides, pad);
+        inner_points(obs, ocn, osides, pad, &inner_lines);
         // (Below 24 px the inner lines' halves are 3-4 px of samples once their ends are left out: often lost to blur.)
         if (opt.label && obs.points.size() != kNumPadPoints && maxside >= kInnerLinesRequiredPx) {
             obs.reason = "the quadrants' inner lines are not where the outline puts them";
@@ -531,9 +539,11 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
             obs.point_ids.clear();
             obs.point_sigma_px.clear();
             obs.point_fit_sigma_px.clear();
+            obs.point_cov_px.clear();
             return obs;
         }
     }
+    point_covariance(obs, sides, order, pad.has_quadrants(), obs.points.size() == kNumPadPoints ? &inner_lines : nullptr);
     if (obs.points.size() == kNumPadPoints) rebuild_lost_corner(obs, pad);
     obs.sigma_calibrated = true;
     obs.found = true;
@@ -595,7 +605,123 @@ void WorkPatch::rebuild_lost_corner(PadObservation& obs, const PadModel& pad) co
     obs.corners[w] = obs.points[w];
     obs.point_sigma_px[w] = std::max(obs.point_sigma_px[w], 2.0 * worst_rms);
     if (w < obs.point_fit_sigma_px.size()) obs.point_fit_sigma_px[w] = std::max(obs.point_fit_sigma_px[w], 2.0 * worst_rms);
+    // The rebuilt corner's error is no longer its own two lines': counted as independent of the others, at its sigma.
+    const size_t n2 = 2 * obs.points.size();
+    if (obs.point_cov_px.size() == n2 * n2) {
+        for (size_t a = 2 * w; a < 2 * w + 2; ++a)
+            for (size_t k = 0; k < n2; ++k) obs.point_cov_px[a * n2 + k] = obs.point_cov_px[k * n2 + a] = 0.0;
+        const double v = obs.point_sigma_px[w] * obs.point_sigma_px[w];
+        obs.point_cov_px[2 * w * n2 + 2 * w] = obs.point_cov_px[(2 * w + 1) * n2 + 2 * w + 1] = v;
+    }
     obs.rebuilt_corner = worst;
+}
+
+void WorkPatch::point_covariance(PadObservation& obs, const std::array<SplitLine, 4>& sides, const std::array<int, 4>& order,
+                                 bool split, const std::array<Line, 2>* inner) const {
+    obs.point_cov_px.clear();
+    // Step 1: each line's error as coefficients over independent unit normals: offset (at its centre) and angle.
+    // Per side: the halves' offsets (two normals), the shared direction (one), the halves' own extra angle (two);
+    // per inner line: offset and angle.
+    constexpr int kPerSide = 5, kFactors = 4 * kPerSide + 4;
+    using Coef = Eigen::Matrix<double, kFactors, 1>;
+    struct Err {
+        const Line* line;
+        Coef off = Coef::Zero(), ang = Coef::Zero();
+        Coef at(const cv::Point2d& p) const { return off + ang * (p - line->centre).dot(line->dir); }
+    };
+    std::array<Err, 4> ea, eb, ef;  // side i (image order): its first half, second half, whole line
+    for (size_t i = 0; i < 4; ++i) {
+        const SplitLine& S = sides[i];
+        const int k0 = static_cast<int>(i) * kPerSide;
+        ea[i].line = &S.a;
+        eb[i].line = &S.b;
+        ef[i].line = &S.full;
+        const double va = std::max(S.a.var_off, 0.0), vb = std::max(S.b.var_off, 0.0), vf = std::max(S.full.var_off, 0.0);
+        const double vth = std::max(S.full.var_ang, 0.0);
+        ea[i].ang(k0 + 2) = eb[i].ang(k0 + 2) = ef[i].ang(k0 + 2) = std::sqrt(vth);
+        if (!split) {  // one line: its halves are it
+            ea[i].off(k0) = eb[i].off(k0) = ef[i].off(k0) = std::sqrt(vf);
+            continue;
+        }
+        ea[i].ang(k0 + 3) = std::sqrt(std::max(S.a.var_ang - vth, 0.0));
+        eb[i].ang(k0 + 4) = std::sqrt(std::max(S.b.var_ang - vth, 0.0));
+        if (S.a_lost || S.b_lost) {
+            // A lost half is the other one extended: the same offset, plus its own extra variance (the kink allowed).
+            const bool al = S.a_lost;
+            Err& kept = al ? eb[i] : ea[i];
+            Err& lost = al ? ea[i] : eb[i];
+            const double vk = al ? vb : va, vl = al ? va : vb;
+            kept.off(k0) = lost.off(k0) = std::sqrt(vk);
+            lost.off(k0 + 1) = std::sqrt(std::max(vl - vk, 0.0));
+            ef[i].off = kept.off;
+            continue;
+        }
+        // Both halves: their fit weights are var_res / fit_var_off; the whole line's offset is their weighted mean,
+        // whose variance honest_line set (its bias does not average away): the halves' correlation follows.
+        const double wa = S.a.var_res / std::max(S.a.fit_var_off, 1e-300), wb = S.b.var_res / std::max(S.b.fit_var_off, 1e-300);
+        const double tw = wa + wb;
+        double rho = (wa + wb > 0 && wa > 0 && wb > 0) ? (vf * tw * tw - wa * wa * va - wb * wb * vb) / (2 * wa * wb) : 0.0;
+        const double rmax = std::sqrt(va * vb);
+        rho = std::clamp(rho, -rmax, rmax);
+        const double sa = std::sqrt(va);
+        ea[i].off(k0) = sa;
+        eb[i].off(k0) = sa > 0 ? rho / sa : 0.0;
+        eb[i].off(k0 + 1) = std::sqrt(std::max(vb - (sa > 0 ? rho * rho / va : 0.0), 0.0));
+        ef[i].off = tw > 0 ? ((wa * ea[i].off + wb * eb[i].off) / tw).eval() : ea[i].off;
+    }
+    std::array<Err, 2> ei;
+    if (inner)
+        for (size_t k = 0; k < 2; ++k) {
+            const Line& L = (*inner)[k];
+            ei[k].line = &L;
+            ei[k].off(4 * kPerSide + 2 * static_cast<int>(k)) = std::sqrt(std::max(L.var_off, 0.0));
+            ei[k].ang(4 * kPerSide + 2 * static_cast<int>(k) + 1) = std::sqrt(std::max(L.var_ang, 0.0));
+        }
+    // Step 2: each point's displacement (full-image px) per unit normal.
+    const size_t n = obs.points.size();
+    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(static_cast<long>(2 * n), kFactors);
+    auto put = [&](size_t row, const Err& e1, const Err& e2) {
+        const cv::Point2d p = intersect(*e1.line, *e2.line);
+        if (!std::isfinite(p.x) || !std::isfinite(p.y)) return false;
+        Eigen::Matrix2d M;
+        M << e1.line->l.x(), e1.line->l.y(), e2.line->l.x(), e2.line->l.y();
+        if (!(std::abs(M.determinant()) > 1e-9)) return false;
+        Eigen::Matrix<double, 2, kFactors> E;
+        E.row(0) = e1.at(p).transpose();
+        E.row(1) = e2.at(p).transpose();
+        // The lens's Jacobian at p (normalised to distorted px), by central differences.
+        const double h = 1e-6;
+        Eigen::Matrix2d D;
+        const cv::Point2d dx = cam.distort({p.x + h, p.y}) - cam.distort({p.x - h, p.y});
+        const cv::Point2d dy = cam.distort({p.x, p.y + h}) - cam.distort({p.x, p.y - h});
+        D << dx.x, dy.x, dx.y, dy.y;
+        D /= 2 * h;
+        G.block(static_cast<long>(2 * row), 0, 2, kFactors) = D * M.inverse() * E;
+        return true;
+    };
+    for (size_t j = 0; j < n; ++j) {
+        bool ok = false;
+        const int id = obs.point_ids[j];
+        if (id >= 0 && id < 4) {
+            // Pad corner id: outline corner o ends side o - 1 (its second half) and starts side o (its first half).
+            const size_t o = static_cast<size_t>(order[static_cast<size_t>(id)]);
+            ok = put(j, eb[(o + 3) % 4], ea[o]);
+        } else if (inner && id >= kCentre && id < kCentre + 5) {
+            // The centre, then the midpoints of the top, right, bottom and left sides (pad order).
+            const int m = id - kCentre;
+            const Err& side = m == 0 ? ei[1] : ef[static_cast<size_t>(order[static_cast<size_t>(m - 1)])];
+            ok = put(j, m % 2 == 1 || m == 0 ? ei[0] : ei[1], side);
+        }
+        if (!ok) return;
+    }
+    // Step 3: the shared part, and each point's own (its 2 x 2 block of the rest).
+    Eigen::MatrixXd C = G * G.transpose();
+    C = (0.5 * (C + C.transpose())).eval();  // exactly symmetric
+    const double f = opt.line_error_shared;
+    for (long a = 0; a < C.rows(); ++a)
+        for (long b = 0; b < C.cols(); ++b)
+            if (a / 2 != b / 2) C(a, b) *= f;
+    obs.point_cov_px.assign(C.data(), C.data() + C.size());  // symmetric: row-major = column-major
 }
 
 bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad) {
@@ -684,9 +810,11 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
                                     "and finite");
     if (!(opt.edge_noise_gain >= 0.0 && opt.edge_noise_gain <= 100.0 && opt.edge_noise_corr_px >= 0.0 &&
           opt.edge_noise_corr_px <= 100.0 && opt.edge_bias_px >= 0.0 && opt.edge_bias_px <= 100.0 && opt.inner_bias_frac >= 0.0 &&
-          opt.inner_bias_frac <= 10.0 && opt.edge_bias_per_rms >= 0.0 && opt.edge_bias_per_rms <= 100.0))
+          opt.inner_bias_frac <= 10.0 && opt.edge_bias_per_rms >= 0.0 && opt.edge_bias_per_rms <= 100.0 &&
+          opt.line_error_shared >= 0.0 && opt.line_error_shared <= 1.0 && opt.edge_bias_len_px >= 0.0 &&
+          opt.edge_bias_len_px <= 1e4))
         throw std::invalid_argument("corners: edge_noise_gain, edge_noise_corr_px, edge_bias_px and edge_bias_per_rms must be "
-                                    "within 0 and 100, inner_bias_frac within 0 and 10");
+                                    "within 0 and 100, inner_bias_frac within 0 and 10, line_error_shared within 0 and 1, edge_bias_len_px within 0 and 10000");
     PadObservation head;
     head.method = opt.method;
     const cv::Rect rect = detail::open_region(head, box, opt.roi_scale, img, 6, "pad");

@@ -223,17 +223,44 @@ double reprojection_bound_px(const std::vector<cv::Point2d>& px, const PoseOptio
 
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model, const Camera& cam,
                            const std::optional<Attitude>& attitude, const PoseOptions& opt,
-                           const std::vector<double>& point_sigma_px, const std::vector<double>& noise_sigma_px) {
+                           const std::vector<double>& point_sigma_px, const std::vector<double>& noise_sigma_px_in,
+                           const std::vector<double>& noise_cov_px) {
     check_inputs(px, model);
     if (!point_sigma_px.empty() && point_sigma_px.size() != px.size())
         throw std::invalid_argument("pose: point_sigma_px needs one value per point");
     for (double v : point_sigma_px)
         if (!(std::isfinite(v) && v > 0)) throw std::invalid_argument("pose: point_sigma_px must be positive and finite");
-    if (!noise_sigma_px.empty() && noise_sigma_px.size() != px.size())
+    if (!noise_sigma_px_in.empty() && noise_sigma_px_in.size() != px.size())
         throw std::invalid_argument("pose: noise_sigma_px needs one value per point");
-    for (double v : noise_sigma_px)
+    for (double v : noise_sigma_px_in)
         if (!(std::isfinite(v) && v > 0 && v <= 1e3))
             throw std::invalid_argument("pose: noise_sigma_px must be positive, finite and at most 1000 px");
+    // A joint noise covariance: its points' mean variances per axis stand for noise_sigma_px wherever one value a
+    // point is wanted (the other minima's chi^2); the sandwich takes the whole matrix.
+    std::vector<double> noise_sigma_px = noise_sigma_px_in;
+    Eigen::MatrixXd noise_cov;
+    if (!noise_cov_px.empty()) {
+        if (!noise_sigma_px_in.empty()) throw std::invalid_argument("pose: give noise_sigma_px or noise_cov_px, not both");
+        if (px.size() > kMaxCovPoints)
+            throw std::invalid_argument("pose: noise_cov_px takes at most " + std::to_string(kMaxCovPoints) + " points");
+        const size_t n2 = 2 * px.size();
+        if (noise_cov_px.size() != n2 * n2) throw std::invalid_argument("pose: noise_cov_px must be 2N x 2N for N points");
+        noise_cov = Eigen::Map<const Eigen::MatrixXd>(noise_cov_px.data(), static_cast<long>(n2), static_cast<long>(n2));
+        if (!noise_cov.allFinite()) throw std::invalid_argument("pose: noise_cov_px must be finite");
+        const double scale = std::max(noise_cov.cwiseAbs().maxCoeff(), 1e-300);
+        if ((noise_cov - noise_cov.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale)
+            throw std::invalid_argument("pose: noise_cov_px must be symmetric");
+        const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(noise_cov, Eigen::EigenvaluesOnly);
+        if (eig.eigenvalues().minCoeff() < -1e-9 * scale)
+            throw std::invalid_argument("pose: noise_cov_px must be positive semi-definite");
+        for (size_t i = 0; i < px.size(); ++i) {
+            const long k = 2 * static_cast<long>(i);
+            const double v = std::sqrt(0.5 * (noise_cov(k, k) + noise_cov(k + 1, k + 1)));
+            if (!(v > 0 && v <= 1e3))
+                throw std::invalid_argument("pose: noise_cov_px's variances must be positive and at most (1000 px)^2");
+            noise_sigma_px.push_back(v);
+        }
+    }
     // Relative weights: each point's sigma, held within 3x of the median (a line fit's spread is itself
     // noisy), scaled to a mean square of 1 so that sigma_px keeps its meaning.
     std::vector<double> rel;
@@ -387,20 +414,52 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
     // weights are taken as the noise (Cov(r) = I): the Gauss-Newton inverse Hessian. With it, the points' rows
     // carry their own variance, (noise_i / (sigma_px rel_i))^2 per image axis, and the prior's rows 1 (the
     // autopilot's tilt has attitude_sigma_deg per axis; the prior's residual lies across gravity, as its rows
-    // do): the sandwich of the weights used and the noise reported.
+    // do): the sandwich of the weights used and the noise reported. With noise_cov_px the points' rows carry the
+    // whole matrix, L noise_cov L (L the whitening), so that points sharing a line's error are not counted as
+    // independent measurements of the pose.
     const Eigen::MatrixXd J = prob.jacobian(R, t);
     const Mat6 A = J.transpose() * J;
     Eigen::FullPivLU<Mat6> lu(A);
     if (lu.isInvertible()) {
         Mat6 S = lu.inverse();
-        if (!noise_sigma_px.empty()) {
-            Eigen::VectorXd v = Eigen::VectorXd::Ones(J.rows());
-            for (size_t i = 0; i < px.size(); ++i) {
-                const double si = rel.empty() ? prob.sigma_px : prob.sigma_px * rel[i];
-                const double q = noise_sigma_px[i] / si;
-                v(2 * static_cast<long>(i)) = v(2 * static_cast<long>(i) + 1) = q * q;
+        if (noise_cov.size() > 0 || !noise_sigma_px.empty()) {
+            // The points' rows: Cov(r_p) = L noise L, L = diag(1 / (sigma_px rel_i)) (the whitening used); the
+            // prior's rows: 1. B_p = J_p^T Cov(r_p) J_p, tr_c = tr Cov(r_p).
+            const long n2 = 2 * static_cast<long>(px.size());
+            Eigen::VectorXd l(n2);
+            for (size_t i = 0; i < px.size(); ++i)
+                l(2 * static_cast<long>(i)) = l(2 * static_cast<long>(i) + 1) = 1.0 / (rel.empty() ? prob.sigma_px : prob.sigma_px * rel[i]);
+            const Eigen::MatrixXd Jp = J.topRows(n2);
+            Mat6 Bp;
+            double tr_c = 0;
+            if (noise_cov.size() > 0) {
+                const Eigen::MatrixXd Jw = l.asDiagonal() * Jp;  // J_p^T (L C L) J_p = (L J_p)^T C (L J_p)
+                Bp = Jw.transpose() * noise_cov * Jw;
+                tr_c = (l.cwiseProduct(l).cwiseProduct(noise_cov.diagonal())).sum();
+            } else {
+                Eigen::VectorXd v(n2);
+                for (size_t i = 0; i < px.size(); ++i) {
+                    const double q = noise_sigma_px[i] * l(2 * static_cast<long>(i));
+                    v(2 * static_cast<long>(i)) = v(2 * static_cast<long>(i) + 1) = q * q;
+                }
+                Bp = Jp.transpose() * v.asDiagonal() * Jp;
+                tr_c = v.sum();
             }
-            const Mat6 B = J.transpose() * v.asDiagonal() * J;
+            const Mat6 Bprior = J.rows() > n2 ? Mat6(J.bottomRows(J.rows() - n2).transpose() * J.bottomRows(J.rows() - n2))
+                                              : Mat6::Zero();
+            // The residuals' variance factor: the points' whitened residuals against what that noise predicts for
+            // them, E|r_p|^2 = tr((I - H) Cov(r) (I - H)^T)_pp with H = J S J^T (the fit's hat matrix), =
+            // tr Cov(r_p) - 2 tr(S B_p) + tr(S B S A_p). Points that fit worse than their noise says (a corner pulled
+            // by texture, an error the model has no term for) scale the noise up by the ratio, never down.
+            double k = 1.0;
+            if (opt.residual_variance_factor) {
+                const Mat6 Ap = Jp.transpose() * Jp;
+                const double expect = tr_c - 2.0 * (S * Bp).trace() + (S * (Bp + Bprior) * S * Ap).trace();
+                const double got = prob.residuals(R, t).head(n2).squaredNorm();
+                if (expect > 0 && std::isfinite(got)) k = std::max(1.0, got / expect);
+            }
+            pe.noise_factor = k;
+            const Mat6 B = k * Bp + Bprior;
             S = S * B * S;
             S = 0.5 * (S + S.transpose());
         }
@@ -493,9 +552,13 @@ PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const P
     // sigmas (sigma_calibrated: point_sigma_px as noise_sigma_px).
     const bool fit_w = obs.point_fit_sigma_px.size() == obs.points.size();
     const std::vector<double>& w = fit_w ? obs.point_fit_sigma_px : obs.point_sigma_px;
+    // Points that share a fitted line share its error: with the joint covariance the sandwich counts that.
     const bool noise = obs.sigma_calibrated && obs.point_sigma_px.size() == obs.points.size();
+    const size_t n2 = 2 * obs.points.size();
+    const bool joint = noise && obs.point_cov_px.size() == n2 * n2 && obs.points.size() <= kMaxCovPoints;
     return estimate_pose(obs.points, pad.points(obs.point_ids), cam, attitude, opt, w,
-                         noise ? obs.point_sigma_px : std::vector<double>{});
+                         noise && !joint ? obs.point_sigma_px : std::vector<double>{},
+                         joint ? obs.point_cov_px : std::vector<double>{});
 }
 
 }  // namespace padpose

@@ -111,7 +111,11 @@ namespace {
 // Monte Carlo of a pose whose points have their own noise (noise_i, px per image axis) but are weighed by
 // other, smaller and differently shaped sigmas (weight_i), as the corner stage's fit-spread weights are:
 // each axis's RMS of error / reported sigma (t_cam_pad x, y, z; the rotation's camera-frame x, y, z).
-std::array<double, 6> covariance_z_rms(bool give_noise, bool attitude, double height, int n) {
+// shared_px > 0: every point also moves by one common shift (shared_px per image axis) and one common scale
+// (shared_px at the pad's corner), as points built on the same lines do; given as noise, the joint covariance
+// (noise_cov_px) when `joint`, else only each point's own variance (noise_sigma_px).
+std::array<double, 6> covariance_z_rms(bool give_noise, bool attitude, double height, int n, double shared_px = 0.0,
+                                       bool joint = true) {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");
     const std::vector<double> noise{0.1, 0.16, 0.32, 0.12, 0.2, 0.12, 0.24, 0.14, 0.36};
@@ -123,17 +127,39 @@ std::array<double, 6> covariance_z_rms(bool give_noise, bool attitude, double he
         cv::Vec3d t;
         const double roll = 0.1 * N(selftest::rng()), pitch = 0.1 * N(selftest::rng());
         testutil::pose_above(height, 0.8, -0.5, 0.6, pitch, roll, R, t);
-        std::vector<cv::Point2d> px;
+        std::vector<cv::Point2d> px, u0;
         const auto X = pad.points();
+        for (size_t i = 0; i < X.size(); ++i) u0.push_back(cam.project(R * cv::Vec3d(X[i].x, X[i].y, X[i].z) + t));
+        cv::Point2d c0(0, 0);
+        double rmax = 0;
+        for (const auto& u : u0) c0 += u * (1.0 / static_cast<double>(u0.size()));
+        for (const auto& u : u0) rmax = std::max(rmax, cv::norm(u - c0));
+        const double gx = N(selftest::rng()), gy = N(selftest::rng()), gs = N(selftest::rng());
+        const size_t n2 = 2 * X.size();
+        std::vector<double> cov(n2 * n2, 0.0), G(n2 * 3, 0.0);
         for (size_t i = 0; i < X.size(); ++i) {
-            cv::Point2d u = cam.project(R * cv::Vec3d(X[i].x, X[i].y, X[i].z) + t);
-            px.push_back({u.x + noise[i] * N(selftest::rng()), u.y + noise[i] * N(selftest::rng())});
+            const cv::Point2d d = (u0[i] - c0) * (shared_px / rmax);
+            G[2 * i * 3 + 0] = shared_px;
+            G[(2 * i + 1) * 3 + 1] = shared_px;
+            G[2 * i * 3 + 2] = d.x;
+            G[(2 * i + 1) * 3 + 2] = d.y;
+            px.push_back({u0[i].x + noise[i] * N(selftest::rng()) + shared_px * gx + d.x * gs,
+                          u0[i].y + noise[i] * N(selftest::rng()) + shared_px * gy + d.y * gs});
         }
+        std::vector<double> own = noise;
+        for (size_t a = 0; a < n2; ++a) {
+            for (size_t b = 0; b < n2; ++b)
+                for (size_t f = 0; f < 3; ++f) cov[a * n2 + b] += G[a * 3 + f] * G[b * 3 + f];
+            cov[a * n2 + a] += noise[a / 2] * noise[a / 2];
+        }
+        for (size_t i = 0; i < X.size(); ++i) own[i] = std::sqrt(0.5 * (cov[2 * i * n2 + 2 * i] + cov[(2 * i + 1) * n2 + 2 * i + 1]));
         PoseOptions o;
         o.attitude_sigma_deg = 0.5;
         std::optional<Attitude> att;
         if (attitude) att = Attitude{roll + 0.5 * M_PI / 180 * N(selftest::rng()), pitch + 0.5 * M_PI / 180 * N(selftest::rng()), 0};
-        const PoseEstimate pe = estimate_pose(px, X, cam, att, o, weight, give_noise ? noise : std::vector<double>{});
+        const bool use_cov = give_noise && shared_px > 0 && joint;
+        const PoseEstimate pe = estimate_pose(px, X, cam, att, o, weight, give_noise && !use_cov ? own : std::vector<double>{},
+                                              use_cov ? cov : std::vector<double>{});
         REQUIRE(pe.ok);
         cv::Vec3d w;
         cv::Rodrigues(cv::Mat(R * pe.R_cam_pad.t()), w);  // R_true = exp([w]x) R_est
@@ -165,6 +191,50 @@ TEST_CASE("pose/sandwich_covariance_is_calibrated_under_other_weights") {
             REQUIRE(z[a] < 1.12);
         }
     }
+}
+
+TEST_CASE("pose/joint_noise_covariance_is_calibrated") {
+    // Points that share an error (one common shift and one common scale of 0.3 px besides each point's own noise,
+    // as points built on the same fitted lines do): with their joint covariance (noise_cov_px) error / sigma has
+    // an RMS of 1 on every axis; told only each point's own variance the translation is overconfident.
+    for (bool att : {false, true}) {
+        const double h = att ? 14.0 : 6.0;
+        const auto z = covariance_z_rms(true, att, h, 600, 0.3, true);
+        const auto zd = covariance_z_rms(true, att, h, 600, 0.3, false);
+        std::printf("pose z RMS (t x y z, rot x y z) under shared errors, attitude %d: joint covariance %.2f %.2f %.2f "
+                    "%.2f %.2f %.2f; its diagonal alone %.2f %.2f %.2f %.2f %.2f %.2f\n", att, z[0], z[1], z[2], z[3], z[4],
+                    z[5], zd[0], zd[1], zd[2], zd[3], zd[4], zd[5]);
+        for (int a = 0; a < 6; ++a) {
+            REQUIRE(z[a] > 0.85);
+            REQUIRE(z[a] < 1.12);
+        }
+        for (int a = 0; a < 2; ++a) REQUIRE(zd[a] > 1.3);
+    }
+}
+
+TEST_CASE("pose/noise_cov_px_bad_input_throws") {
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper");
+    const auto [R, t] = testutil::pose_above(10.0, 0, 0, 0, 0, 0);
+    const auto px = project_all(cam, pad.points(), R, t, 0.0);
+    const std::vector<double> w(9, 0.1);
+    std::vector<double> c(18 * 18, 0.0);
+    for (size_t a = 0; a < 18; ++a) c[a * 18 + a] = 0.09;
+    REQUIRE(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, {}, c).ok);
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, {}, std::vector<double>(17 * 17, 0.0)));
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, std::vector<double>(9, 0.3), c));
+    auto bad = c;
+    bad[1] = 0.05;  // not symmetric
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, {}, bad));
+    bad = c;
+    bad[1] = bad[18] = 0.5;  // not positive semi-definite
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, {}, bad));
+    bad = c;
+    bad[0] = NAN;
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, {}, bad));
+    bad = c;
+    bad[0] = bad[19] = 0.0;  // a point without noise
+    REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, {}, bad));
 }
 
 TEST_CASE("pose/noise_sigma_px_bad_input_throws") {

@@ -133,6 +133,7 @@ class CornerMethod:
 
 class CornerOptions:
     def __init__(self) -> None: ...
+    edge_bias_len_px: float
     edge_bias_per_rms: float
     edge_bias_px: float
     edge_chroma_reach_px: float
@@ -143,6 +144,7 @@ class CornerOptions:
     inner_bias_frac: float
     inner_points: bool
     label: bool
+    line_error_shared: float
     max_colour_spread: float
     max_edge_rms_px: float
     max_side_kink_px: float
@@ -317,6 +319,8 @@ class PadObservation:
     @property
     def method(self) -> CornerMethod: ...
     @property
+    def point_cov_px(self) -> numpy.typing.NDArray[Any]: ...
+    @property
     def point_fit_sigma_px(self) -> list[float]: ...
     @property
     def point_ids(self) -> list[int]: ...
@@ -374,6 +378,8 @@ class PoseEstimate:
     @property
     def n_points(self) -> int: ...
     @property
+    def noise_factor(self) -> float: ...
+    @property
     def ok(self) -> bool: ...
     @property
     def pixel_sigma_px(self) -> float: ...
@@ -414,6 +420,7 @@ class PoseOptions:
     method: PoseMethod
     pixel_sigma_floor: float
     refine: bool
+    residual_variance_factor: bool
     template_reprojection_frac: float
 
 
@@ -564,7 +571,7 @@ def distortion_max_radius2(camera: Camera) -> float:
 @overload
 def estimate_pose(observation: PadObservation, camera: Camera, pad: PadModel, attitude: Attitude | None = ..., options: PoseOptions = ...) -> PoseEstimate: ...
 @overload
-def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ..., point_sigma_px: Optional[list[float]] = ..., noise_sigma_px: Optional[list[float]] = ...) -> PoseEstimate: ...
+def estimate_pose(image_points: numpy.typing.ArrayLike, model_points: numpy.typing.ArrayLike, camera: Camera, attitude: Attitude | None = ..., options: PoseOptions = ..., point_sigma_px: Optional[list[float]] = ..., noise_sigma_px: Optional[list[float]] = ..., noise_cov_px: numpy.typing.ArrayLike = ...) -> PoseEstimate: ...
 
 def estimate_pose_sharp(observation: PadObservation, camera: Camera, pad: PadModel, attitude: Attitude | None = ..., options: PoseOptions = ..., max_reprojection_px: float = ...) -> PoseEstimate:
     """The slides' linear SVD pose, then the nonlinear refinement (PoseMethod.linear in options skips it); ok=False when the reprojection RMS exceeds max_reprojection_px."""

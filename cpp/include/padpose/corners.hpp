@@ -73,8 +73,15 @@ struct CornerOptions {
     double edge_bias_px = 0.05;         ///< a line's location bias at each end (working px) that more edge points do
                                         ///< not average away (blur through the tone curve, 4:2:0 colour, texture)
     double edge_bias_per_rms = 1.5;     ///< ... plus this x the line's residual RMS about its fit (in quadrature)
+    double edge_bias_len_px = 12.0;     ///< ... times sqrt(this / the line's span, full-image px): the scatter's bias
+                                        ///< averages down along a longer line (texture of a fixed grain); 0: not
     double inner_bias_frac = 1.0;       ///< a quadrant line's bias (between two pad colours, no ground beside it):
                                         ///< this x edge_bias_px, in full-image px
+    double line_error_shared = 0.25;    ///< the part (0-1) of the lines' shared error that the points built on the
+                                        ///< same fitted lines keep in common (PadObservation::point_cov_px's blocks
+                                        ///< between points); each point's own block is whole. 1: the lines' error
+                                        ///< model as it stands. On the renders the points' errors are correlated
+                                        ///< by less than the lines predict (README, Pose)
     SharpOptions sharp;             ///< the Sharp method's own settings (its region: roi_scale above)
 };
 
@@ -95,6 +102,12 @@ struct PadObservation {
                                            ///< px (a median 4-10x below point_sigma_px: correlated edge noise and
                                            ///< biases are not in it): the relative weights estimate_pose gives the
                                            ///< points; else empty
+    std::vector<double> point_cov_px;      ///< Lines method: the points' joint covariance, px^2, row-major 2N x 2N over
+                                           ///< (x0, y0, x1, y1, ...): points built on the same fitted line share its
+                                           ///< error (a corner and the edge midpoint on its side, the centre and every
+                                           ///< midpoint on the inner lines); its diagonal is point_sigma_px's model per
+                                           ///< axis. Empty where the stage has none (estimate_pose then takes the points
+                                           ///< as independent)
     bool sigma_calibrated = false;         ///< point_sigma_px are absolute 1-sigmas (the Lines method's), not only
                                            ///< relative weights
     bool labelled = false;                 ///< order follows the pad's colours, not the image

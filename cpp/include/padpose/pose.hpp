@@ -46,6 +46,9 @@ struct PoseOptions {
     bool refine = true;                      ///< Levenberg-Marquardt on reprojection error (slides' nonlinear step)
     double attitude_sigma_deg = 1.0;         ///< 1-sigma of the autopilot's roll/pitch, degrees
     double pixel_sigma_floor = 0.15;         ///< lower bound on the corner noise used for the covariance, px
+    bool residual_variance_factor = true;    ///< with a given noise (noise_sigma_px, noise_cov_px): scale it up by the
+                                             ///< points' residuals when they exceed what it predicts for them
+                                             ///< (PoseEstimate::noise_factor); never down
     int max_iterations = 30;                 ///< LM iterations (0 to 1000)
     double max_reprojection_px = 1.0;        ///< RMS reprojection error (weighted when point sigmas are given)
     double max_reprojection_frac = 0.005;    ///< above max(this, this frac x the points' extent) makes the pose not ok
@@ -67,6 +70,9 @@ struct PoseEstimate {
     double reprojection_rms_px = 0.0;        ///< RMS reprojection error over the points, px
     double pixel_sigma_px = 0.0;             ///< noise level of the weights, px (the covariance's, unless
                                              ///< estimate_pose was given noise_sigma_px)
+    double noise_factor = 1.0;               ///< the given noise's variance was scaled by this (>= 1) for the
+                                             ///< covariance: the points' residuals over what it predicts for them
+                                             ///< (PoseOptions::residual_variance_factor); 1 without a given noise
     cv::Matx33d position_cov = cv::Matx33d::zeros();  ///< covariance of position_m, m^2
     cv::Matx33d t_cov = cv::Matx33d::zeros();         ///< covariance of t_cam_pad, m^2
     cv::Matx33d R_cov = cv::Matx33d::zeros();         ///< covariance of R_cam_pad's error as a small rotation in the
@@ -79,6 +85,8 @@ struct PoseEstimate {
 
 /// Most points estimate_pose takes (a pad gives 9).
 constexpr size_t kMaxPosePoints = 10000;
+/// Most points estimate_pose takes with a full noise covariance (noise_cov_px).
+constexpr size_t kMaxCovPoints = 200;
 
 /// Full pose: image points (distorted pixels) of model points (pad frame, z = 0).
 /// Needs 4 to kMaxPosePoints points. point_sigma_px (optional, one per point; PadObservation::point_sigma_px)
@@ -87,19 +95,24 @@ constexpr size_t kMaxPosePoints = 10000;
 /// Gauss-Newton Hessian, the noise level pixel_sigma_px from the residuals, at least opt.pixel_sigma_floor);
 /// with noise_sigma_px (one absolute 1-sigma per point and image axis, px, at most 1000), the estimate's
 /// covariance under that noise: (J^T W J)^-1 J^T W S W J (J^T W J)^-1 with W the weights used and
-/// S = diag(noise_sigma_px^2) (the attitude prior counted at attitude_sigma_deg). Either way, the other local
+/// S = diag(noise_sigma_px^2) (the attitude prior counted at attitude_sigma_deg), S scaled up by the points'
+/// residuals where they exceed what S predicts for them (opt.residual_variance_factor, PoseEstimate::noise_factor).
+/// Either way, the other local
 /// minima the candidates reach (a far plane's second tilt) add p_k d_k d_k^T, d_k their offset from the chosen
-/// pose and p_k their probability from exp(-chi^2 / 2) under that noise. Throws std::invalid_argument on bad
-/// input.
+/// pose and p_k their probability from exp(-chi^2 / 2) under that noise. noise_cov_px (instead of noise_sigma_px;
+/// at most kMaxCovPoints points): the points' joint noise covariance, px^2, row-major 2N x 2N over (x0, y0, x1, ...)
+/// (PadObservation::point_cov_px), symmetric and positive semi-definite: S = that matrix in the sandwich, so that
+/// points sharing an error (a fitted line) are not counted as independent; the other minima's chi^2 then takes
+/// each point's mean variance per axis. Throws std::invalid_argument on bad input.
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& image_px, const std::vector<cv::Point3d>& model,
                            const Camera& cam, const std::optional<Attitude>& attitude = std::nullopt,
                            const PoseOptions& opt = {}, const std::vector<double>& point_sigma_px = {},
-                           const std::vector<double>& noise_sigma_px = {});
+                           const std::vector<double>& noise_sigma_px = {}, const std::vector<double>& noise_cov_px = {});
 
 /// The pose from the corner stage's observation: its points (obs.points) of the pad's model points
 /// (pad.points() by obs.point_ids), weighed by obs.point_fit_sigma_px where it has one per point, else by
 /// obs.point_sigma_px; when obs.sigma_calibrated, its covariance is that estimate's under the noise
-/// obs.point_sigma_px (the overload above's noise_sigma_px). An observation of CornerMethod::Sharp gets
+/// obs.point_cov_px where it has one (the overload above's noise_cov_px), else obs.point_sigma_px (noise_sigma_px). An observation of CornerMethod::Sharp gets
 /// that method's pose (estimate_pose_sharp: the linear method refined by LM, and its reprojection bound).
 /// Throws std::invalid_argument when obs is not found, its points and ids differ in length, an id is not one
 /// of the pad's points, or as the overload above.

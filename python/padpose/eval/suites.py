@@ -219,8 +219,13 @@ def score_frame(case: Case, img, truth, pad, R, C, camera, box_jitter=0.05, corn
     # Each point's error against its reported 1-sigma (per image axis): z = |error| / (sqrt 2 sigma).
     tp, ids = np.asarray(truth["points_px"], float), np.asarray(res.observation.point_ids, int)
     if len(res.observation.point_sigma_px) == len(ids) and ids.size and ids.max() < len(tp):
-        out["point_errs_px"] = np.linalg.norm(np.asarray(res.observation.points, float) - tp[ids], axis=1).tolist()
+        d = np.asarray(res.observation.points, float) - tp[ids]
+        out["point_errs_px"] = np.linalg.norm(d, axis=1).tolist()
         out["point_sigma_px"] = list(map(float, res.observation.point_sigma_px))
+        cov = np.asarray(res.observation.point_cov_px, float)
+        if cov.shape == (2 * len(ids), 2 * len(ids)):
+            out["point_err_xy_px"] = d.ravel().tolist()
+            out["point_cov_px"] = cov.ravel().tolist()
     p = res.pose
     pos = np.asarray(p.position_m)
     C = np.asarray(C, float)
@@ -322,12 +327,44 @@ def summarise(results):
 def sigma_calibration(results):
     """The reported point sigmas against the errors over the found frames of ``results``: z = |error| /
     (sqrt 2 sigma) per point, {"z_rms", "z_median", "z_p90"} (an honest per-axis sigma: RMS 1; a 2-D Gaussian
-    gives a median of 0.83 and a p90 of 1.52)."""
+    gives a median of 0.83 and a p90 of 1.52). Where the frames carry the joint covariance (point_cov_px), how it
+    holds across points (``joint_calibration``): "mean_z_rms" (the points' mean error per axis against its sigma
+    under that covariance: what the shared lines' errors move together), "mean_z_rms_indep" (the same with the
+    points taken as independent, the covariance's diagonal alone), "joint_z_rms" (sqrt(e^T C^+ e / rank) per
+    frame); an honest covariance gives 1 for each."""
     z = np.asarray([e / (math.sqrt(2) * s_) for r in results if r.get("found")
                     for e, s_ in zip(r.get("point_errs_px", []), r.get("point_sigma_px", [])) if s_ > 0])
     nan = float("nan")
     return {"z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else nan, "z_median": float(np.median(z)) if z.size else nan,
-            "z_p90": float(np.percentile(z, 90)) if z.size else nan}
+            "z_p90": float(np.percentile(z, 90)) if z.size else nan, **joint_calibration(results)}
+
+
+def joint_calibration(results):
+    """The points' joint covariance (PadObservation.point_cov_px) against their errors, over the found frames of
+    ``results`` that carry both: {"mean_z_rms", "mean_z_rms_indep", "joint_z_rms", "joint_frames"} (see
+    ``sigma_calibration``)."""
+    zm, zi, zj = [], [], []
+    for r in results:
+        if not r.get("found") or "point_cov_px" not in r:
+            continue
+        e = np.asarray(r["point_err_xy_px"], float)
+        C = np.asarray(r["point_cov_px"], float).reshape(e.size, e.size)
+        n = e.size // 2
+        for ax in (0, 1):
+            a = np.zeros(e.size)
+            a[ax::2] = 1.0 / n
+            v, vi = float(a @ C @ a), float(np.sum(a ** 2 * np.diag(C)))
+            if v > 0 and vi > 0:
+                zm.append(float(a @ e) / math.sqrt(v))
+                zi.append(float(a @ e) / math.sqrt(vi))
+        w, U = np.linalg.eigh(C)
+        keep = w > 1e-9 * max(float(w.max()), 1e-300)
+        if keep.any():
+            q = (U[:, keep].T @ e) / np.sqrt(w[keep])
+            zj.append(math.sqrt(float(q @ q) / int(keep.sum())))
+    nan = float("nan")
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v)))) if v else nan  # noqa: E731
+    return {"mean_z_rms": rms(zm), "mean_z_rms_indep": rms(zi), "joint_z_rms": rms(zj), "joint_frames": len(zj)}
 
 
 def pose_calibration(results):
