@@ -18,7 +18,7 @@ PYTEST := PYTHONPATH=$(BUILD)/python PADPOSE_BUILD_DIR=$(abspath $(BUILD)) $(VPY
 PYTEST_SHOW := --durations=15 --durations-min=5
 
 .PHONY: all apt-build apt-test apt-cross apt-sanitize venv-demo venv-test build build-core test test-slow test-all \
-        selftest pytest sanitize demo bench eval wheel deb cross clean help
+        selftest pytest sanitize fuzz demo bench eval wheel deb cross clean help
 
 all: build
 
@@ -27,7 +27,8 @@ help:
 	@echo "make test       - build, run the C++ selftest and the Python tests (about 15 min on 2 cores)"
 	@echo "make test-slow  - the long accuracy and packaging tests (pytest -m slow; CI runs both)"
 	@echo "make test-all   - both"
-	@echo "make sanitize   - the core under ASan + UBSan: selftest, 60 s of libFuzzer, the bindings (CI runs it)"
+	@echo "make sanitize   - the core under ASan + UBSan: selftest, 6000 fixed-seed libFuzzer inputs, the bindings (CI)"
+	@echo "make fuzz       - the same, fuzzing for FUZZ_SECONDS (default 1800) from a new seed: looks for new failures"
 	@echo "make bench      - speed benchmarks (corners + pose per frame, one thread)"
 	@echo "make eval       - the paper's tables on rendered suites"
 	@echo "make wheel      - build the Python wheel with scikit-build-core"
@@ -104,8 +105,13 @@ pytest: build
 	$(PYTEST) -q tests
 
 # tools/sanitize.sh: its own build folder (build-sanitize), then selftest, fuzzing and the bindings under ASan + UBSan.
+# sanitize (CI) runs the same 6000 inputs from seed 1 each time; fuzz explores from a new seed for FUZZ_SECONDS.
+FUZZ_SECONDS ?= 1800
 sanitize: apt-sanitize venv-test
-	PYTHON=$(abspath $(VPY)) JOBS=$(JOBS) tools/sanitize.sh 60
+	PYTHON=$(abspath $(VPY)) JOBS=$(JOBS) FUZZ_RUNS=6000 FUZZ_SEED=1 tools/sanitize.sh
+
+fuzz: apt-sanitize venv-test
+	PYTHON=$(abspath $(VPY)) JOBS=$(JOBS) tools/sanitize.sh $(FUZZ_SECONDS)
 
 demo: build-core
 	PYTHONPATH=$(BUILD)/python $(VPY) -m padpose demo --out out/demo

@@ -185,9 +185,48 @@ def test_missing_or_bad_attitude_sends_nothing():
         clock.t, pipe.t, pipe.index = t + 0.03, t, i
         recs.append(loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json())
     assert all(r["gates"] == ["no attitude at capture time"] for r in recs[:10])
+    # the log says the link had heard no sample at all (not one it held back)
+    assert all(r["attitude_wait"] == {"newest_s": None, "heard_s": None} for r in recs[:10]), recs[0]
     # a NaN sample is refused on arrival, so the frames that needed it have no attitude at their capture time
     assert all(not r["sent"] for r in recs[10:15])
     assert any(r["sent"] for r in recs[15:])
+
+
+def test_a_stale_attitude_stream_is_logged_with_how_late_it_was():
+    loop, link, clock, pipe = make()
+    recs = fly(loop, link, clock, pipe, 10)  # samples up to 9 / FPS + 0.03 s
+    tc = 9 / FPS + 0.4                        # the next frame: the stream stopped 0.37 s before its capture
+    clock.t, pipe.t, pipe.index = tc + 0.03, tc, 10
+    rec = loop.process(Frame(np.zeros((480, 640, 3), np.uint8), tc, 10, "")).to_json()
+    assert recs[-1]["sent"] and "attitude_wait" not in recs[-1]
+    assert rec["gates"] == ["no attitude at capture time"] and not rec["sent"]
+    assert rec["attitude_wait"]["newest_s"] == rec["attitude_wait"]["heard_s"] == pytest.approx(-0.37, abs=1e-3)
+
+
+def test_nothing_is_sent_on_a_link_back_up_until_its_clock_is_confirmed():
+    """A link that came back after a loss (``clock_confirmed`` False until a TIMESYNC round trip on it):
+    the frames are estimated and logged, nothing is sent; sends resume once it is confirmed."""
+    loop, link, clock, pipe = make()
+    link.clock_confirmed = True
+    recs = fly(loop, link, clock, pipe, 5)
+    n_sent = len(link.sent)
+    link.clock_confirmed = False
+    held = []
+    for i in range(5, 10):
+        held += fly_one(loop, link, clock, pipe, i)
+    assert n_sent >= 3 and len(link.sent) == n_sent and recs[-1]["sent"]
+    assert all(r["gates"] == ["link back up: waiting for a TIMESYNC round trip to confirm the autopilot's clock"]
+               and not r["sent"] and r["pose"] for r in held), [r["gates"] for r in held]
+    link.clock_confirmed = True
+    after = fly_one(loop, link, clock, pipe, 10)
+    assert after[0]["sent"] and len(link.sent) == n_sent + 1
+
+
+def fly_one(loop, link, clock, pipe, i, latency=0.03):
+    t = i / FPS
+    feed(link, t - 1.0 / FPS + 0.01, t + latency)
+    clock.t, pipe.t, pipe.index = t + latency, t, i
+    return [loop.process(Frame(np.zeros((480, 640, 3), np.uint8), t, i, "")).to_json()]
 
 
 def test_a_jump_is_refused_and_the_track_goes_on():

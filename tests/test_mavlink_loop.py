@@ -158,16 +158,29 @@ def peer_gaps(path):
     return [(h["from"], h["to"]) for h in heads if h.get("event") == "attitude_gap"]
 
 
+def attitude_late(r, gaps, hold_s=0.1):
+    """Whether a frame refused for "no attitude at capture time" had none because the stream was late, as
+    measured: captured while the peer (which plays the autopilot in real time on the same machine) itself sent
+    no ATTITUDE for more than the hold (its log), or when the loop gave up waiting nothing had even reached
+    the link from within the hold of the capture (the frame's ``attitude_wait``: the newest sample heard, before
+    the link judged it, more than the hold before the capture; the peer, loopback or this process was late).
+    A sample heard but held back by the link is not excused."""
+    if (r["gates"] or [""])[0] != "no attitude at capture time":
+        return False
+    if any(a - hold_s < r["t_capture"] < b for a, b in gaps):
+        return True
+    w = r.get("attitude_wait") or {}
+    return "heard_s" in w and (w["heard_s"] is None or w["heard_s"] < -hold_s)
+
+
 def unsent_by_load(recs, gaps):
     """The frames not sent because the machine was loaded: "too old" and "dropped" (the loop fell behind the
-    camera: the lateness is measured and logged), and "no attitude at capture time" for a frame captured while the peer
-    (which plays the autopilot in real time on the same machine) itself sent no ATTITUDE for more than the
-    0.1 s hold."""
+    camera: the lateness is measured and logged), and "no attitude at capture time" where the stream was
+    measured late (``attitude_late``)."""
     out = []
     for r in recs:
         g = (r["gates"] or [""])[0]
-        if not r["sent"] and (g.startswith(("too old: ", "dropped: ")) or (g == "no attitude at capture time" and any(
-                a - 0.1 < r["t_capture"] < b for a, b in gaps))):
+        if not r["sent"] and (g.startswith(("too old: ", "dropped: ")) or attitude_late(r, gaps)):
             out.append(r["index"])
     return out
 
@@ -175,9 +188,7 @@ def unsent_by_load(recs, gaps):
 def unsent_unexplained(recs, gaps):
     """The frames not sent for a reason the loop's load does not explain. Explained: the track's confirmation
     (its first frame), "too old" and "dropped" (the loop fell behind the camera: the lateness is measured and
-    logged), and "no
-    attitude at capture time" for a frame captured while the peer (which plays the autopilot in real time on the
-    same loaded machine) itself sent no ATTITUDE for more than the 0.1 s hold."""
+    logged), and "no attitude at capture time" where the stream was measured late (``attitude_late``)."""
     out = []
     for r in recs:
         if r["sent"]:
@@ -185,7 +196,7 @@ def unsent_unexplained(recs, gaps):
         g = (r["gates"] or [""])[0]
         if g.startswith(("too old: ", "dropped: ", "confirming new track (1/")):
             continue
-        if g == "no attitude at capture time" and any(a - 0.1 < r["t_capture"] < b for a, b in gaps):
+        if attitude_late(r, gaps):
             continue
         out.append((r["index"], r["gates"]))
     return out
@@ -322,7 +333,9 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     out1, out2 = tmp_path / "peer1.jsonl", tmp_path / "peer2.jsonl"
     peer = start_peer(f"tcpin:127.0.0.1:{port}", "auto", out1)
     assert wait_peer_up(out1), "the peer process never started"
-    link = MavLink(f"tcp:127.0.0.1:{port}", "ardupilot", link_timeout_s=0.4)
+    link_events = []
+    link = MavLink(f"tcp:127.0.0.1:{port}", "ardupilot", link_timeout_s=0.4,
+                   on_event=lambda what, **kw: link_events.append((time.time(), what, kw)))
     t0 = None
     import threading
 
@@ -377,17 +390,30 @@ def test_reconnect_after_peer_restart(tmp_path, descent):
     # frames processed while no autopilot was there sent nothing (under load a frame captured in the
     # gap may be processed after the new peer is up: then it is sent, rightly)
     dead = [r for r in recs if r.get("link") and not r["link"]["connected"]]
-    assert dead and all(not r["sent"] for r in dead)
+    assert dead and not [r for r in dead if r["sent"]], [
+        (r["index"], round(r["t_capture"] - t0, 3), round(r["t_start"] - t0, 3), round(r["t_send"] - t0, 3))
+        for r in dead if r["sent"]]
     # the link is seen down only after the kill at t0 + kill (a frame captured before it but processed after,
-    # when the loop lags under load, is rightly one of them)
-    assert all(t0 + kill <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
-                                                          round(r["t_start"] - t0, 3)) for r in dead]
+    # when the loop lags under load, is rightly one of them), or after the first peer itself stalled for longer
+    # than the link's 0.4 s timeout (it plays the autopilot in real time on the loaded machine; its log says
+    # so): each loss the link logged before the kill must sit in such a stall
+    gaps1 = peer_gaps(out1)
+    early_losses = [t for t, what, _ in link_events if what == "link lost" and t < t0 + kill]
+    assert all(any(a + 0.35 <= t <= b + 0.1 for a, b in gaps1) for t in early_losses), (
+        [round(t - t0, 3) for t in early_losses], [(round(a - t0, 3), round(b - t0, 3)) for a, b in gaps1])
+    first_loss = min(early_losses, default=t0 + kill)
+    assert all(first_loss <= r["t_start"] for r in dead), [(r["index"], round(r["t_capture"] - t0, 3),
+                                                           round(r["t_start"] - t0, 3)) for r in dead]
+    # no target went out on the new link before a TIMESYNC round trip confirmed the autopilot's clock
+    waiting = [r for r in recs if (r["gates"] or [""])[0].startswith("link back up")]
+    print(f"{len(early_losses)} link losses before the kill; {len(waiting)} frames held for the new link's TIMESYNC")
     # targets resume within 1 s of the new autopilot answering the loop's first TIMESYNC (its first
     # HEARTBEAT goes out as soon as the loop connects: earlier still), plus however long the new peer itself
     # stalled its ATTITUDE stream in that time (it plays the autopilot in real time on the loaded machine)
     t_sync2 = next(h["t"] for h in heads2 if h.get("event") == "first_timesync")
     t_resume = min(m["t_rx"] for m in got2)
     resume = t_resume - t_sync2
+    assert resume > 0, "a target reached the new autopilot before it had answered a TIMESYNC"
     stalled = sum(max(0.0, min(b, t_resume) - max(a, t_sync2)) for a, b in peer_gaps(out2))
     print(f"targets resumed {resume:.2f} s after the new autopilot's first TIMESYNC (its stream stalled "
           f"{stalled:.2f} s of that)")
@@ -431,7 +457,10 @@ def test_corrupt_frames_and_bad_attitude_send_nothing(tmp_path, descent):
     for r in link.refused_attitude:
         print("refused", r)
     assert sent["bad_attitude"] >= 10 and lost >= 0
-    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
+    # (a sample dropped because no second one agreed with it within 1 s, after the peer stalled, is not known to
+    # be bad: counted apart, and it may have been one of the bad ones)
+    assert link.counts["bad_attitude"] <= sent["bad_attitude"] <= (
+        link.counts["bad_attitude"] + link.counts["unconfirmed_attitude"] + lost), \
         (sent, link.counts, list(link.refused_attitude))
     assert len(got) == stats.sent
     by_load = unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl"))
@@ -941,7 +970,10 @@ def test_faults_on_the_link_send_nothing_wrong(tmp_path, descent, kind):
     # every ATTITUDE lost was a datagram the kernel dropped (this machine's count, any socket): none was taken
     # by the parser as the rest of a garbage datagram's cut packet
     assert lost <= drops, (lost, drops, link.counts.get("cut_packets"))
-    assert sent["bad_attitude"] - lost <= link.counts["bad_attitude"] <= sent["bad_attitude"], \
+    # (a sample dropped because no second one agreed with it within 1 s, after the peer stalled, is not known to
+    # be bad: counted apart, and it may have been one of the bad ones)
+    assert link.counts["bad_attitude"] <= sent["bad_attitude"] <= (
+        link.counts["bad_attitude"] + link.counts["unconfirmed_attitude"] + lost), \
         (sent, link.counts, list(link.refused_attitude))
     by_load = [i for i in unsent_by_load(list(recs.values()), peer_gaps(tmp_path / "peer.jsonl")) if i not in bad_att]
     assert len(got) == stats.sent >= N_FRAMES - len(bad_att) - 6 - len(by_load), (stats.sent, stats.reasons)
@@ -970,6 +1002,72 @@ def test_samples_waiting_at_the_first_clock_sync_are_not_refused():
         assert link.counts["bad_attitude"] == 0, list(link.refused_attitude)
         a = link.attitude_at(t_rx - delay + 0.05)                           # boot 1050 ms on our clock
         assert a is not None and abs(a.pitch - 0.02) < 1e-9, a
+    finally:
+        link.close()
+
+
+@needs_pymavlink
+def test_a_link_back_up_is_unconfirmed_until_a_timesync_round_trip():
+    """The first link-up waits for nothing; after a loss with the clock synced, the link's clock is
+    unconfirmed from the first message of the new connection until a TIMESYNC reply on it."""
+    from types import SimpleNamespace
+
+    link = MavLink("udpin:127.0.0.1:0")
+    try:
+        def message(boot_ms):
+            return SimpleNamespace(get_type=lambda: "SYSTEM_TIME", get_srcSystem=lambda: link.target_system,
+                                   time_boot_ms=boot_ms)
+
+        def reply(t):
+            return SimpleNamespace(tc1=int((t + 1.0) * 1e9), ts1=int((t - 0.002) * 1e9))
+
+        t = time.time()
+        link._handle(message(1000))  # noqa: SLF001 - link up, never synced: nothing to confirm
+        assert link.connected and link.clock_confirmed
+        link._handle_timesync(reply(t), t)  # noqa: SLF001
+        assert link.clock.synced and link.clock_confirmed
+        link._mark_lost("test")  # noqa: SLF001
+        assert not link.connected
+        link._handle(message(1500))  # noqa: SLF001 - back up: the autopilot may be another one
+        assert link.connected and not link.clock_confirmed and link.counts["reconnects"] == 1
+        link._handle_timesync(reply(t + 0.5), t + 0.5)  # noqa: SLF001
+        assert link.clock_confirmed
+    finally:
+        link.close()
+
+
+@needs_pymavlink
+def test_samples_out_of_order_or_at_one_instant_are_judged_together():
+    """At link-up a good sample, then a spike stamped 1 ms before it (a datagram overtaken), then good ones:
+    the spike alone is refused. A spike at the same instant as a good sample does not agree with it."""
+    for spike_dt in (-0.001, 0.0):
+        link = MavLink("udpin:127.0.0.1:0")
+        try:
+            t0 = time.time()
+            link._add_attitude(10, t0 + 0.010, (0.0, 0.02, 0.5))  # noqa: SLF001
+            link._add_attitude(10 + int(spike_dt * 1e3), t0 + 0.010 + spike_dt, (0.0, 0.02, 2.0))  # noqa: SLF001
+            for k in range(2, 5):
+                link._add_attitude(10 * k, t0 + 0.01 * k, (0.0, 0.02, 0.5))  # noqa: SLF001
+            assert link.counts["bad_attitude"] == 1 and link.counts["unconfirmed_attitude"] == 0, \
+                (spike_dt, list(link.refused_attitude))
+            assert link.refused_attitude[-1][2][2] == 2.0
+            assert abs(link.attitude_at(t0 + 0.010).yaw - 0.5) < 1e-9
+        finally:
+            link.close()
+
+
+@needs_pymavlink
+def test_a_sample_no_other_confirmed_is_counted_apart_from_bad_ones():
+    """A lone sample at link-up, then the stream stalls 1.5 s: it is dropped unconfirmed (never used), and
+    counted as such, not as a bad sample; the samples after the stall start the history."""
+    link = MavLink("udpin:127.0.0.1:0")
+    try:
+        t0 = time.time()
+        link._add_attitude(0, t0, (0.0, 0.02, 0.5))  # noqa: SLF001
+        for k in range(3):
+            link._add_attitude(1500 + 20 * k, t0 + 1.5 + 0.02 * k, (0.0, 0.02, 0.6))  # noqa: SLF001
+        assert link.counts["unconfirmed_attitude"] == 1 and link.counts["bad_attitude"] == 0, list(link.refused_attitude)
+        assert link.attitude_at(t0) is None and abs(link.attitude_at(t0 + 1.52).yaw - 0.6) < 1e-9
     finally:
         link.close()
 

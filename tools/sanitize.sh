@@ -4,11 +4,15 @@
 #      clang and libFuzzer when they are there (Debian: clang libclang-rt-14-dev), else with gcc and the fuzz
 #      target's seeded random driver;
 #   2. runs padpose_selftest;
-#   3. runs the fuzz target for FUZZ_SECONDS on the committed corpus (cpp/fuzz/corpus and cpp/fuzz/found.tar.gz;
-#      what it finds new is kept in BUILD/fuzz-corpus, never in the repository), each input limited to 10 s and 1 GB;
+#   3. runs the fuzz target on the committed corpus (cpp/fuzz/corpus and cpp/fuzz/found.tar.gz; what it finds new
+#      is kept in BUILD/fuzz-corpus, never in the repository), each input limited to 10 s and 1 GB: with FUZZ_RUNS
+#      set, that many inputs from the fixed seed FUZZ_SEED (default 1), the same inputs on every run (what CI runs:
+#      a gate that gives the same answer for the same code); else for FUZZ_SECONDS from a new seed each time (the
+#      exploring run, `make fuzz`, that looks for new failures);
 #   4. runs the bindings smoke test: tests/test_core_inputs.py through the sanitized padpose._core.
 # Prints one line per step with its counts. Usage: tools/sanitize.sh [FUZZ_SECONDS (default 60)]
-# Environment: BUILD (default build-sanitize), JOBS (default 2), PYTHON (default .venv/bin/python).
+# Environment: BUILD (default build-sanitize), JOBS (default 2), PYTHON (default .venv/bin/python), FUZZ_RUNS and
+# FUZZ_SEED (above). Example: FUZZ_RUNS=6000 tools/sanitize.sh (CI); tools/sanitize.sh 1800 (half an hour exploring).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -51,15 +55,28 @@ echo "sanitize: padpose_selftest: $(tail -1 "$build/selftest.log") under ASan + 
 # into BUILD/fuzz-found); this run's new finds go to BUILD/fuzz-corpus (a maintainer merges them in: see cpp/fuzz/README.md).
 mkdir -p "$build/fuzz-corpus"
 n_corpus=$(( $(ls cpp/fuzz/corpus | wc -l) + $(ls "$build/fuzz-found" | wc -l) ))
+runs_given=${FUZZ_RUNS:-}
+seed=${FUZZ_SEED:-1}
+if [ -n "$runs_given" ]; then
+    budget="-runs=$runs_given -seed=$seed"
+    what="fixed seed $seed"
+else
+    seed=$(date +%s)
+    budget="-max_total_time=$secs -seed=$seed"
+    what="$secs s, seed $seed"
+fi
 if [ "$fuzz" = ON ]; then
-    (cd "$build" && ./padpose_fuzz -max_total_time="$secs" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 \
+    # shellcheck disable=SC2086
+    (cd "$build" && ./padpose_fuzz $budget -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 \
         -max_len=2048 -print_final_stats=1 fuzz-corpus fuzz-found "$root/cpp/fuzz/corpus" > fuzz.log 2>&1) \
         || { grep -v "^#\|NEW_FUNC" "$build/fuzz.log" | tail -60; echo "sanitize: the fuzz target failed (its input: $build/crash-*, timeout-*, oom-*)"; exit 1; }
     runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$build/fuzz.log")
     cov=$(grep -o 'cov: [0-9]*' "$build/fuzz.log" | tail -1)
-    echo "sanitize: padpose_fuzz (libFuzzer): $runs inputs in $secs s from $n_corpus corpus files, $cov, 0 failures"
+    echo "sanitize: padpose_fuzz (libFuzzer): $runs inputs ($what) from $n_corpus corpus files, $cov, 0 failures"
 else
-    "$build/padpose_fuzz" -max_total_time="$secs" -runs=100000000 -seed="$(date +%s)" "$build/fuzz-found" cpp/fuzz/corpus \
+    if [ -n "$runs_given" ]; then budget="-runs=$runs_given -seed=$seed"; else budget="-max_total_time=$secs -runs=100000000 -seed=$seed"; fi
+    # shellcheck disable=SC2086
+    "$build/padpose_fuzz" $budget "$build/fuzz-found" cpp/fuzz/corpus \
         > "$build/fuzz.log" 2>&1 \
         || { tail -40 "$build/fuzz.log"; exit 1; }
     echo "sanitize: $(tail -1 "$build/fuzz.log")"

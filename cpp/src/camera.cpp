@@ -145,12 +145,17 @@ void check_camera_text(const std::string& path) {
             throw std::invalid_argument("camera file '" + path + "': not text (byte " + std::to_string(c) + " at offset " +
                                         std::to_string(i) + ")");
     }
-    static const std::regex dim(R"((rows|cols)\s*(:|>)\s*"?\s*(\d+))");
+    // Each rows / cols value must be a small decimal number: anything else (a byte that is not a digit, a sign,
+    // a huge count) can make OpenCV's parser size a matrix of gigabytes from it.
+    static const std::regex dim(R"(\b(rows|cols)\s*(:|>)\s*"?\s*([^\s"<]*))");
     for (std::sregex_iterator it(text.begin(), text.end(), dim), end; it != end; ++it) {
-        const std::string digits = (*it)[3].str();
-        if (digits.size() > 3 || std::stoi(digits) > 64)
-            throw std::invalid_argument("camera file '" + path + "': a matrix of " + (*it)[1].str() + " " + digits +
-                                        " (a camera matrix is 3 x 3, distortion at most 14 values)");
+        const std::string value = (*it)[3].str();
+        if (value.empty()) continue;  // an XML closing tag, or no value: the parser judges it
+        const bool digits = value.size() <= 3 && value.find_first_not_of("0123456789") == std::string::npos;
+        if (!digits || std::stoi(value) > 64)
+            throw std::invalid_argument("camera file '" + path + "': a matrix of " + (*it)[1].str() + " '" +
+                                        (digits ? value : std::string("not a number")) +
+                                        "' (a camera matrix is 3 x 3, distortion at most 14 values)");
     }
 }
 }  // namespace

@@ -127,7 +127,8 @@ cv::Mat motion_kernel(double length_px, double angle_deg) {
         throw std::invalid_argument("motion blur: length must be finite and in [0, 1000] px, angle finite");
     const int k = 2 * static_cast<int>(std::ceil(length_px / 2)) + 1;
     cv::Mat kernel = cv::Mat::zeros(k, k, CV_32F);
-    const double a = angle_deg * CV_PI / 180.0, c = (k - 1) / 2.0;
+    // The angle reduced first: a huge finite angle times pi overflows to inf, and cos(inf) is NaN.
+    const double a = std::fmod(angle_deg, 360.0) * CV_PI / 180.0, c = (k - 1) / 2.0;
     const int steps = 8 * k;
     for (int i = 0; i <= steps; ++i) {
         const double s = (static_cast<double>(i) / steps - 0.5) * length_px;

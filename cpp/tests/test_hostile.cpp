@@ -206,10 +206,25 @@ TEST_CASE("hostile/options_that_size_time_or_memory_are_bounded") {
     REQUIRE_THROWS(motion_blur(s.img, 1e6, 0));
 }
 
+TEST_CASE("hostile/huge_motion_blur_angle_is_the_same_as_its_remainder") {
+    // 1e308 degrees: the angle times pi would overflow to inf (cos(inf) is NaN, and NaN to int is undefined);
+    // reduced modulo 360 first, it is the blur at its remainder.
+    const cv::Mat k_huge = motion_kernel(3.0, std::numeric_limits<double>::max());
+    const cv::Mat k_rem = motion_kernel(3.0, std::fmod(std::numeric_limits<double>::max(), 360.0));
+    REQUIRE(cv::norm(k_huge, k_rem, cv::NORM_INF) == 0.0);
+    REQUIRE(std::abs(cv::sum(k_huge)[0] - 1.0) < 1e-5);
+    REQUIRE(cv::norm(motion_kernel(5.0, 30.0 + 360.0 * 1e6), motion_kernel(5.0, 30.0), cv::NORM_INF) < 1e-5);
+}
+
 TEST_CASE("hostile/unparsable_camera_file_is_one_line") {
     const std::string path = "/tmp/padpose_selftest_bad_camera.yaml";
     for (const char* text : {"%YAML:1.0\n---\nimage_width: [1, 2\n", "this is: [not, opencv", "\x01\x02\x03 binary",
-                             "%YAML:1.0\n---\nimage_width: 1e300\nimage_height: 480\n"}) {
+                             "%YAML:1.0\n---\nimage_width: 1e300\nimage_height: 480\n",
+                             // a byte that is not a digit as a matrix's size (the parser sized 48 GB from it)
+                             "%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: \xcb\n   dt: d\n"
+                             "   data: [ 499., 0., 323., 0., 501., 234., 0., 0., 1. ]\n",
+                             "%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: -3\n   cols: 3\n   dt: d\n"
+                             "   data: [ 499., 0., 323., 0., 501., 234., 0., 0., 1. ]\n"}) {
         std::ofstream(path) << text;
         std::string msg;
         try {

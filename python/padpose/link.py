@@ -163,6 +163,10 @@ class LinkState:
         self.gimbal = History(maxlen)         # the camera gimbal's attitude: w x y z, yaw-in-earth-frame flag (0/1)
         self._mode_changes: deque = deque(maxlen=64)  # (time of the announcement, new mode name)
         self._mode_lock = threading.Lock()
+        # The newest attitude sample's time (this clock) as it arrived, before the link judged it (accepted,
+        # waiting for a second to agree, or refused): with the newest accepted one, the flight log tells a stream
+        # that had not arrived (the autopilot, the transport or this process late) from one the link held back.
+        self.attitude_heard_t: float | None = None
 
     def _mode_changed(self, t: float, name: str) -> None:
         with self._mode_lock:
@@ -179,6 +183,8 @@ class LinkState:
         rates = (math.nan,) * 3
         if body_rates is not None and all(math.isfinite(float(x)) for x in body_rates):
             rates = euler_rates(roll, pitch, *(float(x) for x in body_rates))
+        if self.attitude_heard_t is None or t > self.attitude_heard_t:
+            self.attitude_heard_t = float(t)
         self.attitude.add(float(t), (roll, pitch, yaw, *rates))
 
     def add_gimbal(self, t: float, q, yaw_in_earth: bool = False) -> None:

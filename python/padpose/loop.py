@@ -44,6 +44,18 @@ def range_reading(distance_m: float):
     return (distance_m, max(RANGE_SIGMA_FRAC * distance_m, RANGE_SIGMA_MIN_M))
 
 
+def attitude_wait(link, tc: float) -> dict:
+    """Why a frame captured at tc had no attitude, as the link stood when the loop gave up waiting: the newest
+    sample it had accepted and the newest it had heard (accepted, waiting for a second to agree, or refused), in
+    seconds after the capture (negative: before it; None: none yet). Both well before the capture: the stream had
+    not arrived (the autopilot, the transport or this process was late); heard after it but not accepted: the link
+    held the samples back."""
+    newest, _ = link.attitude.latest()
+    heard = getattr(link, "attitude_heard_t", None)
+    return {"newest_s": None if newest is None else round(float(newest) - tc, 4),
+            "heard_s": None if heard is None else round(float(heard) - tc, 4)}
+
+
 MAX_SPEED_M_S = 30.0  # a local-position change faster than this between capture and send is a reset, not flight
 
 
@@ -84,6 +96,8 @@ class FrameRecord:
     link: dict | None = None              # the link's state: connected, mode, offset_s
     box: dict | None = None               # padpose.pipeline.BoxStep.to_json(): where the box came from
     attitude: dict | None = None          # the autopilot's roll, pitch, yaw at capture (rad)
+    attitude_wait: dict | None = None     # no attitude at capture: the newest sample the link had accepted and the
+                                          # newest it had heard at all (accepted or not), s after capture (- before)
     ms_estimate: float | None = None      # corners and pose, ms
     corners: list | None = None           # the pad's corners, px (pad order)
     pose: dict | None = None              # position_m, t_cam_pad, rpy_deg, reprojection_rms_px, ...
@@ -254,6 +268,8 @@ class FlightLoop:
             att = link.attitude_at(tc, wait_s=cfg["attitude.wait_s"], max_hold_s=cfg["attitude.max_hold_s"])
         att_reasons = attitude_gates(att, self.gates)
         att_ok = att is not None and not att_reasons
+        if link is not None and att is None:
+            rec.attitude_wait = attitude_wait(link, tc)
         prior = padpose.Attitude(att.roll, att.pitch, att.yaw) if att_ok and cfg["attitude.use_for_pose"] else None
         # A camera on a gimbal: its rotation in the body frame at capture, from the gimbal's attitude then.
         mount = self.mount
@@ -343,6 +359,11 @@ class FlightLoop:
             rec.landing_on = self.pad.name
             if self.log is not None:
                 self.log.event("landing on pad", pad=self.pad.name)
+        if link is not None and not getattr(link, "clock_confirmed", True):
+            # The link came back after a loss: until a TIMESYNC round trip on it, the autopilot may be another
+            # (restarted) one on another clock, and a target stamped on the old one would be believed wrongly.
+            rec.gates = ["link back up: waiting for a TIMESYNC round trip to confirm the autopilot's clock"]
+            return rec
         if cfg["mavlink.target_relative"] and link is not None and m.R_nb is not None:
             # PX4's Vision Target Estimator takes the measurement itself, at its capture time.
             self._send_target_relative(rec, tc, pose, m.R_nb, mount)

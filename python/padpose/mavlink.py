@@ -80,9 +80,9 @@ def attitude_sample_ok(rpy, prev=None, t: float | None = None) -> bool:
     if abs(roll) > 2 * math.pi + 1e-6 or abs(yaw) > 2 * math.pi + 1e-6 or abs(pitch) > 0.5 * math.pi + 1e-6:
         return False
     if prev is not None and t is not None:
-        dt = t - prev[0]
+        dt = abs(t - prev[0])  # either order: a datagram may overtake another; the same instant: within 0.05 rad
         p = prev[1:]
-        if dt > 0 and all(math.isfinite(x) and abs(x) <= 2 * math.pi + 1e-6 for x in p):
+        if all(math.isfinite(x) and abs(x) <= 2 * math.pi + 1e-6 for x in p):
             for a, b in zip((roll, pitch, yaw), p):
                 d = abs((a - b + math.pi) % (2 * math.pi) - math.pi)
                 if d > MAX_BODY_RATE * min(dt, MAX_JUMP_WINDOW_S) + 0.05:
@@ -228,9 +228,11 @@ class MavLink(LinkState):
         self.mode = ""
         self.armed = False
         self.connected = False
-        # "attitude": ATTITUDE messages received, "bad_attitude": those (and ATTITUDE_QUATERNIONs) refused
-        self.counts = {"received": 0, "attitude": 0, "bad_attitude": 0, "bad_position": 0, "reconnects": 0,
-                       "sent_targets": 0, "timesync": 0, "stream_requests": 0}
+        # "attitude": ATTITUDE messages received, "bad_attitude": those (and ATTITUDE_QUATERNIONs) refused as wrong,
+        # "unconfirmed_attitude": those dropped because no second sample came within 1 s to agree with them (after
+        # a link-up or a gap: not known to be wrong, never used)
+        self.counts = {"received": 0, "attitude": 0, "bad_attitude": 0, "unconfirmed_attitude": 0, "bad_position": 0,
+                       "reconnects": 0, "sent_targets": 0, "timesync": 0, "stream_requests": 0}
         # What the loop asks the autopilot to stream, and the rates that really arrive (padpose.streams).
         if required_streams is None:
             required_streams = ("ATTITUDE", "LOCAL_POSITION_NED") if autopilot == "px4" else ("ATTITUDE",)
@@ -246,6 +248,7 @@ class MavLink(LinkState):
         self.refused_attitude: deque = deque(maxlen=64)  # (time, boot ms, values, why) of the last samples refused
         self._next_rates_event = 0.0
         self._last_boot_ms = -1
+        self._await_sync = False  # the link came back after a loss with the clock synced: a round trip must confirm it
         self._last_rx = 0.0
         self._timesync_now = True
         self._conn = None
@@ -391,6 +394,8 @@ class MavLink(LinkState):
             self.connected = True
             if self.counts["received"] > 1:
                 self.counts["reconnects"] += 1
+            # An autopilot that answered TIMESYNC before will again: until it has, its clock is unconfirmed.
+            self._await_sync = self.clock.synced
             self._timesync_now = True
             self.streams.restart("link up")
             self._next_rates_event = time.monotonic() + 3.0
@@ -479,6 +484,13 @@ class MavLink(LinkState):
         self._last_boot_ms = boot_ms
 
     @property
+    def clock_confirmed(self) -> bool:
+        """False from a reconnection (the link was lost and is back, with the clock synced before) until the
+        first TIMESYNC round trip on it: that either confirms the autopilot's clock or, when it restarted, starts
+        the clock and the histories again. The flight loop sends nothing while it is False."""
+        return not self._await_sync
+
+    @property
     def offset_s(self) -> float | None:
         """Autopilot boot time - local Unix time, now (None before the first TIMESYNC round trip)."""
         return self.clock.offset_at(time.time())
@@ -494,8 +506,8 @@ class MavLink(LinkState):
             return t_rx
         return boot_ms * 1e-3 - off
 
-    def _refuse_attitude(self, t, boot_ms, values, why: str) -> None:
-        self.counts["bad_attitude"] += 1
+    def _refuse_attitude(self, t, boot_ms, values, why: str, counter: str = "bad_attitude") -> None:
+        self.counts[counter] += 1
         self.refused_attitude.append((t, boot_ms, tuple(float(x) for x in values), why))
 
     def _add_attitude(self, boot_ms: int, t_rx: float, rpy, body_rates=None) -> None:
@@ -503,6 +515,7 @@ class MavLink(LinkState):
         across a stall uses them)."""
         self._check_reboot(boot_ms)
         t = self._local_time(boot_ms, t_rx)
+        self.attitude_heard_t = t
         sample = (t, *rpy)
         if not attitude_sample_ok(rpy):  # not an angle at all
             self._refuse_attitude(t, boot_ms, rpy, "not an angle")
@@ -514,10 +527,13 @@ class MavLink(LinkState):
             # Nothing to judge this sample by (link-up, a restart, a long gap): the history starts at the first
             # two samples that agree with each other, so that a one-sample spike never starts it. Those waiting
             # that the pair disagrees with are refused.
-            waiting = [w for w in self._att_first if 0.0 < t - w[0][0] <= 1.0]
+            # (one received out of order, stamped before those waiting, is judged with them: a datagram may
+            # overtake another)
+            waiting = [w for w in self._att_first if t - w[0][0] <= 1.0]
             for w in self._att_first:
                 if w not in waiting:
-                    self._refuse_attitude(w[0][0], None, w[0][1:], "no sample agreed with it within 1 s")
+                    self._refuse_attitude(w[0][0], None, w[0][1:], "no sample agreed with it within 1 s",
+                                          "unconfirmed_attitude")
             match = next((w for w in reversed(waiting) if _agree(w[0], sample)), None)
             if match is None:
                 self._att_first = (waiting + [(sample, body_rates)])[-3:]
@@ -585,6 +601,7 @@ class MavLink(LinkState):
             self._last_att_raw = None
             self._att_first = []
             self._att_pending = []
+        self._await_sync = False
         self.rtt_s = rtt
 
     # ------------------------------------------------------------------ send
