@@ -5,7 +5,8 @@
 #
 # usage: tools/peer_campaign.sh [RUNS] [HOGS] [TAG]     (defaults: 10 runs, 2 hogs, tag "peer")
 #   e.g. tools/peer_campaign.sh 10 2 a & tools/peer_campaign.sh 10 2 b &    (two streams at once)
-# needs a build (build/python); writes out/peer-campaign/TAG-N.log and one line a run to TAG.summary
+# needs a build (build/python); writes out/peer-campaign/TAG-N.log (and TAG-N.tmp, the failed run's test folders)
+# and one line a run to TAG.summary
 set -u
 RUNS=${1:-10}; HOGS=${2:-2}; TAG=${3:-peer}
 cd "$(dirname "$0")/.." || exit 2
@@ -24,6 +25,7 @@ for i in $(seq 1 "$RUNS"); do
   PYTHONPATH=build/python nice -n 19 "$PY" -m pytest -q -p no:cacheprovider --basetemp="$bt/bt" $SET \
     > "$OUT/$TAG-$i.log" 2>&1
   rc=$?
-  rm -rf "$bt"
+  # a failed run keeps its tests' folders (flight logs, peer logs) beside its log, to see what happened
+  if [ "$rc" = 0 ]; then rm -rf "$bt"; else rm -rf "$OUT/$TAG-$i.tmp"; mv "$bt" "$OUT/$TAG-$i.tmp"; fi
   echo "$TAG run $i rc=$rc $(( $(date +%s) - s ))s $(tail -1 "$OUT/$TAG-$i.log")" | tee -a "$OUT/$TAG.summary"
 done
