@@ -318,7 +318,8 @@ def test_blur_and_colour_passes_match_their_direct_forms():
 @needs_torch
 def test_steps_end_the_schedule_and_the_batch_thread_changes_nothing():
     """TrainConfig.steps: exactly that many steps whatever the epochs; the batches built in the second
-    thread (prefetch, with pasting and mined negatives) are the ones built in line: the same losses."""
+    thread (prefetch, with pasting, distractors and mined negatives) are the ones built in line: the same
+    losses."""
     from padpose.train.loop import Item, TrainConfig, train
 
     rng = np.random.default_rng(2)
@@ -328,9 +329,11 @@ def test_steps_end_the_schedule_and_the_batch_thread_changes_nothing():
     runs = {}
     for prefetch in (True, False):
         cfg = TrainConfig(input_size=(96, 64), epochs=1, steps=13, batch=4, crop=None, min_steps_per_epoch=5,
-                          warmup_steps=2, neg_fraction=0.25, paste_p=0.5, mine_every=4, prefetch=prefetch, seed=3)
+                          warmup_steps=2, neg_fraction=0.25, paste_p=0.5, distract_p=0.5, distractors=20, mine_every=4,
+                          prefetch=prefetch, seed=3)
         _, hist = train(items, [], cfg, progress=False, negatives=negatives)
         assert hist["steps"] == hist["planned_steps"] == 13 and len(hist["epoch"]) == 3  # 5 + 5 + 3 steps
+        assert hist["distractors"] == 20 and hist["negatives"] == 5 + 2  # half as many again carry a distractor
         assert hist["mining_rounds"] == 3
         runs[prefetch] = hist["step_loss"]
     assert runs[True] == runs[False]
@@ -564,6 +567,43 @@ def test_copy_paste_puts_the_pad_and_its_box_together():
         break
     else:
         pytest.fail("never pasted")
+
+
+@needs_torch
+def test_distractors_are_pasted_as_background_clear_of_the_pads():
+    """A distractor (mining.DistractorBank): pixels change only away from the pads (grown by a quarter),
+    at the drawn scale, and no box is added; every kind is drawn, none of them blank paper alone."""
+    import torch
+
+    from padpose.train.mining import DISTRACTOR_KINDS, DistractorBank, distractor_patch
+
+    rng = np.random.default_rng(3)
+    inked = 0
+    for _ in range(60):
+        col, alpha = distractor_patch(rng, 48)
+        assert col.dtype == np.uint8 and col.shape[2] == 3 and alpha.shape == col.shape[:2]
+        assert 34 <= min(alpha.shape) <= 48 <= max(alpha.shape) <= 69  # aspect 0.7-1.4
+        lum = col.astype(float).mean(axis=2)[alpha > 128]
+        inked += int(lum.max() - lum.min() > 80)  # ink against its paper (blank sheets and flat disks have none)
+    assert inked >= 35
+    assert len(DISTRACTOR_KINDS) == 9
+    bank = DistractorBank(40, seed=1)
+    assert len(bank) == 40
+    g = torch.Generator().manual_seed(2)
+    pad = torch.tensor([[100.0, 80.0, 160.0, 140.0]])
+    pasted = 0
+    for _ in range(30):
+        img = torch.full((3, 256, 320), 0.25)
+        if not bank.paste(img, pad, g, side=(0.1, 0.4)):
+            continue
+        pasted += 1
+        changed = (img - 0.25).abs().amax(dim=0) > 1e-6
+        ys, xs = torch.nonzero(changed, as_tuple=True)
+        assert len(ys) > 0
+        assert not changed[80 - 15:140 + 15, 100 - 15:160 + 15].any()  # clear of the pad grown by a quarter
+        side = max(int(xs.max() - xs.min()) + 1, int(ys.max() - ys.min()) + 1)
+        assert side <= 0.4 * 256 + 2
+    assert pasted >= 20
 
 
 @needs_torch

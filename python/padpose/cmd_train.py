@@ -75,11 +75,16 @@ def register(subparsers) -> None:
                    help="pad-free images to mine negatives from (repeatable; adds to DATA.yaml's negatives:)")
     p.add_argument("--neg-fraction", type=bounded(float, 0, 0.9), default=0.25,
                    help="share of each batch drawn from the pad-free windows, hardest first (default 0.25; 0: off)")
-    p.add_argument("--bg-crops", type=bounded(int, 0, 100), default=4,
-                   help="pad-free windows cut from each training image for the negatives (default 4)")
+    p.add_argument("--bg-crops", type=bounded(int, 0, 100), default=8,
+                   help="pad-free windows cut from each training image for the negatives (default 8)")
     p.add_argument("--paste", type=bounded(float, 0, 1), default=0.5,
                    help="probability that a training image gets a pad pasted onto it at another place and scale "
                         "(default 0.5; 0: off)")
+    p.add_argument("--distract", type=bounded(float, 0, 1), default=0.5,
+                   help="probability that a training image or negative gets a distractor pasted onto it as background: "
+                        "a pad-like thing that is not the pad (a sheet of paper, a circle, a holed disk, a letter or "
+                        "sign other than an H, alone, in a circle or on a dark polygon, a checkerboard, slats, text); "
+                        "half as many pad-free windows again carry one in the mined pool (default 0.5; 0: off)")
     p.add_argument("--pad-free-crops", type=bounded(int, 0, 100), default=12,
                    help="pad-free windows per test image for --evaluate's false-positive rate (default 12); the "
                         "threshold takes at least this many per val image, and more (up to 100) for about "
@@ -226,7 +231,7 @@ def run(args) -> int:
     cfg = TrainConfig(input_size=size, epochs=args.epochs or 1, steps=None if args.epochs else args.steps,
                       batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
                       threads=args.threads, time_limit_s=args.time_limit or None, neg_fraction=args.neg_fraction,
-                      paste_p=args.paste, context=args.context,
+                      paste_p=args.paste, distract_p=args.distract, context=args.context,
                       augment=AugmentOptions(hflip=0.0 if args.no_flip else 0.5, scale=zoom))
     train_items, val_items, val_samples, negatives = [], [], [], []
     if args.data:

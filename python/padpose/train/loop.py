@@ -54,6 +54,10 @@ class TrainConfig:
     mine_every: int = 150            # steps between rescoring the pad-free pool with the network (hard-negative mining)
     paste_p: float = 0.0             # probability that an image gets a training pad pasted onto it (copy-paste)
     paste_side: tuple[float, float] = (0.08, 0.6)  # the pasted pad's longer side, fraction of the input height
+    distract_p: float = 0.0          # probability that an image gets a distractor pasted onto it (a pad-like thing
+    #                                  that is not the pad: mining.DistractorBank), as background
+    distractors: int = 600           # distractors drawn for the bank; as many pool canvases as half the pad-free
+    #                                  windows get one too (mined like the others)
     augment: AugmentOptions = field(default_factory=AugmentOptions)
 
 
@@ -138,9 +142,20 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
         raise ValueError("train: no training images")
     from concurrent.futures import ThreadPoolExecutor
 
-    from .mining import NegativePool, PatchBank
+    from .mining import DistractorBank, NegativePool, PatchBank
 
-    pool = NegativePool(list(negatives)) if negatives is not None and len(negatives) and cfg.neg_fraction > 0 else None
+    distract = DistractorBank(cfg.distractors, seed=cfg.seed + 101) if cfg.distract_p > 0 and cfg.distractors > 0 else None
+    pool = None
+    if negatives is not None and len(negatives) and cfg.neg_fraction > 0:
+        canvases = list(negatives)
+        if distract:  # half as many more pool canvases again, each a pad-free window with a distractor on it
+            g0 = torch.Generator().manual_seed(cfg.seed + 202)
+            for k in torch.randint(0, len(negatives), (len(negatives) // 2,), generator=g0).tolist():
+                img = torch.from_numpy(np.ascontiguousarray(negatives[k])).permute(2, 0, 1).float() / 255.0
+                for _ in range(1 + int(torch.rand(1, generator=g0) < 0.3)):
+                    distract.paste(img, torch.zeros((0, 4)), g0, cfg.paste_side)
+                canvases.append((img * 255.0 + 0.5).clamp(0, 255).byte().permute(1, 2, 0).contiguous().numpy())
+        pool = NegativePool(canvases)
     n_neg = min(cfg.batch - 1, int(round(cfg.batch * cfg.neg_fraction))) if pool else 0
     n_pos = cfg.batch - n_neg
     bank = PatchBank(train_items) if cfg.paste_p > 0 else None
@@ -166,6 +181,7 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
     hist: dict = {"epoch": [], "train_loss": [], "val_loss": [], "step_loss": [], "config": _config_dict(cfg),
                   "parameters": count_parameters(net), "train_images": len(train_items), "val_images": len(val_items),
                   "negatives": len(pool) if pool else 0, "pasteable_pads": len(bank) if bank else 0, "mining_rounds": 0,
+                  "distractors": len(distract) if distract else 0,
                   "planned_steps": total}
     bar = Progress(total, "train") if progress else None
     order = rng.permutation(len(train_items))
@@ -194,6 +210,10 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
                 nb = bank.paste(imgs[i], boxes[i], g, cfg.paste_side)
                 if len(nb) != len(boxes[i]):
                     boxes[i], corners[i] = nb, None
+        if distract:
+            r = torch.rand(len(batch_items), generator=g)
+            for i in torch.nonzero(r < cfg.distract_p).flatten().tolist():
+                distract.paste(imgs[i], boxes[i], g, cfg.paste_side)
         cut: list = []
         imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop, ignore=cut)
         return imgs.contiguous(memory_format=torch.channels_last), boxes, cut
