@@ -629,12 +629,13 @@ def test_negative_pool_draws_the_hard_negatives_most():
 
 HELIPAD_CHECK = Path(__file__).resolve().parents[1] / "tools" / "helipad_check" / "data.yaml"
 SHORT_EPOCHS = 12  # the short schedule of the test below (the default: 3000 steps)
-# measured (252 steps, the same on every run: each batch has its own seed): its own threshold 0.95 (capped; the best
-# of 3026 pad-free val frames scored 0.937) passes no pad of the video and 3 of the 776 pad-free frames (0 TP, 0 FP,
-# 82 FN); at the val split's best-F1 threshold 0.70: F1 0.349 (23 TP, 27 FP, 59 FN), 101.8 per 1000 (79 in 776)
-SHORT_OWN_FP_MAX = 4  # of the 776 pad-free frames, at the model's own threshold
-SHORT_VAL_F1 = 0.30  # at the val best-F1 threshold
-SHORT_VAL_FP_PER_1000 = 130.0
+# measured (252 steps, the same on every run: each batch has its own seed): its own threshold 0.88 (the best of 3026
+# pad-free val frames scored 0.855) passes no pad of the video and none of the 776 pad-free frames (0 TP, 0 FP, 82 FN);
+# at the val split's best-F1 threshold 0.70: F1 0.576 (36 TP, 7 FP, 46 FN), 73.5 per 1000 (57 in 776). Without the
+# distractors (--distract 0 --bg-crops 4): 3 of 776 at its own 0.95, F1 0.349 and 101.8 per 1000 at 0.70
+SHORT_OWN_FP_MAX = 2  # of the 776 pad-free frames, at the model's own threshold
+SHORT_VAL_F1 = 0.45  # at the val best-F1 threshold
+SHORT_VAL_FP_PER_1000 = 100.0
 
 
 @needs_torch
