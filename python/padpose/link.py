@@ -154,6 +154,10 @@ class LinkState:
     and the flight modes announced; with the queries the flight loop makes. ``MavLink`` fills it from the
     wire, ``SimLink`` from the simulator."""
 
+    # Whether the autopilot's clock is known to be the one the histories are on (``MavLink``: False after a
+    # reconnection until a TIMESYNC round trip on it); the flight loop sends nothing while it is False.
+    clock_confirmed: bool = True
+
     def __init__(self, maxlen: int = 1000):
         # roll pitch yaw (rad), their rates (rad/s, NaN where the sender gave none)
         self.attitude = History(maxlen, angle_cols=(0, 1, 2), rate_cols={0: 3, 1: 4, 2: 5})
@@ -240,6 +244,8 @@ class AutopilotLink(Protocol):
     connected: bool
     mode: str
     attitude: History        # (t, [roll, pitch, yaw]) samples on the loop's clock
+    attitude_heard_t: float | None  # the newest attitude sample's time as it arrived, before it was judged
+    clock_confirmed: bool    # False while a target would be stamped on a clock not yet confirmed
     global_pos: History      # (t, [lat, lon, alt, relative_alt])
 
     @property

@@ -51,7 +51,7 @@ def attitude_wait(link, tc: float) -> dict:
     not arrived (the autopilot, the transport or this process was late); heard after it but not accepted: the link
     held the samples back."""
     newest, _ = link.attitude.latest()
-    heard = getattr(link, "attitude_heard_t", None)
+    heard = link.attitude_heard_t
     return {"newest_s": None if newest is None else round(float(newest) - tc, 4),
             "heard_s": None if heard is None else round(float(heard) - tc, 4)}
 
@@ -359,7 +359,7 @@ class FlightLoop:
             rec.landing_on = self.pad.name
             if self.log is not None:
                 self.log.event("landing on pad", pad=self.pad.name)
-        if link is not None and not getattr(link, "clock_confirmed", True):
+        if link is not None and not link.clock_confirmed:
             # The link came back after a loss: until a TIMESYNC round trip on it, the autopilot may be another
             # (restarted) one on another clock, and a target stamped on the old one would be believed wrongly.
             rec.gates = ["link back up: waiting for a TIMESYNC round trip to confirm the autopilot's clock"]
