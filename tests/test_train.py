@@ -627,19 +627,101 @@ def test_negative_pool_draws_the_hard_negatives_most():
     assert after[3] / 4000 > 0.85  # 1.05 / (1.05 + 3 * 0.05) = 0.875
 
 
+# A few steps of the default training's machinery (distractors pasted into the batches and into the
+# mined pool, copy-paste, hard negatives, the prefetch thread) on canvases large enough that torch splits
+# its float sums by thread; prints a digest of the weights and the step losses.
+_TINY_TRAINING = """
+import hashlib, json
+import numpy as np
+import padpose.train.loop as loop
+import padpose.train.mining as mining
+from padpose.train.loop import Item, TrainConfig, train
+
+digests = {"pool": hashlib.sha256(), "batches": hashlib.sha256(), "weights": hashlib.sha256()}
+pool_init, augment = mining.NegativePool.__init__, loop.augment_batch
+
+def pool_seen(self, canvases, *a, **k):
+    for c in canvases:
+        digests["pool"].update(np.ascontiguousarray(c).tobytes())
+    pool_init(self, canvases, *a, **k)
+
+def batch_seen(*a, **k):  # runs in the batch thread
+    out, boxes = augment(*a, **k)
+    digests["batches"].update(out.numpy().tobytes())
+    return out, boxes
+
+mining.NegativePool.__init__, loop.augment_batch = pool_seen, batch_seen
+rng = np.random.default_rng(0)
+img = lambda: rng.integers(0, 255, (256, 320, 3), dtype=np.uint8)
+items = [Item(img(), np.array([[60.0 + 8 * i, 50.0, 150.0 + 8 * i, 140.0]], np.float32)) for i in range(6)]
+negs = [img() for _ in range(NEGATIVES)]
+cfg = TrainConfig(input_size=(320, 256), steps=3, batch=4, crop=None, warmup_steps=1, paste_p=0.5, distract_p=0.5,
+                  distractors=40, neg_fraction=0.25, mine_every=2, context=1, seed=3)
+net, hist = train(items, [], cfg, progress=False, negatives=negs)
+for v in net.state_dict().values():
+    digests["weights"].update(v.detach().numpy().tobytes())
+print(json.dumps({**{k: d.hexdigest() for k, d in digests.items()}, "step_loss": hist["step_loss"],
+                  "rounds": hist["mining_rounds"]}))
+"""
+
+
+@needs_torch
+def test_same_seed_gives_the_same_model_whatever_the_thread_count_and_hash_seed():
+    """Two trainings with one seed give bit-identical weights and losses: one in a process with
+    OMP_NUM_THREADS=1 and PYTHONHASHSEED=1 (as after a test that ran `padpose bench` in the pytest
+    process, which sets OMP_NUM_THREADS), one with OMP_NUM_THREADS=2 and PYTHONHASHSEED=2. torch's
+    float sums split by thread; `train` sets its thread count before its first draw (the pool's
+    distractor canvases were built at the caller's count, so `make test` and the test alone trained
+    different models)."""
+    import json
+    import subprocess
+    import sys
+
+    runs = []
+    for threads, hseed in (("1", "1"), ("2", "2")):
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), OMP_NUM_THREADS=threads, PYTHONHASHSEED=hseed)
+        r = subprocess.run([sys.executable, "-c", _TINY_TRAINING.replace("NEGATIVES", "200")], capture_output=True,
+                           text=True, timeout=300, env=env)
+        assert r.returncode == 0, r.stderr[-2000:]
+        runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
+    assert len(runs[0]["step_loss"]) == 3 and runs[0]["rounds"] == 1
+    assert runs[0] == runs[1]
+
+
+@needs_torch
+def test_distractor_kinds_choose_what_the_bank_draws(tmp_path):
+    """`--distract-kinds` / TrainConfig.distract_kinds: the CLI's names are the bank's; a bank of blank
+    sheets has no ink; an unknown kind is a ValueError in the library and exit 2 on the CLI."""
+    import subprocess
+    import sys
+
+    from padpose.cmd_train import DEFAULT_DISTRACT_KINDS, _all_kinds
+    from padpose.train.mining import DISTRACTOR_KINDS, distractor_patch
+
+    assert _all_kinds() == DISTRACTOR_KINDS and set(DEFAULT_DISTRACT_KINDS) <= set(DISTRACTOR_KINDS)
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        col, _alpha = distractor_patch(rng, 40, kinds=("blank",))
+        lum = col.astype(float).mean(axis=2)
+        assert lum.max() - lum.min() < 30  # one sheet, no ink
+    with pytest.raises(ValueError, match="ring_glyph"):
+        distractor_patch(rng, 40, kinds=("nope",))
+    r = subprocess.run([sys.executable, "-m", "padpose", "train", "--data", str(tmp_path / "d.yaml"), "--out",
+                        str(tmp_path / "m.onnx"), "--distract-kinds", "ring,nope"], capture_output=True, text=True,
+                       timeout=120, env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert r.returncode == 2 and "--distract-kinds" in r.stderr and "Traceback" not in r.stderr
+
+
 HELIPAD_CHECK = Path(__file__).resolve().parents[1] / "tools" / "helipad_check" / "data.yaml"
 SHORT_EPOCHS = 12  # the short schedule of the test below (the default: 3000 steps)
-# measured (252 steps; each batch has its own seed), the trainer's runs: its own threshold 0.88 (the best of 3026
-# pad-free val frames scored 0.855) passes no pad of the video and none of the 776 pad-free frames (0 TP, 0 FP, 82 FN);
-# at the val split's best-F1 threshold 0.70: F1 0.576 (36 TP, 7 FP, 46 FN), 73.5 per 1000 (57 in 776). Without the
-# distractors (--distract 0 --bg-crops 4): 3 of 776 at its own 0.95, F1 0.349 and 101.8 per 1000 at 0.70
+# measured (252 steps; the same model on every run: test_same_seed_gives_the_same_model_whatever_the_thread_count...),
+# the shared 2-core VM: its own threshold 0.838 (the best of 3026 pad-free val frames scored 0.818) passes no pad of
+# the video and none of the 776 pad-free frames (0 TP, 0 FP, 82 FN); at the val split's best-F1 threshold 0.70:
+# F1 0.262 (14 TP, 11 FP, 68 FN), 23.2 per 1000 (18 in 776). The schedule is too short to be stable against the
+# last bit of a float: the pool built at two torch threads instead of one gave F1 0.576 and 73.5 per 1000
 SHORT_OWN_FP_MAX = 2  # of the 776 pad-free frames, at the model's own threshold
-# The short schedule's model is not the same on every run in every setting: in a fresh clone's `make test` the same
-# command gave F1 0.262 (14 TP, 11 FP, 68 FN) at 0.70 and its own threshold 0.838 (0 FP in 776 pad-free frames,
-# 23.2 per 1000 at 0.70), where the test run alone there and in the trainer's worktree gave the 0.576 above; the
-# cause is not found yet. The bound is below both.
 SHORT_VAL_F1 = 0.2  # at the val best-F1 threshold
-SHORT_VAL_FP_PER_1000 = 100.0
+SHORT_VAL_FP_PER_1000 = 50.0
 
 
 @needs_torch

@@ -27,6 +27,15 @@ DEFAULT_STEPS = 3000
 THRESHOLD_PAD_FREE_FRAMES = 3000
 
 
+def _all_kinds() -> tuple[str, ...]:
+    # the names only (mining imports torch, which --help and --evaluate do not need)
+    return ("blank", "ring", "holed_disk", "glyph", "ring_glyph", "polygon_glyph", "checker", "stripes", "text")
+
+
+#: The distractor kinds `padpose train` draws by default (mining.DISTRACTOR_KINDS: all of them).
+DEFAULT_DISTRACT_KINDS = _all_kinds()
+
+
 def register(subparsers) -> None:
     import argparse
     import textwrap
@@ -85,6 +94,9 @@ def register(subparsers) -> None:
                         "a pad-like thing that is not the pad (a sheet of paper, a circle, a holed disk, a letter or "
                         "sign other than an H, alone, in a circle or on a dark polygon, a checkerboard, slats, text); "
                         "half as many pad-free windows again carry one in the mined pool (default 0.5; 0: off)")
+    p.add_argument("--distract-kinds", default=",".join(DEFAULT_DISTRACT_KINDS), metavar="KIND,...",
+                   help="the distractor kinds to draw, comma-separated, of " + ", ".join(_all_kinds()) +
+                        f" (default {','.join(DEFAULT_DISTRACT_KINDS)})")
     p.add_argument("--pad-free-crops", type=bounded(int, 0, 100), default=12,
                    help="pad-free windows per test image for --evaluate's false-positive rate (default 12); the "
                         "threshold takes at least this many per val image, and more (up to 100) for about "
@@ -228,10 +240,14 @@ def run(args) -> int:
         raise UsageError(f"--imgsz {args.imgsz!r}: at most 2048 px a side")
     if crop and (crop[0] > size[0] or crop[1] > size[1]):
         crop = None
+    kinds = tuple(k.strip() for k in str(args.distract_kinds).split(",") if k.strip())
+    bad = [k for k in kinds if k not in _all_kinds()]
+    if bad or not kinds:
+        raise UsageError(f"--distract-kinds {args.distract_kinds!r}: expected some of {','.join(_all_kinds())}")
     cfg = TrainConfig(input_size=size, epochs=args.epochs or 1, steps=None if args.epochs else args.steps,
                       batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
                       threads=args.threads, time_limit_s=args.time_limit or None, neg_fraction=args.neg_fraction,
-                      paste_p=args.paste, distract_p=args.distract, context=args.context,
+                      paste_p=args.paste, distract_p=args.distract, distract_kinds=kinds, context=args.context,
                       augment=AugmentOptions(hflip=0.0 if args.no_flip else 0.5, scale=zoom))
     train_items, val_items, val_samples, negatives = [], [], [], []
     if args.data:

@@ -12,6 +12,7 @@ import torch
 
 from .augment import AugmentOptions, augment_batch
 from .dataset import Sample
+from .mining import DISTRACTOR_KINDS
 from .progress import Progress
 from .model import PadNet, count_parameters, detection_loss, export_onnx, to_tensor_batch
 
@@ -58,6 +59,7 @@ class TrainConfig:
     #                                  that is not the pad: mining.DistractorBank), as background
     distractors: int = 600           # distractors drawn for the bank; as many pool canvases as half the pad-free
     #                                  windows get one too (mined like the others)
+    distract_kinds: tuple[str, ...] = DISTRACTOR_KINDS  # the kinds the bank draws from (mining.DISTRACTOR_KINDS)
     augment: AugmentOptions = field(default_factory=AugmentOptions)
 
 
@@ -144,7 +146,11 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
 
     from .mining import DistractorBank, NegativePool, PatchBank
 
-    distract = DistractorBank(cfg.distractors, seed=cfg.seed + 101) if cfg.distract_p > 0 and cfg.distractors > 0 else None
+    # the thread count first: torch's float reductions (a mean, an interpolation) split their sums by
+    # thread, so the pool's distractor canvases below and every batch depend on it; set here, the model
+    # does not depend on the caller's count (OMP_NUM_THREADS, a bench run in the same process, the cores)
+    torch.set_num_threads(max(1, cfg.threads))
+    distract = DistractorBank(cfg.distractors, seed=cfg.seed + 101, kinds=tuple(cfg.distract_kinds)) if cfg.distract_p > 0 and cfg.distractors > 0 else None
     pool = None
     if negatives is not None and len(negatives) and cfg.neg_fraction > 0:
         canvases = list(negatives)
@@ -160,7 +166,6 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
     n_pos = cfg.batch - n_neg
     bank = PatchBank(train_items) if cfg.paste_p > 0 else None
     torch.manual_seed(cfg.seed)
-    torch.set_num_threads(max(1, cfg.threads))
     rng = np.random.default_rng(cfg.seed)
     net = PadNet(cfg.widths, cfg.stem, cfg.context).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -218,7 +223,8 @@ def train(train_items: list[Item], val_items: list[Item], cfg: TrainConfig, *, p
         imgs, boxes = augment_batch(imgs, boxes, corners, cfg.augment, g, cfg.crop, ignore=cut)
         return imgs.contiguous(memory_format=torch.channels_last), boxes, cut
 
-    worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="padpose-batch") if cfg.prefetch else None
+    worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="padpose-batch",
+                                initializer=torch.set_num_threads, initargs=(max(1, cfg.threads),)) if cfg.prefetch else None
     pending = None
     step = 0
     try:
@@ -287,6 +293,7 @@ def _config_dict(cfg: TrainConfig) -> dict:
     d["input_size"] = list(cfg.input_size)
     d["crop"] = list(cfg.crop) if cfg.crop else None
     d["paste_side"] = list(cfg.paste_side)
+    d["distract_kinds"] = list(cfg.distract_kinds)
     return d
 
 

@@ -187,13 +187,15 @@ def _segments_mask(u: np.ndarray, v: np.ndarray, segs, thick: float) -> np.ndarr
     return m
 
 
-def distractor_patch(rng: np.random.Generator, side: int = 72, supersample: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def distractor_patch(rng: np.random.Generator, side: int = 72, supersample: int = 3,
+                     kinds: tuple[str, ...] = DISTRACTOR_KINDS) -> tuple[np.ndarray, np.ndarray]:
     """One pad-like thing that is not the pad: (colour uint8 h x w x 3 BGR, alpha uint8 h x w).
 
     A sheet of paper (or, a third of the time, ink straight on the ground: alpha only where the
-    ink is) holding one of :data:`DISTRACTOR_KINDS`: nothing, a circle, a disk with a hole (a stool
-    top), a letter or sign that is not an H (alone, in a circle, or light on a dark polygon), a
-    checkerboard, stripes (slats), or lines of text; anti-aliased, at a random rotation."""
+    ink is) holding one of ``kinds`` (drawn uniformly; :data:`DISTRACTOR_KINDS`: nothing, a circle,
+    a disk with a hole (a stool top), a letter or sign that is not an H (alone, in a circle, or light
+    on a dark polygon), a checkerboard, stripes (slats), or lines of text); anti-aliased, at a random
+    rotation."""
     aspect = math.exp(rng.uniform(math.log(0.7), math.log(1.4)))
     h, w = (side, max(8, int(side * aspect))) if aspect >= 1 else (max(8, int(side / aspect)), side)
     H, W = h * supersample, w * supersample
@@ -203,7 +205,9 @@ def distractor_patch(rng: np.random.Generator, side: int = 72, supersample: int 
     cu, cv = (xx - W / 2) / r0, (yy - H / 2) / r0
     u = cu * math.cos(a) + cv * math.sin(a)  # rotated unit coordinates
     v = -cu * math.sin(a) + cv * math.cos(a)
-    kind = DISTRACTOR_KINDS[int(rng.integers(len(DISTRACTOR_KINDS)))]
+    if not kinds or any(k not in DISTRACTOR_KINDS for k in kinds):
+        raise ValueError(f"distractor kinds must be some of {', '.join(DISTRACTOR_KINDS)}, not {kinds!r}")
+    kind = kinds[int(rng.integers(len(kinds)))]
     ink = np.zeros((H, W), bool)
     light = np.zeros((H, W), bool)  # paper-coloured ink on a dark shape
     rr = np.sqrt(u * u + v * v)
@@ -261,11 +265,12 @@ class DistractorBank:
     and negatives as background: whatever sets the pad apart must be the pad itself, not a sheet of
     paper, a circle, a dark shape with a light sign in it, a checkerboard or slats."""
 
-    def __init__(self, n: int, seed: int = 0, side: tuple[int, int] = (40, 96)):
+    def __init__(self, n: int, seed: int = 0, side: tuple[int, int] = (40, 96),
+                 kinds: tuple[str, ...] = DISTRACTOR_KINDS):
         rng = np.random.default_rng(seed)
         self.patches: list[tuple[torch.Tensor, torch.Tensor]] = []
         for _ in range(n):
-            col, alpha = distractor_patch(rng, int(rng.integers(side[0], side[1] + 1)))
+            col, alpha = distractor_patch(rng, int(rng.integers(side[0], side[1] + 1)), kinds=tuple(kinds))
             self.patches.append((torch.from_numpy(np.ascontiguousarray(col)).permute(2, 0, 1),
                                  torch.from_numpy(alpha)[None]))
 
