@@ -90,16 +90,25 @@ build: venv-test build-core
 selftest: build
 	cd $(BUILD) && ctest --output-on-failure -E '^pytest$$'
 
-# `make test`: the C++ selftest (one ctest entry per concept), then pytest with its own progress; the
-# tests marked slow (long accuracy runs, the Debian packages) are `make test-slow`.
+# `make test`: the C++ selftest (one ctest entry per concept), then pytest in two passes: first every test
+# that does not depend on the wall clock, in $(JOBS) worker processes (pytest-xdist, each test file on one
+# worker); then the tests marked realtime (a real MAVLink peer, the SITL autopilot, paced sources) on their
+# own, so that no other test competes with their clock. Both passes always run; make fails if either does.
+# The tests marked slow (long accuracy runs, the Debian packages) are `make test-slow`, in $(JOBS) workers.
+PYTEST_PAR := -n $(JOBS) --dist loadfile
+define pytest_two_passes
+	rc=0; $(PYTEST) $(PYTEST_SHOW) $(PYTEST_PAR) -m "$(1)not realtime" tests || rc=$$?; \
+	$(PYTEST) $(PYTEST_SHOW) -m "$(1)realtime" tests || rc=$$?; exit $$rc
+endef
+
 test: selftest
-	$(PYTEST) $(PYTEST_SHOW) -m "not slow" tests
+	$(call pytest_two_passes,not slow and )
 
 test-slow: build
-	$(PYTEST) $(PYTEST_SHOW) -m slow tests
+	$(PYTEST) $(PYTEST_SHOW) $(PYTEST_PAR) -m slow tests
 
 test-all: selftest
-	$(PYTEST) $(PYTEST_SHOW) tests
+	$(call pytest_two_passes,)
 
 pytest: build
 	$(PYTEST) -q tests

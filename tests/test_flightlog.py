@@ -11,6 +11,8 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 import padpose
 from padpose.flightlog import FlightLog, read_records
 
@@ -32,6 +34,7 @@ def _frames(folder: Path, t0: float):
         (folder / f"frame{i:05d}_{t0 + i / FPS:.6f}.jpg").write_bytes(renders[i % 3])
 
 
+@pytest.mark.realtime
 def test_kill_9_mid_flight_loses_at_most_half_a_second_and_no_image_is_without_its_record(tmp_path):
     t0 = 1700000000.0
     _frames(tmp_path / "frames", t0)

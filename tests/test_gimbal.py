@@ -216,6 +216,7 @@ needs_pymavlink = pytest.mark.skipif(importlib.util.find_spec("pymavlink") is No
                                      reason="pymavlink is not installed (pip install pymavlink)")
 
 
+@pytest.mark.realtime
 @needs_pymavlink
 def test_mavlink_link_asks_for_and_keeps_the_gimbal_attitude_and_sends_pitchyaw():
     """A pymavlink peer plays the autopilot: padpose asks it for GIMBAL_DEVICE_ATTITUDE_STATUS, keeps the

@@ -26,6 +26,9 @@ from padpose.loop import FlightLoop, TruthBoxes
 from padpose.mavlink import MavLink
 from padpose.sources import FolderSource
 
+# on the wall clock: `make test` runs these alone, after the tests that run in parallel
+pytestmark = pytest.mark.realtime
+
 needs_pymavlink = pytest.mark.skipif(importlib.util.find_spec("pymavlink") is None,
                                      reason="pymavlink is not installed (pip install pymavlink)")
 

@@ -145,6 +145,7 @@ def _free_udp_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.realtime
 @pytest.mark.skipif(__import__("importlib").util.find_spec("pymavlink") is None, reason="needs pymavlink")
 def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
     """The README's last step: the flight loop on the demo's frames, the fake autopilot playing the demo's

@@ -23,6 +23,9 @@ from padpose.sitl.autopilot import SitlError, find_sitl, ne_offset_m, offset_lat
 from padpose.sitl.camera import PadSite
 from padpose.sitl.scenarios import SCENARIOS, float32_exact_degrees, parse_scenarios, plan
 
+# on the wall clock: `make test` runs these alone, after the tests that run in parallel
+pytestmark = pytest.mark.realtime
+
 HERE = Path(__file__).resolve().parent
 
 

@@ -15,6 +15,9 @@ from padpose import _core
 from padpose.mavlink import History
 from padpose.sources import FolderSource, VideoSource, capture_time_from_name, open_source
 
+# on the wall clock: `make test` runs these alone, after the tests that run in parallel
+pytestmark = pytest.mark.realtime
+
 PICAM = Path(os.environ.get("PADPOSE_DATA") or Path(__file__).resolve().parents[1] / ".." / "shared" / "data") / "helipad-picam"
 
 

@@ -17,6 +17,9 @@ import pytest
 
 from test_mavlink_loop import fly, mavpeer, needs_pymavlink, peer_gaps, unsent_by_load
 
+# on the wall clock: `make test` runs these alone, after the tests that run in parallel
+pytestmark = pytest.mark.realtime
+
 # The definition, as the MAVLink development dialect publishes it (message 511 and its frame enum).
 TARGET_RELATIVE_XML = """<?xml version="1.0"?>
 <mavlink>

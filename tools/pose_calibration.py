@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 
 import numpy as np
+
+from sigma_calibration import add_suite_arguments, calibration_suites  # this folder's tool
 
 
 def score(cases, box_jitters, cache):
@@ -54,22 +55,13 @@ def summary(results):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seed-full", type=int, default=7)
-    ap.add_argument("--seed-quarter", type=int, default=8)
-    ap.add_argument("--n-full", type=int, default=40)
-    ap.add_argument("--n-quarter", type=int, default=24)
+    add_suite_arguments(ap)
     ap.add_argument("--box-jitter", type=float, nargs="+", default=[0.0, 0.05])
-    ap.add_argument("--cache", default="", help="a folder that keeps the renders between runs")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    from padpose.eval.suites import POSE_AXES, full_suite, quarter_suite
+    from padpose.eval.suites import POSE_AXES
 
-    if a.cache:
-        os.makedirs(a.cache, exist_ok=True)
-    for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full) if a.n_full else []),
-                        ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter) if a.n_quarter else [])):
-        if not cases:
-            continue
+    for name, cases in calibration_suites(a):
         for j, res in score(cases, a.box_jitter, a.cache).items():
             s = summary(res)
             if a.json:

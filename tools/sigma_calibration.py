@@ -73,32 +73,43 @@ def score(cases, box_jitter, cache, corner_options=None):
     return out, rows
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_suite_arguments(ap):
+    """The two suites' seeds and sizes, and the render cache (this tool's and tools/pose_calibration.py's)."""
     ap.add_argument("--seed-full", type=int, default=7)
     ap.add_argument("--seed-quarter", type=int, default=8)
     ap.add_argument("--n-full", type=int, default=40)
     ap.add_argument("--n-quarter", type=int, default=24)
-    ap.add_argument("--box-jitter", type=float, default=0.0)
     ap.add_argument("--cache", default="", help="a folder that keeps the renders between runs")
+
+
+def calibration_suites(a):
+    """(name, cases) of the full pad without attitude and the quarter pad with it, as the arguments ask (a size
+    of 0 leaves a suite out); makes the cache folder."""
+    from padpose.eval.suites import full_suite, quarter_suite
+
+    if a.cache:
+        os.makedirs(a.cache, exist_ok=True)
+    if a.n_full:
+        yield "full_no_attitude", full_suite(a.n_full, seed=a.seed_full)
+    if a.n_quarter:
+        yield "quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_suite_arguments(ap)
+    ap.add_argument("--box-jitter", type=float, default=0.0)
     ap.add_argument("--rows", action="store_true", help="also print each frame's points")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--set", default="", help="CornerOptions fields to set, e.g. edge_bias_px=0.3,edge_noise_gain=2")
     a = ap.parse_args(argv)
-    from padpose.eval.suites import full_suite, quarter_suite
-
     from padpose import _core
 
     copt = _core.CornerOptions()
     for kv in filter(None, a.set.split(",")):
         k, v = kv.split("=")
         setattr(copt, k.strip(), type(getattr(copt, k.strip()))(float(v)))
-    if a.cache:
-        os.makedirs(a.cache, exist_ok=True)
-    for name, cases in (("full_no_attitude", full_suite(a.n_full, seed=a.seed_full) if a.n_full else []),
-                        ("quarter_with_attitude", quarter_suite(a.n_quarter, seed=a.seed_quarter) if a.n_quarter else [])):
-        if not cases:
-            continue
+    for name, cases in calibration_suites(a):
         s, rows = score(cases, a.box_jitter, a.cache, copt)
         if a.rows:
             for r in rows:

@@ -25,6 +25,12 @@ std::vector<cv::Point2d> project_all(const Camera& cam, const std::vector<cv::Po
     }
     return px;
 }
+
+// The pad's nine points seen exactly from 10 m straight above (the bad-input cases' valid baseline).
+std::vector<cv::Point2d> exact_points_10m_above(const Camera& cam, const PadModel& pad) {
+    const auto [R, t] = testutil::pose_above(10.0, 0, 0, 0, 0, 0);
+    return project_all(cam, pad.points(), R, t, 0.0);
+}
 }  // namespace
 
 TEST_CASE("pose/convention_straight_above") {
@@ -215,8 +221,7 @@ TEST_CASE("pose/joint_noise_covariance_is_calibrated") {
 TEST_CASE("pose/noise_cov_px_bad_input_throws") {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");
-    const auto [R, t] = testutil::pose_above(10.0, 0, 0, 0, 0, 0);
-    const auto px = project_all(cam, pad.points(), R, t, 0.0);
+    const auto px = exact_points_10m_above(cam, pad);
     const std::vector<double> w(9, 0.1);
     std::vector<double> c(18 * 18, 0.0);
     for (size_t a = 0; a < 18; ++a) c[a * 18 + a] = 0.09;
@@ -240,8 +245,7 @@ TEST_CASE("pose/noise_cov_px_bad_input_throws") {
 TEST_CASE("pose/noise_sigma_px_bad_input_throws") {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");
-    const auto [R, t] = testutil::pose_above(10.0, 0, 0, 0, 0, 0);
-    const auto px = project_all(cam, pad.points(), R, t, 0.0);
+    const auto px = exact_points_10m_above(cam, pad);
     const std::vector<double> w(9, 0.1);
     REQUIRE_THROWS(estimate_pose(px, pad.points(), cam, std::nullopt, {}, w, std::vector<double>(8, 0.3)));
     for (double bad : {0.0, -1.0, double(NAN), double(INFINITY), 1e4}) {
