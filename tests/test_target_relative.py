@@ -158,13 +158,32 @@ def test_target_relative_in_the_flight_loop_matches_truth(tmp_path, descent, dev
           f"within 2 sigma per axis {np.mean(z <= 2, axis=0)}")
     assert max(errs) < 0.005 and float(np.median(errs)) < 0.001  # measured 0.0013 and 0.0003
     # pos_std is not under-reported: at least 90 % of the errors within 2 sigma on every axis; nor inflated
-    # past use: the median sigma at most 4.5x the errors' RMS. (pos_std is the pose's covariance under the corner
-    # stage's point_sigma_px, which is calibrated on the physically ordered renders of padpose.eval.suites; these
-    # renders have no sensor chain, their points are about 0.05 px off, and point_sigma_px says 0.11 px (median):
-    # point error / sigma RMS 0.28 on 19 of these frames. Measured 2.9, 3.5, 3.2 on x, y, z.)
+    # past use: sigma at most 3.5x the errors. (pos_std is the pose's covariance under the corner stage's
+    # point_sigma_px, which is calibrated on the physically ordered renders of padpose.eval.suites; these renders
+    # have no sensor chain, their points are about 0.05 px off, and point_sigma_px says 0.11 px (median): point
+    # error / sigma RMS 0.28 on 19 of these frames. Median pos_std / error RMS measured 2.6-3.5 per axis.)
+    # How many messages there are depends on the machine's load (9-30), and the RMS of a few errors scatters
+    # widely, so the floor on the errors' RMS in sigmas (all axes pooled) is the one that n errors at exactly
+    # 1/3.5 sigma stay above with probability 0.999: z^2 summed is chi-square with n degrees of freedom.
     assert np.all(np.mean(z <= 2, axis=0) >= 0.9)
     sig = np.array([s for s, _ in sig_err])
     err = np.array([e for _, e in sig_err])
     ratio = np.median(sig, axis=0) / np.sqrt(np.mean(err ** 2, axis=0))
-    print("median pos_std / error RMS per axis", ratio)
-    assert np.all(ratio <= 4.5)
+    n = z.size
+    z_rms = float(np.sqrt(np.mean(z ** 2)))
+    floor = math.sqrt(chi2_quantile(n, -3.09) / n) / 3.5
+    print(f"median pos_std / error RMS per axis {ratio}; error / sigma RMS {z_rms:.3f} (floor {floor:.3f} for {n})")
+    assert z_rms >= floor
+
+
+def chi2_quantile(k, z):
+    """The chi-square distribution's quantile for k degrees of freedom at the standard normal's z (Wilson and
+    Hilferty's cube-root approximation, within 1 % for k >= 10 at z = -3.09); 0 where it would be negative."""
+    return k * max(0.0, 1 - 2 / (9 * k) + z * math.sqrt(2 / (9 * k))) ** 3
+
+
+def test_chi2_quantile_matches_the_tables():
+    # chi-square tables (e.g. NIST/SEMATECH): the 0.001 quantile of 30 and 90 degrees of freedom, the 0.5 of 20
+    assert chi2_quantile(30, -3.0902) == pytest.approx(11.588, rel=0.01)
+    assert chi2_quantile(90, -3.0902) == pytest.approx(54.155, rel=0.01)
+    assert chi2_quantile(20, 0.0) == pytest.approx(19.337, rel=0.01)
