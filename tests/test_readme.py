@@ -147,7 +147,7 @@ def _free_udp_port():
 
 @pytest.mark.realtime
 @pytest.mark.skipif(__import__("importlib").util.find_spec("pymavlink") is None, reason="needs pymavlink")
-def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
+def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys, tmp_path):
     """The README's last step: the flight loop on the demo's frames, the fake autopilot playing the demo's
     vehicle; every LANDING_TARGET it receives is within 3 % of the distance of the truth (median 1 %).
     The autopilot is started with ``--t0 +3`` (frame 0 three seconds after it is up, however long a loaded
@@ -174,7 +174,8 @@ def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
             time.sleep(0.02)
         assert t0 is not None, ("the fake autopilot never said its T0", err_lines)
         run_argv = [a if a != "$T0" else t0 for a in run_cmd[1:]]
-        assert main(run_argv + ["--mavlink", f"udpout:127.0.0.1:{port}", "--quiet", "--json"]) == 0
+        assert main(run_argv + ["--mavlink", f"udpout:127.0.0.1:{port}", "--log", str(tmp_path / "log"), "--quiet",
+                                "--json"]) == 0
         run_summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         peer.wait(timeout=30)
         stdout = peer.stdout.read()
@@ -190,9 +191,18 @@ def test_run_on_the_demo_frames_against_the_fake_autopilot(demo, capsys):
     found = sum(r["found"] for r in frames)
     assert run_summary["frames"] == len(frames)
     # most found frames are sent (not the track's first, nor a few the filter takes for jumps) and all arrive;
-    # a frame the source dropped because the loop was behind it (a loaded machine) could not be sent
-    assert got["received"] == run_summary["sent"] >= 0.8 * found - run_summary["dropped"], \
-        (got, run_summary.get("reasons"), run_summary)
+    # what a loaded machine measurably kept from being sent is not counted: a frame the source dropped because
+    # the loop was behind it, one too old when its turn came, or one refused for no attitude at its capture
+    # time where the loop's log shows that no ATTITUDE had even arrived from within 0.1 s of it (the fake
+    # autopilot, loopback or this process was late: test_mavlink_loop.unsent_by_load)
+    from padpose.flightlog import read_records
+    from test_mavlink_loop import unsent_by_load
+
+    recs = read_records(Path(run_summary["log"]))
+    assert len(recs) == run_summary["frames"]
+    by_load = unsent_by_load(recs, [])
+    assert got["received"] == run_summary["sent"] >= 0.8 * found - len(by_load), \
+        (got, run_summary.get("reasons"), run_summary, len(by_load))
     # a loaded machine may leave the loop behind the camera for many frames (each is logged as dropped with its
     # lateness: 23 of 40 beside two hogs and three other engineers' jobs); the accuracy below is still judged
     # on at least 5 targets
