@@ -510,12 +510,7 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
             return obs;
         }
     }
-    obs.corners.clear();
-    obs.points.clear();
-    obs.point_ids.clear();
-    obs.point_sigma_px.clear();
-    obs.point_fit_sigma_px.clear();
-    obs.point_cov_px.clear();
+    obs.clear_points();
     for (size_t j = 0; j < 4; ++j) {
         obs.corners.push_back(cam.distort(ocn[j]));
         obs.points.push_back(obs.corners.back());
@@ -534,12 +529,7 @@ PadObservation WorkPatch::observe(std::vector<cv::Point2d> q, const PadModel& pa
         // (Below 24 px the inner lines' halves are 3-4 px of samples once their ends are left out: often lost to blur.)
         if (opt.label && obs.points.size() != kNumPadPoints && maxside >= kInnerLinesRequiredPx) {
             obs.reason = "the quadrants' inner lines are not where the outline puts them";
-            obs.corners.clear();
-            obs.points.clear();
-            obs.point_ids.clear();
-            obs.point_sigma_px.clear();
-            obs.point_fit_sigma_px.clear();
-            obs.point_cov_px.clear();
+            obs.clear_points();
             return obs;
         }
     }

@@ -118,6 +118,16 @@ struct PadObservation {
     bool from_prior = false;               ///< the outline came from the prior corners (the search was skipped)
     int rebuilt_corner = -1;               ///< a corner (0-3) rebuilt from the other eight points, not measured
                                            ///< (its point_sigma_px says so); -1: none
+
+    /// Drops every measured point: corners, points, their ids, sigmas and covariance.
+    void clear_points() {
+        corners.clear();
+        points.clear();
+        point_ids.clear();
+        point_sigma_px.clear();
+        point_fit_sigma_px.clear();
+        point_cov_px.clear();
+    }
 };
 
 /// Finds the pad's corners inside roi_from_box(box, opt.roi_scale). img: 8-bit BGR or grey, of the camera's
