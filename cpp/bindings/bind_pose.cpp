@@ -32,6 +32,8 @@ void bind_pose(py::module_& m) {
         .def_readwrite("max_iterations", &PoseOptions::max_iterations)
         .def_readwrite("max_reprojection_px", &PoseOptions::max_reprojection_px)
         .def_readwrite("max_reprojection_frac", &PoseOptions::max_reprojection_frac)
+        .def_readwrite("max_reprojection_small_px", &PoseOptions::max_reprojection_small_px)
+        .def_readwrite("small_extent_px", &PoseOptions::small_extent_px)
         .def_readwrite("template_reprojection_frac", &PoseOptions::template_reprojection_frac)
         .def_property("R_body_cam", [](const PoseOptions& o) { return to_array(o.R_body_cam); },
                       [](PoseOptions& o, const py::handle& v) { o.R_body_cam = padpose::py_detail::matx33_in(v, "R_body_cam"); });

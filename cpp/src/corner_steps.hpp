@@ -17,6 +17,16 @@
 namespace padpose {
 namespace detail {
 
+/// Boxes below this (longer side, full-image px) are searched on the region upsampled 2x, and their edge
+/// profiles find their gradient peak on linear light (edge_points' peak_linear): at 11-47 px the optics and up
+/// to 4 px of motion blur are a large part of a quadrant, and the square root's peak, moved to the dark side by
+/// up to half the blur, falls outside the search (on the tuning seeds 302 / 402, 48 frames each, both boxes:
+/// the quarter pad found on 147 of 192 with it, 140 without, one of them 2.2 px off; the full pad's seeds 301 / 401
+/// found on 153 of 160 either way, corner p95 1.23 / 1.29 / 0.93 / 0.92 px against 1.20 / 1.43 / 0.98 / 1.05). Larger
+/// boxes keep the square root: there, on the full pad's seeds, the linear peak raised the corner p95 (301: 1.53 /
+/// 1.55 px).
+constexpr double kSmallPadPx = 48.0;
+
 /// A refined outline (WorkPatch::refine): corners and sides in undistorted normalised coordinates.
 struct Outline {
     bool found = false;
@@ -60,6 +70,8 @@ struct WorkPatch {
     double fmean = 1;             ///< mean focal length, px (normalised units to px)
     double noise_levels = 1;      ///< the region's pixel noise, the camera's levels (robust, on luma): what an edge
                                   ///< point's location noise is predicted from (noise / its contrast)
+    bool peak_linear = false;     ///< edge profiles find their peak on the light itself, not its square root
+                                  ///< (edge_points): a box under kSmallPadPx, whose blur is a large part of it
     cv::Point2d to_patch_scale(const cv::Point2d& p) const { return {(p.x + 0.5) * r - 0.5, (p.y + 0.5) * r - 0.5}; }
 
     /// Refine: the sides of an outline (4 corners, full-image pixels, clockwise) to sub-pixel, as straight lines

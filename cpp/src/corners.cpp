@@ -75,6 +75,7 @@ WorkPatch::WorkPatch(const cv::Mat& img, const cv::Rect& rect, const Box& box, c
                      const CornerOptions& options, int kf_force)
     : cam(camera), opt(options), img_size(img.cols, img.rows), resp(camera.response) {
     maxside = std::max(box.w, box.h);
+    peak_linear = maxside < kSmallPadPx;
     // (At most a quarter of the region's shorter side, so the shrunk patch keeps some pixels.)
     kf = std::min(kf_force > 0 ? kf_force : std::max(1, static_cast<int>(std::ceil(maxside / opt.work_max_px - 1e-9))),
                   std::max(1, std::min(rect.width, rect.height) / 4));
@@ -222,10 +223,10 @@ Outline WorkPatch::refine(const std::vector<cv::Point2d>& q, bool split) const {
                 const double ta1 = std::max(margin + 0.05, tm - gap), tb0 = std::min(1 - margin - 0.05, tm + gap);
                 std::vector<double> ca, cb;
                 const auto ea = edge_points(f, forg, camr, a, b, margin, ta1, radius, nh, chroma_reach,
-                                            opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1, &ca);
+                                            opt.edge_chroma_weight, resp, qok[i] ? qcol[i].data() : nullptr, kf > 1, &ca, peak_linear);
                 const size_t j = (i + 1) % 4;
                 const auto eb = edge_points(f, forg, camr, a, b, tb0, 1 - margin, radius, nh, chroma_reach,
-                                            opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1, &cb);
+                                            opt.edge_chroma_weight, resp, qok[j] ? qcol[j].data() : nullptr, kf > 1, &cb, peak_linear);
                 SplitLine& S = fitted[i];
                 S = fit_split_line(ea, eb, opt.max_side_kink_px / fmean * kf, &rms);
                 npts = ea.size() + eb.size();
@@ -244,7 +245,7 @@ Outline WorkPatch::refine(const std::vector<cv::Point2d>& q, bool split) const {
             } else {
                 std::vector<double> cp;
                 const auto pts = edge_points(f, forg, camr, a, b, margin, 1 - margin, radius, ns, chroma_reach,
-                                             opt.edge_chroma_weight, resp, nullptr, kf > 1, &cp);
+                                             opt.edge_chroma_weight, resp, nullptr, kf > 1, &cp, peak_linear);
                 Line L = fit_line(pts, &rms);
                 honest_line(L, cp, len * (1 - 2 * margin), 0.0, opt.edge_bias_px);
                 fitted[i].a = fitted[i].b = fitted[i].full = L;
@@ -400,7 +401,7 @@ void WorkPatch::inner_points(PadObservation& obs, const std::array<cv::Point2d, 
             const double len = std::hypot(pb.x - pa.x, pb.y - pa.y);
             const double margin = std::min(0.35, std::max(1.5, 0.12 * len) / std::max(len, 1e-9));
             const auto e = edge_points(f, forg, camr, a, b, margin, 1 - margin, 1.5, clamp_int(len, 4, 30),
-                                       chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1, &c1);
+                                       chroma_reach, opt.edge_chroma_weight, resp, nullptr, kf > 1, &c1, peak_linear);
             pts.insert(pts.end(), e.begin(), e.end());
             cs.insert(cs.end(), c1.begin(), c1.end());
             span += len * (1 - 2 * margin);
@@ -831,7 +832,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     double s = w.r;
     cv::Point2d sorg;  // full-image position of the search image's origin: full = (p + 0.5) / s - 0.5 + sorg
     cv::Rect srect;
-    if (w.maxside < 48) {
+    if (w.maxside < kSmallPadPx) {
         s = 2.0;
         sorg = cv::Point2d(rect.x, rect.y);
     } else {
@@ -841,7 +842,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     }
     auto make_search = [&]() {
         cv::Mat search;
-        if (w.maxside < 48) {
+        if (w.maxside < kSmallPadPx) {
             cv::resize(roi_img, search, {}, s, s, cv::INTER_LINEAR);
         } else {
             cv::Mat small = img(w.frect);

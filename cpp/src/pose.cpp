@@ -218,7 +218,8 @@ double reprojection_bound_px(const std::vector<cv::Point2d>& px, const PoseOptio
     double ext = 0;
     for (size_t i = 0; i < px.size(); ++i)
         for (size_t j = i + 1; j < px.size(); ++j) ext = std::max(ext, std::hypot(px[i].x - px[j].x, px[i].y - px[j].y));
-    return std::max(opt.max_reprojection_px, opt.max_reprojection_frac * ext);
+    const double bound = std::max(opt.max_reprojection_px, opt.max_reprojection_frac * ext);
+    return px.size() >= 6 && ext < opt.small_extent_px ? std::max(bound, opt.max_reprojection_small_px) : bound;
 }
 
 PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector<cv::Point3d>& model, const Camera& cam,
@@ -286,8 +287,10 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         throw std::invalid_argument("pose: attitude_sigma_deg (0-180] and pixel_sigma_floor (0-1000] must be positive");
     if (opt.max_iterations < 0 || opt.max_iterations > 1000)
         throw std::invalid_argument("pose: max_iterations must be within 0 and 1000");
-    if (!(std::isfinite(opt.max_reprojection_px) && std::isfinite(opt.max_reprojection_frac)))
-        throw std::invalid_argument("pose: max_reprojection_px and max_reprojection_frac must be finite");
+    if (!(std::isfinite(opt.max_reprojection_px) && std::isfinite(opt.max_reprojection_frac) &&
+          std::isfinite(opt.max_reprojection_small_px) && std::isfinite(opt.small_extent_px)))
+        throw std::invalid_argument("pose: max_reprojection_px, max_reprojection_frac, max_reprojection_small_px and "
+                                    "small_extent_px must be finite");
     const Mat3 Rbc = to_eigen(opt.R_body_cam);
     if (!Rbc.allFinite() || std::abs(Rbc.determinant() - 1.0) > 1e-6 ||
         (Rbc.transpose() * Rbc - Mat3::Identity()).norm() > 1e-6)

@@ -60,7 +60,8 @@ cv::Mat linear_patch(const cv::Mat& src, const Response& resp, int kf) {
 std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
                                      const cv::Point2d& b, double t0, double t1, double radius, int nsamples,
                                      double chroma_reach, double chroma_weight, const Response& resp,
-                                     const double* inside_colour, bool colour_fine, std::vector<double>* contrast) {
+                                     const double* inside_colour, bool colour_fine, std::vector<double>* contrast,
+                                     bool peak_linear) {
     std::vector<cv::Point2d> out;
     if (contrast) contrast->clear();
     const int c = f.channels();
@@ -73,7 +74,7 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
     const double w2 = chroma_weight * chroma_weight;
     constexpr double kb = 0.114, kg = 0.587, kr = 0.299;        // BT.601 luma from B, G, R (what YUV and JPEG use)
     std::vector<float> lin(static_cast<size_t>(total * c));     // linear samples
-    std::vector<float> rt(static_cast<size_t>(total * c));      // their square roots (the peak search)
+    std::vector<float> rt(static_cast<size_t>(total * c));      // what the peak search reads (roots or light)
     std::vector<double> prof(static_cast<size_t>(total * c));   // the camera's levels: Y', B' - Y', R' - Y'
     std::vector<char> have(static_cast<size_t>(total));         // prof is filled (on first use) for that sample
     std::vector<double> mag(static_cast<size_t>(total));
@@ -143,10 +144,11 @@ std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, c
             const double o = off * step;
             sample(f, p.x + o * nrm.x - org.x, p.y + o * nrm.y - org.y, l);
             if (std::abs(off) <= mm + 1)  // what the peak search below reads
-                for (int ch = 0; ch < c; ++ch) rt[static_cast<size_t>(i * c + ch)] = std::sqrt(std::max(0.0f, l[ch]));
+                for (int ch = 0; ch < c; ++ch)
+                    rt[static_cast<size_t>(i * c + ch)] = peak_linear ? l[ch] : std::sqrt(std::max(0.0f, l[ch]));
         }
-        // The gradient's peak, on the light's square root (about the camera's levels' spacing, without a table):
-        // luma and the weighted colour differences.
+        // The gradient's peak, on the light's square root (about the camera's levels' spacing, without a table) or
+        // on the light itself (peak_linear): luma and the weighted colour differences.
         int best = -1;
         auto root = [&](int i, int ch) { return static_cast<double>(rt[static_cast<size_t>(i * c + ch)]); };
         for (int i = m - mm + guard; i < total - guard - (m - mm); ++i) {

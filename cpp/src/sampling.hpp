@@ -37,11 +37,16 @@ cv::Mat linear_patch(const cv::Mat& src, const Response& resp, int kf);
 /// edge with the edge's phase on the colour grid.
 /// contrast (optional): filled with each returned point's step across the edge in the camera's levels (luma and
 /// the weighted colour differences together), what the noise of its location scales with (noise / contrast).
+/// peak_linear: the gradient's peak (where the window is first centred) is searched on the light itself, else on
+/// its square root. A symmetric blur (optics, motion) leaves a step antisymmetric about the edge in linear light,
+/// so its gradient peaks on the edge; on the square root it peaks on the dark side, by up to half the blur's
+/// width: 2 px under 4 px of motion blur, past the +-1.5 px that an inner line and a refined side are searched,
+/// where the edge is then lost. The square root weighs a dark edge beside bright texture more fairly.
 std::vector<cv::Point2d> edge_points(const cv::Mat& f, const cv::Point2d& org, const Camera& cam, const cv::Point2d& a,
                                      const cv::Point2d& b, double t0, double t1, double radius, int nsamples,
                                      double chroma_reach, double chroma_weight, const Response& resp,
                                      const double* inside_colour = nullptr, bool colour_fine = false,
-                                     std::vector<double>* contrast = nullptr);
+                                     std::vector<double>* contrast = nullptr, bool peak_linear = false);
 
 }  // namespace detail
 }  // namespace padpose

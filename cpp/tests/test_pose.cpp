@@ -267,6 +267,48 @@ TEST_CASE("pose/bad_input_throws") {
     REQUIRE_THROWS(estimate_pose(ok, pad.points(), bad));
 }
 
+TEST_CASE("pose/reprojection_bound_scales_with_size") {
+    // Nine points on a square of side a (extent a sqrt 2) and its four corners alone.
+    auto square = [](double a, bool nine) {
+        std::vector<cv::Point2d> p{{0, 0}, {a, 0}, {a, a}, {0, a}};
+        if (nine) p.insert(p.end(), {{a / 2, a / 2}, {a / 2, 0}, {a, a / 2}, {a / 2, a}, {0, a / 2}});
+        return p;
+    };
+    const PoseOptions opt;
+    REQUIRE_NEAR(reprojection_bound_px(square(20, true), opt), opt.max_reprojection_small_px, 1e-12);  // extent 28 px
+    REQUIRE_NEAR(reprojection_bound_px(square(20, false), opt), opt.max_reprojection_px, 1e-12);       // four points
+    REQUIRE_NEAR(reprojection_bound_px(square(40, true), opt), opt.max_reprojection_px, 1e-12);        // extent 57 px
+    REQUIRE_NEAR(reprojection_bound_px(square(400, true), opt), opt.max_reprojection_frac * 400 * std::sqrt(2.0), 1e-9);
+    // A pose 1.1 px RMS off its nine points: refused on a large pad's bound, taken on a small one's.
+    const Camera cam = camera_preset("rpi_v2_640x480");
+    const PadModel pad = pad_preset("paper_quarter");
+    for (double h : {12.0, 3.0}) {
+        const auto [R, t] = testutil::pose_above(h, 0, 0, 0, 0, 0);
+        auto px = project_all(cam, pad.points(), R, t, 0.0);
+        // Each point but the centre moved 1.65 px across its direction from the centre, turned about it
+        // alternately one way and the other (what no pose explains): a residual of about 1.1 px RMS.
+        const cv::Point2d c = px[4];
+        for (size_t i = 0; i < px.size(); ++i) {
+            if (i == 4) continue;
+            const cv::Point2d d = px[i] - c;
+            const cv::Point2d n(-d.y / cv::norm(d), d.x / cv::norm(d));
+            px[i] += (i % 2 ? 1.0 : -1.0) * 1.65 * n;
+        }
+        const PoseEstimate pe = estimate_pose(px, pad.points(), cam, std::nullopt, opt);
+        const double ext = cv::norm(px[0] - px[2]);
+        const double bound = reprojection_bound_px(px, opt);
+        std::printf("  h %.0f m: extent %.1f px, RMS %.2f px, bound %.2f px, ok %d\n", h, ext, pe.reprojection_rms_px, bound, pe.ok);
+        REQUIRE(pe.reprojection_rms_px > opt.max_reprojection_px && pe.reprojection_rms_px < opt.max_reprojection_small_px);
+        REQUIRE(pe.ok == (ext < opt.small_extent_px));
+    }
+    PoseOptions bad = opt;
+    bad.max_reprojection_small_px = NAN;
+    REQUIRE_THROWS(estimate_pose(square(20, true), pad.points(), cam, std::nullopt, bad));
+    PoseOptions bad_extent = opt;
+    bad_extent.small_extent_px = INFINITY;
+    REQUIRE_THROWS(estimate_pose(square(20, true), pad.points(), cam, std::nullopt, bad_extent));
+}
+
 TEST_CASE("pose/linear_exact_and_noisy") {
     const Camera cam = camera_preset("rpi_v2_640x480");
     const PadModel pad = pad_preset("paper");

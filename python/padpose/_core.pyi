@@ -417,10 +417,12 @@ class PoseOptions:
     max_iterations: int
     max_reprojection_frac: float
     max_reprojection_px: float
+    max_reprojection_small_px: float
     method: PoseMethod
     pixel_sigma_floor: float
     refine: bool
     residual_variance_factor: bool
+    small_extent_px: float
     template_reprojection_frac: float
 
 

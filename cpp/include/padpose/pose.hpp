@@ -52,6 +52,11 @@ struct PoseOptions {
     int max_iterations = 30;                 ///< LM iterations (0 to 1000)
     double max_reprojection_px = 1.0;        ///< RMS reprojection error (weighted when point sigmas are given)
     double max_reprojection_frac = 0.005;    ///< above max(this, this frac x the points' extent) makes the pose not ok
+    double max_reprojection_small_px = 1.2;  ///< ... and at least this for 6 or more points spanning less than
+    double small_extent_px = 40.0;           ///< ... this (px, their largest distance: a pad under about 30 px, whose
+                                             ///< points blur, 4:2:0 colour and a few samples per side move by a larger
+                                             ///< part of a pixel; six or more points still give a wrong outline away, four
+                                             ///< do not)
     double template_reprojection_frac = 0.012;  ///< the same fraction for a template pad's points (estimate_pose of an
                                              ///< observation): they come from one homography, whose correspondences its
                                              ///< correlation checks, so their misfit is that homography's departure from
@@ -120,7 +125,8 @@ PoseEstimate estimate_pose(const PadObservation& obs, const Camera& cam, const P
                            const std::optional<Attitude>& attitude = std::nullopt, const PoseOptions& opt = {});
 
 /// The RMS reprojection error (px) above which a pose does not explain its points and estimate_pose
-/// is not ok: max(opt.max_reprojection_px, opt.max_reprojection_frac * the points' extent).
+/// is not ok: max(opt.max_reprojection_px, opt.max_reprojection_frac * the points' extent), and at least
+/// opt.max_reprojection_small_px for 6 or more points whose extent is below opt.small_extent_px.
 double reprojection_bound_px(const std::vector<cv::Point2d>& image_px, const PoseOptions& opt);
 
 /// Linear pose (Sharp, Shakernia & Sastry): stack the projection constraints of all points on the
