@@ -84,12 +84,14 @@ def test_full_pad_no_attitude_rotation_and_height_for_every_yaw(full_results):
 
 def test_quarter_pad_with_attitude(quarter_results):
     """Quarter pad at 6.65-16.1 m (11-27 px) with attitude (0.5 deg noise): height median <= 2.5 %,
-    lateral median <= 2 % of the height (the paper: 4 % and 12.5 %); measured 1.08 %, 0.19 %."""
+    lateral median <= 2 % of the height (the paper: 4 % and 12.5 %); measured 0.67 %, 0.11 %."""
     failed = [c for c in R.check_quarter(quarter_results) if not c[3]]
     assert not failed, failed
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 87.5 % (14 of 16)")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured 81 % (13 of 16): a 15 px pad whose edges are "
+                          "not found, a 17 px one whose quadrants are not uniform colours, a 24 px one whose pose is "
+                          "1.30 px RMS off its points")
 def test_quarter_pad_found_90_percent(quarter_results):
     assert R.summarise(quarter_results)["found_rate"] >= 0.9
 
