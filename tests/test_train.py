@@ -695,10 +695,10 @@ def test_distractor_kinds_choose_what_the_bank_draws(tmp_path):
     import subprocess
     import sys
 
-    from padpose.cmd_train import DEFAULT_DISTRACT_KINDS, _all_kinds
+    from padpose import cmd_train
     from padpose.train.mining import DISTRACTOR_KINDS, distractor_patch
 
-    assert _all_kinds() == DISTRACTOR_KINDS and set(DEFAULT_DISTRACT_KINDS) <= set(DISTRACTOR_KINDS)
+    assert cmd_train.DISTRACTOR_KINDS is DISTRACTOR_KINDS and set(cmd_train.DEFAULT_DISTRACT_KINDS) <= set(DISTRACTOR_KINDS)
     rng = np.random.default_rng(4)
     for _ in range(10):
         col, _alpha = distractor_patch(rng, 40, kinds=("blank",))

@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from padpose.train import DISTRACTOR_KINDS
+
 
 DESCRIPTION = ("Train the project's small detector from scratch on your pad's labelled images (DATA.yaml names "
                "train and val folders in the YOLO layout, images/ beside labels/; val: another video or scene, "
@@ -27,13 +29,8 @@ DEFAULT_STEPS = 3000
 THRESHOLD_PAD_FREE_FRAMES = 3000
 
 
-def _all_kinds() -> tuple[str, ...]:
-    # the names only (mining imports torch, which --help and --evaluate do not need)
-    return ("blank", "ring", "holed_disk", "glyph", "ring_glyph", "polygon_glyph", "checker", "stripes", "text")
-
-
-#: The distractor kinds `padpose train` draws by default (mining.DISTRACTOR_KINDS: all of them).
-DEFAULT_DISTRACT_KINDS = _all_kinds()
+#: The distractor kinds `padpose train` draws by default (all of them).
+DEFAULT_DISTRACT_KINDS = DISTRACTOR_KINDS
 
 
 def register(subparsers) -> None:
@@ -95,7 +92,7 @@ def register(subparsers) -> None:
                         "sign other than an H, alone, in a circle or on a dark polygon, a checkerboard, slats, text); "
                         "half as many pad-free windows again carry one in the mined pool (default 0.5; 0: off)")
     p.add_argument("--distract-kinds", default=",".join(DEFAULT_DISTRACT_KINDS), metavar="KIND,...",
-                   help="the distractor kinds to draw, comma-separated, of " + ", ".join(_all_kinds()) +
+                   help="the distractor kinds to draw, comma-separated, of " + ", ".join(DISTRACTOR_KINDS) +
                         f" (default {','.join(DEFAULT_DISTRACT_KINDS)})")
     p.add_argument("--pad-free-crops", type=bounded(int, 0, 100), default=12,
                    help="pad-free windows per test image for --evaluate's false-positive rate (default 12); the "
@@ -241,9 +238,9 @@ def run(args) -> int:
     if crop and (crop[0] > size[0] or crop[1] > size[1]):
         crop = None
     kinds = tuple(k.strip() for k in str(args.distract_kinds).split(",") if k.strip())
-    bad = [k for k in kinds if k not in _all_kinds()]
+    bad = [k for k in kinds if k not in DISTRACTOR_KINDS]
     if bad or not kinds:
-        raise UsageError(f"--distract-kinds {args.distract_kinds!r}: expected some of {','.join(_all_kinds())}")
+        raise UsageError(f"--distract-kinds {args.distract_kinds!r}: expected some of {','.join(DISTRACTOR_KINDS)}")
     cfg = TrainConfig(input_size=size, epochs=args.epochs or 1, steps=None if args.epochs else args.steps,
                       batch=args.batch, lr=args.lr, seed=args.seed, crop=crop,
                       threads=args.threads, time_limit_s=args.time_limit or None, neg_fraction=args.neg_fraction,

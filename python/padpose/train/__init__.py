@@ -6,6 +6,10 @@ the paper's Table 2 evaluation.
 """
 from __future__ import annotations
 
+#: The kinds of distractor ``mining.distractor_patch`` draws (here, where ``padpose train``'s arguments can read
+#: them without importing torch).
+DISTRACTOR_KINDS = ("blank", "ring", "holed_disk", "glyph", "ring_glyph", "polygon_glyph", "checker", "stripes", "text")
+
 
 def require_torch():
     """Imports torch and onnx, or raises ImportError naming the install line."""

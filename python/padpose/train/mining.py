@@ -22,6 +22,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+# DISTRACTOR_KINDS: the kinds of distractor distractor_patch draws (defined in the package, without torch)
+from padpose.train import DISTRACTOR_KINDS
+
 
 def background_windows(width: int, height: int, boxes_xywh, rng: np.random.Generator, n: int,
                        frac: tuple[float, float] = (0.3, 0.7), grow: float = 0.5, tries: int = 40) -> list[tuple[int, int, int, int]]:
@@ -173,8 +176,6 @@ GLYPHS: dict[str, tuple[tuple[float, float, float, float], ...]] = {
     "asterisk": ((-0.7, 0.0, 0.7, 0.0), (-0.35, -0.6, 0.35, 0.6), (0.35, -0.6, -0.35, 0.6)),
 }
 
-#: The kinds of distractor :func:`distractor_patch` draws.
-DISTRACTOR_KINDS = ("blank", "ring", "holed_disk", "glyph", "ring_glyph", "polygon_glyph", "checker", "stripes", "text")
 
 
 def _segments_mask(u: np.ndarray, v: np.ndarray, segs, thick: float) -> np.ndarray:
