@@ -177,7 +177,6 @@ GLYPHS: dict[str, tuple[tuple[float, float, float, float], ...]] = {
 }
 
 
-
 def _segments_mask(u: np.ndarray, v: np.ndarray, segs, thick: float) -> np.ndarray:
     """Ink where (u, v) lies within ``thick`` / 2 of any segment (unit-box coordinates)."""
     m = np.zeros(u.shape, bool)
