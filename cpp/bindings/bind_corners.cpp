@@ -1,3 +1,5 @@
+#include <optional>
+
 #include <pybind11/stl.h>
 
 #include "numpy_cv.hpp"
@@ -46,6 +48,7 @@ void bind_corners(py::module_& m) {
         .def_readwrite("rebuild_corner_px", &CornerOptions::rebuild_corner_px)
         .def_readwrite("rebuild_corner_ratio", &CornerOptions::rebuild_corner_ratio)
         .def_readwrite("rebuild_rms_floor_px", &CornerOptions::rebuild_rms_floor_px)
+        .def_readwrite("attitude_yaw_steps", &CornerOptions::attitude_yaw_steps)
         .def_readwrite("edge_noise_gain", &CornerOptions::edge_noise_gain)
         .def_readwrite("edge_noise_corr_px", &CornerOptions::edge_noise_corr_px)
         .def_readwrite("edge_bias_px", &CornerOptions::edge_bias_px)
@@ -83,22 +86,27 @@ void bind_corners(py::module_& m) {
         .def_readonly("colour_spread", &PadObservation::colour_spread)
         .def_readonly("edge_points", &PadObservation::edge_points)
         .def_readonly("from_prior", &PadObservation::from_prior)
+        .def_readonly("from_attitude", &PadObservation::from_attitude)
         .def_readonly("rebuilt_corner", &PadObservation::rebuilt_corner)
         .def_readonly("sigma_calibrated", &PadObservation::sigma_calibrated)
         .def("__bool__", [](const PadObservation& o) { return o.found; });
 
     m.def("detect_corners", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
-                               const CornerOptions& opt, const py::handle& prior) {
+                               const CornerOptions& opt, const py::handle& prior, std::optional<Attitude> att,
+                               std::optional<PoseOptions> popt) {
         const cv::Mat mm = mat_view(img);
         const std::vector<cv::Point2d> pc =
             prior.is_none() ? std::vector<cv::Point2d>{} : padpose::py_detail::points2_in(prior, "prior_corners");
+        const PoseOptions po = popt ? *popt : PoseOptions{};
         py::gil_scoped_release nogil;
-        return detect_corners(mm, box, cam, pad, opt, pc);
+        return detect_corners(mm, box, cam, pad, opt, pc, att, po);
     }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = CornerOptions{},
-       py::arg("prior_corners") = py::none(),
+       py::arg("prior_corners") = py::none(), py::arg("attitude") = py::none(), py::arg("pose_options") = py::none(),
        "Pad corners inside the box scaled by options.roi_scale. prior_corners (4 x 2, a tracked frame: the last "
-       "frame's corners) are refined first and skip the outline search when they give the pad. Bad input raises "
-       "ValueError; no pad is found=False.");
+       "frame's corners) are refined first and skip the outline search when they give the pad. attitude (Attitude, "
+       "with pose_options' mount and attitude_sigma_deg; None: not known): an outline is kept only when "
+       "estimate_pose takes it under that tilt, and when no candidate gives the pad the outlines the tilt predicts "
+       "in the box are tried (options.attitude_yaw_steps). Bad input raises ValueError; no pad is found=False.");
     m.def("order_clockwise", [](const py::handle& pts) {
         return to_array(order_clockwise(padpose::py_detail::points2_in(pts, "points")));
     }, py::arg("points"));

@@ -761,24 +761,88 @@ std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts) {
 
 namespace detail {
 PadObservation detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                                 const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior);
+                                 const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior,
+                                 const std::optional<Attitude>& att, const PoseOptions& popt);
+
+bool fits_pose_with_attitude(const PadObservation& o, const Camera& cam, const PadModel& pad, const Attitude& att,
+                             const PoseOptions& popt, double* rms_px) {
+    if (!fits_pose(o, cam, pad)) return false;
+    try {
+        const PoseEstimate pe = estimate_pose(o, cam, pad, att, popt);
+        if (rms_px) *rms_px = pe.reprojection_rms_px;
+        return pe.ok;
+    } catch (const std::invalid_argument&) {
+        return false;
+    }
 }
 
+std::vector<std::vector<cv::Point2d>> attitude_outlines(const Box& box, const Camera& cam, const PadModel& pad,
+                                                        const Attitude& att, const cv::Matx33d& R_body_cam, int steps) {
+    std::vector<std::vector<cv::Point2d>> out;
+    if (steps <= 0) return out;
+    const std::vector<cv::Point3d> mdl = pad.points({kTL, kTR, kBR, kBL});
+    const cv::Point2d centre(box.x + 0.5 * box.w, box.y + 0.5 * box.h);
+    for (int k = 0; k < steps; ++k) {
+        const double psi = CV_PI * k / steps;
+        const cv::Matx33d Rcp = pad_cam_from_attitude(att, psi, R_body_cam).t();
+        // The pad's centre on the ray through the box's centre, at the distance that gives the box's size; then
+        // moved once so that its outline's bounding box is centred on the box's.
+        cv::Point2d aim = cam.undistort(centre);
+        double z = 1.0;
+        std::vector<cv::Point2d> q(4);
+        bool ok = true;
+        for (int it = 0; it < 3 && ok; ++it) {
+            const cv::Vec3d t(aim.x * z, aim.y * z, z);
+            double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+            for (size_t i = 0; i < 4; ++i) {
+                const cv::Vec3d X = Rcp * cv::Vec3d(mdl[i].x, mdl[i].y, mdl[i].z) + t;
+                if (!(X[2] > 1e-9)) {
+                    ok = false;
+                    break;
+                }
+                q[i] = cam.distort({X[0] / X[2], X[1] / X[2]});
+                x0 = std::min(x0, q[i].x);
+                x1 = std::max(x1, q[i].x);
+                y0 = std::min(y0, q[i].y);
+                y1 = std::max(y1, q[i].y);
+            }
+            if (!ok || !(x1 > x0 && y1 > y0)) {
+                ok = false;
+                break;
+            }
+            if (it == 2) break;
+            z *= std::sqrt((x1 - x0) * (y1 - y0) / std::max(box.w * box.h, 1e-9));
+            const cv::Point2d got = cam.undistort({0.5 * (x0 + x1), 0.5 * (y0 + y1)}), want = cam.undistort(centre);
+            aim += want - got;
+        }
+        if (ok) out.push_back(q);
+    }
+    return out;
+}
+}  // namespace detail
+
 PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                              const CornerOptions& opt, const std::vector<cv::Point2d>& prior_corners) {
+                              const CornerOptions& opt, const std::vector<cv::Point2d>& prior_corners,
+                              const std::optional<Attitude>& attitude, const PoseOptions& pose_opt) {
     detail::check_prior_corners("corners", prior_corners);
+    if (attitude) detail::check_attitude_and_pose_options("corners", attitude, pose_opt);
     if (opt.method == CornerMethod::Sharp) {
         SharpOptions so = opt.sharp;
         so.roi_scale = opt.roi_scale;
         return detect_corners_sharp(img, box, cam, pad, so);
     }
-    return detail::detect_corners_at(img, box, cam, pad, opt, 0, prior_corners);
+    return detail::detect_corners_at(img, box, cam, pad, opt, 0, prior_corners, attitude, pose_opt);
 }
 
 /// kf_force > 0: work at 1 / kf_force instead of the factor work_max_px gives (the retry below).
 PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                                         const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior) {
+                                         const CornerOptions& opt, int kf_force, const std::vector<cv::Point2d>& prior,
+                                         const std::optional<Attitude>& att, const PoseOptions& popt) {
     using namespace detail;
+    // An outline must be an image of the pad (fits_pose); with an attitude, one the pose stage takes under it.
+    auto consistent = [&](const PadObservation& o) {
+        return att ? fits_pose_with_attitude(o, cam, pad, *att, popt, nullptr) : fits_pose(o, cam, pad);
+    };
     // STEP 1: the inputs, and the searched region (the paper's method goes its own way from there).
     detail::check_stage_inputs("corners", img, cam, pad, opt.roi_scale);
     if (opt.refine_iterations < 1 || opt.refine_iterations > 20)
@@ -793,6 +857,8 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         throw std::invalid_argument("corners: edge_chroma_weight must be in [0, 4]");
     if (!(opt.edge_chroma_reach_px >= 2.5 && opt.edge_chroma_reach_px <= 8.0))
         throw std::invalid_argument("corners: edge_chroma_reach_px must be in [2.5, 8]");
+    if (opt.attitude_yaw_steps < 0 || opt.attitude_yaw_steps > 90)
+        throw std::invalid_argument("corners: attitude_yaw_steps must be within 0 and 90");
     if (!(opt.max_side_kink_px > 0.0 && opt.max_side_kink_px <= 10.0))
         throw std::invalid_argument("corners: max_side_kink_px must be in (0, 10]");
     if (!(opt.rebuild_corner_px > 0.0 && std::isfinite(opt.rebuild_corner_px) && opt.rebuild_corner_ratio > 0.0 &&
@@ -860,7 +926,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         PadObservation res = w.observe(to_full(q), pad, head);
         res.from_prior = true;
         const bool whole = !pad.has_quadrants() || !opt.label || (res.labelled && res.points.size() == kNumPadPoints);
-        if (res.found && whole && fits_pose(res, cam, pad)) return res;
+        if (res.found && whole && consistent(res)) return res;
     }
     // STEP 5, candidates: outlines from the search image, best first (candidates.hpp).
     const auto cands = candidates(make_search(), box_s, aspect, 4);
@@ -877,7 +943,7 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     double best_q = -1e18;
     for (const auto& c : cands) {
         PadObservation res = w.observe(to_full(c.quad), pad, head);
-        if (res.found && res.labelled && !fits_pose(res, cam, pad)) {
+        if (res.found && res.labelled && !consistent(res)) {
             res.found = false;
             res.reason = "the outline fits no pose of the pad (a side on another edge)";
         }
@@ -896,9 +962,27 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
         if (!pad.has_quadrants() || !opt.label || (res.points.size() == kNumPadPoints && res.label_margin >= 0.4)) break;
     }
     if (best.found) return best;
+    // STEP 7 (an attitude given, a quadrant pad): no candidate gave the pad; the outlines the tilt predicts in the
+    // box, one per yaw, each refined and checked as a candidate is, with its inner lines found (nine points: four
+    // fit a pose under a tilt too easily). Neighbouring yaws refine to the same outline or to one a side off:
+    // the one whose pose under the attitude fits its points best wins.
+    if (att && pad.has_quadrants() && opt.label && opt.inner_points && opt.subpixel) {
+        double best_rms = 1e300;
+        for (const auto& q : attitude_outlines(box, cam, pad, *att, popt.R_body_cam, opt.attitude_yaw_steps)) {
+            PadObservation res = w.observe(q, pad, head);
+            double rms = 1e300;
+            if (!res.found || !res.labelled || res.points.size() != kNumPadPoints ||
+                !fits_pose_with_attitude(res, cam, pad, *att, popt, &rms) || !(rms < best_rms))
+                continue;
+            best_rms = rms;
+            best = res;
+            best.from_attitude = true;
+        }
+        if (best.found) return best;
+    }
     // A box much larger than the pad (a tracker's box grown for fast motion) leaves the pad only a
     // few dozen working pixels at the shrink factor the box asks for: one retry at about half the factor.
-    if (kf_force == 0 && w.kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (w.kf + 1) / 2, {});
+    if (kf_force == 0 && w.kf >= 3) return detect_corners_at(img, box, cam, pad, opt, (w.kf + 1) / 2, {}, att, popt);
     head.reason = first_reason;
     return head;
 }

@@ -50,5 +50,28 @@ void check_prior_corners(const char* stage, const std::vector<cv::Point2d>& prio
             throw std::invalid_argument(std::string(stage) + ": prior_corners must be finite");
 }
 
+void check_attitude_and_pose_options(const char* stage, const std::optional<Attitude>& attitude, const PoseOptions& opt) {
+    const std::string st(stage);
+    // A vehicle's attitude: roll within a half turn, pitch within a quarter, yaw within a turn (an angle
+    // outside them is no sample of one; a wrapped 1e20 rad would look like any angle).
+    if (attitude && !(std::abs(attitude->roll) <= M_PI + 1e-9 && std::abs(attitude->pitch) <= M_PI / 2 + 1e-9 &&
+                      std::abs(attitude->yaw) <= 2 * M_PI + 1e-9))
+        throw std::invalid_argument(st + ": attitude must be finite with |roll| <= pi, |pitch| <= pi/2 and |yaw| <= 2 pi rad");
+    if (!(opt.attitude_sigma_deg > 0 && opt.attitude_sigma_deg <= 180) || !(opt.pixel_sigma_floor > 0 && opt.pixel_sigma_floor <= 1e3))
+        throw std::invalid_argument(st + ": attitude_sigma_deg (0-180] and pixel_sigma_floor (0-1000] must be positive");
+    if (opt.max_iterations < 0 || opt.max_iterations > 1000)
+        throw std::invalid_argument(st + ": max_iterations must be within 0 and 1000");
+    if (!(std::isfinite(opt.max_reprojection_px) && std::isfinite(opt.max_reprojection_frac) &&
+          std::isfinite(opt.max_reprojection_small_px) && std::isfinite(opt.small_extent_px)))
+        throw std::invalid_argument(st + ": max_reprojection_px, max_reprojection_frac, max_reprojection_small_px and "
+                                    "small_extent_px must be finite");
+    const cv::Matx33d& R = opt.R_body_cam;
+    bool finite = true;
+    for (int i = 0; i < 9; ++i) finite = finite && std::isfinite(R.val[i]);
+    const cv::Matx33d E = R.t() * R - cv::Matx33d::eye();
+    if (!finite || std::abs(cv::determinant(R) - 1.0) > 1e-6 || cv::norm(E) > 1e-6)
+        throw std::invalid_argument(st + ": R_body_cam must be a rotation matrix");
+}
+
 }  // namespace detail
 }  // namespace padpose

@@ -1,6 +1,7 @@
 #pragma once
 // The input checks every pad stage (corners, sharp, marker, template) makes, each message prefixed with the
 // stage's name, and the region it searches. Internal to the core (padpose::detail): not installed.
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -9,6 +10,7 @@
 #include "padpose/camera.hpp"
 #include "padpose/corners.hpp"
 #include "padpose/pad.hpp"
+#include "padpose/pose_options.hpp"
 #include "padpose/roi.hpp"
 
 namespace padpose {
@@ -28,6 +30,10 @@ cv::Rect open_region(PadObservation& obs, const Box& box, double roi_scale, cons
                      const char* what);
 /// prior_corners are none or four finite points, else std::invalid_argument.
 void check_prior_corners(const char* stage, const std::vector<cv::Point2d>& prior_corners);
+/// An attitude (when given) and pose options estimate_pose takes: roll within a half turn, pitch within a quarter,
+/// yaw within a turn, the options in their ranges and R_body_cam a rotation, else std::invalid_argument with the
+/// message prefixed by stage.
+void check_attitude_and_pose_options(const char* stage, const std::optional<Attitude>& attitude, const PoseOptions& opt);
 
 }  // namespace detail
 }  // namespace padpose

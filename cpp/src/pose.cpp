@@ -10,6 +10,7 @@
 #include <opencv2/calib3d.hpp>
 
 #include "padpose/sharp.hpp"
+#include "inputs.hpp"
 #include "rotation.hpp"
 
 namespace padpose {
@@ -278,23 +279,8 @@ PoseEstimate estimate_pose(const std::vector<cv::Point2d>& px, const std::vector
         for (double& v : rel) v /= ms;
     }
     cam.validate();
-    // A vehicle's attitude: roll within a half turn, pitch within a quarter, yaw within a turn (an angle
-    // outside them is no sample of one; a wrapped 1e20 rad would look like any angle).
-    if (attitude && !(std::abs(attitude->roll) <= M_PI + 1e-9 && std::abs(attitude->pitch) <= M_PI / 2 + 1e-9 &&
-                      std::abs(attitude->yaw) <= 2 * M_PI + 1e-9))
-        throw std::invalid_argument("pose: attitude must be finite with |roll| <= pi, |pitch| <= pi/2 and |yaw| <= 2 pi rad");
-    if (!(opt.attitude_sigma_deg > 0 && opt.attitude_sigma_deg <= 180) || !(opt.pixel_sigma_floor > 0 && opt.pixel_sigma_floor <= 1e3))
-        throw std::invalid_argument("pose: attitude_sigma_deg (0-180] and pixel_sigma_floor (0-1000] must be positive");
-    if (opt.max_iterations < 0 || opt.max_iterations > 1000)
-        throw std::invalid_argument("pose: max_iterations must be within 0 and 1000");
-    if (!(std::isfinite(opt.max_reprojection_px) && std::isfinite(opt.max_reprojection_frac) &&
-          std::isfinite(opt.max_reprojection_small_px) && std::isfinite(opt.small_extent_px)))
-        throw std::invalid_argument("pose: max_reprojection_px, max_reprojection_frac, max_reprojection_small_px and "
-                                    "small_extent_px must be finite");
+    detail::check_attitude_and_pose_options("pose", attitude, opt);
     const Mat3 Rbc = to_eigen(opt.R_body_cam);
-    if (!Rbc.allFinite() || std::abs(Rbc.determinant() - 1.0) > 1e-6 ||
-        (Rbc.transpose() * Rbc - Mat3::Identity()).norm() > 1e-6)
-        throw std::invalid_argument("pose: R_body_cam must be a rotation matrix");
 
     // Step 1: candidates from the linear/homography method and IPPE, on undistorted points.
     std::vector<cv::Point2d> xn(px.size());

@@ -146,17 +146,19 @@ def pad_options(pad, options=None):
     return options if isinstance(options, want) else want()
 
 
-def observe_pad(image, box, camera, pad, options=None, prior_corners=None):
+def observe_pad(image, box, camera, pad, options=None, prior_corners=None, attitude=None, pose_options=None):
     """``pad``'s image points inside ``box``: the stage its kind needs (``_core.detect_corners`` for the quadrant
     pad, ``detect_marker`` for ArUco and AprilTag markers, ``detect_template`` for any other picture), each
-    giving a ``PadObservation`` (corners TL TR BR BL, points with their ids and 1-sigmas)."""
+    giving a ``PadObservation`` (corners TL TR BR BL, points with their ids and 1-sigmas). ``attitude`` (None or
+    ``_core.Attitude``, with ``pose_options``' mount and attitude sigma): the corner stage of the quadrant pad keeps
+    only outlines the pose stage takes under that tilt, and tries the outlines the tilt predicts in the box."""
     opt = pad_options(pad, options)
     kind = pad.kind
     if kind in (_core.PadKind.aruco, _core.PadKind.apriltag):
         return _core.detect_marker(image, box, camera, pad, opt, prior_corners)
     if kind == _core.PadKind.template:
         return _core.detect_template(image, box, camera, pad, opt, prior_corners)
-    return _core.detect_corners(image, box, camera, pad, opt, prior_corners)
+    return _core.detect_corners(image, box, camera, pad, opt, prior_corners, attitude, pose_options)
 
 
 SECOND_LOOK = 1.15  # a box the corner stage refuses is tried once more, grown this much about its centre,
@@ -183,7 +185,7 @@ def estimate_frame(image, box, camera, pad, attitude=None, corner_options=None, 
     def stages(b, ms):
         return run_stages(
             b,
-            lambda bb: observe_pad(image, bb, camera, pad, copt, prior_corners),
+            lambda bb: observe_pad(image, bb, camera, pad, copt, prior_corners, attitude, popt),
             lambda obs: _core.estimate_pose(obs, camera, pad, attitude, popt),
             ms)
 

@@ -1,5 +1,6 @@
 #pragma once
 // Pad corners in the image (paper 2.4 / 5.4 and beyond).
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -7,6 +8,7 @@
 
 #include "padpose/camera.hpp"
 #include "padpose/pad.hpp"
+#include "padpose/pose_options.hpp"
 #include "padpose/roi.hpp"
 
 namespace padpose {
@@ -64,6 +66,9 @@ struct CornerOptions {
     double rebuild_corner_ratio = 4.0;  ///< ... this many times the other eight points' RMS about their homography
                                         ///< off that homography's prediction is rebuilt from it (a lost corner)
     double rebuild_rms_floor_px = 0.05; ///< the RMS in that ratio is at least this (px)
+    int attitude_yaw_steps = 18;        ///< with an attitude (detect_corners), the outlines the tilt predicts in the box
+                                        ///< when no candidate gives the pad: this many yaws over half a turn (a
+                                        ///< rectangle's outline repeats after it; the colours label it); 0: none (0-90)
     // The error model of each fitted line (point_sigma_px): what the image says about a point's location.
     double edge_noise_gain = 1.5;       ///< an edge point's location noise, working px = this x the region's pixel
                                         ///< noise (levels, robust) / the point's contrast (levels); a line's residuals
@@ -116,6 +121,8 @@ struct PadObservation {
     double colour_spread = 0.0;            ///< quadrant pads: RMS colour spread inside the quadrants / between them
     int edge_points = 0;                   ///< edge points used in the fit
     bool from_prior = false;               ///< the outline came from the prior corners (the search was skipped)
+    bool from_attitude = false;            ///< the outline came from the tilt's prediction in the box (detect_corners
+                                           ///< with an attitude, no candidate giving the pad), not from a candidate
     int rebuilt_corner = -1;               ///< a corner (0-3) rebuilt from the other eight points, not measured
                                            ///< (its point_sigma_px says so); -1: none
 
@@ -140,8 +147,15 @@ struct PadObservation {
 /// prior_corners (a tracked frame: the last frame's four corners, any order): refined first, and when they
 /// give the whole labelled pad the outline search (Canny, Hough, candidates) is skipped; else it runs as
 /// without them (the Sharp method does not use them). Four finite points or none, else std::invalid_argument.
+/// attitude (the autopilot's roll and pitch, as estimate_pose takes it, with pose_opt's mount R_body_cam and
+/// attitude_sigma_deg): the camera's tilt against the pad's plane is known, so the pad's outline in the image is
+/// known up to its yaw, scale and place. The Lines method then keeps an outline only when estimate_pose(outline,
+/// attitude, pose_opt) takes it (an outline the pose stage would refuse does not end the search: the next
+/// candidate is tried), and when no candidate gives the pad it tries the outlines the tilt predicts inside the
+/// box, one per yaw (CornerOptions::attitude_yaw_steps). The Paper and Sharp methods do not use it.
 PadObservation detect_corners(const cv::Mat& img, const Box& box, const Camera& cam, const PadModel& pad,
-                              const CornerOptions& opt = {}, const std::vector<cv::Point2d>& prior_corners = {});
+                              const CornerOptions& opt = {}, const std::vector<cv::Point2d>& prior_corners = {},
+                              const std::optional<Attitude>& attitude = std::nullopt, const PoseOptions& pose_opt = {});
 
 /// Orders four points clockwise in the image (v down) starting from the one nearest the image's top-left.
 std::vector<cv::Point2d> order_clockwise(const std::vector<cv::Point2d>& pts);
