@@ -776,48 +776,111 @@ bool fits_pose_with_attitude(const PadObservation& o, const Camera& cam, const P
     }
 }
 
-std::vector<std::vector<cv::Point2d>> attitude_outlines(const Box& box, const Camera& cam, const PadModel& pad,
-                                                        const Attitude& att, const cv::Matx33d& R_body_cam, int steps) {
-    std::vector<std::vector<cv::Point2d>> out;
+/// An outline the attitude's tilt predicts: the pad under yaw psi with its centre at t (camera frame, metres), and
+/// its corners (distorted px, pad order TL TR BR BL: clockwise in the image).
+struct TiltedOutline {
+    double psi = 0;
+    cv::Vec3d t;
+    std::vector<cv::Point2d> q;
+};
+
+/// The pad's corners (normalised undistorted) under the tilt at yaw psi and centre t; false when one lies behind
+/// the camera.
+bool tilted_corners(const std::vector<cv::Point3d>& mdl, const Attitude& att, const cv::Matx33d& R_body_cam, double psi,
+                    const cv::Vec3d& t, std::array<cv::Point2d, 4>& out) {
+    const cv::Matx33d Rcp = pad_cam_from_attitude(att, psi, R_body_cam).t();
+    for (size_t i = 0; i < 4; ++i) {
+        const cv::Vec3d X = Rcp * cv::Vec3d(mdl[i].x, mdl[i].y, mdl[i].z) + t;
+        if (!(X[2] > 1e-9)) return false;
+        out[i] = {X[0] / X[2], X[1] / X[2]};
+    }
+    return true;
+}
+
+/// One outline per yaw over half a turn (steps of them): the pad's centre on the ray through the box's centre, at
+/// the distance that gives the box's area, then moved so that its outline's bounding box is centred on the box's.
+std::vector<TiltedOutline> attitude_outlines(const Box& box, const Camera& cam, const PadModel& pad, const Attitude& att,
+                                             const cv::Matx33d& R_body_cam, int steps) {
+    std::vector<TiltedOutline> out;
     if (steps <= 0) return out;
     const std::vector<cv::Point3d> mdl = pad.points({kTL, kTR, kBR, kBL});
     const cv::Point2d centre(box.x + 0.5 * box.w, box.y + 0.5 * box.h);
+    const cv::Point2d want = cam.undistort(centre);
     for (int k = 0; k < steps; ++k) {
-        const double psi = CV_PI * k / steps;
-        const cv::Matx33d Rcp = pad_cam_from_attitude(att, psi, R_body_cam).t();
-        // The pad's centre on the ray through the box's centre, at the distance that gives the box's size; then
-        // moved once so that its outline's bounding box is centred on the box's.
-        cv::Point2d aim = cam.undistort(centre);
+        TiltedOutline o;
+        o.psi = CV_PI * k / steps;
+        cv::Point2d aim = want;
         double z = 1.0;
-        std::vector<cv::Point2d> q(4);
+        std::array<cv::Point2d, 4> cn;
         bool ok = true;
         for (int it = 0; it < 3 && ok; ++it) {
-            const cv::Vec3d t(aim.x * z, aim.y * z, z);
+            o.t = cv::Vec3d(aim.x * z, aim.y * z, z);
+            ok = tilted_corners(mdl, att, R_body_cam, o.psi, o.t, cn);
+            if (!ok) break;
             double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+            o.q.resize(4);
             for (size_t i = 0; i < 4; ++i) {
-                const cv::Vec3d X = Rcp * cv::Vec3d(mdl[i].x, mdl[i].y, mdl[i].z) + t;
-                if (!(X[2] > 1e-9)) {
-                    ok = false;
-                    break;
-                }
-                q[i] = cam.distort({X[0] / X[2], X[1] / X[2]});
-                x0 = std::min(x0, q[i].x);
-                x1 = std::max(x1, q[i].x);
-                y0 = std::min(y0, q[i].y);
-                y1 = std::max(y1, q[i].y);
+                o.q[i] = cam.distort(cn[i]);
+                x0 = std::min(x0, o.q[i].x);
+                x1 = std::max(x1, o.q[i].x);
+                y0 = std::min(y0, o.q[i].y);
+                y1 = std::max(y1, o.q[i].y);
             }
-            if (!ok || !(x1 > x0 && y1 > y0)) {
+            if (!(x1 > x0 && y1 > y0)) {
                 ok = false;
                 break;
             }
             if (it == 2) break;
             z *= std::sqrt((x1 - x0) * (y1 - y0) / std::max(box.w * box.h, 1e-9));
-            const cv::Point2d got = cam.undistort({0.5 * (x0 + x1), 0.5 * (y0 + y1)}), want = cam.undistort(centre);
-            aim += want - got;
+            aim += want - cam.undistort({0.5 * (x0 + x1), 0.5 * (y0 + y1)});
         }
-        if (ok) out.push_back(q);
+        if (ok) out.push_back(o);
     }
     return out;
+}
+
+/// The outline under the tilt nearest to four corners cn (normalised undistorted, pad order): yaw and centre fitted
+/// to them by Gauss-Newton from o (4 unknowns, 8 coordinates). o is updated (its q: the fitted corners, distorted
+/// px); false when the fit leaves the camera's front or does not converge to finite values.
+bool fit_tilted_outline(const std::array<cv::Point2d, 4>& cn, const Camera& cam, const PadModel& pad, const Attitude& att,
+                        const cv::Matx33d& R_body_cam, TiltedOutline& o) {
+    const std::vector<cv::Point3d> mdl = pad.points({kTL, kTR, kBR, kBL});
+    Eigen::Vector4d p(o.psi, o.t[0], o.t[1], o.t[2]);
+    auto resid = [&](const Eigen::Vector4d& v, Eigen::Matrix<double, 8, 1>& r) {
+        std::array<cv::Point2d, 4> pr;
+        if (!tilted_corners(mdl, att, R_body_cam, v(0), {v(1), v(2), v(3)}, pr)) return false;
+        for (size_t i = 0; i < 4; ++i) {
+            r(static_cast<long>(2 * i)) = pr[i].x - cn[i].x;
+            r(static_cast<long>(2 * i + 1)) = pr[i].y - cn[i].y;
+        }
+        return true;
+    };
+    Eigen::Matrix<double, 8, 1> r, r2;
+    if (!resid(p, r)) return false;
+    for (int it = 0; it < 8; ++it) {
+        Eigen::Matrix<double, 8, 4> J;
+        for (int k = 0; k < 4; ++k) {
+            Eigen::Vector4d q = p;
+            const double h = k == 0 ? 1e-6 : 1e-6 * std::max(std::abs(p(3)), 1e-3);
+            q(k) += h;
+            if (!resid(q, r2)) return false;
+            J.col(k) = (r2 - r) / h;
+        }
+        const Eigen::Vector4d step = (J.transpose() * J).ldlt().solve(-J.transpose() * r);
+        if (!step.allFinite()) return false;
+        Eigen::Vector4d next = p + step;
+        if (!resid(next, r2)) return false;
+        p = next;
+        r = r2;
+        if (std::abs(step(0)) < 1e-7 && step.tail<3>().norm() < 1e-9 * std::max(std::abs(p(3)), 1e-3)) break;
+    }
+    std::array<cv::Point2d, 4> pr;
+    o.psi = p(0);
+    o.t = {p(1), p(2), p(3)};
+    if (!tilted_corners(mdl, att, R_body_cam, o.psi, o.t, pr)) return false;
+    o.q.resize(4);
+    for (size_t i = 0; i < 4; ++i) o.q[i] = cam.distort(pr[i]);
+    return true;
 }
 }  // namespace detail
 
@@ -968,15 +1031,22 @@ PadObservation detail::detect_corners_at(const cv::Mat& img, const Box& box, con
     // the one whose pose under the attitude fits its points best wins.
     if (att && pad.has_quadrants() && opt.label && opt.inner_points && opt.subpixel) {
         double best_rms = 1e300;
-        for (const auto& q : attitude_outlines(box, cam, pad, *att, popt.R_body_cam, opt.attitude_yaw_steps)) {
+        auto consider = [&](const std::vector<cv::Point2d>& q) {
             PadObservation res = w.observe(q, pad, head);
             double rms = 1e300;
             if (!res.found || !res.labelled || res.points.size() != kNumPadPoints ||
                 !fits_pose_with_attitude(res, cam, pad, *att, popt, &rms) || !(rms < best_rms))
-                continue;
+                return;
             best_rms = rms;
             best = res;
             best.from_attitude = true;
+        };
+        for (TiltedOutline h : attitude_outlines(box, cam, pad, *att, popt.R_body_cam, opt.attitude_yaw_steps)) {
+            consider(h.q);
+            // And from the outline under the tilt nearest to what the refinement gave: a side pulled off by blur
+            // or ground cannot bend it (4 unknowns against 8 coordinates), and the refinement starts again there.
+            const Outline o0 = w.refine(h.q, true);
+            if (o0.found && fit_tilted_outline(o0.cn, cam, pad, *att, popt.R_body_cam, h)) consider(h.q);
         }
         if (best.found) return best;
     }
