@@ -12,6 +12,7 @@
 #include "padpose/camera.hpp"
 #include "padpose/corners.hpp"
 #include "padpose/pad.hpp"
+#include "padpose/pose_options.hpp"
 #include "sampling.hpp"
 
 namespace padpose {
@@ -121,6 +122,31 @@ struct WorkPatch {
 /// With the inner points (6 or more) a plane homography is the cheaper test (the pose stage solves
 /// the pose again anyway); four points always fit a homography, so they get the pose's own test.
 bool fits_pose(const PadObservation& o, const Camera& cam, const PadModel& pad);
+
+/// fits_pose, and estimate_pose(o, attitude, popt) is ok: the pose stage takes the outline under the tilt (its
+/// reprojection RMS in rms_px when given).
+bool fits_pose_with_attitude(const PadObservation& o, const Camera& cam, const PadModel& pad, const Attitude& att,
+                             const PoseOptions& popt, double* rms_px);
+
+/// An outline the attitude's tilt predicts: the pad under yaw psi (pad_cam_from_attitude's heading) with its centre
+/// at t (camera frame, metres), and its corners q (distorted px, pad order TL TR BR BL: clockwise in the image).
+struct TiltedOutline {
+    double psi = 0;
+    cv::Vec3d t;
+    std::vector<cv::Point2d> q;
+};
+
+/// One outline per yaw over half a turn (steps of them, psi = k pi / steps): the pad's centre on the ray through
+/// the box's centre at the distance that gives the box's area, then moved so that its outline's bounding box is
+/// centred on the box's (three rounds). R_body_cam: the mount (PoseOptions::R_body_cam).
+std::vector<TiltedOutline> attitude_outlines(const Box& box, const Camera& cam, const PadModel& pad, const Attitude& att,
+                                             const cv::Matx33d& R_body_cam, int steps);
+
+/// The outline under the tilt nearest to four corners cn (normalised undistorted, pad order): yaw and centre fitted
+/// to them by Gauss-Newton from o (4 unknowns against 8 coordinates). o is updated (its q: the fitted corners,
+/// distorted px); false when the fit leaves the camera's front or gives no finite step.
+bool fit_tilted_outline(const std::array<cv::Point2d, 4>& cn, const Camera& cam, const PadModel& pad, const Attitude& att,
+                        const cv::Matx33d& R_body_cam, TiltedOutline& o);
 
 }  // namespace detail
 }  // namespace padpose

@@ -776,14 +776,7 @@ bool fits_pose_with_attitude(const PadObservation& o, const Camera& cam, const P
     }
 }
 
-/// An outline the attitude's tilt predicts: the pad under yaw psi with its centre at t (camera frame, metres), and
-/// its corners (distorted px, pad order TL TR BR BL: clockwise in the image).
-struct TiltedOutline {
-    double psi = 0;
-    cv::Vec3d t;
-    std::vector<cv::Point2d> q;
-};
-
+namespace {
 /// The pad's corners (normalised undistorted) under the tilt at yaw psi and centre t; false when one lies behind
 /// the camera.
 bool tilted_corners(const std::vector<cv::Point3d>& mdl, const Attitude& att, const cv::Matx33d& R_body_cam, double psi,
@@ -796,9 +789,8 @@ bool tilted_corners(const std::vector<cv::Point3d>& mdl, const Attitude& att, co
     }
     return true;
 }
+}  // namespace
 
-/// One outline per yaw over half a turn (steps of them): the pad's centre on the ray through the box's centre, at
-/// the distance that gives the box's area, then moved so that its outline's bounding box is centred on the box's.
 std::vector<TiltedOutline> attitude_outlines(const Box& box, const Camera& cam, const PadModel& pad, const Attitude& att,
                                              const cv::Matx33d& R_body_cam, int steps) {
     std::vector<TiltedOutline> out;
@@ -839,9 +831,6 @@ std::vector<TiltedOutline> attitude_outlines(const Box& box, const Camera& cam, 
     return out;
 }
 
-/// The outline under the tilt nearest to four corners cn (normalised undistorted, pad order): yaw and centre fitted
-/// to them by Gauss-Newton from o (4 unknowns, 8 coordinates). o is updated (its q: the fitted corners, distorted
-/// px); false when the fit leaves the camera's front or does not converge to finite values.
 bool fit_tilted_outline(const std::array<cv::Point2d, 4>& cn, const Camera& cam, const PadModel& pad, const Attitude& att,
                         const cv::Matx33d& R_body_cam, TiltedOutline& o) {
     const std::vector<cv::Point3d> mdl = pad.points({kTL, kTR, kBR, kBL});
