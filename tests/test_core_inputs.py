@@ -36,6 +36,25 @@ def test_box_outside_image_raises(camera, pad):
         pp.detect_corners(grey_frame(), pp.Box(10, 10, -5, 50), camera, pad, pp.CornerOptions())
 
 
+def test_corner_stage_attitude_and_pose_options_are_checked(camera, pad):
+    box = pp.Box(200, 150, 120, 100)
+    assert not pp.detect_corners(grey_frame(), box, camera, pad, attitude=pp.Attitude(0.05, -0.02, 0.0)).found
+    with pytest.raises(ValueError, match="corners: attitude must be finite"):
+        pp.detect_corners(grey_frame(), box, camera, pad, attitude=pp.Attitude(0.0, 2.0, 0.0))
+    with pytest.raises(ValueError, match="corners: attitude must be finite"):
+        pp.detect_corners(grey_frame(), box, camera, pad, attitude=pp.Attitude(float("nan"), 0.0, 0.0))
+    bad = pp.PoseOptions()
+    bad.R_body_cam = np.diag([2.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="corners: R_body_cam must be a rotation"):
+        pp.detect_corners(grey_frame(), box, camera, pad, attitude=pp.Attitude(0.0, 0.0), pose_options=bad)
+    with pytest.raises(TypeError, match="attitude must be an Attitude"):
+        pp.detect_corners(grey_frame(), box, camera, pad, attitude=(0.0, 0.1, 0.0))
+    opt = pp.CornerOptions()
+    opt.attitude_yaw_steps = 91
+    with pytest.raises(ValueError, match="attitude_yaw_steps"):
+        pp.detect_corners(grey_frame(), box, camera, pad, opt)
+
+
 def test_no_pad_is_not_found_with_reason(camera, pad):
     res = estimate_frame(grey_frame(), [200, 150, 120, 100], camera, pad)
     assert res.found is False

@@ -4,6 +4,7 @@
 
 #include "numpy_cv.hpp"
 #include "padpose/corners.hpp"
+#include "padpose/pose_options.hpp"
 
 namespace py = pybind11;
 using namespace padpose;
@@ -92,12 +93,24 @@ void bind_corners(py::module_& m) {
         .def("__bool__", [](const PadObservation& o) { return o.found; });
 
     m.def("detect_corners", [](const py::handle& img, const Box& box, const Camera& cam, const PadModel& pad,
-                               const CornerOptions& opt, const py::handle& prior, std::optional<Attitude> att,
-                               std::optional<PoseOptions> popt) {
+                               const CornerOptions& opt, const py::handle& prior, const py::handle& attitude,
+                               const py::handle& pose_options) {
         const cv::Mat mm = mat_view(img);
         const std::vector<cv::Point2d> pc =
             prior.is_none() ? std::vector<cv::Point2d>{} : padpose::py_detail::points2_in(prior, "prior_corners");
-        const PoseOptions po = popt ? *popt : PoseOptions{};
+        // (Attitude and PoseOptions are bound after this module part: taken as objects and cast here.)
+        std::optional<Attitude> att;
+        PoseOptions po;
+        try {
+            if (!attitude.is_none()) att = attitude.cast<Attitude>();
+        } catch (const py::cast_error&) {
+            throw py::type_error("detect_corners: attitude must be an Attitude or None");
+        }
+        try {
+            if (!pose_options.is_none()) po = pose_options.cast<PoseOptions>();
+        } catch (const py::cast_error&) {
+            throw py::type_error("detect_corners: pose_options must be a PoseOptions or None");
+        }
         py::gil_scoped_release nogil;
         return detect_corners(mm, box, cam, pad, opt, pc, att, po);
     }, py::arg("image"), py::arg("box"), py::arg("camera"), py::arg("pad"), py::arg("options") = CornerOptions{},

@@ -558,7 +558,7 @@ def camera_preset_names() -> list[str]: ...
 
 def colour_bgr(name: str) -> numpy.typing.NDArray[Any]: ...
 
-def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: CornerOptions = ..., prior_corners: numpy.typing.ArrayLike = ..., attitude: padpose::Attitude | None = ..., pose_options: padpose::PoseOptions | None = ...) -> PadObservation:
+def detect_corners(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: CornerOptions = ..., prior_corners: numpy.typing.ArrayLike = ..., attitude: numpy.typing.ArrayLike = ..., pose_options: numpy.typing.ArrayLike = ...) -> PadObservation:
     """Pad corners inside the box scaled by options.roi_scale. prior_corners (4 x 2, a tracked frame: the last frame's corners) are refined first and skip the outline search when they give the pad. attitude (Attitude, with pose_options' mount and attitude_sigma_deg; None: not known): an outline is kept only when estimate_pose takes it under that tilt, and when no candidate gives the pad the outlines the tilt predicts in the box are tried (options.attitude_yaw_steps). Bad input raises ValueError; no pad is found=False."""
 
 def detect_corners_sharp(image: numpy.typing.ArrayLike, box: Box, camera: Camera, pad: PadModel, options: SharpOptions = ...) -> PadObservation:
