@@ -119,7 +119,8 @@ void bind_corners(py::module_& m) {
        "frame's corners) are refined first and skip the outline search when they give the pad. attitude (Attitude, "
        "with pose_options' mount and attitude_sigma_deg; None: not known): an outline is kept only when "
        "estimate_pose takes it under that tilt, and when no candidate gives the pad the outlines the tilt predicts "
-       "in the box are tried (options.attitude_yaw_steps). Bad input raises ValueError; no pad is found=False.");
+       "in the box are tried (options.attitude_yaw_steps; 0, the default: not tried). Bad input raises ValueError; "
+       "no pad is found=False.");
     m.def("order_clockwise", [](const py::handle& pts) {
         return to_array(order_clockwise(padpose::py_detail::points2_in(pts, "points")));
     }, py::arg("points"));

@@ -66,7 +66,7 @@ struct CornerOptions {
     double rebuild_corner_ratio = 4.0;  ///< ... this many times the other eight points' RMS about their homography
                                         ///< off that homography's prediction is rebuilt from it (a lost corner)
     double rebuild_rms_floor_px = 0.05; ///< the RMS in that ratio is at least this (px)
-    int attitude_yaw_steps = 18;        ///< with an attitude (detect_corners), the outlines the tilt predicts in the box
+    int attitude_yaw_steps = 0;         ///< with an attitude (detect_corners), the outlines the tilt predicts in the box
                                         ///< when no candidate gives the pad: this many yaws over half a turn (a
                                         ///< rectangle's outline repeats after it; the colours label it); 0: none (0-90)
     // The error model of each fitted line (point_sigma_px): what the image says about a point's location.
