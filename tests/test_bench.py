@@ -2,6 +2,7 @@
 that the simulator renders, at the corners the truth gives; and the bench runs end to end."""
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -50,8 +51,18 @@ def test_rendered_tag_is_read_at_its_true_corners(decimate):
     assert max(err) < 0.5, err
 
 
-def test_bench_runs_and_finds_the_pad_and_the_tag(capsys):
+def test_bench_runs_and_finds_the_pad_and_the_tag(capsys, monkeypatch):
+    from padpose import _core
+
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")
+    threads = _core.get_num_threads()
     rc = main(["bench", "--per-bin", "1", "--repeat", "1", "--json"])
+    # bench runs on one thread, and leaves the process as it found it (a training later in the same
+    # process, or its subprocesses, get their own thread count)
+    assert "OMP_NUM_THREADS" not in os.environ and "OPENBLAS_NUM_THREADS" not in os.environ
+    assert os.environ["MKL_NUM_THREADS"] == "3" and _core.get_num_threads() == threads
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
     assert s["frames"] == 6

@@ -18,6 +18,7 @@ inflate it), median of ``--repeat`` runs per frame; the wall-clock median is pri
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -52,16 +53,35 @@ def register(subparsers):
     return p
 
 
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
 def single_thread():
-    """Limits OpenCV (and BLAS) to the calling thread; returns a line saying what was set."""
+    """Limits OpenCV (and BLAS) to the calling thread while the block runs, and gives a line saying what
+    was set; afterwards the environment and OpenCV's thread count are as they were, so a process that
+    benchmarks and then trains (a test session) trains with its own threads."""
     from . import _core
 
-    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+    for k in THREAD_VARIABLES:
         os.environ.setdefault(k, "1")
-    if hasattr(_core, "set_num_threads"):
-        _core.set_num_threads(1)
-        return f"OpenCV threads {_core.get_num_threads()}"
-    return "OpenCV threads: default (this core has no set_num_threads)"
+    has = hasattr(_core, "set_num_threads")
+    before = _core.get_num_threads() if has else None
+    try:
+        if has:
+            _core.set_num_threads(1)
+            yield f"OpenCV threads {_core.get_num_threads()}"
+        else:
+            yield "OpenCV threads: default (this core has no set_num_threads)"
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        if has:
+            _core.set_num_threads(before)
 
 
 def _timed(fn, repeat):
@@ -100,6 +120,12 @@ def sample_poses(per_bin, seed, camera, half_m):
 
 
 def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
+    """Times the pipeline's stages and AprilTag 3 on the same rendered frames, one thread each."""
+    with single_thread() as threads:
+        return _run_bench(per_bin, repeat, seed, apriltag, progress, threads)
+
+
+def _run_bench(per_bin, repeat, seed, apriltag, progress, threads):
     from . import _core
     from .pipeline import Pipeline
     from .sim.composite import pad_target, render_composite, tag_target
@@ -107,7 +133,6 @@ def run_bench(per_bin=8, repeat=3, seed=5, apriltag=True, progress=True):
     from .sim.sensor import SensorModel
     from .train.progress import Progress
 
-    threads = single_thread()
     camera = _core.camera_preset("rpi_v2_640x480")
     pad = _core.pad_preset("paper")
     detector, det_note = None, "no detector model: the full pipeline (detector every frame) is not timed"
