@@ -421,8 +421,7 @@ def test_pick_threshold_drops_the_weaker_false_positives():
 
 
 def test_threshold_above_pad_free_sits_just_above_the_best_false_score():
-    """The bundled model's rule: the best score on pad-free images + 0.02, within [0.3, 0.95]; with a
-    rate, all but the best k of them (k = 1 for 1 per 1000 among 4800 frames)."""
+    """The bundled model's rule: the best score on pad-free images + 0.02, within [0.3, 0.95]."""
     from padpose.detect import Detection, DetectorOptions
     from padpose.train.evaluate import threshold_above_pad_free
 
@@ -440,90 +439,46 @@ def test_threshold_above_pad_free_sits_just_above_the_best_false_score():
     assert threshold_above_pad_free(Fake([[0.2, 0.61], [], [0.4]]), imgs) == (pytest.approx(0.63), 0.61)
     assert threshold_above_pad_free(Fake([[], [0.04], []]), imgs) == (0.3, 0.0)  # below the 0.05 floor it scores
     assert threshold_above_pad_free(Fake([[0.99], [], []]), imgs) == (0.95, 0.99)  # capped
-    many = [np.zeros((20, 20, 3), np.uint8)] * 4800
-    scores = [[0.9], [0.2, 0.5]] + [[]] * 4798
-    assert threshold_above_pad_free(Fake(scores), many, rate=1e-3) == (pytest.approx(0.52), 0.5)
-    assert threshold_above_pad_free(Fake(scores), many) == (pytest.approx(0.92), 0.9)
-    assert threshold_above_pad_free(Fake(scores), many[:3000], rate=1e-3) == (pytest.approx(0.92), 0.9)
     assert Fake.options.score_threshold == 0.9
 
 
-def test_poisson_upper_limits_match_the_tables():
-    """95 % one-sided upper limits on a Poisson mean after k events (Gehrels 1986, table 1: 3.00, 4.74,
-    6.30, 7.75, 9.15, 10.51) and what they allow among N pad-free frames at 1 per 1000."""
-    from padpose.train.evaluate import allowed_false_positives, poisson_upper
-
-    for k, u in enumerate([2.996, 4.744, 6.296, 7.754, 9.154, 10.513]):
-        assert poisson_upper(k) == pytest.approx(u, abs=2e-3)
-    assert poisson_upper(0, 0.99) == pytest.approx(4.605, abs=2e-3)
-    assert allowed_false_positives(2995, 1e-3) == -1 and allowed_false_positives(3000, 1e-3) == 0
-    assert allowed_false_positives(4743, 1e-3) == 0 and allowed_false_positives(4800, 1e-3) == 1
-    assert allowed_false_positives(6300, 1e-3) == 2
-    with pytest.raises(ValueError):
-        poisson_upper(-1)
-
-
-def _flat_val_samples(tmp_path, n):
+def test_threshold_is_set_on_3000_pad_free_val_frames(tmp_path):
+    """`padpose train`'s rule: the val F1 threshold, raised above the best score on about 3000 pad-free
+    val frames (windows of each val image clear of its pad): 0 of 3000 passing bounds the rate at
+    1 per 1000 (95 %), which 12 windows of 69 val images (828 frames) could not show."""
     import cv2
 
+    from padpose.cmd_train import THRESHOLD_PAD_FREE_FRAMES, _choose_threshold, threshold_windows
+    from padpose.detect import Detection, DetectorOptions
     from padpose.train.dataset import Sample
 
+    assert THRESHOLD_PAD_FREE_FRAMES == 3000
+    assert threshold_windows(69, 12) == 44 and 69 * 44 >= 3000 > 69 * 43
+    assert threshold_windows(1000, 12) == 12 and threshold_windows(5, 12) == 100
     samples = []
-    for i in range(n):
+    for i in range(30):
         p = tmp_path / f"v{i:02d}.png"
         cv2.imwrite(str(p), np.full((90, 120, 3), 100, np.uint8))
         samples.append(Sample(p, np.array([[5.0, 5.0, 10.0, 10.0]])))
-    return samples
 
+    class Fake:  # the pad found on the full images; one pad-free frame in 3000 scores 0.8
+        options = DetectorOptions(score_threshold=0.9)
+        calls = 0
 
-class _FakeValDetector:
-    """The pad found on the full 90 x 120 val images at 0.7; pad-free window number i (counted from 1)
-    scores ``false[i]`` where given."""
+        def detect(self, img):
+            out = []
+            if img.shape[:2] == (90, 120):
+                out.append(Detection(5, 5, 10, 10, 0.7))
+            else:
+                Fake.calls += 1
+                if Fake.calls == 2500:
+                    out.append(Detection(1, 1, 8, 8, 0.8))
+            return [d for d in out if d.score >= self.options.score_threshold]
 
-    def __init__(self, false: dict):
-        from padpose.detect import DetectorOptions
-
-        self.options = DetectorOptions(score_threshold=0.9)
-        self.false, self.calls = false, 0
-
-    def detect(self, img):
-        from padpose.detect import Detection
-
-        out = []
-        if img.shape[:2] == (90, 120):
-            out.append(Detection(5, 5, 10, 10, 0.7))
-        else:
-            self.calls += 1
-            if self.calls in self.false:
-                out.append(Detection(1, 1, 8, 8, self.false[self.calls]))
-        return [d for d in out if d.score >= self.options.score_threshold]
-
-
-def test_threshold_is_set_on_4800_pad_free_val_frames_and_one_outlier_may_pass(tmp_path):
-    """`padpose train`'s rule: the val F1 threshold, raised above the scores of about 4800 pad-free val
-    frames (windows of each val image clear of its pad) but the best one: 1 of 4800 passing still bounds
-    the rate at 1 per 1000 (95 %), so one outlier window does not set the threshold alone."""
-    from padpose.cmd_train import THRESHOLD_FP_RATE, THRESHOLD_PAD_FREE_FRAMES, _choose_threshold, threshold_windows
-
-    assert THRESHOLD_PAD_FREE_FRAMES == 4800 and THRESHOLD_FP_RATE == 1e-3
-    assert threshold_windows(69, 12) == 70 and 69 * 70 >= 4800 > 69 * 69
-    assert threshold_windows(1000, 12) == 12 and threshold_windows(5, 12) == 100
-    samples = _flat_val_samples(tmp_path, 48)  # 100 windows each: 4800 frames
-    det = _FakeValDetector({2500: 0.8, 4000: 0.6, 10: 0.4})
-    pick = _choose_threshold(det, samples, 12, seed=3)
-    assert pick["pad_free_frames"] == 4800 == det.calls and pick["pad_free_allowed"] == 1
-    assert pick["pad_free_cleared_score"] == pytest.approx(0.6)  # the 0.8 window is the one let pass
-    assert pick["score_threshold"] == pytest.approx(0.62) and pick["best_f1_threshold"] == pytest.approx(0.3)
-
-
-def test_on_fewer_pad_free_frames_the_threshold_clears_them_all(tmp_path):
-    """With 3000 pad-free val frames (30 images, 100 windows each: fewer than 4744) none may pass."""
-    from padpose.cmd_train import _choose_threshold
-
-    det = _FakeValDetector({2500: 0.8, 1000: 0.6})
-    pick = _choose_threshold(det, _flat_val_samples(tmp_path, 30), 12, seed=3)
-    assert pick["pad_free_frames"] == 3000 == det.calls and pick["pad_free_allowed"] == 0
-    assert pick["pad_free_cleared_score"] == pytest.approx(0.8) and pick["score_threshold"] == pytest.approx(0.82)
+    pick = _choose_threshold(Fake(), samples, 12, seed=3)
+    assert pick["pad_free_frames"] == 3000 == Fake.calls
+    assert pick["pad_free_best_score"] == pytest.approx(0.8)
+    assert pick["score_threshold"] == pytest.approx(0.82) and pick["best_f1_threshold"] == pytest.approx(0.3)
 
 
 @needs_torch

@@ -24,13 +24,9 @@ DESCRIPTION = ("Train the project's small detector from scratch on your pad's la
 #: and the threshold included, fits 20 minutes on 2 idle cores (the batches are built on the second).
 DEFAULT_STEPS = 3000
 
-#: The false-positive rate the threshold is set for: pad-free frames per frame.
-THRESHOLD_FP_RATE = 1e-3
-
-#: The threshold is set on at least this many pad-free val frames, so that the best-scoring one may pass
-#: it: 1 of 4800 passing still bounds the rate at <= 1 per 1000 with 95 % confidence (0 of 3000 would,
-#: by the rule of three, but then a single outlier window sets the threshold).
-THRESHOLD_PAD_FREE_FRAMES = 4800
+#: The threshold is set clear of at least this many pad-free val frames: none of 3000 passing it bounds
+#: the rate at <= 1 per 1000 with 95 % confidence (the rule of three), which fewer frames cannot show.
+THRESHOLD_PAD_FREE_FRAMES = 3000
 
 
 #: The distractor kinds `padpose train` draws by default (all of them).
@@ -192,18 +188,16 @@ def threshold_windows(n_images: int, pad_free_crops: int, frames: int = THRESHOL
 
 def _choose_threshold(det, val, pad_free_crops: int, seed: int) -> dict:
     """The score threshold, on held-out frames: the best F1 at IoU 0.5 on the val pads, raised when
-    needed to just above the scores of the val split's pad-free frames (about
-    THRESHOLD_PAD_FREE_FRAMES of them: ``threshold_windows`` per image), all but as many as still bound
-    the rate at THRESHOLD_FP_RATE with 95 % confidence (``evaluate.allowed_false_positives``)."""
-    from padpose.train.evaluate import allowed_false_positives, pad_free_frames, pick_threshold, threshold_above_pad_free
+    needed to just above the best score on the val split's pad-free frames (about
+    THRESHOLD_PAD_FREE_FRAMES of them: ``threshold_windows`` per image)."""
+    from padpose.train.evaluate import pad_free_frames, pick_threshold, threshold_above_pad_free
 
     labelled = [s for s in val if len(s.boxes)]
     t_f1, f1 = pick_threshold(det, [s.image_path for s in labelled], [s.boxes for s in labelled]) if labelled else (0.3, float("nan"))
     free = pad_free_frames(val, threshold_windows(len(val), pad_free_crops), seed=seed)
-    t_free, worst = threshold_above_pad_free(det, free, rate=THRESHOLD_FP_RATE) if free else (0.3, 0.0)
+    t_free, worst = threshold_above_pad_free(det, free) if free else (0.3, 0.0)
     return {"score_threshold": max(t_f1, t_free), "best_f1_threshold": t_f1, "val_f1": f1,
-            "pad_free_threshold": t_free, "pad_free_cleared_score": worst, "pad_free_frames": len(free),
-            "pad_free_allowed": max(0, allowed_false_positives(len(free), THRESHOLD_FP_RATE))}
+            "pad_free_threshold": t_free, "pad_free_best_score": worst, "pad_free_frames": len(free)}
 
 
 def run(args) -> int:
@@ -297,9 +291,8 @@ def run(args) -> int:
     meta = {"score_threshold": f"{thr:.2f}", "threshold_rule": json.dumps(pick)}
     files = save_outputs(net, hist, args.out, cfg, meta)
     print(f"padpose train: score threshold {thr:.2f} on {where} (best F1 {pick['val_f1']:.3f} at "
-          f"{pick['best_f1_threshold']:.2f}" + (f"; clears all but the {pick['pad_free_allowed']} best of the pad-free frames, at "
-                                                  f"{pick['pad_free_cleared_score']:.3f}"
-                                                  if "pad_free_cleared_score" in pick else "") + ")", file=sys.stderr)
+          f"{pick['best_f1_threshold']:.2f}" + (f"; pad-free best score {pick['pad_free_best_score']:.3f}"
+                                                  if "pad_free_best_score" in pick else "") + ")", file=sys.stderr)
     summary = {"model": files["model"], "loss_png": files["loss_png"], "train_seconds": hist["train_seconds"],
                "train_cpu_seconds": hist["train_cpu_seconds"], "steps": hist["steps"], "final_train_loss": hist["train_loss"][-1],
                "final_val_loss": hist["val_loss"][-1], **pick}

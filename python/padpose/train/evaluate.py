@@ -218,51 +218,13 @@ def pick_threshold(detector, images, truths, iou: float = 0.5, grid=None) -> tup
     return best
 
 
-def poisson_upper(k: int, confidence: float = 0.95) -> float:
-    """The one-sided upper confidence limit on a Poisson mean after seeing ``k`` events: the mean u at
-    which P(X <= k; u) = 1 - confidence (3.00 for k = 0 at 95 %: the rule of three; 4.74 for 1)."""
-    import math
-
-    if k < 0 or not 0.0 < confidence < 1.0:
-        raise ValueError(f"poisson_upper: k {k} must be >= 0 and confidence {confidence} in (0, 1)")
-
-    def cdf(u):
-        term = tot = math.exp(-u)
-        for i in range(1, k + 1):
-            term *= u / i
-            tot += term
-        return tot
-
-    lo, hi = 0.0, 10.0 + 4.0 * k
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if cdf(mid) > 1.0 - confidence else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def allowed_false_positives(frames: int, rate: float, confidence: float = 0.95) -> int:
-    """The most false positives among ``frames`` pad-free frames that still bound the rate at ``rate``
-    per frame with this confidence (``poisson_upper(k) <= rate * frames``); -1 when even none cannot
-    (fewer than 3 / rate frames at 95 %)."""
-    k = -1
-    while poisson_upper(k + 1, confidence) <= rate * frames:
-        k += 1
-    return k
-
-
 def threshold_above_pad_free(detector, images, margin: float = 0.02, floor: float = 0.3,
-                             cap: float = 0.95, rate: float | None = None,
-                             confidence: float = 0.95) -> tuple[float, float]:
-    """The score threshold just above the best score the detector gives on these pad-free images
-    (+ ``margin``, kept within [floor, cap]): (threshold, the score it clears; 0 when none scored).
+                             cap: float = 0.95) -> tuple[float, float]:
+    """The score threshold just above the best score the detector gives on any of these pad-free images
+    (+ ``margin``, kept within [floor, cap]): (threshold, that best score; 0 when it found nothing).
 
-    With ``rate`` (false positives per frame) the threshold clears all but the ``k`` best-scoring
-    images, ``k`` the most whose count still bounds the rate at ``rate`` with ``confidence``
-    (``allowed_false_positives``: 0 of 3000 frames or 1 of 4744 for 1 per 1000 at 95 %), so that one
-    outlier in enough frames does not set it. Without, it clears them all: the bundled model's rule
-    (``tools/train_default_model.py``), where 1000 pad-free images give about 1 in 1000 new ones past it.
+    The bundled model's rule (``tools/train_default_model.py``), for a false-positive target: set on
+    1000 pad-free images, about 1 in 1000 new ones is expected to pass it.
     """
-    best = sorted((float(p[:, 4].max()) for p in _scored(detector, images) if len(p)), reverse=True)
-    k = max(0, allowed_false_positives(len(images), rate, confidence)) if rate is not None else 0
-    cleared = best[k] if len(best) > k else 0.0
-    return float(max(floor, min(cap, cleared + margin))), cleared
+    worst = max((float(p[:, 4].max()) for p in _scored(detector, images) if len(p)), default=0.0)
+    return float(max(floor, min(cap, worst + margin))), worst
