@@ -715,10 +715,11 @@ def test_distractor_kinds_choose_what_the_bank_draws(tmp_path):
 HELIPAD_CHECK = Path(__file__).resolve().parents[1] / "tools" / "helipad_check" / "data.yaml"
 SHORT_EPOCHS = 12  # the short schedule of the test below (the default: 3000 steps)
 # measured (252 steps; the same model on every run: test_same_seed_gives_the_same_model_whatever_the_thread_count...),
-# the shared 2-core VM: its own threshold 0.838 (the best of 3026 pad-free val frames scored 0.818) passes no pad of
-# the video and none of the 776 pad-free frames (0 TP, 0 FP, 82 FN); at the val split's best-F1 threshold 0.70:
-# F1 0.262 (14 TP, 11 FP, 68 FN), 23.2 per 1000 (18 in 776). The schedule is too short to be stable against the
-# last bit of a float: the pool built at two torch threads instead of one gave F1 0.576 and 73.5 per 1000
+# the shared 2-core VM, the defaults (--distract 0.25): its own threshold 0.866 (the best of 3026 pad-free val frames
+# scored 0.846) passes no pad of the video and 1 of the 776 pad-free frames (0 TP, 0 FP, 82 FN); at the val split's
+# best-F1 threshold 0.75: F1 0.365 (19 TP, 3 FP, 63 FN), 24.5 per 1000 (19 in 776). The schedule is too short to be
+# stable against the last bit of a float: with --distract 0.5 the pool built at two torch threads instead of one
+# gave F1 0.576 and 73.5 per 1000 against 0.262 and 23.2
 SHORT_OWN_FP_MAX = 2  # of the 776 pad-free frames, at the model's own threshold
 SHORT_VAL_F1 = 0.2  # at the val best-F1 threshold
 SHORT_VAL_FP_PER_1000 = 50.0

@@ -29,6 +29,10 @@ DEFAULT_STEPS = 3000
 THRESHOLD_PAD_FREE_FRAMES = 3000
 
 
+#: The share of training images and negatives that get a distractor: on the helipad check's held-out video,
+#: three seeds each, 0.25 met both detector targets on two (0.5 on one); see the README's learning phase.
+DEFAULT_DISTRACT = 0.25
+
 #: The distractor kinds `padpose train` draws by default (all of them).
 DEFAULT_DISTRACT_KINDS = DISTRACTOR_KINDS
 
@@ -86,11 +90,11 @@ def register(subparsers) -> None:
     p.add_argument("--paste", type=bounded(float, 0, 1), default=0.5,
                    help="probability that a training image gets a pad pasted onto it at another place and scale "
                         "(default 0.5; 0: off)")
-    p.add_argument("--distract", type=bounded(float, 0, 1), default=0.5,
+    p.add_argument("--distract", type=bounded(float, 0, 1), default=DEFAULT_DISTRACT,
                    help="probability that a training image or negative gets a distractor pasted onto it as background: "
                         "a pad-like thing that is not the pad (a sheet of paper, a circle, a holed disk, a letter or "
                         "sign other than an H, alone, in a circle or on a dark polygon, a checkerboard, slats, text); "
-                        "half as many pad-free windows again carry one in the mined pool (default 0.5; 0: off)")
+                        f"half as many pad-free windows again carry one in the mined pool (default {DEFAULT_DISTRACT:g}; 0: off)")
     p.add_argument("--distract-kinds", default=",".join(DEFAULT_DISTRACT_KINDS), metavar="KIND,...",
                    help="the distractor kinds to draw, comma-separated, of " + ", ".join(DISTRACTOR_KINDS) +
                         f" (default {','.join(DEFAULT_DISTRACT_KINDS)})")
