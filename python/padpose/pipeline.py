@@ -151,7 +151,8 @@ def observe_pad(image, box, camera, pad, options=None, prior_corners=None, attit
     pad, ``detect_marker`` for ArUco and AprilTag markers, ``detect_template`` for any other picture), each
     giving a ``PadObservation`` (corners TL TR BR BL, points with their ids and 1-sigmas). ``attitude`` (None or
     ``_core.Attitude``, with ``pose_options``' mount and attitude sigma): the corner stage of the quadrant pad keeps
-    only outlines the pose stage takes under that tilt, and tries the outlines the tilt predicts in the box."""
+    only outlines the pose stage takes under that tilt (and, with ``CornerOptions.attitude_yaw_steps`` > 0, tries
+    the outlines the tilt predicts in the box when no candidate gives the pad)."""
     opt = pad_options(pad, options)
     kind = pad.kind
     if kind in (_core.PadKind.aruco, _core.PadKind.apriltag):
